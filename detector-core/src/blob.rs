@@ -1,0 +1,1003 @@
+//! The model blob: the trained reward encoder as the device stores it.
+//!
+//! ```text
+//! offset  size  field
+//!      0     4  magic "AVRD"
+//!      4     2  format version (u16 LE), currently 1
+//!      6     2  reserved, must be 0
+//!      8     4  payload length in bytes (u32 LE)
+//!     12     4  CRC-32/ISO-HDLC of the payload (u32 LE)
+//!     16     n  payload: postcard(ModelMeta), then `layer_count` × postcard(LayerRecord)
+//! ```
+//!
+//! The fixed header is a checked byte view ([`BlobHeader`]) so a wrong file is refused before the
+//! payload is touched. The payload borrows weights in place: loading a blob from flash copies no
+//! weight into RAM. [`ModelBlob::parse`] validates every dimension and byte length against the
+//! compile-time capacities and returns a typed [`LoadError`]; once parsed, the kernels can index
+//! the weights without further checks failing. Writing ([`ModelBlob::emit`]) needs no heap either.
+//!
+//! All multi-byte numbers inside byte fields are little-endian.
+//!
+//! ```
+//! use detector_core::blob::{LoadError, ModelBlob};
+//! assert!(matches!(ModelBlob::parse(b"not a blob"), Err(LoadError::Truncated { .. })));
+//! assert!(matches!(ModelBlob::parse(&[0u8; 32]), Err(LoadError::BadMagic { .. })));
+//! ```
+
+use core::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::capacity::{MAX_INPUT_DIM, MAX_LAYERS, MAX_LAYER_WIDTH, MAX_WINDOW, OUTPUT_DIM};
+
+/// The four bytes every blob starts with.
+pub const MAGIC: [u8; 4] = *b"AVRD";
+/// The payload layout this build reads and writes.
+pub const FORMAT_VERSION: u16 = 1;
+/// Size of the fixed header.
+pub const HEADER_LEN: usize = 16;
+/// Entries of an int8 activation lookup table (one per int8 input value).
+pub const LUT_LEN: usize = 256;
+
+const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// CRC-32 (ISO-HDLC, the zlib/PNG one) of a byte slice.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    CRC32.checksum(bytes)
+}
+
+mod field {
+    use core::ops::Range;
+    pub const MAGIC: Range<usize> = 0..4;
+    pub const VERSION: Range<usize> = 4..6;
+    pub const RESERVED: Range<usize> = 6..8;
+    pub const PAYLOAD_LEN: Range<usize> = 8..12;
+    pub const CRC: Range<usize> = 12..16;
+}
+
+/// A byte view of the fixed blob header; accessors cannot panic once [`BlobHeader::new_checked`]
+/// has accepted the buffer.
+#[derive(Debug, Clone, Copy)]
+pub struct BlobHeader<T: AsRef<[u8]>> {
+    buffer: T,
+}
+
+impl<T: AsRef<[u8]>> BlobHeader<T> {
+    /// Wraps a buffer without checking its length.
+    pub const fn new_unchecked(buffer: T) -> Self {
+        Self { buffer }
+    }
+
+    /// Wraps a buffer that holds at least a whole header.
+    pub fn new_checked(buffer: T) -> Result<Self, LoadError> {
+        let available = buffer.as_ref().len();
+        if available < HEADER_LEN {
+            return Err(LoadError::Truncated {
+                needed: HEADER_LEN,
+                available,
+            });
+        }
+        Ok(Self { buffer })
+    }
+
+    fn u16_at(&self, r: core::ops::Range<usize>) -> u16 {
+        let b = self.buffer.as_ref();
+        u16::from_le_bytes([b[r.start], b[r.start + 1]])
+    }
+
+    fn u32_at(&self, r: core::ops::Range<usize>) -> u32 {
+        let b = self.buffer.as_ref();
+        u32::from_le_bytes([b[r.start], b[r.start + 1], b[r.start + 2], b[r.start + 3]])
+    }
+
+    /// The magic bytes.
+    pub fn magic(&self) -> [u8; 4] {
+        let b = self.buffer.as_ref();
+        [b[0], b[1], b[2], b[3]]
+    }
+    /// The format version.
+    pub fn version(&self) -> u16 {
+        self.u16_at(field::VERSION)
+    }
+    /// The reserved field (written as 0).
+    pub fn reserved(&self) -> u16 {
+        self.u16_at(field::RESERVED)
+    }
+    /// Declared payload length.
+    pub fn payload_len(&self) -> u32 {
+        self.u32_at(field::PAYLOAD_LEN)
+    }
+    /// Declared CRC-32 of the payload.
+    pub fn crc(&self) -> u32 {
+        self.u32_at(field::CRC)
+    }
+}
+
+impl<T: AsRef<[u8]> + AsMut<[u8]>> BlobHeader<T> {
+    /// Writes every header field.
+    pub fn set_fields(&mut self, version: u16, payload_len: u32, crc: u32) {
+        let b = self.buffer.as_mut();
+        b[field::MAGIC].copy_from_slice(&MAGIC);
+        b[field::VERSION].copy_from_slice(&version.to_le_bytes());
+        b[field::RESERVED].copy_from_slice(&0u16.to_le_bytes());
+        b[field::PAYLOAD_LEN].copy_from_slice(&payload_len.to_le_bytes());
+        b[field::CRC].copy_from_slice(&crc.to_le_bytes());
+    }
+}
+
+/// How the network's numbers are stored.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Numeric {
+    /// Weights and biases as f32.
+    F32,
+    /// int8 weights (per-output-channel scales folded into multipliers), int32 biases.
+    Int8,
+}
+
+/// The activation after a layer.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    /// No activation (the output layer).
+    Identity,
+    /// max(0, x); fused into the clamp in int8.
+    Relu,
+    /// x for x > 0, eˣ − 1 otherwise (AVRIL's choice); a lookup table in int8.
+    Elu,
+    /// tanh; a lookup table in int8.
+    Tanh,
+}
+
+impl Activation {
+    /// Whether the int8 form of this activation is a 256-entry lookup table.
+    pub fn needs_lut(self) -> bool {
+        matches!(self, Activation::Elu | Activation::Tanh)
+    }
+}
+
+/// What the two outputs of the last layer mean.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputHead {
+    /// Beta posterior: α = softplus(z₀) + ε, β = softplus(z₁) + ε; reward α / (α + β).
+    Beta,
+    /// Normal posterior (the N(0, 1) ablation): mean z₀, log-sd z₁; reward z₀.
+    Normal,
+}
+
+/// Scale and zero point of an int8 tensor (unused, and written as (1, 0), for f32 blobs).
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct QuantParams {
+    /// Real value of one quantization step.
+    pub scale: f32,
+    /// The int8 value that stands for real 0.
+    pub zero_point: i32,
+}
+
+/// Everything in the payload but the layers.
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct ModelMeta<'a> {
+    /// Identifies the trained model (reported in the status frame).
+    pub model_id: u32,
+    /// Length of the observation the encoder takes.
+    pub input_dim: u16,
+    /// f32 or int8.
+    pub numeric: Numeric,
+    /// Beta or Normal posterior.
+    pub head: OutputHead,
+    /// Steps averaged by the alarm window (3 in the paper, Eq. 6).
+    pub window_len: u8,
+    /// Alarm when the window average falls below this.
+    pub alarm_threshold: f32,
+    /// Per-input mean subtracted before the network (f32 LE × input_dim).
+    #[serde(borrow, with = "serde_bytes")]
+    pub norm_mean: &'a [u8],
+    /// Per-input standard deviation divided out (f32 LE × input_dim, each > 0).
+    #[serde(borrow, with = "serde_bytes")]
+    pub norm_std: &'a [u8],
+    /// Quantization of the normalised input (int8 blobs).
+    pub input_quant: QuantParams,
+    /// Quantization of the last layer's output (int8 blobs).
+    pub output_quant: QuantParams,
+    /// Number of [`LayerRecord`]s that follow.
+    pub layer_count: u8,
+}
+
+/// One fully connected layer as stored. Which byte fields are used depends on [`Numeric`]:
+///
+/// | field        | f32             | int8                         |
+/// |--------------|-----------------|------------------------------|
+/// | `weights`    | f32 × out × in  | i8 × out × in                |
+/// | `bias`       | f32 × out       | i32 × out                    |
+/// | `multiplier` | empty           | i32 × out (Q31)              |
+/// | `shift`      | empty           | i8 × out                     |
+/// | `lut`        | empty           | 256 × i8 for Elu/Tanh, else empty |
+#[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
+pub struct LayerRecord<'a> {
+    /// Inputs of the layer.
+    pub in_dim: u16,
+    /// Outputs of the layer.
+    pub out_dim: u16,
+    /// Activation applied to the outputs.
+    pub activation: Activation,
+    /// Zero point of the layer's int8 input.
+    pub input_zero_point: i32,
+    /// Zero point of the requantized output, before a lookup-table activation.
+    pub output_zero_point: i32,
+    /// Weight matrix, row-major by output channel.
+    #[serde(borrow, with = "serde_bytes")]
+    pub weights: &'a [u8],
+    /// Bias per output channel.
+    #[serde(borrow, with = "serde_bytes")]
+    pub bias: &'a [u8],
+    /// Requantization mantissa per output channel.
+    #[serde(borrow, with = "serde_bytes")]
+    pub multiplier: &'a [u8],
+    /// Requantization shift per output channel.
+    #[serde(borrow, with = "serde_bytes")]
+    pub shift: &'a [u8],
+    /// int8 activation table indexed by `input + 128`.
+    #[serde(borrow, with = "serde_bytes")]
+    pub lut: &'a [u8],
+}
+
+/// A validated model: header checked, CRC matched, every length consistent with its dimensions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelBlob<'a> {
+    /// The model's scalar parameters and normalisation.
+    pub meta: ModelMeta<'a>,
+    /// The layers, input first.
+    pub layers: heapless::Vec<LayerRecord<'a>, MAX_LAYERS>,
+}
+
+/// Why a blob was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LoadError {
+    /// The bytes end before the header or the declared payload does.
+    Truncated { needed: usize, available: usize },
+    /// The blob does not start with [`MAGIC`].
+    BadMagic { found: [u8; 4] },
+    /// A format version this build does not read.
+    UnsupportedVersion { found: u16, supported: u16 },
+    /// The payload's CRC-32 differs from the header's.
+    CrcMismatch { expected: u32, computed: u32 },
+    /// The payload is not a valid postcard encoding of the model (CRC matched: a writer bug).
+    Malformed { what: &'static str },
+    /// Bytes left over after the last layer.
+    TrailingBytes { count: usize },
+    /// A dimension beyond what this build reserves memory for.
+    CapacityExceeded {
+        what: &'static str,
+        value: usize,
+        max: usize,
+    },
+    /// A length that does not agree with the dimensions.
+    DimensionMismatch {
+        what: &'static str,
+        layer: Option<u8>,
+        expected: usize,
+        found: usize,
+    },
+    /// A parameter outside its domain (non-positive scale, NaN threshold, …).
+    InvalidParameter { what: &'static str },
+}
+
+impl fmt::Display for LoadError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            LoadError::Truncated { needed, available } => {
+                write!(f, "blob truncated: needs {needed} bytes, has {available}")
+            }
+            LoadError::BadMagic { found } => {
+                write!(
+                    f,
+                    "not a detector blob: magic {found:02x?}, expected \"AVRD\""
+                )
+            }
+            LoadError::UnsupportedVersion { found, supported } => {
+                write!(
+                    f,
+                    "blob format version {found} is not supported (this build reads {supported})"
+                )
+            }
+            LoadError::CrcMismatch { expected, computed } => {
+                write!(
+                    f,
+                    "blob corrupt: CRC-32 {computed:#010x} does not match header {expected:#010x}"
+                )
+            }
+            LoadError::Malformed { what } => write!(f, "blob payload malformed: {what}"),
+            LoadError::TrailingBytes { count } => {
+                write!(f, "blob payload has {count} unexpected trailing bytes")
+            }
+            LoadError::CapacityExceeded { what, value, max } => {
+                write!(f, "{what} is {value}, this build supports at most {max}")
+            }
+            LoadError::DimensionMismatch {
+                what,
+                layer: Some(l),
+                expected,
+                found,
+            } => {
+                write!(f, "layer {l}: {what} is {found}, expected {expected}")
+            }
+            LoadError::DimensionMismatch {
+                what,
+                layer: None,
+                expected,
+                found,
+            } => {
+                write!(f, "{what} is {found}, expected {expected}")
+            }
+            LoadError::InvalidParameter { what } => write!(f, "invalid parameter: {what}"),
+        }
+    }
+}
+
+/// Why a blob could not be written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EmitError {
+    /// The output buffer is too small.
+    BufferTooSmall,
+    /// The model itself is inconsistent (the same checks as loading).
+    Invalid(LoadError),
+}
+
+impl fmt::Display for EmitError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EmitError::BufferTooSmall => write!(f, "output buffer too small for the blob"),
+            EmitError::Invalid(e) => write!(f, "model is not a valid blob: {e}"),
+        }
+    }
+}
+
+impl<'a> ModelBlob<'a> {
+    /// Parses and validates a blob. Never panics, whatever the bytes.
+    pub fn parse(bytes: &'a [u8]) -> Result<Self, LoadError> {
+        let header = BlobHeader::new_checked(bytes)?;
+        if header.magic() != MAGIC {
+            return Err(LoadError::BadMagic {
+                found: header.magic(),
+            });
+        }
+        if header.version() != FORMAT_VERSION {
+            return Err(LoadError::UnsupportedVersion {
+                found: header.version(),
+                supported: FORMAT_VERSION,
+            });
+        }
+        if header.reserved() != 0 {
+            return Err(LoadError::InvalidParameter {
+                what: "reserved header field is not 0",
+            });
+        }
+        let payload_len = header.payload_len() as usize;
+        let needed = HEADER_LEN.saturating_add(payload_len);
+        let payload = bytes.get(HEADER_LEN..needed).ok_or(LoadError::Truncated {
+            needed,
+            available: bytes.len(),
+        })?;
+        let computed = crc32(payload);
+        if computed != header.crc() {
+            return Err(LoadError::CrcMismatch {
+                expected: header.crc(),
+                computed,
+            });
+        }
+        let (meta, mut rest): (ModelMeta<'a>, &'a [u8]) = postcard::take_from_bytes(payload)
+            .map_err(|_| LoadError::Malformed {
+                what: "model header",
+            })?;
+        let count = usize::from(meta.layer_count);
+        if count > MAX_LAYERS {
+            return Err(LoadError::CapacityExceeded {
+                what: "layer count",
+                value: count,
+                max: MAX_LAYERS,
+            });
+        }
+        let mut layers = heapless::Vec::new();
+        for _ in 0..count {
+            let (layer, tail): (LayerRecord<'a>, &'a [u8]) = postcard::take_from_bytes(rest)
+                .map_err(|_| LoadError::Malformed {
+                    what: "layer record",
+                })?;
+            // Cannot fail: count ≤ MAX_LAYERS was checked above.
+            layers
+                .push(layer)
+                .map_err(|_| LoadError::CapacityExceeded {
+                    what: "layer count",
+                    value: count,
+                    max: MAX_LAYERS,
+                })?;
+            rest = tail;
+        }
+        if !rest.is_empty() {
+            return Err(LoadError::TrailingBytes { count: rest.len() });
+        }
+        let blob = ModelBlob { meta, layers };
+        blob.validate()?;
+        Ok(blob)
+    }
+
+    /// Checks every dimension, byte length and parameter domain.
+    pub fn validate(&self) -> Result<(), LoadError> {
+        let m = &self.meta;
+        let input_dim = usize::from(m.input_dim);
+        if input_dim == 0 {
+            return Err(LoadError::InvalidParameter {
+                what: "input dimension is 0",
+            });
+        }
+        if input_dim > MAX_INPUT_DIM {
+            return Err(LoadError::CapacityExceeded {
+                what: "input dimension",
+                value: input_dim,
+                max: MAX_INPUT_DIM,
+            });
+        }
+        if usize::from(m.window_len) > MAX_WINDOW {
+            return Err(LoadError::CapacityExceeded {
+                what: "window length",
+                value: usize::from(m.window_len),
+                max: MAX_WINDOW,
+            });
+        }
+        if m.window_len == 0 {
+            return Err(LoadError::InvalidParameter {
+                what: "window length is 0",
+            });
+        }
+        if !m.alarm_threshold.is_finite() {
+            return Err(LoadError::InvalidParameter {
+                what: "alarm threshold is not finite",
+            });
+        }
+        if m.layer_count == 0 || self.layers.is_empty() {
+            return Err(LoadError::InvalidParameter {
+                what: "model has no layers",
+            });
+        }
+        if usize::from(m.layer_count) != self.layers.len() {
+            return Err(LoadError::DimensionMismatch {
+                what: "layer count",
+                layer: None,
+                expected: usize::from(m.layer_count),
+                found: self.layers.len(),
+            });
+        }
+        check_len(
+            "normalisation mean bytes",
+            None,
+            4 * input_dim,
+            m.norm_mean.len(),
+        )?;
+        check_len(
+            "normalisation std bytes",
+            None,
+            4 * input_dim,
+            m.norm_std.len(),
+        )?;
+        for i in 0..input_dim {
+            let s = crate::kernels::f32_at(m.norm_std, i);
+            if !(s.is_finite() && s > 0.0) {
+                return Err(LoadError::InvalidParameter {
+                    what: "normalisation std must be finite and > 0",
+                });
+            }
+            if !crate::kernels::f32_at(m.norm_mean, i).is_finite() {
+                return Err(LoadError::InvalidParameter {
+                    what: "normalisation mean must be finite",
+                });
+            }
+        }
+        if m.numeric == Numeric::Int8 {
+            for q in [m.input_quant, m.output_quant] {
+                if !(q.scale.is_finite() && q.scale > 0.0) {
+                    return Err(LoadError::InvalidParameter {
+                        what: "quantization scale must be finite and > 0",
+                    });
+                }
+                if !(-128..=127).contains(&q.zero_point) {
+                    return Err(LoadError::InvalidParameter {
+                        what: "zero point outside int8",
+                    });
+                }
+            }
+        }
+        let mut expected_in = input_dim;
+        for (i, l) in self.layers.iter().enumerate() {
+            let li = Some(i as u8);
+            let (din, dout) = (usize::from(l.in_dim), usize::from(l.out_dim));
+            if dout > MAX_LAYER_WIDTH {
+                return Err(LoadError::CapacityExceeded {
+                    what: "layer width",
+                    value: dout,
+                    max: MAX_LAYER_WIDTH,
+                });
+            }
+            if dout == 0 {
+                return Err(LoadError::InvalidParameter {
+                    what: "layer with no outputs",
+                });
+            }
+            check_len("input dimension", li, expected_in, din)?;
+            expected_in = dout;
+            match m.numeric {
+                Numeric::F32 => {
+                    check_len("weight bytes", li, 4 * din * dout, l.weights.len())?;
+                    check_len("bias bytes", li, 4 * dout, l.bias.len())?;
+                    check_len("multiplier bytes", li, 0, l.multiplier.len())?;
+                    check_len("shift bytes", li, 0, l.shift.len())?;
+                    check_len("lookup table bytes", li, 0, l.lut.len())?;
+                }
+                Numeric::Int8 => {
+                    check_len("weight bytes", li, din * dout, l.weights.len())?;
+                    check_len("bias bytes", li, 4 * dout, l.bias.len())?;
+                    check_len("multiplier bytes", li, 4 * dout, l.multiplier.len())?;
+                    check_len("shift bytes", li, dout, l.shift.len())?;
+                    let lut = if l.activation.needs_lut() { LUT_LEN } else { 0 };
+                    check_len("lookup table bytes", li, lut, l.lut.len())?;
+                    for zp in [l.input_zero_point, l.output_zero_point] {
+                        if !(-128..=127).contains(&zp) {
+                            return Err(LoadError::InvalidParameter {
+                                what: "zero point outside int8",
+                            });
+                        }
+                    }
+                    if l.shift.iter().any(|s| !(-31..=30).contains(&(*s as i8))) {
+                        return Err(LoadError::InvalidParameter {
+                            what: "requantization shift outside [-31, 30]",
+                        });
+                    }
+                }
+            }
+        }
+        if let Some(first) = self.layers.first() {
+            if m.numeric == Numeric::Int8 && first.input_zero_point != m.input_quant.zero_point {
+                return Err(LoadError::InvalidParameter {
+                    what: "first layer's input zero point differs from the input's",
+                });
+            }
+        }
+        check_len("output dimension", None, OUTPUT_DIM, expected_in)?;
+        Ok(())
+    }
+
+    /// Writes the blob into `buf`, returning its length.
+    pub fn emit(&self, buf: &mut [u8]) -> Result<usize, EmitError> {
+        self.validate().map_err(EmitError::Invalid)?;
+        self.emit_unvalidated(buf)
+    }
+
+    /// Writes the blob without validating it (tests craft invalid blobs with this).
+    fn emit_unvalidated(&self, buf: &mut [u8]) -> Result<usize, EmitError> {
+        if buf.len() < HEADER_LEN {
+            return Err(EmitError::BufferTooSmall);
+        }
+        let (head, body) = buf.split_at_mut(HEADER_LEN);
+        let mut used = postcard::to_slice(&self.meta, body)
+            .map_err(|_| EmitError::BufferTooSmall)?
+            .len();
+        for layer in &self.layers {
+            let tail = body.get_mut(used..).ok_or(EmitError::BufferTooSmall)?;
+            used += postcard::to_slice(layer, tail)
+                .map_err(|_| EmitError::BufferTooSmall)?
+                .len();
+        }
+        let payload_len = u32::try_from(used).map_err(|_| EmitError::BufferTooSmall)?;
+        let crc = crc32(&body[..used]);
+        BlobHeader::new_unchecked(head).set_fields(FORMAT_VERSION, payload_len, crc);
+        Ok(HEADER_LEN + used)
+    }
+
+    /// An upper bound of the emitted size, to size the buffer for [`ModelBlob::emit`].
+    pub fn max_emitted_len(&self) -> usize {
+        // Each byte field costs at most 5 varint bytes of length; scalars at most 10 bytes each.
+        let meta = 64 + self.meta.norm_mean.len() + self.meta.norm_std.len();
+        let layers: usize = self
+            .layers
+            .iter()
+            .map(|l| {
+                64 + l.weights.len()
+                    + l.bias.len()
+                    + l.multiplier.len()
+                    + l.shift.len()
+                    + l.lut.len()
+            })
+            .sum();
+        HEADER_LEN + meta + layers
+    }
+
+    /// Multiply-accumulates of one inference.
+    pub fn mac_count(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| usize::from(l.in_dim) * usize::from(l.out_dim))
+            .sum()
+    }
+}
+
+fn check_len(
+    what: &'static str,
+    layer: Option<u8>,
+    expected: usize,
+    found: usize,
+) -> Result<(), LoadError> {
+    if expected == found {
+        Ok(())
+    } else {
+        Err(LoadError::DimensionMismatch {
+            what,
+            layer,
+            expected,
+            found,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::owned::{random_inputs, FloatMlp, OwnedModel};
+    use proptest::prelude::*;
+
+    fn model(numeric: Numeric) -> OwnedModel {
+        let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, 42);
+        match numeric {
+            Numeric::F32 => OwnedModel::from_f32(&mlp, 0xA11CE, OutputHead::Beta),
+            Numeric::Int8 => OwnedModel::quantize_int8(
+                &mlp,
+                0xA11CE,
+                OutputHead::Beta,
+                &random_inputs(19, 64, 1),
+            ),
+        }
+        .with_alarm(3, 0.42)
+    }
+
+    /// Serialises a possibly invalid model, with a correct header and CRC.
+    fn craft(m: &OwnedModel) -> Vec<u8> {
+        let view = m.view();
+        let mut buf = vec![0u8; view.max_emitted_len() + 64];
+        let n = view.emit_unvalidated(&mut buf).unwrap();
+        buf.truncate(n);
+        buf
+    }
+
+    /// Replaces the payload and fixes length and CRC.
+    fn reseal(payload: &[u8]) -> Vec<u8> {
+        let mut out = vec![0u8; HEADER_LEN];
+        BlobHeader::new_unchecked(&mut out[..]).set_fields(
+            FORMAT_VERSION,
+            payload.len() as u32,
+            crc32(payload),
+        );
+        out.extend_from_slice(payload);
+        out
+    }
+
+    #[test]
+    fn round_trip_both_numerics() {
+        for numeric in [Numeric::F32, Numeric::Int8] {
+            let m = model(numeric);
+            let bytes = m.to_bytes().unwrap();
+            let blob = ModelBlob::parse(&bytes).unwrap();
+            assert_eq!(blob, m.view());
+            assert_eq!(blob.meta.model_id, 0xA11CE);
+            assert_eq!(blob.meta.window_len, 3);
+            assert_eq!(blob.mac_count(), 19 * 64 + 64 * 64 + 64 * 2);
+        }
+    }
+
+    #[test]
+    fn int8_blob_fits_8_kib() {
+        let bytes = model(Numeric::Int8).to_bytes().unwrap();
+        std::println!("int8 19-64-64-2 blob: {} bytes", bytes.len());
+        assert!(bytes.len() <= 8 * 1024, "{} bytes", bytes.len());
+    }
+
+    #[test]
+    fn header_golden_bytes() {
+        let bytes = model(Numeric::F32).to_bytes().unwrap();
+        assert_eq!(
+            &bytes[0..8],
+            &[b'A', b'V', b'R', b'D', 0x01, 0x00, 0x00, 0x00]
+        );
+        let h = BlobHeader::new_checked(&bytes[..]).unwrap();
+        assert_eq!(h.payload_len() as usize, bytes.len() - HEADER_LEN);
+        assert_eq!(h.crc(), crc32(&bytes[HEADER_LEN..]));
+        // CRC-32/ISO-HDLC check value.
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn truncated() {
+        let bytes = model(Numeric::Int8).to_bytes().unwrap();
+        assert_eq!(
+            ModelBlob::parse(&bytes[..10]),
+            Err(LoadError::Truncated {
+                needed: 16,
+                available: 10
+            })
+        );
+        let cut = bytes.len() - 1;
+        assert_eq!(
+            ModelBlob::parse(&bytes[..cut]),
+            Err(LoadError::Truncated {
+                needed: bytes.len(),
+                available: cut
+            })
+        );
+    }
+
+    #[test]
+    fn bad_magic_and_version() {
+        let mut bytes = model(Numeric::F32).to_bytes().unwrap();
+        bytes[0] = b'X';
+        assert!(matches!(
+            ModelBlob::parse(&bytes),
+            Err(LoadError::BadMagic {
+                found: [b'X', b'V', b'R', b'D']
+            })
+        ));
+        bytes[0] = b'A';
+        bytes[4] = 2;
+        assert_eq!(
+            ModelBlob::parse(&bytes),
+            Err(LoadError::UnsupportedVersion {
+                found: 2,
+                supported: 1
+            })
+        );
+    }
+
+    #[test]
+    fn crc_mismatch() {
+        let mut bytes = model(Numeric::Int8).to_bytes().unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0x40;
+        assert!(matches!(
+            ModelBlob::parse(&bytes),
+            Err(LoadError::CrcMismatch { .. })
+        ));
+    }
+
+    #[test]
+    fn malformed_and_trailing() {
+        assert_eq!(
+            ModelBlob::parse(&reseal(&[0xFF; 3])),
+            Err(LoadError::Malformed {
+                what: "model header"
+            })
+        );
+        let bytes = model(Numeric::F32).to_bytes().unwrap();
+        let mut payload = bytes[HEADER_LEN..].to_vec();
+        payload.extend_from_slice(&[1, 2, 3]);
+        assert_eq!(
+            ModelBlob::parse(&reseal(&payload)),
+            Err(LoadError::TrailingBytes { count: 3 })
+        );
+        // Cut inside the last layer: the layer record no longer parses.
+        let short = &bytes[HEADER_LEN..bytes.len() - 10];
+        assert_eq!(
+            ModelBlob::parse(&reseal(short)),
+            Err(LoadError::Malformed {
+                what: "layer record"
+            })
+        );
+    }
+
+    #[test]
+    fn capacity_exceeded() {
+        let mut m = model(Numeric::F32);
+        m.layers.push(m.layers[2].clone());
+        m.layers.push(m.layers[2].clone());
+        let view_count = m.layers.len();
+        let mut bytes = craft(&m);
+        // `view` stops at MAX_LAYERS; declare all five in the header to hit the count check.
+        assert_eq!(view_count, 5);
+        let count_pos = {
+            let (meta, _): (ModelMeta<'_>, _) =
+                postcard::take_from_bytes(&bytes[HEADER_LEN..]).unwrap();
+            let mut tmp = [0u8; 512];
+            postcard::to_slice(&meta, &mut tmp).unwrap().len() + HEADER_LEN - 1
+        };
+        bytes[count_pos] = 5;
+        let bytes = reseal(&bytes[HEADER_LEN..]);
+        assert_eq!(
+            ModelBlob::parse(&bytes),
+            Err(LoadError::CapacityExceeded {
+                what: "layer count",
+                value: 5,
+                max: MAX_LAYERS
+            })
+        );
+
+        let wide = OwnedModel::from_f32(
+            &FloatMlp::random(19, &[129], Activation::Relu, 1),
+            1,
+            OutputHead::Beta,
+        );
+        assert_eq!(
+            ModelBlob::parse(&craft(&wide)),
+            Err(LoadError::CapacityExceeded {
+                what: "layer width",
+                value: 129,
+                max: MAX_LAYER_WIDTH
+            })
+        );
+        let big_in = OwnedModel::from_f32(
+            &FloatMlp::random(33, &[8], Activation::Relu, 1),
+            1,
+            OutputHead::Beta,
+        );
+        assert_eq!(
+            ModelBlob::parse(&craft(&big_in)),
+            Err(LoadError::CapacityExceeded {
+                what: "input dimension",
+                value: 33,
+                max: MAX_INPUT_DIM
+            })
+        );
+        let long_window = model(Numeric::F32).with_alarm(9, 0.5);
+        assert_eq!(
+            ModelBlob::parse(&craft(&long_window)),
+            Err(LoadError::CapacityExceeded {
+                what: "window length",
+                value: 9,
+                max: MAX_WINDOW
+            })
+        );
+    }
+
+    #[test]
+    fn dimension_mismatch() {
+        let mut m = model(Numeric::Int8);
+        m.layers[1].weights.pop();
+        assert_eq!(
+            ModelBlob::parse(&craft(&m)),
+            Err(LoadError::DimensionMismatch {
+                what: "weight bytes",
+                layer: Some(1),
+                expected: 4096,
+                found: 4095
+            })
+        );
+        let mut m = model(Numeric::F32);
+        m.layers[1].in_dim = 63;
+        assert!(matches!(
+            ModelBlob::parse(&craft(&m)),
+            Err(LoadError::DimensionMismatch {
+                what: "input dimension",
+                layer: Some(1),
+                expected: 64,
+                found: 63
+            })
+        ));
+        let three = OwnedModel::from_f32(
+            &FloatMlp::random(19, &[8], Activation::Relu, 1),
+            1,
+            OutputHead::Beta,
+        );
+        let mut three = three;
+        three.layers.pop();
+        assert_eq!(
+            ModelBlob::parse(&craft(&three)),
+            Err(LoadError::DimensionMismatch {
+                what: "output dimension",
+                layer: None,
+                expected: 2,
+                found: 8
+            })
+        );
+        let mut m = model(Numeric::Int8);
+        m.layers[0].lut.clear();
+        assert!(matches!(
+            ModelBlob::parse(&craft(&m)),
+            Err(LoadError::DimensionMismatch {
+                what: "lookup table bytes",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn invalid_parameters() {
+        let mut m = model(Numeric::F32);
+        m.norm_std[3] = 0.0;
+        let fixed = OwnedModel::from_f32(
+            &FloatMlp {
+                norm_std: m.norm_std.clone(),
+                ..FloatMlp::random(19, &[64, 64], Activation::Elu, 42)
+            },
+            1,
+            OutputHead::Beta,
+        );
+        assert!(matches!(
+            ModelBlob::parse(&craft(&fixed)),
+            Err(LoadError::InvalidParameter { .. })
+        ));
+        let nan = model(Numeric::F32).with_alarm(3, f32::NAN);
+        assert_eq!(
+            ModelBlob::parse(&craft(&nan)),
+            Err(LoadError::InvalidParameter {
+                what: "alarm threshold is not finite"
+            })
+        );
+        let zero = model(Numeric::F32).with_alarm(0, 0.5);
+        assert_eq!(
+            ModelBlob::parse(&craft(&zero)),
+            Err(LoadError::InvalidParameter {
+                what: "window length is 0"
+            })
+        );
+        let mut q = model(Numeric::Int8);
+        q.input_quant.scale = -1.0;
+        assert!(matches!(
+            ModelBlob::parse(&craft(&q)),
+            Err(LoadError::InvalidParameter { .. })
+        ));
+        let mut q = model(Numeric::Int8);
+        q.layers[0].shift[0] = 40;
+        assert!(matches!(
+            ModelBlob::parse(&craft(&q)),
+            Err(LoadError::InvalidParameter { .. })
+        ));
+        // And emit refuses what parse would refuse.
+        assert!(matches!(nan.to_bytes(), Err(EmitError::Invalid(_))));
+    }
+
+    #[test]
+    fn errors_display_their_cause() {
+        let e = LoadError::DimensionMismatch {
+            what: "weight bytes",
+            layer: Some(1),
+            expected: 4096,
+            found: 4095,
+        };
+        assert_eq!(
+            std::format!("{e}"),
+            "layer 1: weight bytes is 4095, expected 4096"
+        );
+        let e = LoadError::CrcMismatch {
+            expected: 1,
+            computed: 2,
+        };
+        assert!(std::format!("{e}").contains("corrupt"));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(10_000))]
+
+        /// Arbitrary bytes, behind a valid header or not, never panic the loader.
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..600), seal in any::<bool>()) {
+            let input = if seal { reseal(&bytes) } else { bytes };
+            let _ = ModelBlob::parse(&input);
+        }
+
+        /// Single-byte corruption of a real blob is always caught (CRC) or harmless.
+        #[test]
+        fn corrupting_a_real_blob_is_refused(pos in 0usize..6000, bit in 0u8..8) {
+            let bytes = model(Numeric::Int8).to_bytes().unwrap();
+            let mut bad = bytes.clone();
+            let pos = pos % bad.len();
+            bad[pos] ^= 1 << bit;
+            prop_assert!(ModelBlob::parse(&bad).is_err());
+        }
+
+        /// A resealed payload with random edits never panics (it may parse, but then it validated).
+        #[test]
+        fn resealed_edits_never_panic(pos in 0usize..6000, val in any::<u8>()) {
+            let bytes = model(Numeric::F32).to_bytes().unwrap();
+            let mut payload = bytes[HEADER_LEN..].to_vec();
+            let pos = pos % payload.len();
+            payload[pos] = val;
+            if let Ok(blob) = ModelBlob::parse(&reseal(&payload)) {
+                prop_assert!(blob.validate().is_ok());
+                let enc = crate::encoder::RewardEncoder::new(blob);
+                let _ = enc.infer(&[0.5; 19]);
+            }
+        }
+    }
+}

@@ -1,0 +1,15 @@
+//! Compile-time capacities: every buffer in this crate is sized from these.
+//!
+//! A blob asking for more is refused at load time with
+//! [`LoadError::CapacityExceeded`](crate::blob::LoadError::CapacityExceeded), never truncated.
+
+/// Longest observation the encoder accepts.
+pub const MAX_INPUT_DIM: usize = 32;
+/// Widest layer (hidden or output).
+pub const MAX_LAYER_WIDTH: usize = 128;
+/// Most layers in one encoder.
+pub const MAX_LAYERS: usize = 4;
+/// Longest alarm window (the paper uses 3).
+pub const MAX_WINDOW: usize = 8;
+/// The encoder's output: the two parameters of the reward posterior.
+pub const OUTPUT_DIM: usize = 2;

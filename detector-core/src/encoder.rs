@@ -1,0 +1,367 @@
+//! The reward encoder: normalised observation → MLP → posterior parameters → reward R_AVRIL.
+//!
+//! Two forward passes over the same blob layout, chosen by the blob's [`Numeric`]:
+//! - **f32**: plain float MLP; `exp`, `expm1`, `tanh`, `log1p` from `libm` (a port of musl's
+//!   correctly-rounded-or-close routines), so the device and the host trainer compute the same
+//!   bits wherever both use `libm`; `micromath`'s approximations would be faster on an FPU-less
+//!   core but differ from the training graph by ~1e-3, more than the 1e-5 we promise.
+//! - **int8**: TFLite-style quantized layers ([`crate::kernels`]), ELU/tanh by 256-entry lookup
+//!   tables; only the two output values are dequantized for the head.
+//!
+//! Scratch activations live on the stack (`MAX_LAYER_WIDTH` × 4 bytes × 2 at most), never in the
+//! encoder, so the encoder itself is a few pointers into the blob.
+
+use core::fmt;
+
+use crate::blob::{Activation, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT_LEN};
+use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
+use crate::kernels::{f32_at, fully_connected_f32, fully_connected_i8, Requant};
+use crate::quant::{dequantize_i8, quantize_i8};
+
+/// Added to each Beta concentration so α/(α+β) stays defined when both softplus outputs vanish.
+/// The trainer's graph uses the same constant.
+pub const BETA_EPSILON: f32 = 1e-4;
+
+/// The reward posterior for one observation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Posterior {
+    /// Beta or Normal.
+    pub head: OutputHead,
+    /// (α, β) for Beta, (mean, log-sd) for Normal.
+    pub params: [f32; 2],
+    /// The posterior mean, R_AVRIL.
+    pub reward: f32,
+}
+
+/// Why one inference was refused (the encoder's state is untouched).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InferenceError {
+    /// The observation's length differs from the model's input dimension.
+    WrongInputLength { expected: usize, found: usize },
+    /// A NaN or infinite input (a sensor fault, not a robot fault).
+    NonFiniteInput { index: usize },
+}
+
+impl fmt::Display for InferenceError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            InferenceError::WrongInputLength { expected, found } => {
+                write!(
+                    f,
+                    "observation has {found} values, the model takes {expected}"
+                )
+            }
+            InferenceError::NonFiniteInput { index } => {
+                write!(f, "observation value {index} is not finite")
+            }
+        }
+    }
+}
+
+/// A reward encoder over a validated blob.
+#[derive(Debug, Clone)]
+pub struct RewardEncoder<'a> {
+    blob: ModelBlob<'a>,
+}
+
+impl<'a> RewardEncoder<'a> {
+    /// Wraps an already validated blob.
+    pub fn new(blob: ModelBlob<'a>) -> Self {
+        Self { blob }
+    }
+
+    /// Parses and validates blob bytes.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, LoadError> {
+        ModelBlob::parse(bytes).map(Self::new)
+    }
+
+    /// The blob the encoder runs.
+    pub fn blob(&self) -> &ModelBlob<'a> {
+        &self.blob
+    }
+
+    /// Length of the observation the encoder takes.
+    pub fn input_dim(&self) -> usize {
+        usize::from(self.blob.meta.input_dim)
+    }
+
+    /// Runs one inference.
+    pub fn infer(&self, observation: &[f32]) -> Result<Posterior, InferenceError> {
+        let n = self.input_dim();
+        if observation.len() != n {
+            return Err(InferenceError::WrongInputLength {
+                expected: n,
+                found: observation.len(),
+            });
+        }
+        if let Some(index) = observation.iter().position(|v| !v.is_finite()) {
+            return Err(InferenceError::NonFiniteInput { index });
+        }
+        let mut x = [0.0f32; MAX_INPUT_DIM];
+        let meta = &self.blob.meta;
+        for (i, (xi, o)) in x.iter_mut().zip(observation).enumerate() {
+            *xi = (o - f32_at(meta.norm_mean, i)) / f32_at(meta.norm_std, i);
+        }
+        let z = match meta.numeric {
+            Numeric::F32 => self.forward_f32(&x[..n]),
+            Numeric::Int8 => self.forward_i8(&x[..n]).1,
+        };
+        Ok(head(meta.head, z))
+    }
+
+    /// The raw int8 output of the network (before dequantization), for host cross-checks.
+    /// `None` for an f32 blob or a refused observation.
+    pub fn infer_raw_i8(&self, observation: &[f32]) -> Option<[i8; 2]> {
+        let n = self.input_dim();
+        if self.blob.meta.numeric != Numeric::Int8 || observation.len() != n {
+            return None;
+        }
+        if observation.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let meta = &self.blob.meta;
+        let mut x = [0.0f32; MAX_INPUT_DIM];
+        for (i, (xi, o)) in x.iter_mut().zip(observation).enumerate() {
+            *xi = (o - f32_at(meta.norm_mean, i)) / f32_at(meta.norm_std, i);
+        }
+        Some(self.forward_i8(&x[..n]).0)
+    }
+
+    fn forward_f32(&self, input: &[f32]) -> [f32; 2] {
+        let mut a = [0.0f32; MAX_LAYER_WIDTH];
+        let mut b = [0.0f32; MAX_LAYER_WIDTH];
+        let mut width = input.len();
+        a[..width].copy_from_slice(input);
+        for layer in &self.blob.layers {
+            let out = usize::from(layer.out_dim);
+            fully_connected_f32(layer.weights, layer.bias, &a[..width], &mut b[..out]);
+            for v in &mut b[..out] {
+                *v = activate_f32(layer.activation, *v);
+            }
+            core::mem::swap(&mut a, &mut b);
+            width = out;
+        }
+        [a[0], a[1]]
+    }
+
+    fn forward_i8(&self, input: &[f32]) -> ([i8; 2], [f32; 2]) {
+        let meta = &self.blob.meta;
+        let mut a = [0i8; MAX_LAYER_WIDTH];
+        let mut b = [0i8; MAX_LAYER_WIDTH];
+        let mut x_off = [0i16; MAX_LAYER_WIDTH];
+        let mut width = input.len();
+        for (q, v) in a.iter_mut().zip(input) {
+            *q = quantize_i8(*v, meta.input_quant.scale, meta.input_quant.zero_point);
+        }
+        for layer in &self.blob.layers {
+            let out = usize::from(layer.out_dim);
+            for (o, q) in x_off.iter_mut().zip(&a[..width]) {
+                *o = (i32::from(*q) - layer.input_zero_point) as i16;
+            }
+            fully_connected_i8(
+                layer.weights,
+                &x_off[..width],
+                &requant_of(layer),
+                &mut b[..out],
+            );
+            if layer.lut.len() == LUT_LEN {
+                for v in &mut b[..out] {
+                    *v = layer
+                        .lut
+                        .get((i32::from(*v) + 128) as usize)
+                        .map_or(*v, |q| *q as i8);
+                }
+            }
+            core::mem::swap(&mut a, &mut b);
+            width = out;
+        }
+        let q = meta.output_quant;
+        (
+            [a[0], a[1]],
+            [
+                dequantize_i8(a[0], q.scale, q.zero_point),
+                dequantize_i8(a[1], q.scale, q.zero_point),
+            ],
+        )
+    }
+}
+
+/// The requantization parameters of an int8 layer; ReLU is fused into the clamp.
+pub fn requant_of<'a>(layer: &LayerRecord<'a>) -> Requant<'a> {
+    Requant {
+        bias: layer.bias,
+        multiplier: layer.multiplier,
+        shift: layer.shift,
+        output_zero_point: layer.output_zero_point,
+        output_min: if layer.activation == Activation::Relu {
+            layer.output_zero_point
+        } else {
+            -128
+        },
+    }
+}
+
+/// The f32 activation functions.
+pub fn activate_f32(activation: Activation, x: f32) -> f32 {
+    match activation {
+        Activation::Identity => x,
+        Activation::Relu => x.max(0.0),
+        Activation::Elu => {
+            if x > 0.0 {
+                x
+            } else {
+                libm::expm1f(x)
+            }
+        }
+        Activation::Tanh => libm::tanhf(x),
+    }
+}
+
+/// softplus(x) = ln(1 + eˣ), without overflow for large x.
+pub fn softplus(x: f32) -> f32 {
+    if x > 20.0 {
+        x
+    } else {
+        libm::log1pf(libm::expf(x))
+    }
+}
+
+/// Turns the network's two outputs into the posterior and its mean.
+pub fn head(kind: OutputHead, z: [f32; 2]) -> Posterior {
+    match kind {
+        OutputHead::Beta => {
+            let alpha = softplus(z[0]) + BETA_EPSILON;
+            let beta = softplus(z[1]) + BETA_EPSILON;
+            Posterior {
+                head: kind,
+                params: [alpha, beta],
+                reward: alpha / (alpha + beta),
+            }
+        }
+        OutputHead::Normal => Posterior {
+            head: kind,
+            params: z,
+            reward: z[0],
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::owned::{FloatMlp, OwnedModel};
+    use proptest::prelude::*;
+
+    /// A plain float MLP forward pass written independently of the blob byte layout.
+    fn reference_forward(mlp: &FloatMlp, mean: &[f32], std: &[f32], obs: &[f32]) -> [f32; 2] {
+        let mut x: Vec<f64> = obs
+            .iter()
+            .zip(mean)
+            .zip(std)
+            .map(|((o, m), s)| f64::from((o - m) / s))
+            .collect();
+        for layer in &mlp.layers {
+            let mut y = vec![0.0f64; layer.out_dim];
+            for (o, yo) in y.iter_mut().enumerate() {
+                let mut acc = f64::from(layer.bias[o]);
+                for (i, xi) in x.iter().enumerate() {
+                    acc += f64::from(layer.weights[o * layer.in_dim + i]) * xi;
+                }
+                *yo = match layer.activation {
+                    Activation::Identity => acc,
+                    Activation::Relu => acc.max(0.0),
+                    Activation::Elu => {
+                        if acc > 0.0 {
+                            acc
+                        } else {
+                            acc.exp_m1()
+                        }
+                    }
+                    Activation::Tanh => acc.tanh(),
+                };
+            }
+            x = y;
+        }
+        [x[0] as f32, x[1] as f32]
+    }
+
+    #[test]
+    fn softplus_is_stable() {
+        assert_eq!(softplus(100.0), 100.0);
+        assert!((softplus(0.0) - core::f32::consts::LN_2).abs() < 1e-7);
+        assert!(softplus(-100.0) >= 0.0);
+    }
+
+    #[test]
+    fn beta_head_mean() {
+        let p = head(OutputHead::Beta, [30.0, 30.0]);
+        assert!((p.reward - 0.5).abs() < 1e-6);
+        let p = head(OutputHead::Beta, [-100.0, -100.0]);
+        assert!(
+            (p.reward - 0.5).abs() < 1e-6,
+            "both vanish: ε keeps the mean defined"
+        );
+        let p = head(OutputHead::Normal, [0.25, -1.0]);
+        assert_eq!(p.reward, 0.25);
+    }
+
+    #[test]
+    fn refuses_wrong_length_and_nan() {
+        let model = OwnedModel::from_f32(
+            &FloatMlp::random(19, &[16, 16], Activation::Elu, 3),
+            1,
+            OutputHead::Beta,
+        );
+        let bytes = model.to_bytes().unwrap();
+        let enc = RewardEncoder::from_bytes(&bytes).unwrap();
+        assert_eq!(
+            enc.infer(&[0.0; 18]),
+            Err(InferenceError::WrongInputLength {
+                expected: 19,
+                found: 18
+            })
+        );
+        let mut obs = [0.0f32; 19];
+        obs[7] = f32::NAN;
+        assert_eq!(
+            enc.infer(&obs),
+            Err(InferenceError::NonFiniteInput { index: 7 })
+        );
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        #[test]
+        fn f32_encoder_matches_plain_reference(
+            seed in any::<u64>(),
+            obs in proptest::collection::vec(-2.0f32..2.0, 19),
+            act in prop_oneof![Just(Activation::Elu), Just(Activation::Relu), Just(Activation::Tanh)],
+        ) {
+            let mlp = FloatMlp::random(19, &[64, 64], act, seed);
+            let model = OwnedModel::from_f32(&mlp, 7, OutputHead::Normal);
+            let bytes = model.to_bytes().unwrap();
+            let enc = RewardEncoder::from_bytes(&bytes).unwrap();
+            let got = enc.infer(&obs).unwrap().params;
+            let want = reference_forward(&mlp, &model.norm_mean, &model.norm_std, &obs);
+            for (g, w) in got.iter().zip(&want) {
+                prop_assert!((g - w).abs() <= 1e-5 * (1.0 + w.abs()), "{g} vs {w}");
+            }
+        }
+
+        #[test]
+        fn int8_encoder_tracks_f32(seed in any::<u64>(), obs_seed in any::<u64>()) {
+            let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, seed);
+            let calib = crate::owned::random_inputs(19, 256, seed ^ 0x5eed);
+            let f32_model = OwnedModel::from_f32(&mlp, 1, OutputHead::Beta);
+            let i8_model = OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib);
+            let (fb, qb) = (f32_model.to_bytes().unwrap(), i8_model.to_bytes().unwrap());
+            let (fe, qe) = (RewardEncoder::from_bytes(&fb).unwrap(), RewardEncoder::from_bytes(&qb).unwrap());
+            let probe = crate::owned::random_inputs(19, 8, obs_seed);
+            for obs in probe.chunks(19) {
+                let (rf, rq) = (fe.infer(obs).unwrap().reward, qe.infer(obs).unwrap().reward);
+                prop_assert!((rf - rq).abs() < 0.05, "f32 {rf} int8 {rq}");
+            }
+        }
+    }
+}

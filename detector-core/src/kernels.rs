@@ -1,0 +1,229 @@
+//! Fully connected layer kernels over weights borrowed from the model blob.
+//!
+//! Weights are row-major, one row of `in_dim` values per output channel, read straight out of the
+//! blob bytes (little-endian), so a model in flash is never copied to RAM. Each kernel has a
+//! plainly written reference twin (`*_reference`) that tests hold the fast one to: exactly for
+//! int8, within float rounding for f32.
+
+use crate::quant::multiply_by_quantized_multiplier;
+
+/// A little-endian `f32` at element `i` of a byte slice (length checked by the blob loader).
+#[inline(always)]
+pub(crate) fn f32_at(bytes: &[u8], i: usize) -> f32 {
+    match bytes.get(4 * i..4 * i + 4) {
+        Some(&[a, b, c, d]) => f32::from_le_bytes([a, b, c, d]),
+        _ => 0.0,
+    }
+}
+
+/// A little-endian `i32` at element `i` of a byte slice (length checked by the blob loader).
+#[inline(always)]
+pub(crate) fn i32_at(bytes: &[u8], i: usize) -> i32 {
+    match bytes.get(4 * i..4 * i + 4) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
+}
+
+/// `out[o] = bias[o] + Σ_i w[o, i] · x[i]` in f32.
+///
+/// `weights` holds `out.len() · x.len()` little-endian f32, `bias` `out.len()`.
+pub fn fully_connected_f32(weights: &[u8], bias: &[u8], x: &[f32], out: &mut [f32]) {
+    let n = x.len();
+    for (o, (y, row)) in out
+        .iter_mut()
+        .zip(weights.chunks_exact(4 * n.max(1)))
+        .enumerate()
+    {
+        let mut acc = 0.0f32;
+        for (w, xi) in row.chunks_exact(4).zip(x) {
+            acc += f32::from_le_bytes([w[0], w[1], w[2], w[3]]) * xi;
+        }
+        *y = acc + f32_at(bias, o);
+    }
+}
+
+/// Reference for [`fully_connected_f32`]: indexed loops, nothing clever.
+pub fn fully_connected_f32_reference(weights: &[u8], bias: &[u8], x: &[f32], out: &mut [f32]) {
+    for o in 0..out.len() {
+        let mut acc = 0.0f32;
+        for i in 0..x.len() {
+            acc += f32_at(weights, o * x.len() + i) * x[i];
+        }
+        out[o] = acc + f32_at(bias, o);
+    }
+}
+
+/// Per-output-channel requantization of an int8 layer (borrowed from the blob).
+#[derive(Clone, Copy, Debug)]
+pub struct Requant<'a> {
+    /// `i32` little-endian bias per output channel, scale `s_in · s_w[c]`.
+    pub bias: &'a [u8],
+    /// `i32` little-endian Q31 multiplier per output channel.
+    pub multiplier: &'a [u8],
+    /// `i8` shift per output channel.
+    pub shift: &'a [u8],
+    /// Zero point of the layer's output (before any lookup-table activation).
+    pub output_zero_point: i32,
+    /// Lowest output value: −128, or the zero point for a fused ReLU.
+    pub output_min: i32,
+}
+
+/// int8 fully connected: `acc = bias[o] + Σ w[o,i] · x_off[i]`, then requantize and clamp.
+///
+/// `x_off` is the input with its zero point already subtracted (`x − zp_in`, in `[−255, 255]`),
+/// which keeps the inner loop a plain widening multiply-add.
+pub fn fully_connected_i8(weights: &[u8], x_off: &[i16], rq: &Requant<'_>, out: &mut [i8]) {
+    let n = x_off.len();
+    for (o, (y, row)) in out
+        .iter_mut()
+        .zip(weights.chunks_exact(n.max(1)))
+        .enumerate()
+    {
+        let mut acc: i32 = 0;
+        for (w, xi) in row.iter().zip(x_off) {
+            acc += i32::from(*w as i8) * i32::from(*xi);
+        }
+        *y = requantize(acc.wrapping_add(i32_at(rq.bias, o)), o, rq);
+    }
+}
+
+#[inline(always)]
+fn requantize(acc: i32, o: usize, rq: &Requant<'_>) -> i8 {
+    let m = i32_at(rq.multiplier, o);
+    let shift = rq.shift.get(o).map_or(0, |s| i32::from(*s as i8));
+    let v = multiply_by_quantized_multiplier(acc, m, shift).saturating_add(rq.output_zero_point);
+    v.clamp(rq.output_min, 127) as i8
+}
+
+/// Reference for [`fully_connected_i8`], taking the raw int8 input and its zero point.
+pub fn fully_connected_i8_reference(
+    weights: &[u8],
+    x: &[i8],
+    input_zero_point: i32,
+    rq: &Requant<'_>,
+    out: &mut [i8],
+) {
+    for o in 0..out.len() {
+        let mut acc: i64 = 0;
+        for i in 0..x.len() {
+            let w = weights[o * x.len() + i] as i8;
+            acc += i64::from(w) * (i64::from(x[i]) - i64::from(input_zero_point));
+        }
+        let acc = (acc + i64::from(i32_at(rq.bias, o))) as i32;
+        out[o] = requantize(acc, o, rq);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn le_f32(v: &[f32]) -> std::vec::Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+    fn le_i32(v: &[i32]) -> std::vec::Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    #[test]
+    fn f32_known_values() {
+        // [[1, 2], [3, 4], [-1, 0.5]] · [10, -1] + [0.5, 0, 1]
+        let w = le_f32(&[1.0, 2.0, 3.0, 4.0, -1.0, 0.5]);
+        let b = le_f32(&[0.5, 0.0, 1.0]);
+        let mut out = [0.0; 3];
+        fully_connected_f32(&w, &b, &[10.0, -1.0], &mut out);
+        assert_eq!(out, [8.5, 26.0, -9.5]);
+    }
+
+    #[test]
+    fn i8_known_values() {
+        // w = [[2, -3]], x = [5, 7] with zp 1 → x_off = [4, 6]; acc = 8 − 18 + 100 = 90;
+        // multiplier 0.5 → 45, + zp_out 3 = 48.
+        let w = [2u8, (-3i8) as u8];
+        let bias = le_i32(&[100]);
+        let mult = le_i32(&[1073741824]);
+        let shift = [0u8];
+        let rq = Requant {
+            bias: &bias,
+            multiplier: &mult,
+            shift: &shift,
+            output_zero_point: 3,
+            output_min: -128,
+        };
+        let mut out = [0i8; 1];
+        fully_connected_i8(&w, &[4, 6], &rq, &mut out);
+        assert_eq!(out, [48]);
+        let mut reference = [0i8; 1];
+        fully_connected_i8_reference(&w, &[5, 7], 1, &rq, &mut reference);
+        assert_eq!(reference, out);
+    }
+
+    prop_compose! {
+        fn int8_layer()(n_in in 1usize..48, n_out in 1usize..48)
+            (w in proptest::collection::vec(-127i8..=127, n_in * n_out),
+             x in proptest::collection::vec(any::<i8>(), n_in),
+             zp_in in -128i32..=127,
+             bias in proptest::collection::vec(-100_000i32..100_000, n_out),
+             d in proptest::collection::vec(1e-6f64..0.9, n_out),
+             zp_out in -128i32..=127,
+             relu in any::<bool>(),
+             n_out in Just(n_out))
+            -> (std::vec::Vec<i8>, std::vec::Vec<i8>, i32, std::vec::Vec<i32>, std::vec::Vec<f64>, i32, bool, usize) {
+            (w, x, zp_in, bias, d, zp_out, relu, n_out)
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        #[test]
+        fn int8_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
+            let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
+            let (mults, shifts): (std::vec::Vec<i32>, std::vec::Vec<u8>) = d
+                .iter()
+                .map(|d| { let (m, s) = crate::quant::quantize_multiplier(*d); (m, s as i8 as u8) })
+                .unzip();
+            let bias_b = le_i32(&bias);
+            let mult_b = le_i32(&mults);
+            let rq = Requant {
+                bias: &bias_b, multiplier: &mult_b, shift: &shifts,
+                output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
+            };
+            let x_off: std::vec::Vec<i16> = x.iter().map(|v| (i32::from(*v) - zp_in) as i16).collect();
+            let mut fast = std::vec![0i8; n_out];
+            let mut slow = std::vec![0i8; n_out];
+            fully_connected_i8(&wb, &x_off, &rq, &mut fast);
+            fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
+            prop_assert_eq!(fast, slow);
+        }
+
+        #[test]
+        fn f32_kernel_matches_reference(
+            (n_in, w, x, b) in (1usize..64, 1usize..64).prop_flat_map(|(n_in, n_out)| (
+                Just(n_in),
+                proptest::collection::vec(-1.0f32..1.0, n_in * n_out),
+                proptest::collection::vec(-3.0f32..3.0, n_in),
+                proptest::collection::vec(-1.0f32..1.0, n_out),
+            ))
+        ) {
+            let n_out = b.len();
+            prop_assert_eq!(w.len(), n_in * n_out);
+            let (wb, bb) = (le_f32(&w), le_f32(&b));
+            let mut fast = std::vec![0.0f32; n_out];
+            let mut slow = std::vec![0.0f32; n_out];
+            fully_connected_f32(&wb, &bb, &x, &mut fast);
+            fully_connected_f32_reference(&wb, &bb, &x, &mut slow);
+            // Same summation order, so in practice equal; the contract is 1e-5.
+            for (a, b) in fast.iter().zip(&slow) {
+                prop_assert!((a - b).abs() <= 1e-5, "{a} vs {b}");
+            }
+            // And against an f64 reference computed independently of the byte layout.
+            for o in 0..n_out {
+                let exact: f64 = (0..n_in).map(|i| f64::from(w[o * n_in + i]) * f64::from(x[i])).sum::<f64>() + f64::from(b[o]);
+                prop_assert!((f64::from(fast[o]) - exact).abs() <= 1e-5 * (1.0 + exact.abs()) * (n_in as f64).sqrt(), "{} vs {}", fast[o], exact);
+            }
+        }
+    }
+}

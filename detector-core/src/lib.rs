@@ -1,0 +1,30 @@
+//! `detector-core`: the part of the AVRIL fault monitor that ships to a microcontroller.
+//!
+//! `#![no_std]`, no heap, no panics on any input. It holds:
+//! - [`blob`]: the versioned, CRC-checked model blob (postcard payload, weights borrowed in place);
+//! - [`encoder`]: the reward encoder's forward pass in f32 and int8 ([`kernels`], [`quant`]);
+//! - [`window`] and [`detector`]: R_AVRIL, the 3-step window of Eq. 6, the alarm state machine;
+//! - [`can`]: the CAN frames of the sensor link and the per-step [`can::StepAssembler`];
+//! - [`observation`]: the layout of the exogenous observation they carry.
+//!
+//! Memory is bounded by the constants of [`capacity`]. The `std` feature adds [`owned`]: host-side
+//! model construction and int8 quantization for the trainer and the tests.
+#![cfg_attr(not(test), no_std)]
+#![forbid(unsafe_code)]
+
+pub mod blob;
+pub mod can;
+pub mod capacity;
+pub mod detector;
+pub mod encoder;
+pub mod kernels;
+pub mod observation;
+#[cfg(feature = "std")]
+pub mod owned;
+pub mod quant;
+pub mod window;
+
+pub use blob::{LoadError, ModelBlob};
+pub use detector::{Detector, DetectorState, StepReport};
+pub use encoder::{Posterior, RewardEncoder};
+pub use observation::{Observation, OBS_DIM};

@@ -1,0 +1,389 @@
+//! Host-side models (feature `std`): an f32 MLP as the trainer holds it, its int8 quantization
+//! (TFLite's scheme: per-channel symmetric weights, asymmetric activations calibrated on data),
+//! and heap-owned blobs that serialise through [`ModelBlob::emit`].
+//!
+//! The device never needs this module; the trainer and the tests do.
+
+extern crate std;
+
+#[cfg(target_endian = "big")]
+compile_error!("owned models borrow f32 buffers as little-endian blob bytes");
+
+use std::vec;
+use std::vec::Vec;
+
+use crate::blob::{
+    Activation, EmitError, LayerRecord, ModelBlob, ModelMeta, Numeric, OutputHead, QuantParams,
+    LUT_LEN,
+};
+use crate::encoder::activate_f32;
+use crate::quant::{quantize_i8, quantize_multiplier};
+
+/// One f32 fully connected layer, weights row-major by output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FloatLayer {
+    /// Inputs.
+    pub in_dim: usize,
+    /// Outputs.
+    pub out_dim: usize,
+    /// `out_dim × in_dim` weights.
+    pub weights: Vec<f32>,
+    /// `out_dim` biases.
+    pub bias: Vec<f32>,
+    /// Activation after the layer.
+    pub activation: Activation,
+}
+
+/// An f32 MLP with its input normalisation, as the trainer exports it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FloatMlp {
+    /// Subtracted from each input.
+    pub norm_mean: Vec<f32>,
+    /// Divides each centred input.
+    pub norm_std: Vec<f32>,
+    /// Layers, input first; the last has 2 outputs and no activation.
+    pub layers: Vec<FloatLayer>,
+}
+
+/// A tiny deterministic generator (SplitMix64) for synthetic models and inputs.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [−1, 1).
+    fn uniform(&mut self) -> f32 {
+        ((self.next_u64() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+}
+
+/// `count` synthetic observations of length `dim` (flattened), roughly unit scale.
+pub fn random_inputs(dim: usize, count: usize, seed: u64) -> Vec<f32> {
+    let mut rng = SplitMix(seed);
+    (0..dim * count).map(|_| 1.5 * rng.uniform()).collect()
+}
+
+impl FloatMlp {
+    /// A He-initialised random MLP `input → hidden… → 2` (for tests and benchmarks).
+    pub fn random(input_dim: usize, hidden: &[usize], activation: Activation, seed: u64) -> Self {
+        let mut rng = SplitMix(seed);
+        let mut dims = vec![input_dim];
+        dims.extend_from_slice(hidden);
+        dims.push(2);
+        let layers = dims
+            .windows(2)
+            .enumerate()
+            .map(|(i, d)| {
+                let gain = libm::sqrtf(6.0 / d[0] as f32);
+                FloatLayer {
+                    in_dim: d[0],
+                    out_dim: d[1],
+                    weights: (0..d[0] * d[1]).map(|_| gain * rng.uniform()).collect(),
+                    bias: (0..d[1]).map(|_| 0.1 * rng.uniform()).collect(),
+                    activation: if i + 2 == dims.len() {
+                        Activation::Identity
+                    } else {
+                        activation
+                    },
+                }
+            })
+            .collect();
+        let norm_mean = (0..input_dim).map(|_| 0.2 * rng.uniform()).collect();
+        let norm_std = (0..input_dim).map(|_| 1.0 + 0.5 * rng.uniform()).collect();
+        Self {
+            norm_mean,
+            norm_std,
+            layers,
+        }
+    }
+
+    /// Input dimension.
+    pub fn input_dim(&self) -> usize {
+        self.norm_mean.len()
+    }
+
+    fn normalise(&self, obs: &[f32]) -> Vec<f32> {
+        obs.iter()
+            .zip(&self.norm_mean)
+            .zip(&self.norm_std)
+            .map(|((o, m), s)| (o - m) / s)
+            .collect()
+    }
+}
+
+/// A blob's contents held on the heap; [`OwnedModel::view`] borrows it as a [`ModelBlob`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnedModel {
+    /// Model id.
+    pub model_id: u32,
+    /// f32 or int8.
+    pub numeric: Numeric,
+    /// Beta or Normal.
+    pub head: OutputHead,
+    /// Alarm window length.
+    pub window_len: u8,
+    /// Alarm threshold on the window mean.
+    pub alarm_threshold: f32,
+    /// Normalisation mean.
+    pub norm_mean: Vec<f32>,
+    /// Normalisation std.
+    pub norm_std: Vec<f32>,
+    /// Input quantization (int8).
+    pub input_quant: QuantParams,
+    /// Output quantization (int8).
+    pub output_quant: QuantParams,
+    /// Layers in stored form.
+    pub layers: Vec<OwnedLayer>,
+}
+
+/// A layer in stored form (see [`LayerRecord`] for what each byte field holds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnedLayer {
+    pub in_dim: u16,
+    pub out_dim: u16,
+    pub activation: Activation,
+    pub input_zero_point: i32,
+    pub output_zero_point: i32,
+    pub weights: Vec<u8>,
+    pub bias: Vec<u8>,
+    pub multiplier: Vec<u8>,
+    pub shift: Vec<u8>,
+    pub lut: Vec<u8>,
+}
+
+fn le_f32(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+fn le_i32(v: &[i32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Asymmetric int8 parameters covering `[lo, hi]` (widened to contain 0, as TFLite does).
+pub fn asymmetric_params(lo: f32, hi: f32) -> QuantParams {
+    let (lo, hi) = (lo.min(0.0), hi.max(0.0));
+    let scale = if hi - lo > 1e-12 {
+        (hi - lo) / 255.0
+    } else {
+        1.0 / 255.0
+    };
+    let zero_point = (libm::roundf(-128.0 - lo / scale) as i32).clamp(-128, 127);
+    QuantParams { scale, zero_point }
+}
+
+impl OwnedModel {
+    fn new(
+        model_id: u32,
+        numeric: Numeric,
+        head: OutputHead,
+        mlp: &FloatMlp,
+        layers: Vec<OwnedLayer>,
+    ) -> Self {
+        let unit = QuantParams {
+            scale: 1.0,
+            zero_point: 0,
+        };
+        Self {
+            model_id,
+            numeric,
+            head,
+            window_len: 3,
+            alarm_threshold: 0.0,
+            norm_mean: mlp.norm_mean.clone(),
+            norm_std: mlp.norm_std.clone(),
+            input_quant: unit,
+            output_quant: unit,
+            layers,
+        }
+    }
+
+    /// The f32 blob of an MLP.
+    pub fn from_f32(mlp: &FloatMlp, model_id: u32, head: OutputHead) -> Self {
+        let layers = mlp
+            .layers
+            .iter()
+            .map(|l| OwnedLayer {
+                in_dim: l.in_dim as u16,
+                out_dim: l.out_dim as u16,
+                activation: l.activation,
+                input_zero_point: 0,
+                output_zero_point: 0,
+                weights: le_f32(&l.weights),
+                bias: le_f32(&l.bias),
+                multiplier: Vec::new(),
+                shift: Vec::new(),
+                lut: Vec::new(),
+            })
+            .collect();
+        Self::new(model_id, Numeric::F32, head, mlp, layers)
+    }
+
+    /// Quantizes an MLP to int8, calibrating activation ranges on `calibration`
+    /// (flattened raw observations, normal operation only).
+    pub fn quantize_int8(
+        mlp: &FloatMlp,
+        model_id: u32,
+        head: OutputHead,
+        calibration: &[f32],
+    ) -> Self {
+        let dim = mlp.input_dim().max(1);
+        let mut xs: Vec<Vec<f32>> = calibration
+            .chunks_exact(dim)
+            .map(|o| mlp.normalise(o))
+            .collect();
+        let (lo, hi) = min_max(xs.iter().flatten().copied());
+        let input_quant = asymmetric_params(lo, hi);
+        let mut in_q = input_quant;
+        let mut layers = Vec::with_capacity(mlp.layers.len());
+        let mut output_quant = input_quant;
+        for layer in &mlp.layers {
+            let pre: Vec<Vec<f32>> = xs.iter().map(|x| linear(layer, x)).collect();
+            let post: Vec<Vec<f32>> = pre
+                .iter()
+                .map(|p| {
+                    p.iter()
+                        .map(|v| activate_f32(layer.activation, *v))
+                        .collect()
+                })
+                .collect();
+            let (plo, phi) = min_max(pre.iter().flatten().copied());
+            let (alo, ahi) = min_max(post.iter().flatten().copied());
+            // ReLU is fused: requantize straight to the post-activation range and clamp at its zero.
+            let pre_q = if layer.activation == Activation::Relu {
+                asymmetric_params(alo, ahi)
+            } else {
+                asymmetric_params(plo, phi)
+            };
+            let post_q = if layer.activation.needs_lut() {
+                asymmetric_params(alo, ahi)
+            } else {
+                pre_q
+            };
+            let mut weights = Vec::with_capacity(layer.weights.len());
+            let mut bias = Vec::with_capacity(layer.out_dim);
+            let mut mult = Vec::with_capacity(layer.out_dim);
+            let mut shift = Vec::with_capacity(layer.out_dim);
+            for (c, row) in layer.weights.chunks_exact(layer.in_dim.max(1)).enumerate() {
+                let max_abs = row.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+                let s_w = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
+                weights.extend(
+                    row.iter()
+                        .map(|w| (libm::roundf(w / s_w) as i32).clamp(-127, 127) as i8 as u8),
+                );
+                let s_acc = f64::from(in_q.scale) * f64::from(s_w);
+                let b = libm::round(f64::from(layer.bias[c]) / s_acc)
+                    .clamp(i32::MIN as f64, i32::MAX as f64);
+                bias.push(b as i32);
+                let (m, s) = quantize_multiplier(s_acc / f64::from(pre_q.scale));
+                mult.push(m);
+                shift.push(s.clamp(-31, 30) as i8 as u8);
+            }
+            let lut = if layer.activation.needs_lut() {
+                (0..LUT_LEN)
+                    .map(|i| {
+                        let x = (i as i32 - 128 - pre_q.zero_point) as f32 * pre_q.scale;
+                        quantize_i8(
+                            activate_f32(layer.activation, x),
+                            post_q.scale,
+                            post_q.zero_point,
+                        ) as u8
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            layers.push(OwnedLayer {
+                in_dim: layer.in_dim as u16,
+                out_dim: layer.out_dim as u16,
+                activation: layer.activation,
+                input_zero_point: in_q.zero_point,
+                output_zero_point: pre_q.zero_point,
+                weights,
+                bias: le_i32(&bias),
+                multiplier: le_i32(&mult),
+                shift,
+                lut,
+            });
+            in_q = post_q;
+            output_quant = post_q;
+            xs = post;
+        }
+        let mut m = Self::new(model_id, Numeric::Int8, head, mlp, layers);
+        m.input_quant = input_quant;
+        m.output_quant = output_quant;
+        m
+    }
+
+    /// Sets the alarm window and threshold.
+    pub fn with_alarm(mut self, window_len: u8, threshold: f32) -> Self {
+        self.window_len = window_len;
+        self.alarm_threshold = threshold;
+        self
+    }
+
+    /// Borrows the model as a blob view.
+    pub fn view(&self) -> ModelBlob<'_> {
+        let meta = ModelMeta {
+            model_id: self.model_id,
+            input_dim: self.norm_mean.len() as u16,
+            numeric: self.numeric,
+            head: self.head,
+            window_len: self.window_len,
+            alarm_threshold: self.alarm_threshold,
+            // The blob is little-endian, like every host this builds for (checked below).
+            norm_mean: bytemuck::cast_slice(&self.norm_mean),
+            norm_std: bytemuck::cast_slice(&self.norm_std),
+            input_quant: self.input_quant,
+            output_quant: self.output_quant,
+            layer_count: self.layers.len().min(255) as u8,
+        };
+        let mut layers = heapless::Vec::new();
+        for l in &self.layers {
+            // Models with more layers than the device reserves fail `validate` in `emit`.
+            if layers
+                .push(LayerRecord {
+                    in_dim: l.in_dim,
+                    out_dim: l.out_dim,
+                    activation: l.activation,
+                    input_zero_point: l.input_zero_point,
+                    output_zero_point: l.output_zero_point,
+                    weights: &l.weights,
+                    bias: &l.bias,
+                    multiplier: &l.multiplier,
+                    shift: &l.shift,
+                    lut: &l.lut,
+                })
+                .is_err()
+            {
+                break;
+            }
+        }
+        ModelBlob { meta, layers }
+    }
+
+    /// Serialises the blob.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, EmitError> {
+        let view = self.view();
+        let mut buf = vec![0u8; view.max_emitted_len()];
+        let n = view.emit(&mut buf)?;
+        buf.truncate(n);
+        Ok(buf)
+    }
+}
+
+fn linear(layer: &FloatLayer, x: &[f32]) -> Vec<f32> {
+    layer
+        .weights
+        .chunks_exact(layer.in_dim.max(1))
+        .zip(&layer.bias)
+        .map(|(row, b)| row.iter().zip(x).map(|(w, v)| w * v).sum::<f32>() + b)
+        .collect()
+}
+
+fn min_max(values: impl Iterator<Item = f32>) -> (f32, f32) {
+    values.fold((0.0f32, 0.0f32), |(lo, hi), v| (lo.min(v), hi.max(v)))
+}

@@ -1,0 +1,177 @@
+//! Integer requantization, bit-exact with TFLite Micro and CMSIS-NN (double rounding).
+//!
+//! A quantized value `q` stands for the real number `(q - zero_point) * scale`. A fully connected
+//! layer accumulates in `i32` and brings the accumulator back to int8 with a real multiplier
+//! `d = s_in * s_w / s_out`, stored as a Q31 mantissa and a power-of-two shift
+//! ([`quantize_multiplier`]). [`multiply_by_quantized_multiplier`] applies it with the two
+//! roundings of TFLite's default build; the golden vectors of the project notes are tests below.
+//!
+//! ```
+//! use detector_core::quant::{multiply_by_quantized_multiplier, quantize_multiplier};
+//! let (m, shift) = quantize_multiplier(0.0123);
+//! assert_eq!((m, shift), (1690499128, -6));
+//! assert_eq!(multiply_by_quantized_multiplier(-12345, m, shift), -152);
+//! ```
+
+/// Splits a non-negative real multiplier into a Q31 mantissa and a shift (TFLite's
+/// `QuantizeMultiplier`): `d ≈ m · 2^(shift − 31)`, `m` in `[2^30, 2^31)`.
+///
+/// Host-side only in practice (the device reads `m` and `shift` from the blob), but `no_std`
+/// clean. Negative or non-finite multipliers, which no calibration produces, map to `(0, 0)`.
+pub fn quantize_multiplier(d: f64) -> (i32, i32) {
+    if d.is_nan() || d <= 0.0 || d.is_infinite() {
+        return (0, 0);
+    }
+    let (frac, mut shift) = frexp(d);
+    let mut q = libm::round(frac * (1i64 << 31) as f64) as i64;
+    if q == 1i64 << 31 {
+        q /= 2;
+        shift += 1;
+    }
+    if shift < -31 {
+        return (0, 0);
+    }
+    if shift > 30 {
+        // Out of the representable range: saturate rather than wrap.
+        return (i32::MAX, 30);
+    }
+    (q as i32, shift)
+}
+
+/// `frexp` for positive finite doubles: `d = frac · 2^exp` with `frac` in `[0.5, 1)`.
+fn frexp(d: f64) -> (f64, i32) {
+    let (frac, exp) = libm::frexp(d);
+    (frac, exp)
+}
+
+/// `(a · b · 2) >> 32` with rounding to nearest, saturating the single overflow case.
+#[inline(always)]
+pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
+    if a == i32::MIN && b == i32::MIN {
+        return i32::MAX;
+    }
+    let ab = a as i64 * b as i64;
+    let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
+    ((ab + nudge) / (1i64 << 31)) as i32
+}
+
+/// `x / 2^exponent` rounded to nearest, ties away from zero (gemmlowp's `RoundingDivideByPOT`).
+#[inline(always)]
+pub fn rounding_divide_by_pot(x: i32, exponent: i32) -> i32 {
+    let exponent = exponent.clamp(0, 31);
+    let mask = ((1i64 << exponent) - 1) as i32;
+    let remainder = x & mask;
+    let threshold = (mask >> 1) + i32::from(x < 0);
+    (x >> exponent) + i32::from(remainder > threshold)
+}
+
+/// Applies a quantized multiplier to an accumulator, double rounding (TFLite default build).
+#[inline(always)]
+pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i32) -> i32 {
+    let left = shift.max(0);
+    let right = (-shift).max(0);
+    let scaled = x.saturating_mul(1i32.wrapping_shl(left.min(31) as u32));
+    rounding_divide_by_pot(
+        saturating_rounding_doubling_high_mul(scaled, multiplier),
+        right,
+    )
+}
+
+/// Quantizes a real value to int8 with the given scale and zero point (round half away from zero).
+#[inline]
+pub fn quantize_i8(x: f32, scale: f32, zero_point: i32) -> i8 {
+    let q = libm::roundf(x / scale);
+    // NaN and huge values clamp instead of wrapping: `as` saturates, then the range clamp.
+    let q = if q.is_nan() { 0 } else { q as i32 };
+    q.saturating_add(zero_point).clamp(-128, 127) as i8
+}
+
+/// The real value of an int8 quantity.
+#[inline]
+pub fn dequantize_i8(q: i8, scale: f32, zero_point: i32) -> f32 {
+    (i32::from(q) - zero_point) as f32 * scale
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The golden vectors of `notes/quantization.md`: (d, m, shift, x, result).
+    const GOLDEN: [(f64, i32, i32, i32, i32); 5] = [
+        (0.0039215686, 1077952569, -7, 1000, 4),
+        (0.5, 1073741824, 0, -3, -1),
+        (0.25, 1073741824, -1, -6, -2),
+        (0.0123, 1690499128, -6, -12345, -152),
+        (0.75, 1610612736, 0, 7, 5),
+    ];
+
+    #[test]
+    fn golden_multipliers() {
+        for (d, m, shift, _, _) in GOLDEN {
+            assert_eq!(quantize_multiplier(d), (m, shift), "d = {d}");
+        }
+    }
+
+    #[test]
+    fn golden_requantization() {
+        for (d, m, shift, x, want) in GOLDEN {
+            assert_eq!(
+                multiply_by_quantized_multiplier(x, m, shift),
+                want,
+                "d = {d}, x = {x}"
+            );
+        }
+    }
+
+    #[test]
+    fn double_rounding_differs_from_single_on_negative_midpoint() {
+        // −6 · 0.25 = −1.5: single rounding gives −1 (ties toward +∞ after one shift),
+        // the double-rounded TFLite default gives −2. We pin the double-rounded result.
+        let (m, shift) = quantize_multiplier(0.25);
+        assert_eq!(multiply_by_quantized_multiplier(-6, m, shift), -2);
+    }
+
+    #[test]
+    fn multiplier_edge_cases() {
+        assert_eq!(quantize_multiplier(0.0), (0, 0));
+        assert_eq!(quantize_multiplier(-1.0), (0, 0));
+        assert_eq!(quantize_multiplier(f64::NAN), (0, 0));
+        assert_eq!(quantize_multiplier(1e-12), (0, 0)); // shift < −31
+                                                        // Carry case: a fraction that rounds to 2^31 becomes 2^30 with shift + 1.
+        let (m, shift) = quantize_multiplier(0.999_999_999_9);
+        assert_eq!((m, shift), (1 << 30, 1));
+        let (m, shift) = quantize_multiplier(3.0);
+        assert_eq!((m, shift), (1610612736, 2));
+        assert_eq!(multiply_by_quantized_multiplier(10, m, shift), 30);
+    }
+
+    #[test]
+    fn srdhm_saturates() {
+        assert_eq!(
+            saturating_rounding_doubling_high_mul(i32::MIN, i32::MIN),
+            i32::MAX
+        );
+        assert_eq!(
+            saturating_rounding_doubling_high_mul(1 << 30, 1 << 30),
+            1 << 29
+        );
+    }
+
+    #[test]
+    fn rounding_divide_ties_away_from_zero() {
+        assert_eq!(rounding_divide_by_pot(5, 1), 3);
+        assert_eq!(rounding_divide_by_pot(-5, 1), -3);
+        assert_eq!(rounding_divide_by_pot(4, 1), 2);
+        assert_eq!(rounding_divide_by_pot(-4, 1), -2);
+        assert_eq!(rounding_divide_by_pot(7, 0), 7);
+    }
+
+    #[test]
+    fn quantize_round_trip_and_clamps() {
+        assert_eq!(quantize_i8(0.5, 0.01, -3), 47);
+        assert_eq!(dequantize_i8(47, 0.01, -3), 0.5);
+        assert_eq!(quantize_i8(1e9, 0.01, 0), 127);
+        assert_eq!(quantize_i8(-1e9, 0.01, 0), -128);
+        assert_eq!(quantize_i8(f32::NAN, 0.01, 5), 5);
+    }
+}
