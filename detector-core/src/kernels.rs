@@ -74,26 +74,45 @@ pub struct Requant<'a> {
 /// `x_off` is the input with its zero point already subtracted (`x − zp_in`, in `[−255, 255]`),
 /// which keeps the inner loop a plain widening multiply-add.
 pub fn fully_connected_i8(weights: &[u8], x_off: &[i16], rq: &Requant<'_>, out: &mut [i8]) {
-    let n = x_off.len();
-    for (o, (y, row)) in out
-        .iter_mut()
-        .zip(weights.chunks_exact(n.max(1)))
-        .enumerate()
-    {
-        let mut acc: i32 = 0;
-        for (w, xi) in row.iter().zip(x_off) {
-            acc += i32::from(*w as i8) * i32::from(*xi);
-        }
-        *y = requantize(acc.wrapping_add(i32_at(rq.bias, o)), o, rq);
+    let n = x_off.len().max(1);
+    // Fixed-size views of the per-channel parameters: no bounds checks in the loop.
+    let (bias, _) = rq.bias.as_chunks::<4>();
+    let (mult, _) = rq.multiplier.as_chunks::<4>();
+    let channels = weights.chunks_exact(n).zip(bias).zip(mult).zip(rq.shift);
+    for (y, (((row, b), m), s)) in out.iter_mut().zip(channels) {
+        let acc = dot_i8_i16(row, x_off).wrapping_add(i32::from_le_bytes(*b));
+        *y = requantize(acc, i32::from_le_bytes(*m), i32::from(*s as i8), rq);
     }
 }
 
+/// Requantization, output zero point and clamp of one accumulator (bias included).
 #[inline(always)]
-fn requantize(acc: i32, o: usize, rq: &Requant<'_>) -> i8 {
-    let m = i32_at(rq.multiplier, o);
-    let shift = rq.shift.get(o).map_or(0, |s| i32::from(*s as i8));
-    let v = multiply_by_quantized_multiplier(acc, m, shift).saturating_add(rq.output_zero_point);
-    v.clamp(rq.output_min, 127) as i8
+fn requantize(acc: i32, multiplier: i32, shift: i32, rq: &Requant<'_>) -> i8 {
+    let v = multiply_by_quantized_multiplier(acc, multiplier, shift);
+    v.saturating_add(rq.output_zero_point)
+        .clamp(rq.output_min, 127) as i8
+}
+
+const LANES: usize = 16;
+
+/// Σ w[i]·x[i] for int8 weights (as blob bytes) and offset inputs, written as independent
+/// lanes over fixed-size chunks so the compiler emits widening multiply-adds (`pmaddwd` on
+/// x86-64's baseline SSE2, `smlad` on Cortex-M4) rather than a scalar loop.
+#[inline(always)]
+fn dot_i8_i16(w: &[u8], x: &[i16]) -> i32 {
+    let (wc, wt) = w.as_chunks::<LANES>();
+    let (xc, xt) = x.as_chunks::<LANES>();
+    let mut lanes = [0i32; LANES];
+    for (wv, xv) in wc.iter().zip(xc) {
+        for k in 0..LANES {
+            lanes[k] += i32::from(wv[k] as i8) * i32::from(xv[k]);
+        }
+    }
+    let mut acc: i32 = lanes.iter().sum();
+    for (a, b) in wt.iter().zip(xt) {
+        acc += i32::from(*a as i8) * i32::from(*b);
+    }
+    acc
 }
 
 /// Reference for [`fully_connected_i8`], taking the raw int8 input and its zero point.
@@ -111,7 +130,8 @@ pub fn fully_connected_i8_reference(
             acc += i64::from(w) * (i64::from(x[i]) - i64::from(input_zero_point));
         }
         let acc = (acc + i64::from(i32_at(rq.bias, o))) as i32;
-        out[o] = requantize(acc, o, rq);
+        let shift = i32::from(rq.shift[o] as i8);
+        out[o] = requantize(acc, i32_at(rq.multiplier, o), shift, rq);
     }
 }
 

@@ -56,23 +56,26 @@ pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
 }
 
 /// `x / 2^exponent` rounded to nearest, ties away from zero (gemmlowp's `RoundingDivideByPOT`).
+/// `exponent` is taken modulo 32 (the blob loader admits only 0..=31).
 #[inline(always)]
 pub fn rounding_divide_by_pot(x: i32, exponent: i32) -> i32 {
-    let exponent = exponent.clamp(0, 31);
-    let mask = ((1i64 << exponent) - 1) as i32;
+    let e = (exponent as u32) & 31;
+    let mask = ((1u32 << e) - 1) as i32;
     let remainder = x & mask;
     let threshold = (mask >> 1) + i32::from(x < 0);
-    (x >> exponent) + i32::from(remainder > threshold)
+    (x >> e) + i32::from(remainder > threshold)
 }
 
 /// Applies a quantized multiplier to an accumulator, double rounding (TFLite default build).
+///
+/// A positive `shift` scales `x` up first; like TFLite's `x * (1 << shift)` it wraps on
+/// overflow, which calibrated multipliers (d < 1, so `shift ≤ 0`) never reach.
 #[inline(always)]
 pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i32) -> i32 {
-    let left = shift.max(0);
-    let right = (-shift).max(0);
-    let scaled = x.saturating_mul(1i32.wrapping_shl(left.min(31) as u32));
+    let left = shift.max(0) as u32;
+    let right = (-shift.max(-31)).max(0);
     rounding_divide_by_pot(
-        saturating_rounding_doubling_high_mul(scaled, multiplier),
+        saturating_rounding_doubling_high_mul(x.wrapping_shl(left), multiplier),
         right,
     )
 }

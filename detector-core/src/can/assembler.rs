@@ -136,6 +136,53 @@ impl OpenStep {
     }
 }
 
+/// The six frames a sensor side sends for one step, in bus order: the step marker, the IMU
+/// nodes on links 4–7, the target tracker. The inverse of [`StepAssembler`] up to the frames'
+/// quantization.
+pub fn step_messages(counter: u8, episode_start: bool, observation: &Observation) -> [Message; 6] {
+    use super::{ImuRepr, StepMarkerRepr, TargetRepr};
+    let imu = |n: usize| Message::Imu {
+        node: n as u8,
+        repr: ImuRepr {
+            counter,
+            position: [0, 1, 2].map(|a| observation[position_index(n, a)]),
+            angular_velocity: observation[velocity_index(n)],
+        },
+    };
+    let mut target = [0.0f32; 3];
+    target.copy_from_slice(&observation[TARGET_START..TARGET_START + 3]);
+    [
+        Message::StepMarker(StepMarkerRepr {
+            counter,
+            episode_start,
+        }),
+        imu(0),
+        imu(1),
+        imu(2),
+        imu(3),
+        Message::Target(TargetRepr {
+            counter,
+            relative_position: target,
+            tracked: true,
+        }),
+    ]
+}
+
+/// An observation as the monitor receives it: through the frames' quantization.
+pub fn quantize_observation(observation: &Observation) -> Observation {
+    let mut asm = StepAssembler::new();
+    let mut out = *observation;
+    for m in step_messages(0, false, observation) {
+        // Through the bytes: a parsed `Message` still holds the unquantized values.
+        if let Some(step) = asm.push(&m.to_raw()) {
+            if let Some(o) = step.observation {
+                out = o;
+            }
+        }
+    }
+    out
+}
+
 /// Assembles control steps from a stream of frames; bounded state, never panics.
 #[derive(Debug, Clone, Default)]
 pub struct StepAssembler {
@@ -355,6 +402,25 @@ mod tests {
 
     fn push_all(asm: &mut StepAssembler, msgs: &[Message]) -> Vec<AssembledStep> {
         msgs.iter().filter_map(|m| asm.push_message(*m)).collect()
+    }
+
+    #[test]
+    fn step_messages_round_trip_through_the_assembler() {
+        let mut obs = [0.0f32; OBS_DIM];
+        for (i, v) in obs.iter_mut().enumerate() {
+            *v = 0.01 * i as f32 - 0.05;
+        }
+        let mut asm = StepAssembler::new();
+        let out: Vec<_> = step_messages(9, true, &obs)
+            .iter()
+            .filter_map(|m| asm.push(&m.to_raw()))
+            .collect();
+        assert_eq!(out.len(), 1);
+        let got = out[0].observation.unwrap();
+        assert_eq!(got, quantize_observation(&obs));
+        for (g, o) in got.iter().zip(&obs) {
+            assert!((g - o).abs() <= 0.00025, "{g} vs {o}");
+        }
     }
 
     #[test]

@@ -17,6 +17,7 @@
 //! frames of a step.
 
 pub mod assembler;
+pub mod candump;
 pub mod detector_output;
 pub mod imu;
 pub mod raw;
@@ -26,7 +27,9 @@ pub mod target;
 
 use core::fmt;
 
-pub use assembler::{AssembledStep, LinkCounters, StepAssembler};
+pub use assembler::{
+    quantize_observation, step_messages, AssembledStep, LinkCounters, StepAssembler,
+};
 pub use detector_output::DetectorOutputRepr;
 pub use imu::ImuRepr;
 pub use raw::RawFrame;
@@ -180,6 +183,13 @@ impl Message {
             }
         };
         (self.id(), len)
+    }
+
+    /// The frame as a [`RawFrame`].
+    pub fn to_raw(&self) -> RawFrame {
+        let mut data = [0u8; 8];
+        let (id, len) = self.emit(&mut data);
+        RawFrame::from_parts(id, data, len)
     }
 
     /// Builds an `embedded-can` frame of any implementation.

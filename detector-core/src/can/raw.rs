@@ -17,6 +17,27 @@ impl RawFrame {
     pub fn standard(id: u16, data: &[u8]) -> Option<Self> {
         Self::new(embedded_can::StandardId::new(id)?, data)
     }
+
+    /// A standard-id data frame from parts already known to be valid (id ≤ 0x7FF, len ≤ 8;
+    /// out-of-range values are masked, never a panic).
+    pub(crate) fn from_parts(id: u16, data: [u8; 8], len: usize) -> Self {
+        let id =
+            embedded_can::StandardId::new(id & 0x7FF).unwrap_or(embedded_can::StandardId::ZERO);
+        Self {
+            id: Id::Standard(id),
+            remote: false,
+            dlc: len.min(8) as u8,
+            data,
+        }
+    }
+
+    /// The 11-bit id of a standard-id data frame.
+    pub fn standard_id(&self) -> Option<u16> {
+        match (self.id, self.remote) {
+            (Id::Standard(id), false) => Some(id.as_raw()),
+            _ => None,
+        }
+    }
 }
 
 impl Frame for RawFrame {

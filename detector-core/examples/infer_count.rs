@@ -1,0 +1,43 @@
+//! Runs N inferences of a 19→64→64→2 encoder, for counting instructions under callgrind
+//! (`scripts/count-instructions.sh` runs it with N and with 0 and takes the difference).
+//!
+//! Usage: `infer_count <f32|int8> <N>`
+use detector_core::blob::{Activation, OutputHead};
+use detector_core::owned::{random_inputs, FloatMlp, OwnedModel};
+use detector_core::RewardEncoder;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    if args.len() != 3 || args.iter().any(|a| a == "--help") {
+        eprintln!("usage: infer_count <f32|int8> <N>");
+        std::process::exit(2);
+    }
+    let n: usize = match args[2].parse() {
+        Ok(n) => n,
+        Err(_) => {
+            eprintln!("N must be a number, got {:?}", args[2]);
+            std::process::exit(2);
+        }
+    };
+    let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, 11);
+    let model = match args[1].as_str() {
+        "f32" => OwnedModel::from_f32(&mlp, 1, OutputHead::Beta),
+        "int8" => OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12)),
+        other => {
+            eprintln!("numeric must be f32 or int8, got {other:?}");
+            std::process::exit(2);
+        }
+    };
+    let bytes = model.to_bytes().expect("a valid synthetic model");
+    let encoder = RewardEncoder::from_bytes(&bytes).expect("a valid blob");
+    let inputs = random_inputs(19, 64, 13);
+    let mut acc = 0.0f32;
+    for i in 0..n {
+        let obs = &inputs[(i % 64) * 19..(i % 64) * 19 + 19];
+        acc += encoder
+            .infer(std::hint::black_box(obs))
+            .map(|p| p.reward)
+            .unwrap_or(0.0);
+    }
+    println!("{acc}");
+}

@@ -1,0 +1,219 @@
+//! `firmware-sim`: run the fault monitor firmware on a host CAN bus.
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{anyhow, Context, Result};
+use clap::{Parser, Subcommand};
+use detector_core::blob::{ModelBlob, Numeric};
+use detector_core::RewardEncoder;
+use firmware_sim::bus::{Bus, BusSpec};
+use firmware_sim::firmware::{run, Firmware, FirmwareConfig, RunLimits};
+use firmware_sim::hub::Hub;
+use firmware_sim::socketcan_bus::SocketCanBus;
+use firmware_sim::socketcand::server::SocketcandServer;
+
+#[derive(Parser)]
+#[command(
+    name = "firmware-sim",
+    version,
+    about = "The AVRIL fault-monitor firmware on a host CAN bus"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Load a detector blob, join the bus and monitor until Ctrl-C (prints the counters).
+    Run {
+        /// Detector blob written by `host-trainer export`.
+        #[arg(long)]
+        blob: PathBuf,
+        /// `vcan0`/`can0` (SocketCAN) or `socketcand://HOST:PORT` (serve the userspace bus;
+        /// loopback unless a non-loopback HOST is given; port 0 picks a free port).
+        #[arg(long, default_value = "socketcand://127.0.0.1:29536")]
+        bus: String,
+        /// Period of the status frame, ms.
+        #[arg(long, default_value_t = 1000)]
+        status_period_ms: u64,
+        /// A step still incomplete after this long is reported degraded, ms.
+        #[arg(long, default_value_t = 75)]
+        step_timeout_ms: u64,
+        /// Override the blob's alarm threshold.
+        #[arg(long)]
+        threshold: Option<f32>,
+        /// Stop after this many detector frames.
+        #[arg(long)]
+        max_steps: Option<u64>,
+        /// Stop once no frame has arrived for this long (after the first), ms.
+        #[arg(long)]
+        idle_exit_ms: Option<u64>,
+        /// Print events and the final counters as JSON lines.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check a blob and print what it holds.
+    Inspect {
+        /// The blob file.
+        blob: PathBuf,
+        /// JSON output.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn read_blob(path: &Path) -> Result<Vec<u8>> {
+    let bytes =
+        std::fs::read(path).with_context(|| format!("cannot read blob {}", path.display()))?;
+    ModelBlob::parse(&bytes)
+        .map_err(|e| anyhow!("{} is not a usable detector blob: {e}", path.display()))?;
+    Ok(bytes)
+}
+
+fn inspect(path: &Path, json: bool) -> Result<()> {
+    let bytes = read_blob(path)?;
+    let blob = ModelBlob::parse(&bytes).map_err(|e| anyhow!("{e}"))?;
+    let m = &blob.meta;
+    let dims: Vec<u16> = std::iter::once(m.input_dim)
+        .chain(blob.layers.iter().map(|l| l.out_dim))
+        .collect();
+    let activations: Vec<String> = blob
+        .layers
+        .iter()
+        .map(|l| format!("{:?}", l.activation))
+        .collect();
+    let numeric = match m.numeric {
+        Numeric::F32 => "f32",
+        Numeric::Int8 => "int8",
+    };
+    if json {
+        let v = serde_json::json!({
+            "file": path.display().to_string(), "bytes": bytes.len(), "model_id": m.model_id,
+            "numeric": numeric, "head": format!("{:?}", m.head), "dims": dims, "activations": activations,
+            "window_len": m.window_len, "alarm_threshold": m.alarm_threshold, "macs": blob.mac_count(),
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "{}: {} bytes, model {:#010x}",
+            path.display(),
+            bytes.len(),
+            m.model_id
+        );
+        println!(
+            "  {numeric} MLP {dims:?}, activations {activations:?}, head {:?}",
+            m.head
+        );
+        println!(
+            "  window {} steps, alarm below {}, {} MACs per inference",
+            m.window_len,
+            m.alarm_threshold,
+            blob.mac_count()
+        );
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_firmware(
+    blob_path: &Path,
+    bus: &str,
+    config: FirmwareConfig,
+    threshold: Option<f32>,
+    limits: RunLimits,
+    json: bool,
+) -> Result<()> {
+    let bytes = read_blob(blob_path)?;
+    let encoder = RewardEncoder::from_bytes(&bytes).map_err(|e| anyhow!("{e}"))?;
+    let model_id = encoder.blob().meta.model_id;
+    let mut firmware = Firmware::new(encoder, config);
+    if let Some(t) = threshold {
+        firmware.detector_mut().set_threshold(t);
+    }
+    let spec: BusSpec = bus.parse().map_err(|e| anyhow!("{e}"))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = Arc::clone(&stop);
+        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+            .context("cannot install the Ctrl-C handler")?;
+    }
+    // Keep the server alive for the whole run.
+    let mut _server = None;
+    let mut port: Box<dyn Bus> = match spec {
+        BusSpec::SocketCan(iface) => {
+            Box::new(SocketCanBus::open(&iface).map_err(|e| anyhow!("{e}"))?)
+        }
+        BusSpec::Socketcand(addr) => {
+            let hub = Hub::new();
+            let server = SocketcandServer::start(addr, Arc::clone(&hub))
+                .with_context(|| format!("cannot serve socketcand on {addr}"))?;
+            let local = server.local_addr();
+            eprintln!("firmware-sim: serving socketcand on {local} (python-can: interface socketcand, host {}, port {}, channel vcan0)", local.ip(), local.port());
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"event": "listening", "addr": local.to_string(), "model_id": model_id})
+                );
+            }
+            _server = Some(server);
+            Box::new(hub.port())
+        }
+    };
+    eprintln!(
+        "firmware-sim: model {model_id:#010x} on {}; Ctrl-C to stop",
+        port.describe()
+    );
+    let result = run(&mut firmware, port.as_mut(), &stop, limits);
+    let c = firmware.counters();
+    let l = firmware.link_counters();
+    let link = serde_json::json!({
+        "accepted": l.accepted, "duplicate": l.duplicate, "late": l.late, "unknown_id": l.unknown_id,
+        "malformed": l.malformed, "ignored": l.ignored, "early": l.early, "steps_complete": l.steps_complete,
+        "steps_degraded": l.steps_degraded, "steps_lost": l.steps_lost, "frames_missing": l.frames_missing,
+        "target_lost": l.target_lost,
+    });
+    let summary = serde_json::json!({"event": "stopped", "firmware": c, "link": link});
+    if json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&summary).unwrap_or_default()
+        );
+    }
+    result.map_err(|e| anyhow!("{e}"))
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect { blob, json } => inspect(&blob, json),
+        Command::Run {
+            blob,
+            bus,
+            status_period_ms,
+            step_timeout_ms,
+            threshold,
+            max_steps,
+            idle_exit_ms,
+            json,
+        } => {
+            let config = FirmwareConfig {
+                status_period: Duration::from_millis(status_period_ms),
+                step_timeout: Duration::from_millis(step_timeout_ms),
+            };
+            let limits = RunLimits {
+                max_steps,
+                idle_exit: idle_exit_ms.map(Duration::from_millis),
+            };
+            run_firmware(&blob, &bus, config, threshold, limits, json)
+        }
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(2);
+    }
+}

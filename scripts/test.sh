@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The project's whole test suite, as CI runs it (`.ci/run` calls exactly this).
+# Needs only cargo and python3 (with venv); installs the pinned Python tools into .venv itself.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+step() { printf '\n== %s\n' "$*"; }
+
+step "format and lints"
+cargo fmt --all --check
+cargo clippy --workspace --all-targets --quiet -- -D warnings
+
+step "Rust tests (workspace)"
+cargo build --workspace --all-targets --quiet
+cargo test --workspace --quiet
+
+step "no_std proof: detector-core in a #![no_std] #![no_main] binary"
+(cd nostd-check && cargo rustc --quiet --release --bin nostd-check -- -C link-arg=-nostartfiles -C link-arg=-lc)
+# Whatever the binary still needs from outside must be what a bare-metal runtime provides.
+undefined=$(nm -u nostd-check/target/release/nostd-check | awk '{print $2}' | sed 's/@.*//' | sort -u | tr '\n' ' ')
+for sym in $undefined; do
+  case "$sym" in memcpy|memset|memmove|memcmp|bcmp) ;; *) echo "nostd-check links $sym: std crept in"; exit 1 ;; esac
+done
+echo "nostd-check links; external symbols: ${undefined:-none}"
+
+step "Python tooling (python-can, cantools) in .venv"
+if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r tools/requirements.txt
+.venv/bin/python -m pytest -q tools/tests
