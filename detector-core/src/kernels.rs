@@ -44,6 +44,7 @@ pub fn fully_connected_f32(weights: &[u8], bias: &[u8], x: &[f32], out: &mut [f3
 }
 
 /// Reference for [`fully_connected_f32`]: indexed loops, nothing clever.
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
 pub fn fully_connected_f32_reference(weights: &[u8], bias: &[u8], x: &[f32], out: &mut [f32]) {
     for o in 0..out.len() {
         let mut acc = 0.0f32;
@@ -116,6 +117,7 @@ fn dot_i8_i16(w: &[u8], x: &[i16]) -> i32 {
 }
 
 /// Reference for [`fully_connected_i8`], taking the raw int8 input and its zero point.
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
 pub fn fully_connected_i8_reference(
     weights: &[u8],
     x: &[i8],

@@ -139,7 +139,7 @@ pub fn can_vectors() -> Vec<CanVector> {
             window_mean: (*state == DetectorState::Normal || *state == DetectorState::Alarm)
                 .then(|| 0.5 + 0.5 * unit(i + 800)),
             state: *state,
-            alarm_latched: i % 3 == 0,
+            alarm_latched: i.is_multiple_of(3),
             missing: if degraded { (i * 7) as u8 & 0x3F } else { 0 },
         };
         v.push(vector(Message::DetectorOutput(out)));

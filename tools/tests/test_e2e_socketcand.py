@@ -1,0 +1,118 @@
+"""End to end over the userspace bus: firmware-sim serves socketcand on a free loopback port,
+python-can's player replays an episode's candump log onto it, a python-can bus listens, and
+the detector frames must equal, byte for byte, what detector-core computes offline.
+
+The detector here is synthetic (a random int8 encoder); the trained-detector variant, with the
+alarm timing checks, joins once host-trainer exports one.
+"""
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import can
+import cantools
+import pytest
+
+from conftest import ROOT, rust_binary
+
+DETECTOR_OUTPUT = 0x090
+
+
+@pytest.fixture(scope="module")
+def fixture_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("e2e")
+    subprocess.run([str(rust_binary("e2e_fixture", example=True)), str(out), "40"], check=True)
+    return out
+
+
+def start_firmware(blob, *extra):
+    proc = subprocess.Popen(
+        [str(rust_binary("firmware-sim")), "run", "--blob", str(blob), "--bus", "socketcand://127.0.0.1:0",
+         "--json", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    if not line:
+        proc.kill()
+        pytest.fail("firmware-sim did not start: " + proc.stderr.read())
+    event = json.loads(line)
+    assert event["event"] == "listening"
+    host, port = event["addr"].rsplit(":", 1)
+    return proc, host, int(port)
+
+
+def collect(bus, want, timeout, out):
+    deadline = time.time() + timeout
+    while len(out) < want and time.time() < deadline:
+        msg = bus.recv(0.2)
+        if msg is not None and msg.arbitration_id == DETECTOR_OUTPUT:
+            out.append(bytes(msg.data))
+
+
+def test_replay_through_python_can_matches_offline(fixture_dir, dbc_path):
+    expected = [bytes.fromhex(l) for l in (fixture_dir / "expected.txt").read_text().split()]
+    proc, host, port = start_firmware(fixture_dir / "model.blob")
+    try:
+        listener = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port)
+        got = []
+        t = threading.Thread(target=collect, args=(listener, len(expected), 30, got))
+        t.start()
+        # The documented replay command, as a user would type it.
+        subprocess.run(
+            [sys.executable, "-m", "can.player", "-i", "socketcand", "-c", "vcan0", "--ignore-timestamps",
+             "--bus-kwargs", f"host={host}", f"port={port}", "--", str(fixture_dir / "episode.log")],
+            check=True, capture_output=True, timeout=60)
+        t.join()
+        listener.shutdown()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert len(got) == len(expected), f"{len(got)} detector frames for {len(expected)} steps"
+    for i, (g, e) in enumerate(zip(got, expected)):
+        assert g == e, f"step {i}: firmware {g.hex()} != detector-core offline {e.hex()}"
+    # The monitor's view: decode with cantools from the DBC.
+    db = cantools.database.load_file(str(dbc_path))
+    states = {str(db.decode_message(DETECTOR_OUTPUT, g)["State"]) for g in got}
+    assert states <= {"WarmingUp", "Normal", "Alarm", "Degraded"} and "WarmingUp" in states
+    stopped = json.loads(out.strip().splitlines()[-1])
+    assert stopped["event"] == "stopped"
+    assert stopped["firmware"]["steps_complete"] == len(expected)
+    assert stopped["link"]["accepted"] == 6 * len(expected)
+
+
+def test_bad_blob_is_refused_with_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.blob"
+    bad.write_bytes(b"AVRD\x01\x00\x00\x00" + b"\xff" * 40)
+    res = subprocess.run([str(rust_binary("firmware-sim")), "run", "--blob", str(bad)],
+                         capture_output=True, text=True, timeout=10)
+    assert res.returncode == 2
+    assert "not a usable detector blob" in res.stderr and "truncated" in res.stderr
+    missing = subprocess.run([str(rust_binary("firmware-sim")), "inspect", str(tmp_path / "nope.blob")],
+                             capture_output=True, text=True, timeout=10)
+    assert missing.returncode == 2 and "cannot read blob" in missing.stderr
+
+
+def test_monitor_tool_decodes_detector_frames(fixture_dir):
+    """tools/monitor.py prints the decoded detector frames as JSON lines."""
+    proc, host, port = start_firmware(fixture_dir / "model.blob")
+    try:
+        mon = subprocess.Popen(
+            [sys.executable, str(ROOT / "tools" / "monitor.py"), "--interface", "socketcand", "--host", host,
+             "--port", str(port), "--json", "--count", "10"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(0.5)
+        subprocess.run(
+            [sys.executable, str(ROOT / "tools" / "replay.py"), "--interface", "socketcand", "--host", host,
+             "--port", str(port), "--fast", str(fixture_dir / "episode.log")], check=True, timeout=60)
+        out, err = mon.communicate(timeout=30)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=10)
+    assert mon.returncode == 0, err
+    lines = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
+    assert len(lines) == 10
+    assert [l["Counter"] for l in lines] == list(range(10))
+    assert all(0.0 <= l["Reward"] <= 1.0 for l in lines)
