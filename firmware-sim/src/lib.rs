@@ -7,6 +7,7 @@
 //! - [`socketcan_bus`]: Linux SocketCAN (`vcan0`, `can0`) through the `socketcan` crate;
 //! - [`firmware`]: the main loop: assemble steps, run the detector, send detector and status frames.
 
+pub mod bench;
 pub mod bus;
 pub mod firmware;
 pub mod hub;

@@ -55,6 +55,28 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Measure the socketcand path: lossless frames/s at rising rates and step latency (JSON).
+    Bench {
+        /// Detector blob to run (any valid blob).
+        #[arg(long)]
+        blob: PathBuf,
+        /// Offered sensor rates to try, frames/s.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "8000,40000,80000,120000,160000"
+        )]
+        rates: Vec<f64>,
+        /// Length of each rate trial, ms.
+        #[arg(long, default_value_t = 2000)]
+        trial_ms: u64,
+        /// Paced steps timed for latency.
+        #[arg(long, default_value_t = 1000)]
+        latency_steps: usize,
+        /// Pause between latency steps, µs.
+        #[arg(long, default_value_t = 2000)]
+        pace_us: u64,
+    },
     /// Check a blob and print what it holds.
     Inspect {
         /// The blob file.
@@ -191,6 +213,25 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect { blob, json } => inspect(&blob, json),
+        Command::Bench {
+            blob,
+            rates,
+            trial_ms,
+            latency_steps,
+            pace_us,
+        } => read_blob(&blob).and_then(|bytes| {
+            let trial = Duration::from_millis(trial_ms);
+            let report = firmware_sim::bench::run_bench(
+                &bytes,
+                &rates,
+                trial,
+                latency_steps,
+                Duration::from_micros(pace_us),
+            )
+            .map_err(|e| anyhow!("{e}"))?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
+            Ok(())
+        }),
         Command::Run {
             blob,
             bus,

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use detector_core::can::RawFrame;
 
-/// Frames the queue holds.
+/// Frames the firmware's queue holds (host-side tools may size theirs larger).
 pub const RX_CAPACITY: usize = 1024;
 
 /// A received frame and when it arrived (µs since the Unix epoch).
@@ -22,20 +22,20 @@ pub struct Received {
 }
 
 /// The bounded receive queue with a wake-up for the consuming thread.
-pub struct RxQueue {
-    queue: Mutex<heapless::Deque<Received, RX_CAPACITY>>,
+pub struct RxQueue<const N: usize = RX_CAPACITY> {
+    queue: Mutex<heapless::Deque<Received, N>>,
     ready: Condvar,
     enqueued: AtomicU64,
     overflow: AtomicU64,
 }
 
-impl Default for RxQueue {
+impl<const N: usize> Default for RxQueue<N> {
     fn default() -> Self {
         Self::new()
     }
 }
 
-impl RxQueue {
+impl<const N: usize> RxQueue<N> {
     /// An empty queue.
     pub fn new() -> Self {
         Self {
@@ -106,7 +106,7 @@ mod tests {
 
     #[test]
     fn bounded_and_counts_overflow() {
-        let q = RxQueue::new();
+        let q: RxQueue = RxQueue::new();
         for i in 0..RX_CAPACITY + 5 {
             q.push(frame(i as u8));
         }
@@ -117,7 +117,7 @@ mod tests {
 
     #[test]
     fn wakes_a_waiting_consumer() {
-        let q = Arc::new(RxQueue::new());
+        let q: Arc<RxQueue> = Arc::new(RxQueue::new());
         assert!(q.pop(Duration::from_millis(1)).is_none());
         let p = Arc::clone(&q);
         let t = std::thread::spawn(move || {

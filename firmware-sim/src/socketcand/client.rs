@@ -13,11 +13,16 @@ use super::protocol::{format_send, parse_server_message, ServerMessage, Tokenize
 use crate::bus::{Bus, BusError};
 use crate::rx_queue::{Received, RxQueue};
 
+/// Frames a client buffers: a host tool reading a whole bus, not a microcontroller.
+pub const CLIENT_RX_CAPACITY: usize = 8192;
+
+type ClientQueue = RxQueue<CLIENT_RX_CAPACITY>;
+
 /// A connected client.
 pub struct SocketcandClient {
     addr: SocketAddr,
     stream: TcpStream,
-    queue: Arc<RxQueue>,
+    queue: Arc<ClientQueue>,
     out: String,
 }
 
@@ -67,7 +72,7 @@ impl SocketcandClient {
         expect(&mut stream, &mut tokens, ServerMessage::Ok)?;
         stream.write_all(b"< rawmode >")?;
         expect(&mut stream, &mut tokens, ServerMessage::Ok)?;
-        let queue = Arc::new(RxQueue::new());
+        let queue = Arc::new(ClientQueue::new());
         let (reader, q) = (stream.try_clone()?, Arc::clone(&queue));
         thread::Builder::new()
             .name("socketcand-client".into())
@@ -91,7 +96,7 @@ impl SocketcandClient {
     }
 }
 
-fn read_frames(mut stream: TcpStream, mut tokens: Tokenizer, queue: Arc<RxQueue>) {
+fn read_frames(mut stream: TcpStream, mut tokens: Tokenizer, queue: Arc<ClientQueue>) {
     let mut buf = [0u8; 16 * 1024];
     loop {
         while let Some(t) = tokens.next_token() {

@@ -1,0 +1,20 @@
+//! AVRIL (Chan & van der Schaar, 2021) as the fault-detection paper uses it: a reward encoder
+//! whose posterior mean R_AVRIL is the fault score, trained jointly with a Q encoder on normal
+//! transitions only.
+//!
+//! - [`config`]: hyper-parameters and the paper's ambiguities ([`AvrilConfig`]);
+//! - [`model`]: the encoders, normalisation and export to `detector_core` ([`AvrilModel`]);
+//! - [`loss`]: the objective of Eqs. 2–5 ([`avril_loss`]);
+//! - [`train`]: mini-batch Adam with early stopping ([`train_avril`]);
+//! - [`checkpoint`]: save and load a model with its configuration (safetensors).
+
+pub mod checkpoint;
+pub mod config;
+pub mod loss;
+pub mod model;
+pub mod train;
+
+pub use config::{AvrilConfig, Prior, TdMapping};
+pub use loss::{avril_loss, Batch, LossTerms, LossValues};
+pub use model::{AvrilModel, Mlp, Normaliser, PosteriorParams};
+pub use train::{split_train_val, train_avril, LossHistory, TrainError, TrainOutcome};

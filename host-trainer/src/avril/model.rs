@@ -1,0 +1,466 @@
+//! The two AVRIL encoders on candle, the input normalisation they share, and the export of the
+//! reward encoder to `detector_core`'s f32 MLP (and from there to a device blob).
+//!
+//! - reward encoder: o (normalised, 19) → 64 → 64 → 2, ELU; the head turns (z₀, z₁) into the
+//!   posterior: Beta α = softplus(z₀) + ε, β = softplus(z₁) + ε with ε = `BETA_EPSILON`, or
+//!   Normal (mean z₀, log-sd z₁), exactly as `detector_core::encoder::head` does on the device;
+//! - Q encoder: o → 64 → 64 → 7 × 3, ELU; entry (j, d) is Q_j(o, d), joint j's value of torque
+//!   direction d, and the joint action's value is Q(o, a) = Σ_j Q_j(o, a_j) (see `loss`).
+//!
+//! Weights are initialised from a seeded ChaCha8 generator (candle's CPU RNG cannot be seeded):
+//! uniform with variance 1/fan_in, zero biases, like haiku's default in the AVRIL reference code.
+
+use candle_core::{DType, Device, Result, Tensor, Var};
+use detector_core::blob::{Activation, OutputHead};
+use detector_core::encoder::BETA_EPSILON;
+use detector_core::owned::{FloatLayer, FloatMlp, OwnedModel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::config::{AvrilConfig, Prior};
+use crate::dataset::{N_DIRECTIONS, N_JOINTS, OBS_DIM};
+use crate::maths::softplus_t;
+
+/// One fully connected layer with its activation.
+#[derive(Debug, Clone)]
+struct Dense {
+    weight: Var,
+    bias: Var,
+    activation: Activation,
+}
+
+/// A multilayer perceptron of fully connected layers: ELU on hidden layers, identity on the output.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    layers: Vec<Dense>,
+}
+
+impl Mlp {
+    /// A fresh MLP with widths `dims` (input first), initialised from `rng`.
+    pub fn new(dims: &[usize], rng: &mut ChaCha8Rng, device: &Device) -> Result<Self> {
+        let n = dims.len().saturating_sub(1);
+        let layers = dims
+            .windows(2)
+            .enumerate()
+            .map(|(i, d)| {
+                let (fan_in, fan_out) = (d[0], d[1]);
+                let bound = (3.0 / fan_in as f64).sqrt() as f32;
+                let w: Vec<f32> = (0..fan_in * fan_out)
+                    .map(|_| rng.random_range(-bound..bound))
+                    .collect();
+                Ok(Dense {
+                    weight: Var::from_vec(w, (fan_out, fan_in), device)?,
+                    bias: Var::zeros(fan_out, DType::F32, device)?,
+                    activation: if i + 1 == n {
+                        Activation::Identity
+                    } else {
+                        Activation::Elu
+                    },
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self { layers })
+    }
+
+    /// `[B, in] → [B, out]`.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mut h = x.clone();
+        for l in &self.layers {
+            h = h
+                .matmul(&l.weight.as_tensor().t()?)?
+                .broadcast_add(l.bias.as_tensor())?;
+            if l.activation == Activation::Elu {
+                h = h.elu(1.0)?;
+            }
+        }
+        Ok(h)
+    }
+
+    /// The trainable variables.
+    pub fn vars(&self) -> Vec<Var> {
+        self.layers
+            .iter()
+            .flat_map(|l| [l.weight.clone(), l.bias.clone()])
+            .collect()
+    }
+
+    /// The layers in detector-core's row-major form.
+    pub fn float_layers(&self) -> Result<Vec<FloatLayer>> {
+        self.layers
+            .iter()
+            .map(|l| {
+                let (out_dim, in_dim) = l.weight.as_tensor().dims2()?;
+                Ok(FloatLayer {
+                    in_dim,
+                    out_dim,
+                    weights: l.weight.as_tensor().flatten_all()?.to_vec1()?,
+                    bias: l.bias.as_tensor().to_vec1()?,
+                    activation: l.activation,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Per-feature standardisation fitted on training observations, stored with the model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Normaliser {
+    /// Feature means.
+    pub mean: [f32; OBS_DIM],
+    /// Feature standard deviations (1 where a feature is constant).
+    pub std: [f32; OBS_DIM],
+}
+
+impl Normaliser {
+    /// Mean and (population) std of each feature; a std below 1e-6 becomes 1.
+    pub fn fit<'a>(observations: impl IntoIterator<Item = &'a [f32; OBS_DIM]>) -> Self {
+        let mut n = 0usize;
+        let mut sum = [0f64; OBS_DIM];
+        let mut sq = [0f64; OBS_DIM];
+        for o in observations {
+            n += 1;
+            for i in 0..OBS_DIM {
+                sum[i] += f64::from(o[i]);
+                sq[i] += f64::from(o[i]).powi(2);
+            }
+        }
+        let n = n.max(1) as f64;
+        let mut mean = [0f32; OBS_DIM];
+        let mut std = [1f32; OBS_DIM];
+        for i in 0..OBS_DIM {
+            let m = sum[i] / n;
+            let var = (sq[i] / n - m * m).max(0.0);
+            mean[i] = m as f32;
+            if var.sqrt() > 1e-6 {
+                std[i] = var.sqrt() as f32;
+            }
+        }
+        Self { mean, std }
+    }
+
+    /// (o − mean) / std, computed as the device computes it.
+    pub fn apply(&self, o: &[f32; OBS_DIM]) -> [f32; OBS_DIM] {
+        std::array::from_fn(|i| (o[i] - self.mean[i]) / self.std[i])
+    }
+}
+
+/// The reward posterior parameters of a batch: Beta (α, β) or Normal (mean, log-sd), each `[B]`
+/// in f64.
+#[derive(Debug, Clone)]
+pub struct PosteriorParams {
+    /// α, or the mean.
+    pub first: Tensor,
+    /// β, or the log-sd.
+    pub second: Tensor,
+    /// Beta or Normal.
+    pub head: OutputHead,
+}
+
+impl PosteriorParams {
+    /// The posterior mean E_q[R(o)] = R_AVRIL: α/(α+β), or the Normal mean.
+    pub fn mean(&self) -> Result<Tensor> {
+        match self.head {
+            OutputHead::Beta => &self.first / (&self.first + &self.second)?,
+            OutputHead::Normal => Ok(self.first.clone()),
+        }
+    }
+}
+
+/// A trained (or training) AVRIL detector: both encoders, the normalisation and the prior.
+#[derive(Debug, Clone)]
+pub struct AvrilModel {
+    reward: Mlp,
+    q: Mlp,
+    normaliser: Normaliser,
+    prior: Prior,
+    device: Device,
+}
+
+impl AvrilModel {
+    /// Fresh encoders with the widths of `cfg.hidden`, seeded by `cfg.seed`, on the CPU.
+    pub fn new(cfg: &AvrilConfig, normaliser: Normaliser) -> Result<Self> {
+        let device = Device::Cpu;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let dims = |out: usize| {
+            let mut d = vec![OBS_DIM];
+            d.extend_from_slice(&cfg.hidden);
+            d.push(out);
+            d
+        };
+        let reward = Mlp::new(&dims(2), &mut rng, &device)?;
+        let q = Mlp::new(&dims(N_JOINTS * N_DIRECTIONS), &mut rng, &device)?;
+        Ok(Self {
+            reward,
+            q,
+            normaliser,
+            prior: cfg.prior,
+            device,
+        })
+    }
+
+    /// The device tensors live on (the CPU).
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// The input normalisation.
+    pub fn normaliser(&self) -> &Normaliser {
+        &self.normaliser
+    }
+
+    /// The prior the model was trained against.
+    pub fn prior(&self) -> Prior {
+        self.prior
+    }
+
+    /// Number of layers of the reward encoder (hidden layers + output).
+    pub fn reward_layer_count(&self) -> usize {
+        self.reward.layers.len()
+    }
+
+    /// Every trainable variable (reward encoder first, then the Q encoder; per layer the
+    /// weight, then the bias).
+    pub fn vars(&self) -> Vec<Var> {
+        let mut v = self.reward.vars();
+        v.extend(self.q.vars());
+        v
+    }
+
+    /// Normalised observations as a `[B, 19]` tensor.
+    pub fn observations_tensor(&self, obs: &[[f32; OBS_DIM]]) -> Result<Tensor> {
+        let flat: Vec<f32> = obs.iter().flat_map(|o| self.normaliser.apply(o)).collect();
+        Tensor::from_vec(flat, (obs.len(), OBS_DIM), &self.device)
+    }
+
+    /// The reward posterior of normalised observations `[B, 19]`.
+    pub fn posterior(&self, x: &Tensor) -> Result<PosteriorParams> {
+        // The head and everything downstream of it (KL, log-densities) run in f64: ln Γ and ψ
+        // near α ≈ ε, and softplus of very negative z, lose too much in f32.
+        let z = self.reward.forward(x)?.to_dtype(DType::F64)?;
+        let (z0, z1) = (
+            z.narrow(1, 0, 1)?.squeeze(1)?,
+            z.narrow(1, 1, 1)?.squeeze(1)?,
+        );
+        let head = self.prior.head();
+        Ok(match head {
+            OutputHead::Beta => PosteriorParams {
+                first: (softplus_t(&z0)? + f64::from(BETA_EPSILON))?,
+                second: (softplus_t(&z1)? + f64::from(BETA_EPSILON))?,
+                head,
+            },
+            OutputHead::Normal => PosteriorParams {
+                first: z0,
+                second: z1,
+                head,
+            },
+        })
+    }
+
+    /// Q encoder output for normalised observations: `[B, 7, 3]`, entry (j, d) = Q_j(o, d).
+    pub fn q_values(&self, x: &Tensor) -> Result<Tensor> {
+        let b = x.dim(0)?;
+        self.q.forward(x)?.reshape((b, N_JOINTS, N_DIRECTIONS))
+    }
+
+    /// R_AVRIL (the posterior mean) of raw observations.
+    pub fn rewards(&self, obs: &[[f32; OBS_DIM]]) -> Result<Vec<f32>> {
+        if obs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let x = self.observations_tensor(obs)?;
+        self.posterior(&x)?.mean()?.to_dtype(DType::F32)?.to_vec1()
+    }
+
+    /// R_AVRIL at every step of an episode, as f64 (the per-step score of `metrics`).
+    pub fn reward_trace(&self, episode: &crate::dataset::Episode) -> Result<Vec<f64>> {
+        Ok(self
+            .rewards(&episode.exo)?
+            .into_iter()
+            .map(f64::from)
+            .collect())
+    }
+
+    /// The reward encoder with its normalisation as detector-core's f32 MLP (ELU hidden layers,
+    /// identity output), ready for `OwnedModel::from_f32` or `OwnedModel::quantize_int8`.
+    pub fn export_float_mlp(&self) -> Result<FloatMlp> {
+        Ok(FloatMlp {
+            norm_mean: self.normaliser.mean.to_vec(),
+            norm_std: self.normaliser.std.to_vec(),
+            layers: self.reward.float_layers()?,
+        })
+    }
+
+    /// The f32 device blob of the reward encoder (threshold and window left at their defaults).
+    pub fn export_f32_blob(&self, model_id: u32) -> Result<OwnedModel> {
+        Ok(OwnedModel::from_f32(
+            &self.export_float_mlp()?,
+            model_id,
+            self.prior.head(),
+        ))
+    }
+
+    /// The int8 device blob of the reward encoder, activation ranges calibrated on
+    /// `calibration` (raw observations of normal operation only).
+    pub fn export_int8_blob(
+        &self,
+        model_id: u32,
+        calibration: &[[f32; OBS_DIM]],
+    ) -> Result<OwnedModel> {
+        let flat: Vec<f32> = calibration.iter().flatten().copied().collect();
+        Ok(OwnedModel::quantize_int8(
+            &self.export_float_mlp()?,
+            model_id,
+            self.prior.head(),
+            &flat,
+        ))
+    }
+
+    /// Copies of every variable's current value, for [`AvrilModel::restore`].
+    pub fn snapshot(&self) -> Result<Vec<Tensor>> {
+        self.vars().iter().map(|v| v.as_tensor().copy()).collect()
+    }
+
+    /// Puts back the values of a [`AvrilModel::snapshot`].
+    pub fn restore(&self, snapshot: &[Tensor]) -> Result<()> {
+        for (v, t) in self.vars().iter().zip(snapshot) {
+            v.set(t)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use detector_core::RewardEncoder;
+
+    fn random_obs(n: usize, seed: u64) -> Vec<[f32; OBS_DIM]> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                std::array::from_fn(|i| rng.random_range(-3.0f32..3.0) * (1.0 + i as f32 * 0.1))
+            })
+            .collect()
+    }
+
+    fn model(prior: Prior, seed: u64) -> AvrilModel {
+        let cfg = AvrilConfig {
+            prior,
+            seed,
+            ..AvrilConfig::default()
+        };
+        let fit = random_obs(200, seed ^ 1);
+        AvrilModel::new(&cfg, Normaliser::fit(&fit)).unwrap()
+    }
+
+    /// Pushes the output layer's weights up so the heads see large and negative z too.
+    fn widen_outputs(m: &AvrilModel, gain: f64) {
+        let last = m.reward.layers.last().unwrap();
+        last.weight
+            .set(&(last.weight.as_tensor() * gain).unwrap())
+            .unwrap();
+    }
+
+    #[test]
+    fn candle_reward_matches_detector_core_f32() {
+        for (prior, seed) in [
+            (Prior::DOOR, 3),
+            (Prior::LIFT, 4),
+            (Prior::STANDARD_NORMAL, 5),
+        ] {
+            let m = model(prior, seed);
+            widen_outputs(&m, 8.0);
+            let blob = m.export_f32_blob(9).unwrap().to_bytes().unwrap();
+            let enc = RewardEncoder::from_bytes(&blob).unwrap();
+            let obs = random_obs(500, seed + 100);
+            let host = m.rewards(&obs).unwrap();
+            let mut spread = (f32::MAX, f32::MIN);
+            for (o, r) in obs.iter().zip(&host) {
+                let dev = enc.infer(o).unwrap().reward;
+                assert!((dev - r).abs() < 1e-5, "{prior:?}: device {dev} host {r}");
+                spread = (spread.0.min(*r), spread.1.max(*r));
+            }
+            // The check saw a real range of rewards, not one constant.
+            assert!(spread.1 - spread.0 > 0.1, "{prior:?}: {spread:?}");
+        }
+    }
+
+    #[test]
+    fn int8_blob_tracks_the_candle_reward() {
+        let m = model(Prior::DOOR, 12);
+        widen_outputs(&m, 4.0);
+        let calib = random_obs(400, 13);
+        let blob = m.export_int8_blob(3, &calib).unwrap().to_bytes().unwrap();
+        let enc = RewardEncoder::from_bytes(&blob).unwrap();
+        assert_eq!(enc.blob().meta.numeric, detector_core::blob::Numeric::Int8);
+        let obs = random_obs(200, 14);
+        let host = m.rewards(&obs).unwrap();
+        let worst = obs
+            .iter()
+            .zip(&host)
+            .map(|(o, r)| (enc.infer(o).unwrap().reward - r).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 0.05, "int8 differs from f32 by up to {worst}");
+    }
+
+    #[test]
+    fn export_layout_and_seeding() {
+        let m = model(Prior::DOOR, 7);
+        let mlp = m.export_float_mlp().unwrap();
+        let shape: Vec<_> = mlp
+            .layers
+            .iter()
+            .map(|l| (l.in_dim, l.out_dim, l.activation))
+            .collect();
+        assert_eq!(
+            shape,
+            vec![
+                (19, 64, Activation::Elu),
+                (64, 64, Activation::Elu),
+                (64, 2, Activation::Identity)
+            ]
+        );
+        assert_eq!(mlp.norm_mean, m.normaliser().mean.to_vec());
+        // Same seed, same weights; another seed, other weights.
+        assert_eq!(model(Prior::DOOR, 7).export_float_mlp().unwrap(), mlp);
+        assert_ne!(
+            model(Prior::DOOR, 8).export_float_mlp().unwrap().layers,
+            mlp.layers
+        );
+        let q = m
+            .q_values(&m.observations_tensor(&random_obs(4, 1)).unwrap())
+            .unwrap();
+        assert_eq!(q.dims(), &[4, 7, 3]);
+    }
+
+    #[test]
+    fn snapshot_restore_roundtrip() {
+        let m = model(Prior::DOOR, 2);
+        let obs = random_obs(10, 3);
+        let before = m.rewards(&obs).unwrap();
+        let snap = m.snapshot().unwrap();
+        widen_outputs(&m, 3.0);
+        assert_ne!(m.rewards(&obs).unwrap(), before);
+        m.restore(&snap).unwrap();
+        assert_eq!(m.rewards(&obs).unwrap(), before);
+    }
+
+    #[test]
+    fn normaliser_standardises_and_guards_constants() {
+        let mut obs = random_obs(1000, 11);
+        for o in &mut obs {
+            o[4] = 2.5;
+        }
+        let n = Normaliser::fit(&obs);
+        assert_eq!((n.mean[4], n.std[4]), (2.5, 1.0));
+        let z: Vec<_> = obs.iter().map(|o| n.apply(o)).collect();
+        for i in [0, 10, 18] {
+            let m: f32 = z.iter().map(|o| o[i]).sum::<f32>() / z.len() as f32;
+            let v: f32 = z.iter().map(|o| (o[i] - m).powi(2)).sum::<f32>() / z.len() as f32;
+            assert!(
+                m.abs() < 1e-4 && (v - 1.0).abs() < 1e-3,
+                "feature {i}: {m} {v}"
+            );
+        }
+    }
+}

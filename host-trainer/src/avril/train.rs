@@ -1,0 +1,459 @@
+//! AVRIL training: Adam on shuffled mini-batches of normal transitions, early stopping on a
+//! validation split, the best-validation weights kept, and the loss history returned.
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::config::AvrilConfig;
+use super::loss::{avril_loss, Batch, LossValues};
+use super::model::{AvrilModel, Normaliser};
+use crate::dataset::{transitions, Episode, Transition, N_JOINTS, OBS_DIM};
+
+/// Why training could not run or finish.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The configuration is invalid.
+    #[error("{0}")]
+    Config(String),
+    /// A faulty episode was passed: AVRIL learns from normal operation only.
+    #[error(
+        "{set} episode {index} carries a fault: training and validation use normal episodes only"
+    )]
+    FaultyEpisode {
+        /// "training" or "validation".
+        set: &'static str,
+        /// Position in that set.
+        index: usize,
+    },
+    /// An episode fails validation.
+    #[error("{set} episode {index}: {reason}")]
+    BadEpisode {
+        /// "training" or "validation".
+        set: &'static str,
+        /// Position in that set.
+        index: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A split has fewer than two transitions.
+    #[error("the {0} set has fewer than 2 transitions")]
+    TooFewTransitions(&'static str),
+    /// The loss became NaN or infinite.
+    #[error("the loss diverged (non-finite) at epoch {epoch}")]
+    Diverged {
+        /// 1-based epoch.
+        epoch: usize,
+    },
+    /// A tensor operation failed.
+    #[error("candle: {0}")]
+    Candle(#[from] candle_core::Error),
+}
+
+/// Per-epoch mean loss terms on the training and validation sets.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LossHistory {
+    /// Validation loss of the freshly initialised model (epoch 0).
+    pub initial_val: LossValues,
+    /// Mean training loss over each epoch's batches.
+    pub train: Vec<LossValues>,
+    /// Validation loss after each epoch.
+    pub val: Vec<LossValues>,
+}
+
+impl LossHistory {
+    /// CSV with one row per epoch (epoch 0 = the initial validation loss, train columns empty):
+    /// `epoch,train_total,train_behaviour,train_kl,train_consistency,train_variance,val_…`.
+    pub fn to_csv(&self) -> String {
+        let cols = |v: &LossValues| {
+            format!(
+                "{},{},{},{},{}",
+                v.total, v.behaviour, v.kl, v.consistency, v.variance
+            )
+        };
+        let mut out = String::from(
+            "epoch,train_total,train_behaviour,train_kl,train_consistency,train_variance,\
+             val_total,val_behaviour,val_kl,val_consistency,val_variance\n",
+        );
+        out.push_str(&format!("0,,,,,,{}\n", cols(&self.initial_val)));
+        for (e, (t, v)) in self.train.iter().zip(&self.val).enumerate() {
+            out.push_str(&format!("{},{},{}\n", e + 1, cols(t), cols(v)));
+        }
+        out
+    }
+
+    /// An SVG plot of the total training and validation loss per epoch.
+    pub fn to_svg(&self, title: &str) -> String {
+        let train: Vec<f64> = std::iter::once(f64::NAN)
+            .chain(self.train.iter().map(|v| v.total))
+            .collect();
+        let val: Vec<f64> = std::iter::once(self.initial_val.total)
+            .chain(self.val.iter().map(|v| v.total))
+            .collect();
+        crate::plot::line_plot_svg(
+            title,
+            "epoch",
+            "loss",
+            &[
+                crate::plot::Series {
+                    name: "train",
+                    values: &train,
+                },
+                crate::plot::Series {
+                    name: "validation",
+                    values: &val,
+                },
+            ],
+        )
+    }
+}
+
+/// A trained model with how its training went.
+#[derive(Debug, Clone)]
+pub struct TrainOutcome {
+    /// The model with the weights of the best validation epoch.
+    pub model: AvrilModel,
+    /// Loss curves.
+    pub history: LossHistory,
+    /// 1-based epoch whose weights were kept (0: none improved on the initial weights).
+    pub best_epoch: usize,
+    /// Whether patience ran out before `max_epochs`.
+    pub stopped_early: bool,
+    /// The seed used (from the config), recorded with the result.
+    pub seed: u64,
+}
+
+/// Transitions flattened into host arrays, observations already normalised.
+struct Flat {
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Vec<u32>,
+    next_actions: Vec<u32>,
+}
+
+impl Flat {
+    fn new(ts: &[Transition], norm: &Normaliser) -> Self {
+        let mut f = Flat {
+            obs: Vec::with_capacity(ts.len() * OBS_DIM),
+            next_obs: Vec::with_capacity(ts.len() * OBS_DIM),
+            actions: Vec::with_capacity(ts.len() * N_JOINTS),
+            next_actions: Vec::with_capacity(ts.len() * N_JOINTS),
+        };
+        for t in ts {
+            f.obs.extend(norm.apply(&t.obs));
+            f.next_obs.extend(norm.apply(&t.next_obs));
+            f.actions.extend(t.action.iter().map(|&a| u32::from(a)));
+            f.next_actions
+                .extend(t.next_action.iter().map(|&a| u32::from(a)));
+        }
+        f
+    }
+
+    fn len(&self) -> usize {
+        self.actions.len() / N_JOINTS
+    }
+
+    fn batch(&self, idx: &[usize], device: &Device) -> candle_core::Result<Batch> {
+        let rows = |src: &[f32], w: usize| -> Vec<f32> {
+            idx.iter()
+                .flat_map(|&i| &src[i * w..(i + 1) * w])
+                .copied()
+                .collect()
+        };
+        let rows_u = |src: &[u32], w: usize| -> Vec<u32> {
+            idx.iter()
+                .flat_map(|&i| &src[i * w..(i + 1) * w])
+                .copied()
+                .collect()
+        };
+        let n = idx.len();
+        Ok(Batch {
+            obs: Tensor::from_vec(rows(&self.obs, OBS_DIM), (n, OBS_DIM), device)?,
+            next_obs: Tensor::from_vec(rows(&self.next_obs, OBS_DIM), (n, OBS_DIM), device)?,
+            actions: Tensor::from_vec(rows_u(&self.actions, N_JOINTS), (n, N_JOINTS), device)?,
+            next_actions: Tensor::from_vec(
+                rows_u(&self.next_actions, N_JOINTS),
+                (n, N_JOINTS),
+                device,
+            )?,
+        })
+    }
+}
+
+/// Index chunks of `batch_size`; a last chunk of a single transition is dropped (no variance).
+fn chunks(order: &[usize], batch_size: usize) -> impl Iterator<Item = &[usize]> {
+    order.chunks(batch_size).filter(|c| c.len() >= 2)
+}
+
+fn check_set(set: &'static str, episodes: &[Episode]) -> Result<(), TrainError> {
+    for (index, ep) in episodes.iter().enumerate() {
+        if !ep.is_normal() {
+            return Err(TrainError::FaultyEpisode { set, index });
+        }
+        ep.validate()
+            .map_err(|reason| TrainError::BadEpisode { set, index, reason })?;
+    }
+    Ok(())
+}
+
+/// Mean loss over a fixed order of batches (no gradient step).
+fn evaluate(
+    model: &AvrilModel,
+    data: &Flat,
+    order: &[usize],
+    cfg: &AvrilConfig,
+) -> Result<LossValues, TrainError> {
+    let mut acc = LossValues::default();
+    let mut n = 0usize;
+    for idx in chunks(order, cfg.batch_size) {
+        let terms = avril_loss(model, &data.batch(idx, model.device())?, cfg)?;
+        acc = acc.add_scaled(&terms.values, idx.len() as f64);
+        n += idx.len();
+    }
+    Ok(LossValues::default().add_scaled(&acc, 1.0 / n.max(1) as f64))
+}
+
+/// Splits episodes into (training, validation) with `n_val` validation episodes, shuffled by
+/// `seed` (the paper: 100 of 500).
+pub fn split_train_val(
+    episodes: &[Episode],
+    n_val: usize,
+    seed: u64,
+) -> (Vec<Episode>, Vec<Episode>) {
+    let mut order: Vec<usize> = (0..episodes.len()).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+    let n_val = n_val.min(episodes.len());
+    let val = order[..n_val]
+        .iter()
+        .map(|&i| episodes[i].clone())
+        .collect();
+    let train = order[n_val..]
+        .iter()
+        .map(|&i| episodes[i].clone())
+        .collect();
+    (train, val)
+}
+
+/// Trains AVRIL on normal training episodes, early-stopping on the validation episodes.
+/// The normalisation is fitted on the training observations only.
+pub fn train_avril(
+    cfg: &AvrilConfig,
+    train: &[Episode],
+    val: &[Episode],
+) -> Result<TrainOutcome, TrainError> {
+    cfg.validate().map_err(TrainError::Config)?;
+    check_set("training", train)?;
+    check_set("validation", val)?;
+    let (train_t, val_t) = (transitions(train), transitions(val));
+    if train_t.len() < 2 {
+        return Err(TrainError::TooFewTransitions("training"));
+    }
+    if val_t.len() < 2 {
+        return Err(TrainError::TooFewTransitions("validation"));
+    }
+    let norm = Normaliser::fit(train.iter().flat_map(|e| e.exo.iter()));
+    let model = AvrilModel::new(cfg, norm.clone())?;
+    let (train_f, val_f) = (Flat::new(&train_t, &norm), Flat::new(&val_t, &norm));
+
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5348_5546_464c_4553);
+    // One fixed shuffle of the validation set, so its batches' variances are comparable.
+    let mut val_order: Vec<usize> = (0..val_f.len()).collect();
+    val_order.shuffle(&mut rng);
+    let mut order: Vec<usize> = (0..train_f.len()).collect();
+
+    let mut opt = AdamW::new(
+        model.vars(),
+        ParamsAdamW {
+            lr: cfg.learning_rate,
+            weight_decay: cfg.weight_decay,
+            ..ParamsAdamW::default()
+        },
+    )?;
+    let mut history = LossHistory {
+        initial_val: evaluate(&model, &val_f, &val_order, cfg)?,
+        ..LossHistory::default()
+    };
+    let mut best = (history.initial_val.total, 0usize, model.snapshot()?);
+    let mut since_best = 0usize;
+    let mut stopped_early = false;
+
+    let bar = if cfg.progress {
+        ProgressBar::with_draw_target(Some(cfg.max_epochs as u64), ProgressDrawTarget::stderr())
+    } else {
+        ProgressBar::hidden()
+    };
+    if let Ok(style) = ProgressStyle::with_template("AVRIL {bar:30} {pos}/{len} epochs {msg}") {
+        bar.set_style(style);
+    }
+
+    for epoch in 1..=cfg.max_epochs {
+        order.shuffle(&mut rng);
+        let mut acc = LossValues::default();
+        let mut n = 0usize;
+        for idx in chunks(&order, cfg.batch_size) {
+            let terms = avril_loss(&model, &train_f.batch(idx, model.device())?, cfg)?;
+            if !terms.values.total.is_finite() {
+                return Err(TrainError::Diverged { epoch });
+            }
+            opt.backward_step(&terms.total)?;
+            acc = acc.add_scaled(&terms.values, idx.len() as f64);
+            n += idx.len();
+        }
+        history
+            .train
+            .push(LossValues::default().add_scaled(&acc, 1.0 / n.max(1) as f64));
+        let v = evaluate(&model, &val_f, &val_order, cfg)?;
+        if !v.total.is_finite() {
+            return Err(TrainError::Diverged { epoch });
+        }
+        history.val.push(v);
+        bar.set_message(format!(
+            "val {:.4} (best {:.4})",
+            v.total,
+            best.0.min(v.total)
+        ));
+        bar.inc(1);
+        if v.total < best.0 - cfg.min_delta {
+            best = (v.total, epoch, model.snapshot()?);
+            since_best = 0;
+        } else {
+            since_best += 1;
+            if since_best >= cfg.patience {
+                stopped_early = epoch < cfg.max_epochs;
+                break;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    model.restore(&best.2)?;
+    Ok(TrainOutcome {
+        model,
+        history,
+        best_epoch: best.1,
+        stopped_early,
+        seed: cfg.seed,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{FaultInfo, FaultKind};
+
+    fn episode(seed: u64, len: usize) -> Episode {
+        Episode {
+            exo: (0..len)
+                .map(|t| {
+                    std::array::from_fn(|i| {
+                        ((t as f32 * 0.2 + i as f32) + seed as f32 * 0.01).sin()
+                    })
+                })
+                .collect(),
+            actions: (0..len)
+                .map(|t| std::array::from_fn(|j| if (t / 3 + j) % 2 == 0 { 0 } else { 2 }))
+                .collect(),
+            fault: None,
+            success: true,
+            seed,
+        }
+    }
+
+    fn quick_cfg() -> AvrilConfig {
+        AvrilConfig {
+            max_epochs: 3,
+            progress: false,
+            learning_rate: 1e-3,
+            ..AvrilConfig::default()
+        }
+    }
+
+    #[test]
+    fn refuses_faulty_and_tiny_sets() {
+        let mut faulty = episode(1, 10);
+        faulty.fault = Some(FaultInfo {
+            kind: FaultKind::StuckAtZero,
+            joints: vec![2],
+            injection_step: 1,
+        });
+        let good = vec![episode(0, 10)];
+        let err = train_avril(&quick_cfg(), &[faulty.clone()], &good).unwrap_err();
+        assert!(matches!(
+            err,
+            TrainError::FaultyEpisode {
+                set: "training",
+                index: 0
+            }
+        ));
+        let err = train_avril(&quick_cfg(), &good, &[faulty]).unwrap_err();
+        assert!(matches!(
+            err,
+            TrainError::FaultyEpisode {
+                set: "validation",
+                ..
+            }
+        ));
+        let err = train_avril(&quick_cfg(), &good, &[episode(2, 2)]).unwrap_err();
+        assert!(matches!(err, TrainError::TooFewTransitions("validation")));
+        let bad = AvrilConfig {
+            psi: 0.0,
+            ..quick_cfg()
+        };
+        assert!(matches!(
+            train_avril(&bad, &good, &good),
+            Err(TrainError::Config(_))
+        ));
+    }
+
+    #[test]
+    fn same_seed_same_model_and_history() {
+        let eps: Vec<Episode> = (0..6).map(|s| episode(s, 20)).collect();
+        let (tr, va) = split_train_val(&eps, 2, 9);
+        assert_eq!((tr.len(), va.len()), (4, 2));
+        let a = train_avril(&quick_cfg(), &tr, &va).unwrap();
+        let b = train_avril(&quick_cfg(), &tr, &va).unwrap();
+        assert_eq!(a.history, b.history);
+        assert_eq!(a.history.train.len(), 3);
+        assert_eq!(
+            a.model.export_float_mlp().unwrap(),
+            b.model.export_float_mlp().unwrap()
+        );
+        assert_eq!(a.seed, 0);
+        let csv = a.history.to_csv();
+        assert_eq!(csv.lines().count(), 1 + 1 + 3);
+        assert!(csv.lines().all(|l| l.split(',').count() == 11));
+        assert_eq!(a.history.to_svg("loss").matches("<polyline").count(), 2);
+        // The kept weights are those of the best validation epoch.
+        let best = a
+            .history
+            .val
+            .iter()
+            .map(|v| v.total)
+            .fold(a.history.initial_val.total, f64::min);
+        let kept = if a.best_epoch == 0 {
+            a.history.initial_val.total
+        } else {
+            a.history.val[a.best_epoch - 1].total
+        };
+        assert_eq!(kept, best);
+    }
+
+    #[test]
+    fn patience_stops_training() {
+        let eps: Vec<Episode> = (0..6).map(|s| episode(s, 20)).collect();
+        let cfg = AvrilConfig {
+            max_epochs: 50,
+            patience: 2,
+            // No decrease can be this large: every epoch fails to improve.
+            min_delta: 1e9,
+            ..quick_cfg()
+        };
+        let out = train_avril(&cfg, &eps[..4], &eps[4..]).unwrap();
+        assert!(out.stopped_early);
+        assert_eq!(out.history.val.len(), 2);
+        assert_eq!(out.best_epoch, 0);
+    }
+}

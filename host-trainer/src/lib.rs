@@ -1,0 +1,26 @@
+//! `host-trainer`: everything that learns or evaluates the AVRIL fault detector on the host.
+//!
+//! - [`dataset`]: episodes (exogenous observations, discretized actions, fault labels), their
+//!   transitions, and the safetensors episode file format;
+//! - [`maths`]: digamma, ln Γ, Beta and Normal KL divergences and log-densities (f64 references
+//!   and differentiable candle versions);
+//! - [`avril`]: the AVRIL model, loss (Eqs. 2–5), configuration, training loop and the export of
+//!   the reward encoder to `detector_core`;
+//! - [`metrics`]: the Mann–Whitney AUC, the 3-step window score r_a (Eq. 6) and AUC_a (Eq. 7);
+//! - [`alarm`]: the alarm threshold calibrated on normal windows at a false-alarm rate, and the
+//!   detection delay at that threshold;
+//! - [`lstm_ae`]: the LSTM autoencoder baseline on candle (Eq. 9);
+//! - [`ocsvm`]: the One-class SVM baseline (libsvm-style SMO, polynomial kernel, Eq. 8);
+//! - [`plot`]: dependency-free SVG line plots (loss curves, reward traces);
+//! - [`synthetic`]: simulator-free episodes (a phase-driven maneuver with drifting faults) for
+//!   tests and smoke runs.
+
+pub mod alarm;
+pub mod avril;
+pub mod dataset;
+pub mod lstm_ae;
+pub mod maths;
+pub mod metrics;
+pub mod ocsvm;
+pub mod plot;
+pub mod synthetic;

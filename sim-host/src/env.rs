@@ -1,0 +1,819 @@
+//! Gym-like environment: `reset(seed)` / `step(action)` over a Rapier world holding the Panda
+//! and one task scene, driven through the OSC at 20 Hz with physics at 500 Hz.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::na;
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::fault::{FaultError, FaultSpec, FaultState};
+use crate::osc::{Osc, OscConfig};
+use crate::robot::{ArmState, Robot, INIT_QPOS, N_JOINTS, TORQUE_LIMITS};
+use crate::scene::{
+    build_table, Cube, CubePlacement, Door, DoorPlacement, Task, ROBOT_BASE, TABLE_TOP_Z,
+};
+use crate::sensor::{
+    discretize, exo_observation, Sensor, SensorConfig, DEFAULT_DEAD_BAND, EXO_DIM,
+};
+
+/// Length of an action: 6-D pose delta + gripper (+1 closes).
+pub const ACTION_DIM: usize = 7;
+/// Door success bar (rad), the paper's 17°.
+pub const DOOR_SUCCESS_ANGLE: f32 = 0.3;
+/// Lift success bar (m above the cube's rest height), the paper's 15 cm.
+pub const LIFT_SUCCESS_HEIGHT: f32 = 0.15;
+
+/// Environment configuration. `EnvConfig::new(task)` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvConfig {
+    /// Task scene.
+    pub task: Task,
+    /// Control steps per episode.
+    pub horizon: usize,
+    /// Physics time step (s).
+    pub physics_dt: f32,
+    /// Physics steps per control step (25 → 20 Hz control at 2 ms physics).
+    pub substeps: usize,
+    /// Rapier solver iterations (substeps) per physics step.
+    pub solver_iterations: usize,
+    /// OSC gains and limits.
+    pub osc: OscConfig,
+    /// External sensor (noise, quantization).
+    pub sensor: SensorConfig,
+    /// Dead band (Nm) of the torque-direction discretization, per joint.
+    pub dead_band: [f32; N_JOINTS],
+    /// Uniform noise amplitude (rad) on the initial joint angles (robosuite: 0.02).
+    pub init_qpos_noise: f32,
+    /// Randomise the object placement from the seed.
+    pub randomize_placement: bool,
+    /// Door only: the hinge stays latched until the handle is turned (robosuite's `use_latch`).
+    pub door_latch: bool,
+}
+
+impl EnvConfig {
+    /// Defaults: horizon 100 control steps (5 s), dt 2 ms, 25 substeps, robosuite OSC gains.
+    pub fn new(task: Task) -> EnvConfig {
+        EnvConfig {
+            task,
+            horizon: 100,
+            physics_dt: 0.002,
+            substeps: 25,
+            solver_iterations: 1,
+            osc: OscConfig::default(),
+            sensor: SensorConfig::default(),
+            dead_band: DEFAULT_DEAD_BAND,
+            init_qpos_noise: 0.02,
+            randomize_placement: true,
+            door_latch: true,
+        }
+    }
+
+    /// Checks the numbers make sense.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.horizon == 0 {
+            return Err("horizon must be at least 1".into());
+        }
+        if !(self.physics_dt > 0.0 && self.physics_dt <= 0.01) {
+            return Err(format!(
+                "physics_dt {} outside (0, 0.01] s",
+                self.physics_dt
+            ));
+        }
+        if self.substeps == 0 || self.solver_iterations == 0 {
+            return Err("substeps and solver_iterations must be at least 1".into());
+        }
+        if self.dead_band.iter().any(|b| !(b.is_finite() && *b >= 0.0)) {
+            return Err("dead_band must be finite and non-negative".into());
+        }
+        if !(self.init_qpos_noise.is_finite() && self.init_qpos_noise >= 0.0) {
+            return Err("init_qpos_noise must be non-negative".into());
+        }
+        Ok(())
+    }
+}
+
+/// Extra information of one control step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepInfo {
+    /// Control step index just completed (1 = first step after reset).
+    pub t: usize,
+    /// Task success by the paper's bar at the end of this step.
+    pub success: bool,
+    /// Door hinge angle (rad) or cube height above rest (m).
+    pub progress: f32,
+    /// Exogenous observation after this step (see [`crate::sensor`] for the layout).
+    pub exo: [f32; EXO_DIM],
+    /// Direction class per joint of the mean commanded torque over the step (0 ccw, 1 none, 2 cw).
+    pub discrete_action: [u8; N_JOINTS],
+    /// Mean commanded torque (after clipping, before faults) over the step (Nm).
+    pub tau_cmd: [f32; N_JOINTS],
+    /// Mean torque actually applied (after fault injection) over the step (Nm).
+    pub tau_applied: [f32; N_JOINTS],
+    /// Whether a fault was injected during this step.
+    pub fault_active: bool,
+}
+
+/// Result of [`Env::step`].
+#[derive(Clone, Debug)]
+pub struct Step {
+    /// Controller observation (see [`Env::obs_dim`] for the layout).
+    pub obs: Vec<f32>,
+    /// robosuite-style shaped reward, normalised to at most 1.
+    pub reward: f32,
+    /// Horizon reached.
+    pub done: bool,
+    /// Extra information.
+    pub info: StepInfo,
+}
+
+/// Privileged scene state for scripted controllers and diagnostics (not an observation).
+#[derive(Clone, Debug)]
+pub struct Privileged {
+    /// Task.
+    pub task: Task,
+    /// TCP position.
+    pub eef_pos: na::Vector3<f64>,
+    /// Hand orientation (columns = hand axes; z points out of the palm).
+    pub eef_rot: na::Matrix3<f64>,
+    /// Target position (handle grasp point or cube centre).
+    pub target: na::Vector3<f64>,
+    /// Cube yaw (Lift) or 0.
+    pub cube_yaw: f64,
+    /// Door hinge angle (Door) or 0.
+    pub hinge: f64,
+    /// Door hinge axis x, y (Door) or 0.
+    pub hinge_xy: [f64; 2],
+    /// Door handle angle (Door) or 0.
+    pub handle: f64,
+    /// Whether the door latch is on.
+    pub latch: bool,
+    /// Gripper opening (sum of the finger positions, m).
+    pub gripper_width: f64,
+    /// Control steps done.
+    pub t: usize,
+}
+
+enum Objects {
+    Lift(Cube),
+    Door(Door),
+}
+
+struct World {
+    pipeline: PhysicsPipeline,
+    params: IntegrationParameters,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibodies: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+    robot: Robot,
+    objects: Objects,
+}
+
+impl World {
+    fn step_physics(&mut self) {
+        self.pipeline.step(
+            Vector::new(0.0, 0.0, -crate::robot::GRAVITY as f32),
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibodies,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+    }
+}
+
+/// The environment. `Send`, so episodes can run on worker threads (one `Env` per thread).
+pub struct Env {
+    cfg: EnvConfig,
+    world: World,
+    osc: Osc,
+    sensor: Sensor,
+    fault: Option<FaultState>,
+    rng_fault: ChaCha8Rng,
+    rng_noise: ChaCha8Rng,
+    t: usize,
+    seed: u64,
+    state: ArmState,
+    exo: [f32; EXO_DIM],
+}
+
+fn build_world(cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> World {
+    let mut bodies = RigidBodySet::new();
+    let mut colliders = ColliderSet::new();
+    let mut multibodies = MultibodyJointSet::new();
+    let mut impulse_joints = ImpulseJointSet::new();
+    build_table(&mut bodies, &mut colliders);
+    let mut q = INIT_QPOS;
+    for v in q.iter_mut() {
+        if cfg.init_qpos_noise > 0.0 {
+            *v += rng.random_range(-cfg.init_qpos_noise..=cfg.init_qpos_noise);
+        }
+    }
+    let robot = Robot::build(
+        &mut bodies,
+        &mut colliders,
+        &mut multibodies,
+        &mut impulse_joints,
+        Pose::from_translation(Vector::from(ROBOT_BASE)),
+        &q,
+    );
+    let objects = match cfg.task {
+        Task::Lift => {
+            let mut p = CubePlacement::sample(rng);
+            if !cfg.randomize_placement {
+                p = CubePlacement {
+                    xy: [0.0, 0.0],
+                    yaw: 0.0,
+                    half: 0.021,
+                };
+            }
+            Objects::Lift(Cube::build(&mut bodies, &mut colliders, p))
+        }
+        Task::Door => {
+            let mut p = DoorPlacement::sample(rng);
+            if !cfg.randomize_placement {
+                p = DoorPlacement {
+                    hinge_xy: [0.0, 0.25],
+                };
+            }
+            Objects::Door(Door::build(
+                &mut bodies,
+                &mut colliders,
+                &mut multibodies,
+                p,
+                cfg.door_latch,
+            ))
+        }
+    };
+    let params = IntegrationParameters {
+        dt: cfg.physics_dt,
+        num_solver_iterations: cfg.solver_iterations,
+        // Stiff contacts (300 Hz): the default 30 Hz lets the fingers sink into the cube.
+        contact_softness: SpringCoefficients::new(300.0, 10.0),
+        ..IntegrationParameters::default()
+    };
+    World {
+        pipeline: PhysicsPipeline::new(),
+        params,
+        islands: IslandManager::new(),
+        broad_phase: BroadPhaseBvh::new(),
+        narrow_phase: NarrowPhase::new(),
+        bodies,
+        colliders,
+        impulse_joints,
+        multibodies,
+        soft_bodies: SoftBodySet::new(),
+        ccd: CCDSolver::new(),
+        robot,
+        objects,
+    }
+}
+
+fn rng_streams(seed: u64) -> [ChaCha8Rng; 3] {
+    [0u64, 1, 2].map(|s| {
+        let mut r = ChaCha8Rng::seed_from_u64(seed);
+        r.set_stream(s);
+        r
+    })
+}
+
+impl Env {
+    /// Creates the environment and resets it with seed 0.
+    pub fn new(cfg: EnvConfig) -> Result<Env, String> {
+        cfg.validate()?;
+        let [mut rng_place, rng_fault, mut rng_noise] = rng_streams(0);
+        let world = build_world(&cfg, &mut rng_place);
+        let state = world.robot.arm_state(&world.bodies, &world.multibodies);
+        let osc = Osc::new(cfg.osc, &state);
+        let sensor = Sensor::new(cfg.sensor, &mut rng_noise);
+        let mut env = Env {
+            cfg,
+            world,
+            osc,
+            sensor,
+            fault: None,
+            rng_fault,
+            rng_noise,
+            t: 0,
+            seed: 0,
+            state,
+            exo: [0.0; EXO_DIM],
+        };
+        env.exo = env.measure_exo();
+        Ok(env)
+    }
+
+    /// Configuration.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// Seed of the current episode.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// Control steps done in this episode.
+    pub fn t(&self) -> usize {
+        self.t
+    }
+
+    /// Length of the controller observation: 32 robot values + 10 (Lift) or 15 (Door).
+    pub fn obs_dim(&self) -> usize {
+        match self.cfg.task {
+            Task::Lift => 42,
+            Task::Door => 47,
+        }
+    }
+
+    /// Starts a fault-free episode.
+    pub fn reset(&mut self, seed: u64) -> Vec<f32> {
+        self.reset_inner(seed, None)
+    }
+
+    /// Starts an episode with an optional fault (validated first).
+    pub fn reset_with_fault(
+        &mut self,
+        seed: u64,
+        fault: Option<FaultSpec>,
+    ) -> Result<Vec<f32>, FaultError> {
+        let f = fault.map(FaultState::new).transpose()?;
+        Ok(self.reset_inner(seed, f))
+    }
+
+    fn reset_inner(&mut self, seed: u64, fault: Option<FaultState>) -> Vec<f32> {
+        let [mut rng_place, rng_fault, mut rng_noise] = rng_streams(seed);
+        self.world = build_world(&self.cfg, &mut rng_place);
+        self.state = self
+            .world
+            .robot
+            .arm_state(&self.world.bodies, &self.world.multibodies);
+        self.osc = Osc::new(self.cfg.osc, &self.state);
+        self.sensor = Sensor::new(self.cfg.sensor, &mut rng_noise);
+        self.rng_fault = rng_fault;
+        self.rng_noise = rng_noise;
+        self.fault = fault;
+        self.t = 0;
+        self.seed = seed;
+        self.exo = self.measure_exo();
+        self.observation()
+    }
+
+    /// The active fault spec, if any.
+    pub fn fault(&self) -> Option<&FaultSpec> {
+        self.fault.as_ref().map(|f| f.spec())
+    }
+
+    /// Stuck torque per joint (Nm) of the injected fault; zeros before injection or without one.
+    pub fn fault_values(&self) -> [f32; N_JOINTS] {
+        self.fault.as_ref().map_or([0.0; N_JOINTS], |f| f.values())
+    }
+
+    /// Exogenous observation of the current state (after reset: the initial one).
+    pub fn exo(&self) -> [f32; EXO_DIM] {
+        self.exo
+    }
+
+    /// Runs one control step (25 physics steps by default).
+    pub fn step(&mut self, action: &[f32; ACTION_DIM]) -> Step {
+        let a = action.map(|v| {
+            if v.is_finite() {
+                v.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            }
+        });
+        let delta = [a[0], a[1], a[2], a[3], a[4], a[5]];
+        self.osc.set_goal(&delta, &self.state);
+        if let Some(f) = self.fault.as_mut() {
+            f.begin_control_step(self.t, &mut self.rng_fault);
+        }
+        let fault_active = self.fault.as_ref().is_some_and(|f| f.active());
+        {
+            let w = &mut self.world;
+            w.robot.set_grip(&mut w.impulse_joints, a[6]);
+        }
+        let mut cmd_sum = [0.0f64; N_JOINTS];
+        let mut app_sum = [0.0f64; N_JOINTS];
+        for _ in 0..self.cfg.substeps {
+            let tau64 = self.osc.torques(&self.state);
+            let mut tau = [0.0f32; N_JOINTS];
+            for i in 0..N_JOINTS {
+                let v = if tau64[i].is_finite() {
+                    tau64[i] as f32
+                } else {
+                    0.0
+                };
+                tau[i] = v.clamp(-TORQUE_LIMITS[i], TORQUE_LIMITS[i]);
+                cmd_sum[i] += tau[i] as f64;
+            }
+            if let Some(f) = self.fault.as_ref() {
+                f.apply(&mut tau);
+            }
+            for i in 0..N_JOINTS {
+                app_sum[i] += tau[i] as f64;
+            }
+            let w = &mut self.world;
+            w.robot.apply_torques(&mut w.bodies, &tau, &self.state);
+            w.step_physics();
+            if let Objects::Door(d) = &mut w.objects {
+                d.update_latch(&mut w.multibodies);
+            }
+            self.state = w.robot.arm_state(&w.bodies, &w.multibodies);
+        }
+        self.t += 1;
+        let n = self.cfg.substeps as f64;
+        let tau_cmd = cmd_sum.map(|v| (v / n) as f32);
+        let tau_applied = app_sum.map(|v| (v / n) as f32);
+        self.exo = self.measure_exo();
+        let (success, progress) = self.success();
+        let info = StepInfo {
+            t: self.t,
+            success,
+            progress,
+            exo: self.exo,
+            discrete_action: discretize(&tau_cmd, &self.cfg.dead_band),
+            tau_cmd,
+            tau_applied,
+            fault_active,
+        };
+        Step {
+            obs: self.observation(),
+            reward: self.reward(),
+            done: self.t >= self.cfg.horizon,
+            info,
+        }
+    }
+
+    fn eef_pos(&self) -> Vector {
+        let p = self.state.eef_pos;
+        Vector::new(p.x as f32, p.y as f32, p.z as f32)
+    }
+
+    fn target_pos(&self) -> Vector {
+        match &self.world.objects {
+            Objects::Lift(c) => c.position(&self.world.bodies),
+            Objects::Door(d) => d.handle_position(&self.world.bodies),
+        }
+    }
+
+    fn measure_exo(&mut self) -> [f32; EXO_DIM] {
+        let mut jp = [[0.0f32; 3]; N_JOINTS];
+        let mut qd = [0.0f32; N_JOINTS];
+        for i in 0..N_JOINTS {
+            jp[i] = self.state.joint_pos[i].to_array();
+            qd[i] = self.state.qd[i] as f32;
+        }
+        let rel = (self.target_pos() - self.eef_pos()).to_array();
+        let exact = exo_observation(&jp, &qd, rel);
+        self.sensor.measure(exact, &mut self.rng_noise)
+    }
+
+    /// (success, progress) by the paper's bars.
+    fn success(&self) -> (bool, f32) {
+        match &self.world.objects {
+            Objects::Lift(c) => {
+                let h = c.position(&self.world.bodies).z - c.rest_z;
+                (h > LIFT_SUCCESS_HEIGHT, h)
+            }
+            Objects::Door(d) => {
+                let a = d.hinge_angle(&self.world.multibodies);
+                (a > DOOR_SUCCESS_ANGLE, a)
+            }
+        }
+    }
+
+    /// Both fingers touch the cube.
+    fn grasping_cube(&self) -> bool {
+        let Objects::Lift(c) = &self.world.objects else {
+            return false;
+        };
+        let w = &self.world;
+        let mut touch = [false; 2];
+        for &ch in w.bodies[c.body].colliders() {
+            for pair in w.narrow_phase.contact_pairs_with(ch) {
+                if !pair.has_any_active_contact() {
+                    continue;
+                }
+                let other = if pair.collider1 == ch {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                if let Some(parent) = w.colliders.get(other).and_then(|co| co.parent()) {
+                    for (t, f) in touch.iter_mut().zip(w.robot.fingers) {
+                        *t |= parent == f;
+                    }
+                }
+            }
+        }
+        touch[0] && touch[1]
+    }
+
+    /// robosuite-style shaped reward, normalised so success gives 1.
+    fn reward(&self) -> f32 {
+        let d = (self.target_pos() - self.eef_pos()).length();
+        let reach = 1.0 - (10.0 * d).tanh();
+        let (success, progress) = self.success();
+        match self.cfg.task {
+            Task::Lift => {
+                // robosuite Lift: reach + 0.25 grasp, 2.25 on success; plus a lift term up to
+                // the paper's 15 cm bar (so the shaped maximum meets the success value).
+                let r = if success {
+                    2.25
+                } else {
+                    let grasp = self.grasping_cube();
+                    let lift = if grasp {
+                        (progress / LIFT_SUCCESS_HEIGHT).clamp(0.0, 1.0)
+                    } else {
+                        0.0
+                    };
+                    reach + if grasp { 0.25 } else { 0.0 } + lift
+                };
+                r / 2.25
+            }
+            Task::Door => {
+                // robosuite Door: 1 on success, else 0.25 reach + 0.25 handle turn (latch);
+                // plus hinge progress up to 0.5.
+                if success {
+                    1.0
+                } else {
+                    let handle = match &self.world.objects {
+                        Objects::Door(d) if d.latch => d.handle_angle(&self.world.multibodies),
+                        _ => 0.0,
+                    };
+                    0.25 * reach
+                        + 0.25 * (handle / std::f32::consts::FRAC_PI_2).clamp(-1.0, 1.0)
+                        + 0.5 * (progress / DOOR_SUCCESS_ANGLE).clamp(0.0, 1.0)
+                }
+            }
+        }
+    }
+
+    /// Controller observation (robosuite-like). Robot part (32): cos q (7), sin q (7), q̇ (7),
+    /// TCP position (3), hand quaternion x,y,z,w (4), finger positions (2), finger velocities (2).
+    /// Lift (+10): cube position (3), cube quaternion x,y,z,w (4), cube − TCP (3).
+    /// Door (+15): panel centre (3), handle (3), panel − TCP (3), handle − TCP (3), hinge angle,
+    /// hinge velocity, handle angle.
+    pub fn observation(&self) -> Vec<f32> {
+        let s = &self.state;
+        let mut o = Vec::with_capacity(self.obs_dim());
+        o.extend(s.q.iter().map(|v| v.cos() as f32));
+        o.extend(s.q.iter().map(|v| v.sin() as f32));
+        o.extend(s.qd.iter().map(|v| *v as f32));
+        let eef = self.eef_pos();
+        o.extend(eef.to_array());
+        let w = &self.world;
+        let l7 = w.bodies[w.robot.links[N_JOINTS - 1]].position().rotation * w.robot.hand_in_link7;
+        o.extend([l7.x, l7.y, l7.z, l7.w]);
+        o.extend(s.fingers.iter().map(|v| *v as f32));
+        match &w.objects {
+            Objects::Lift(c) => {
+                let p = c.position(&w.bodies);
+                let r = c.rotation(&w.bodies);
+                o.extend(p.to_array());
+                o.extend([r.x, r.y, r.z, r.w]);
+                o.extend((p - eef).to_array());
+            }
+            Objects::Door(d) => {
+                let panel = d.panel_position(&w.bodies);
+                let handle = d.handle_position(&w.bodies);
+                o.extend(panel.to_array());
+                o.extend(handle.to_array());
+                o.extend((panel - eef).to_array());
+                o.extend((handle - eef).to_array());
+                o.push(d.hinge_angle(&w.multibodies));
+                o.push(d.hinge_velocity(&w.multibodies));
+                o.push(d.handle_angle(&w.multibodies));
+            }
+        }
+        debug_assert_eq!(o.len(), self.obs_dim());
+        o
+    }
+
+    /// Privileged state for scripted controllers.
+    pub fn privileged(&self) -> Privileged {
+        let w = &self.world;
+        let t = self.target_pos();
+        let (cube_yaw, hinge, hinge_xy, handle, latch) = match &w.objects {
+            Objects::Lift(c) => {
+                let r = c.rotation(&w.bodies);
+                let x = r * Vector::X;
+                ((x.y as f64).atan2(x.x as f64), 0.0, [0.0, 0.0], 0.0, false)
+            }
+            Objects::Door(d) => (
+                0.0,
+                d.hinge_angle(&w.multibodies) as f64,
+                d.placement.hinge_xy.map(|v| v as f64),
+                d.handle_angle(&w.multibodies) as f64,
+                d.latch,
+            ),
+        };
+        Privileged {
+            task: self.cfg.task,
+            eef_pos: self.state.eef_pos,
+            eef_rot: self.state.eef_rot,
+            target: na::Vector3::new(t.x as f64, t.y as f64, t.z as f64),
+            cube_yaw,
+            hinge,
+            hinge_xy,
+            handle,
+            latch,
+            gripper_width: self.state.fingers[0] + self.state.fingers[1],
+            t: self.t,
+        }
+    }
+
+    /// Names of the body pairs currently in contact (diagnostics).
+    pub fn contacts(&self) -> Vec<(String, String)> {
+        let w = &self.world;
+        let name = |h: RigidBodyHandle| -> String {
+            if let Some(i) = w.robot.links.iter().position(|l| *l == h) {
+                return format!("link{}", i + 1);
+            }
+            if let Some(i) = w.robot.fingers.iter().position(|l| *l == h) {
+                let p = w.bodies[h].translation();
+                return format!(
+                    "{}@({:.3},{:.3},{:.3})",
+                    ["finger_left", "finger_right"][i],
+                    p.x,
+                    p.y,
+                    p.z
+                );
+            }
+            match &w.objects {
+                Objects::Lift(c) if c.body == h => "cube".into(),
+                Objects::Door(d) if d.panel == h => "door".into(),
+                Objects::Door(d) if d.handle == h => "handle".into(),
+                _ => "static".into(),
+            }
+        };
+        let mut out = Vec::new();
+        for pair in w.narrow_phase.contact_pairs() {
+            if !pair.has_any_active_contact() {
+                continue;
+            }
+            let b1 = w.colliders.get(pair.collider1).and_then(|c| c.parent());
+            let b2 = w.colliders.get(pair.collider2).and_then(|c| c.parent());
+            if let (Some(b1), Some(b2)) = (b1, b2) {
+                out.push((name(b1), name(b2)));
+            }
+        }
+        out
+    }
+
+    /// Current joint angles (rad), for plots.
+    pub fn joint_positions(&self) -> [f32; N_JOINTS] {
+        self.state.q.map(|v| v as f32)
+    }
+
+    /// Table-top height (m).
+    pub fn table_top(&self) -> f32 {
+        TABLE_TOP_Z
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_send<T: Send>() {}
+
+    #[test]
+    fn env_is_send() {
+        assert_send::<Env>();
+    }
+
+    #[test]
+    fn zero_action_holds_pose() {
+        // gravity compensation + OSC hold: the TCP must barely move in 1 s with a zero action.
+        let mut env = Env::new(EnvConfig::new(Task::Lift)).unwrap();
+        env.reset(1);
+        let p0 = env.privileged().eef_pos;
+        for _ in 0..20 {
+            env.step(&[0.0; 7]);
+        }
+        let p1 = env.privileged().eef_pos;
+        assert!((p1 - p0).norm() < 0.01, "drift {:?}", p1 - p0);
+    }
+
+    fn scripted_trace(task: Task, seed: u64, fault: Option<FaultSpec>, noise: bool) -> Vec<u32> {
+        let mut cfg = EnvConfig::new(task);
+        cfg.horizon = 40;
+        if noise {
+            cfg.sensor.noise = Some(crate::sensor::NoiseConfig::default());
+        }
+        let mut env = Env::new(cfg).unwrap();
+        env.reset_with_fault(seed, fault).unwrap();
+        let mut ctl = crate::scripted::Scripted::new(task);
+        let mut bits: Vec<u32> = env.exo().iter().map(|v| v.to_bits()).collect();
+        loop {
+            let a = ctl.act(&env.privileged());
+            let s = env.step(&a);
+            bits.extend(s.info.exo.iter().map(|v| v.to_bits()));
+            bits.extend(s.obs.iter().map(|v| v.to_bits()));
+            bits.extend(s.info.discrete_action.iter().map(|v| *v as u32));
+            bits.push(s.reward.to_bits());
+            if s.done {
+                break;
+            }
+        }
+        bits
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_episode() {
+        let fault = Some(FaultSpec {
+            kind: crate::fault::FaultKind::StuckAtConstant,
+            joints: vec![1, 5],
+            start_step: 3,
+        });
+        for task in [Task::Door, Task::Lift] {
+            let a = scripted_trace(task, 11, fault.clone(), true);
+            let b = scripted_trace(task, 11, fault.clone(), true);
+            assert_eq!(a, b, "{task:?}: same seed must give identical bits");
+            let c = scripted_trace(task, 12, fault.clone(), true);
+            assert_ne!(a, c, "{task:?}: another seed must differ");
+        }
+    }
+
+    #[test]
+    fn fault_overrides_applied_torque_only() {
+        let mut env = Env::new(EnvConfig::new(Task::Lift)).unwrap();
+        env.reset_with_fault(
+            2,
+            Some(FaultSpec {
+                kind: crate::fault::FaultKind::StuckAtConstant,
+                joints: vec![3],
+                start_step: 2,
+            }),
+        )
+        .unwrap();
+        let mut ctl = crate::scripted::Scripted::new(Task::Lift);
+        for t in 0..6 {
+            let s = env.step(&ctl.act(&env.privileged()));
+            let v = env.fault_values()[3];
+            if t < 2 {
+                assert!(!s.info.fault_active);
+                assert_eq!(s.info.tau_applied, s.info.tau_cmd);
+            } else {
+                assert!(s.info.fault_active);
+                assert!(v.abs() <= TORQUE_LIMITS[3] && v != 0.0);
+                assert_eq!(s.info.tau_applied[3], v);
+                assert_eq!(s.info.tau_applied[0], s.info.tau_cmd[0]);
+            }
+        }
+    }
+
+    #[test]
+    fn exo_target_is_target_minus_tcp() {
+        let mut env = Env::new(EnvConfig::new(Task::Lift)).unwrap();
+        env.reset(4);
+        let p = env.privileged();
+        let o = env.exo();
+        for k in 0..3 {
+            assert!((o[16 + k] as f64 - (p.target[k] - p.eef_pos[k])).abs() < 1e-5);
+        }
+        // all sensor positions stay within ±2 m of the origin
+        assert!(o[..12].iter().all(|v| v.abs() < 2.0));
+    }
+
+    #[test]
+    fn bad_fault_is_refused() {
+        let mut env = Env::new(EnvConfig::new(Task::Door)).unwrap();
+        let r = env.reset_with_fault(
+            0,
+            Some(FaultSpec {
+                kind: crate::fault::FaultKind::StuckAtZero,
+                joints: vec![9],
+                start_step: 1,
+            }),
+        );
+        assert!(r.is_err());
+    }
+
+    #[test]
+    fn obs_dims() {
+        for task in [Task::Lift, Task::Door] {
+            let mut env = Env::new(EnvConfig::new(task)).unwrap();
+            let o = env.reset(3);
+            assert_eq!(o.len(), env.obs_dim());
+            let s = env.step(&[0.1, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+            assert_eq!(s.obs.len(), env.obs_dim());
+            assert!(s.obs.iter().all(|v| v.is_finite()));
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! Rapier simulation of a Franka Panda arm for the zero-shot fault-detection project:
+//! Door and Lift scenes, robosuite-like OSC_POSE control, torque fault injection and the
+//! external (exogenous) sensor. See the crate README for defaults and figures.
+
+pub mod bench;
+pub mod check;
+pub mod dataset;
+pub mod env;
+pub mod fault;
+pub mod osc;
+pub mod plot;
+pub mod robot;
+pub mod scene;
+pub mod scripted;
+pub mod sensor;
+
+pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
+pub use fault::{FaultError, FaultKind, FaultSpec};
+pub use scene::Task;
+pub use sensor::EXO_DIM;

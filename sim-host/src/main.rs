@@ -1,0 +1,545 @@
+//! `sim-host` command line: record episodes, check the scripted controller, benchmark, render.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+
+use sim_host::bench::{bench_task, BenchPolicy};
+use sim_host::check::{par_map, run_check, CheckSettings, EnvCache};
+use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
+use sim_host::plot::{load_font, render_comparison, Signals};
+use sim_host::scripted::Scripted;
+use sim_host::sensor::{NoiseConfig, QuantConfig};
+use sim_host::{EnvConfig, FaultKind, FaultSpec, Task};
+
+/// Rapier simulation of a Panda arm (Door, Lift) with OSC control, torque faults and an
+/// external sensor.
+#[derive(Parser, Debug)]
+#[command(name = "sim-host", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Record scripted episodes (optionally with faults) to a safetensors file.
+    Run(RunArgs),
+    /// Scripted success rates per task, and per fault kind and joint.
+    Check(CheckArgs),
+    /// Single-thread throughput: control steps/s and physics steps/s per task.
+    Bench(BenchArgs),
+    /// Plot a normal and a faulty episode with the same seed (SVG or PNG).
+    Render(RenderArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum TaskArg {
+    Door,
+    Lift,
+}
+
+impl From<TaskArg> for Task {
+    fn from(t: TaskArg) -> Task {
+        match t {
+            TaskArg::Door => Task::Door,
+            TaskArg::Lift => Task::Lift,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum FaultArg {
+    None,
+    StuckAtZero,
+    StuckAtConstant,
+}
+
+impl FaultArg {
+    fn kind(self) -> Option<FaultKind> {
+        match self {
+            FaultArg::None => None,
+            FaultArg::StuckAtZero => Some(FaultKind::StuckAtZero),
+            FaultArg::StuckAtConstant => Some(FaultKind::StuckAtConstant),
+        }
+    }
+}
+
+/// Environment options shared by `run` and `render`.
+#[derive(Args, Debug, Clone)]
+struct EnvArgs {
+    /// Control steps per episode (default: the EnvConfig default, 100).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Add the default IMU-like sensor noise (2 mm, 0.01 rad/s).
+    #[arg(long)]
+    noise: bool,
+    /// Quantize the exogenous observation (0.1 mm, 0.001 rad/s).
+    #[arg(long)]
+    quantize: bool,
+    /// Optional JSON file with a full EnvConfig (overrides the task's defaults; the flags
+    /// above still apply on top).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+impl EnvArgs {
+    fn build(&self, task: Task) -> Result<EnvConfig> {
+        let mut cfg = match &self.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read config file {}", p.display()))?;
+                let c: EnvConfig = serde_json::from_str(&text).with_context(|| {
+                    format!("config file {} is not a valid EnvConfig", p.display())
+                })?;
+                if c.task != task {
+                    bail!(
+                        "config file {} is for task {}, but --task is {}",
+                        p.display(),
+                        c.task.name(),
+                        task.name()
+                    );
+                }
+                c
+            }
+            None => EnvConfig::new(task),
+        };
+        if let Some(h) = self.horizon {
+            cfg.horizon = h;
+        }
+        if self.noise {
+            cfg.sensor.noise = Some(NoiseConfig::default());
+        }
+        if self.quantize {
+            cfg.sensor.quant = Some(QuantConfig::default());
+        }
+        cfg.validate().map_err(anyhow::Error::msg)?;
+        Ok(cfg)
+    }
+}
+
+/// Fault options shared by `run` and `render`.
+#[derive(Args, Debug, Clone)]
+struct FaultArgs {
+    /// Faulty joints as 1-indexed Panda joint numbers, comma separated (1–3 distinct of 1..7).
+    /// Omitted with a fault: 1–3 random joints per episode, as in the paper.
+    #[arg(long, value_delimiter = ',')]
+    joints: Option<Vec<usize>>,
+    /// First faulty control step (0 = from the first step). Omitted: uniform in 1..=5.
+    #[arg(long)]
+    start_step: Option<usize>,
+}
+
+impl FaultArgs {
+    fn spec<R: Rng>(&self, kind: FaultKind, rng: &mut R) -> Result<FaultSpec> {
+        let mut spec = FaultSpec::sample(rng, kind, 1..=5);
+        if let Some(j) = &self.joints {
+            if j.iter().any(|&v| v == 0 || v > 7) {
+                bail!("--joints takes Panda joint numbers 1..7, got {j:?}");
+            }
+            spec.joints = j.iter().map(|v| v - 1).collect();
+        }
+        if let Some(s) = self.start_step {
+            spec.start_step = s;
+        }
+        spec.validate()
+            .map_err(|e| anyhow::anyhow!("invalid fault: {e}"))?;
+        Ok(spec)
+    }
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    /// Task to run.
+    #[arg(long, value_enum)]
+    task: TaskArg,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// First seed (episode i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Fault kind injected into every episode.
+    #[arg(long, value_enum, default_value_t = FaultArg::None)]
+    fault: FaultArg,
+    #[command(flatten)]
+    fault_args: FaultArgs,
+    #[command(flatten)]
+    env: EnvArgs,
+    /// Keep only episodes that succeed (the paper's normal-operation data).
+    #[arg(long)]
+    only_success: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output safetensors file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct CheckArgs {
+    /// Fault-free episodes per task.
+    #[arg(long, default_value_t = 100)]
+    episodes: usize,
+    /// Episodes per (task, fault kind, joint) cell; 0 skips the fault table.
+    #[arg(long, default_value_t = 20)]
+    fault_episodes: usize,
+    /// First seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Control steps per episode (default 100).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Also write the JSON report to this file.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum PolicyArg {
+    Scripted,
+    Random,
+    Both,
+}
+
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// Minimum control steps per task (whole episodes are run).
+    #[arg(long, default_value_t = 3000)]
+    steps: usize,
+    /// Action source.
+    #[arg(long, value_enum, default_value_t = PolicyArg::Both)]
+    policy: PolicyArg,
+    /// Print JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum SignalArg {
+    Joints,
+    Exo,
+}
+
+#[derive(Args, Debug)]
+struct RenderArgs {
+    /// Task to run.
+    #[arg(long, value_enum, default_value_t = TaskArg::Door)]
+    task: TaskArg,
+    /// Seed of both episodes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Fault kind of the faulty episode.
+    #[arg(long, value_enum, default_value_t = FaultArg::StuckAtZero)]
+    fault: FaultArg,
+    /// Faulty joints (1-indexed, comma separated).
+    #[arg(long, value_delimiter = ',', default_value = "2")]
+    joints: Vec<usize>,
+    /// First faulty control step.
+    #[arg(long, default_value_t = 3)]
+    start_step: usize,
+    /// What to plot.
+    #[arg(long, value_enum, default_value_t = SignalArg::Joints)]
+    signals: SignalArg,
+    #[command(flatten)]
+    env: EnvArgs,
+    /// TrueType font for the labels (default: DejaVu Sans from the system).
+    #[arg(long)]
+    font: Option<PathBuf>,
+    /// Output file, .svg or .png.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn threads(arg: Option<usize>) -> usize {
+    arg.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .max(1)
+}
+
+fn bar(n: usize, msg: &str) -> ProgressBar {
+    let pb = ProgressBar::new(n as u64);
+    if let Ok(style) =
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed}, eta {eta})")
+    {
+        pb.set_style(style.progress_chars("=> "));
+    }
+    pb.set_message(msg.to_string());
+    pb
+}
+
+/// Consumers of recorded episodes. `run` feeds every sink; a candump writer (through the CAN
+/// codec of detector-core) can be added as another sink.
+trait EpisodeSink {
+    fn finish(&mut self, cfg: &EnvConfig, episodes: &[EpisodeRecord]) -> Result<String>;
+}
+
+struct SafetensorsSink {
+    path: PathBuf,
+}
+
+impl EpisodeSink for SafetensorsSink {
+    fn finish(&mut self, cfg: &EnvConfig, episodes: &[EpisodeRecord]) -> Result<String> {
+        write_episodes(&self.path, cfg, episodes)
+            .with_context(|| format!("writing {}", self.path.display()))?;
+        Ok(format!(
+            "wrote {} episodes to {}",
+            episodes.len(),
+            self.path.display()
+        ))
+    }
+}
+
+fn ensure_parent(path: &Path) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        if !dir.as_os_str().is_empty() && !dir.exists() {
+            bail!("output directory {} does not exist", dir.display());
+        }
+    }
+    Ok(())
+}
+
+fn cmd_run(a: RunArgs) -> Result<()> {
+    let task: Task = a.task.into();
+    let cfg = a.env.build(task)?;
+    ensure_parent(&a.out)?;
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    if a.fault == FaultArg::None
+        && (a.fault_args.joints.is_some() || a.fault_args.start_step.is_some())
+    {
+        bail!("--joints/--start-step need --fault stuck-at-zero or stuck-at-constant");
+    }
+    // Fault specs are drawn up front from a seeded RNG, so a run is reproducible.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xfa17_5eed);
+    let mut jobs = Vec::with_capacity(a.episodes);
+    for i in 0..a.episodes {
+        let fault = match a.fault.kind() {
+            Some(k) => Some(a.fault_args.spec(k, &mut rng)?),
+            None => None,
+        };
+        jobs.push((a.seed + i as u64, fault));
+    }
+    let pb = bar(jobs.len(), "run");
+    let make = |_t: Task| cfg.clone();
+    let records = par_map(
+        &jobs,
+        threads(a.threads),
+        &|| EnvCache::new(&make),
+        &|cache: &mut EnvCache<'_>, (seed, fault): &(u64, Option<FaultSpec>)| {
+            let env = cache.get(task)?;
+            let mut ctl = Scripted::new(task);
+            record_episode(env, *seed, fault.clone(), |e| ctl.act(&e.privileged()))
+                .map_err(|e| e.to_string())
+        },
+        &|| pb.inc(1),
+    )
+    .map_err(anyhow::Error::msg)?;
+    pb.finish_and_clear();
+    let total = records.len();
+    let ok = records.iter().filter(|r| r.final_success()).count();
+    let kept: Vec<EpisodeRecord> = if a.only_success {
+        records.into_iter().filter(|r| r.final_success()).collect()
+    } else {
+        records
+    };
+    if kept.is_empty() {
+        bail!("no episode to write ({ok}/{total} succeeded)");
+    }
+    let mut sinks: Vec<Box<dyn EpisodeSink>> = vec![Box::new(SafetensorsSink {
+        path: a.out.clone(),
+    })];
+    eprintln!("{ok}/{total} episodes succeeded");
+    for s in sinks.iter_mut() {
+        eprintln!("{}", s.finish(&cfg, &kept)?);
+    }
+    Ok(())
+}
+
+fn cmd_check(a: CheckArgs) -> Result<()> {
+    let s = CheckSettings {
+        episodes: a.episodes,
+        fault_episodes: a.fault_episodes,
+        seed0: a.seed,
+        fault_start: (1, 5),
+        threads: threads(a.threads),
+        horizon: a.horizon,
+    };
+    if s.episodes == 0 && s.fault_episodes == 0 {
+        bail!("nothing to run: --episodes and --fault-episodes are both 0");
+    }
+    if let Some(p) = &a.out {
+        ensure_parent(p)?;
+    }
+    let n = sim_host::check::check_jobs(&s).len();
+    let pb = bar(n, "check");
+    let report = run_check(&s, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
+    pb.finish_and_clear();
+    let json = serde_json::to_string_pretty(&report)?;
+    if let Some(p) = &a.out {
+        std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
+    }
+    if a.json {
+        println!("{json}");
+        return Ok(());
+    }
+    println!(
+        "scripted controller, {} threads, {:.1} s",
+        s.threads, report.elapsed_s
+    );
+    for t in &report.tasks {
+        println!(
+            "  {:5} {:4}/{:4} success ({:5.1}%), mean final progress {:.3}",
+            t.task,
+            t.successes,
+            t.episodes,
+            100.0 * t.success_rate,
+            t.mean_progress
+        );
+    }
+    if !report.faults.is_empty() {
+        println!("single-joint faults (injected at a step uniform in 1..=5), success rate:");
+        println!("  task  kind                j1     j2     j3     j4     j5     j6     j7");
+        for task in ["door", "lift"] {
+            for kind in [FaultKind::StuckAtZero, FaultKind::StuckAtConstant] {
+                let row: Vec<String> = report
+                    .faults
+                    .iter()
+                    .filter(|f| f.task == task && f.kind == kind)
+                    .map(|f| format!("{:5.0}%", 100.0 * f.success_rate))
+                    .collect();
+                println!("  {:5} {:18} {}", task, kind.name(), row.join("  "));
+            }
+        }
+    }
+    Ok(())
+}
+
+fn cmd_bench(a: BenchArgs) -> Result<()> {
+    let policies = match a.policy {
+        PolicyArg::Scripted => vec![BenchPolicy::Scripted],
+        PolicyArg::Random => vec![BenchPolicy::Random],
+        PolicyArg::Both => vec![BenchPolicy::Scripted, BenchPolicy::Random],
+    };
+    let mut rows = Vec::new();
+    for p in policies {
+        for task in [Task::Door, Task::Lift] {
+            rows.push(bench_task(task, a.steps, p).map_err(anyhow::Error::msg)?);
+        }
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "threads": 1,
+                "profile": if cfg!(debug_assertions) { "debug" } else { "release" },
+                "rows": rows,
+            }))?
+        );
+    } else {
+        if cfg!(debug_assertions) {
+            eprintln!("warning: debug build; use `cargo run --release` for meaningful figures");
+        }
+        println!("task  policy    episodes  control steps/s  physics steps/s  (wall, with resets)");
+        for r in &rows {
+            println!(
+                "{:5} {:9} {:8}  {:15.0}  {:15.0}  {:.0}",
+                r.task,
+                format!("{:?}", r.policy).to_lowercase(),
+                r.episodes,
+                r.control_steps_per_s,
+                r.physics_steps_per_s,
+                r.wall_control_steps_per_s
+            );
+        }
+    }
+    Ok(())
+}
+
+fn cmd_render(a: RenderArgs) -> Result<()> {
+    let task: Task = a.task.into();
+    let cfg = a.env.build(task)?;
+    ensure_parent(&a.out)?;
+    let Some(kind) = a.fault.kind() else {
+        bail!("render compares against a faulty episode: pick --fault stuck-at-zero or stuck-at-constant");
+    };
+    if a.joints.iter().any(|&v| v == 0 || v > 7) {
+        bail!(
+            "--joints takes Panda joint numbers 1..7, got {:?}",
+            a.joints
+        );
+    }
+    let spec = FaultSpec {
+        kind,
+        joints: a.joints.iter().map(|v| v - 1).collect(),
+        start_step: a.start_step,
+    };
+    spec.validate()
+        .map_err(|e| anyhow::anyhow!("invalid fault: {e}"))?;
+    load_font(a.font.as_deref()).map_err(anyhow::Error::msg)?;
+    let mut env = sim_host::Env::new(cfg).map_err(anyhow::Error::msg)?;
+    let mut ctl = Scripted::new(task);
+    let normal = record_episode(&mut env, a.seed, None, |e| ctl.act(&e.privileged()))?;
+    let mut ctl = Scripted::new(task);
+    let faulty = record_episode(&mut env, a.seed, Some(spec.clone()), |e| {
+        ctl.act(&e.privileged())
+    })?;
+    let joints: Vec<String> = spec.joints.iter().map(|j| (j + 1).to_string()).collect();
+    let caption = format!(
+        "{} seed {}: normal (blue, {}) vs {} on joint {} from step {} (red, {})",
+        task.name(),
+        a.seed,
+        if normal.final_success() {
+            "success"
+        } else {
+            "failure"
+        },
+        kind.name(),
+        joints.join("+"),
+        spec.start_step,
+        if faulty.final_success() {
+            "success"
+        } else {
+            "failure"
+        },
+    );
+    let progress_name = match task {
+        Task::Door => "door hinge angle (rad)",
+        Task::Lift => "cube height above rest (m)",
+    };
+    let signals = match a.signals {
+        SignalArg::Joints => Signals::Joints,
+        SignalArg::Exo => Signals::Exo,
+    };
+    render_comparison(&a.out, &caption, &normal, &faulty, progress_name, signals)
+        .map_err(anyhow::Error::msg)?;
+    eprintln!("{caption}\nwrote {}", a.out.display());
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Run(a) => cmd_run(a),
+        Cmd::Check(a) => cmd_check(a),
+        Cmd::Bench(a) => cmd_bench(a),
+        Cmd::Render(a) => cmd_render(a),
+    };
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

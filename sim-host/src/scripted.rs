@@ -1,0 +1,323 @@
+//! Scripted waypoint controllers (through the OSC action interface) that solve Door and Lift.
+//! They read the privileged scene state ([`Privileged`]) and emit ordinary 7-D actions.
+
+use rapier3d::na;
+
+use crate::env::{Env, Privileged};
+use crate::osc::orientation_error;
+use crate::scene::{Task, HANDLE_IN_HINGE, LATCH_RELEASE, TABLE_TOP_Z};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    Above,
+    Descend,
+    Grasp,
+    Turn,
+    Move,
+}
+
+/// Waypoint state machine: above the target → down to it → close → lift / pull the door open.
+#[derive(Clone, Debug)]
+pub struct Scripted {
+    task: Task,
+    phase: Phase,
+    phase_steps: usize,
+    lift_origin: Option<na::Vector3<f64>>,
+    yaw_lock: Option<f64>,
+}
+
+/// Hand orientation with the palm down and the fingers closing along world y.
+fn palm_down() -> na::Matrix3<f64> {
+    na::Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)
+}
+
+fn rot_z(a: f64) -> na::Matrix3<f64> {
+    *na::Rotation3::from_axis_angle(&na::Vector3::z_axis(), a).matrix()
+}
+
+/// Wraps an angle to [−π/4, π/4] (a cube looks the same every quarter turn).
+fn wrap_quarter(a: f64) -> f64 {
+    let q = std::f64::consts::FRAC_PI_2;
+    a - q * (a / q).round()
+}
+
+/// Position and orientation action towards a waypoint (gain 1 on the step-size scale).
+fn toward(
+    p: &Privileged,
+    wp: na::Vector3<f64>,
+    rot: &na::Matrix3<f64>,
+    grip: f32,
+    max_speed: f64,
+) -> [f32; 7] {
+    let e = wp - p.eef_pos;
+    let e = if e.norm() > max_speed {
+        e * (max_speed / e.norm())
+    } else {
+        e
+    };
+    let r = orientation_error(rot, &p.eef_rot);
+    let mut a = [0.0f32; 7];
+    for i in 0..3 {
+        a[i] = (1.5 * e[i] / 0.05).clamp(-1.0, 1.0) as f32;
+        a[3 + i] = (1.5 * r[i] / 0.5).clamp(-1.0, 1.0) as f32;
+    }
+    a[6] = grip;
+    a
+}
+
+/// Wrist roll used to turn the door handle (rad).
+const TURN_ANGLE: f64 = 0.7;
+
+/// Yaw following the door at `hinge`, then a roll `roll` about the handle's stick axis.
+fn turned(hinge: f64, roll: f64) -> na::Matrix3<f64> {
+    let yaw = rot_z(-hinge);
+    let axis = na::Unit::new_normalize(yaw * na::Vector3::new(-1.0, 0.0, 0.0));
+    na::Rotation3::from_axis_angle(&axis, roll).matrix() * yaw
+}
+
+/// World position of the door's handle grasp point at hinge angle `angle`.
+fn handle_at(p: &Privileged, angle: f64) -> na::Vector3<f64> {
+    let h = HANDLE_IN_HINGE.map(|v| v as f64);
+    let (s, c) = (-angle).sin_cos();
+    na::Vector3::new(
+        p.hinge_xy[0] + c * h[0] - s * h[1],
+        p.hinge_xy[1] + s * h[0] + c * h[1],
+        TABLE_TOP_Z as f64 + h[2],
+    )
+}
+
+impl Scripted {
+    /// A fresh controller for `task` (call [`Scripted::reset`] between episodes, or make a new one).
+    pub fn new(task: Task) -> Scripted {
+        Scripted {
+            task,
+            phase: Phase::Above,
+            phase_steps: 0,
+            lift_origin: None,
+            yaw_lock: None,
+        }
+    }
+
+    /// Back to the first phase.
+    pub fn reset(&mut self) {
+        *self = Scripted::new(self.task);
+    }
+
+    fn next(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.phase_steps = 0;
+    }
+
+    /// Next action for the current privileged state.
+    pub fn act(&mut self, p: &Privileged) -> [f32; 7] {
+        self.phase_steps += 1;
+        match self.task {
+            Task::Lift => self.act_lift(p),
+            Task::Door => self.act_door(p),
+        }
+    }
+
+    fn act_lift(&mut self, p: &Privileged) -> [f32; 7] {
+        let yaw = self.yaw_lock.unwrap_or(wrap_quarter(p.cube_yaw));
+        let rot = rot_z(yaw) * palm_down();
+        let above = p.target + na::Vector3::new(0.0, 0.0, 0.10);
+        match self.phase {
+            Phase::Above => {
+                let e = (above - p.eef_pos).norm();
+                let ang = orientation_error(&rot, &p.eef_rot).norm();
+                if (e < 0.01 && ang < 0.05) || self.phase_steps > 40 {
+                    self.next(Phase::Descend);
+                }
+                toward(p, above, &rot, -1.0, 0.08)
+            }
+            Phase::Descend => {
+                let e = (p.target - p.eef_pos).norm();
+                if e < 0.006 || self.phase_steps > 30 {
+                    self.yaw_lock = Some(yaw);
+                    self.next(Phase::Grasp);
+                }
+                toward(p, p.target, &rot, -1.0, 0.04)
+            }
+            Phase::Grasp => {
+                if self.phase_steps > 6 {
+                    self.lift_origin = Some(p.eef_pos);
+                    self.next(Phase::Move);
+                }
+                toward(p, p.target, &rot, 1.0, 0.04)
+            }
+            Phase::Turn | Phase::Move => {
+                let o = self.lift_origin.unwrap_or(p.eef_pos);
+                let wp = o + na::Vector3::new(0.0, 0.0, 0.25);
+                toward(p, wp, &rot, 1.0, 0.05)
+            }
+        }
+    }
+
+    fn act_door(&mut self, p: &Privileged) -> [f32; 7] {
+        let rot = rot_z(-p.hinge) * palm_down();
+        let handle = handle_at(p, p.hinge);
+        let above = handle + na::Vector3::new(0.0, 0.0, 0.08);
+        match self.phase {
+            Phase::Above => {
+                let e = (above - p.eef_pos).norm();
+                if e < 0.01 || self.phase_steps > 40 {
+                    self.next(Phase::Descend);
+                }
+                // Rise first, so the fingers clear the handle's end cap.
+                let wp = if p.eef_pos.z < above.z - 0.03 {
+                    na::Vector3::new(p.eef_pos.x, p.eef_pos.y, above.z)
+                } else {
+                    above
+                };
+                toward(p, wp, &rot, -1.0, 0.08)
+            }
+            Phase::Descend => {
+                let e = (handle - p.eef_pos).norm();
+                if e < 0.006 || self.phase_steps > 30 {
+                    self.next(Phase::Grasp);
+                }
+                toward(p, handle, &rot, -1.0, 0.04)
+            }
+            Phase::Grasp => {
+                if self.phase_steps > 6 {
+                    self.next(if p.latch { Phase::Turn } else { Phase::Move });
+                }
+                toward(p, handle, &rot, 1.0, 0.04)
+            }
+            Phase::Turn => {
+                // Roll the wrist about the stick axis to turn the handle past the latch.
+                if p.handle > LATCH_RELEASE as f64 + 0.15 || self.phase_steps > 20 {
+                    self.next(Phase::Move);
+                }
+                let rot = turned(p.hinge, TURN_ANGLE) * palm_down();
+                toward(p, handle, &rot, 1.0, 0.04)
+            }
+            Phase::Move => {
+                let goal = (p.hinge + 0.2).min(0.6);
+                let wp = handle_at(p, goal);
+                let roll = if p.latch { TURN_ANGLE } else { 0.0 };
+                let rot = turned((p.hinge + 0.1).min(0.6), roll) * palm_down();
+                toward(p, wp, &rot, 1.0, 0.04)
+            }
+        }
+    }
+}
+
+/// Outcome of one scripted episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeOutcome {
+    /// Success at the final step.
+    pub success: bool,
+    /// Final progress (hinge angle or lift height).
+    pub progress: f32,
+    /// Sum of rewards.
+    pub ret: f32,
+    /// Control steps run.
+    pub steps: usize,
+}
+
+/// Runs one full scripted episode on `env` (already configured), from `seed`, with `fault`.
+pub fn run_episode(
+    env: &mut Env,
+    seed: u64,
+    fault: Option<crate::fault::FaultSpec>,
+    mut on_step: impl FnMut(&[f32; 7], &crate::env::Step),
+) -> Result<EpisodeOutcome, crate::fault::FaultError> {
+    env.reset_with_fault(seed, fault)?;
+    let mut ctl = Scripted::new(env.config().task);
+    let mut ret = 0.0;
+    let mut steps = 0;
+    let info = loop {
+        let a = ctl.act(&env.privileged());
+        let s = env.step(&a);
+        on_step(&a, &s);
+        ret += s.reward;
+        steps += 1;
+        if s.done {
+            break Some(s.info);
+        }
+    };
+    Ok(EpisodeOutcome {
+        success: info.as_ref().is_some_and(|i| i.success),
+        progress: info.as_ref().map_or(0.0, |i| i.progress),
+        ret,
+        steps,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use crate::env::EnvConfig;
+    use crate::fault::{FaultKind, FaultSpec};
+
+    fn success_rate(task: Task, seeds: std::ops::Range<u64>, fault: Option<FaultSpec>) -> f64 {
+        let mut env = Env::new(EnvConfig::new(task)).unwrap();
+        let n = seeds.end - seeds.start;
+        let ok = seeds
+            .filter(|s| {
+                run_episode(&mut env, *s, fault.clone(), |_, _| {})
+                    .unwrap()
+                    .success
+            })
+            .count();
+        ok as f64 / n as f64
+    }
+
+    #[test]
+    fn scripted_solves_a_few_seeds() {
+        assert_eq!(success_rate(Task::Door, 0..3, None), 1.0);
+        assert_eq!(success_rate(Task::Lift, 0..3, None), 1.0);
+    }
+
+    #[test]
+    fn elbow_stuck_at_zero_breaks_lift() {
+        // Joint 4 (the elbow) carries the forearm against gravity: with zero torque from step 1
+        // the arm folds onto its joint limit and cannot lift the cube.
+        let f = FaultSpec {
+            kind: FaultKind::StuckAtZero,
+            joints: vec![3],
+            start_step: 1,
+        };
+        assert_eq!(success_rate(Task::Lift, 0..3, Some(f)), 0.0);
+    }
+
+    #[test]
+    #[ignore = "long: 200 episodes; run with --release -- --ignored"]
+    fn scripted_success_over_100_seeds() {
+        for task in [Task::Door, Task::Lift] {
+            let r = success_rate(task, 0..100, None);
+            assert!(r >= 0.95, "{task:?}: {r}");
+        }
+    }
+
+    /// Door episode with a controller that never turns the handle.
+    fn door_without_turning(latch: bool) -> f32 {
+        let mut cfg = EnvConfig::new(Task::Door);
+        cfg.door_latch = latch;
+        let mut env = Env::new(cfg).unwrap();
+        env.reset(1);
+        let mut ctl = Scripted::new(Task::Door);
+        loop {
+            let mut p = env.privileged();
+            p.latch = false; // the controller believes there is no latch
+            let s = env.step(&ctl.act(&p));
+            if s.done {
+                return s.info.progress;
+            }
+        }
+    }
+
+    #[test]
+    fn latch_holds_the_door_until_the_handle_turns() {
+        assert!(door_without_turning(true) < 0.02);
+        assert!(door_without_turning(false) > 0.3);
+    }
+
+    #[test]
+    fn quarter_wrap() {
+        assert!((wrap_quarter(1.0) - (1.0 - std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
+        assert!((wrap_quarter(0.3) - 0.3).abs() < 1e-12);
+    }
+}
