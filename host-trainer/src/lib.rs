@@ -12,11 +12,13 @@
 //! - [`lstm_ae`]: the LSTM autoencoder baseline on candle (Eq. 9);
 //! - [`ocsvm`]: the One-class SVM baseline (libsvm-style SMO, polynomial kernel, Eq. 8);
 //! - [`plot`]: dependency-free SVG line plots (loss curves, reward traces);
+//! - [`controller`]: the controller that drives episodes (SAC or scripted);
 //! - [`synthetic`]: simulator-free episodes (a phase-driven maneuver with drifting faults) for
 //!   tests and smoke runs.
 
 pub mod alarm;
 pub mod avril;
+pub mod controller;
 pub mod dataset;
 pub mod lstm_ae;
 pub mod maths;
