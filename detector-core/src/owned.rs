@@ -116,6 +116,15 @@ impl FloatMlp {
     }
 }
 
+/// How int8 weight scales are shared.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightScales {
+    /// One scale per output channel (TFLite and CMSIS-NN's default for fully connected layers).
+    PerChannel,
+    /// One scale per layer (simpler, usually less accurate).
+    PerTensor,
+}
+
 /// A blob's contents held on the heap; [`OwnedModel::view`] borrows it as a [`ModelBlob`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct OwnedModel {
@@ -222,13 +231,25 @@ impl OwnedModel {
         Self::new(model_id, Numeric::F32, head, mlp, layers)
     }
 
-    /// Quantizes an MLP to int8, calibrating activation ranges on `calibration`
-    /// (flattened raw observations, normal operation only).
+    /// Quantizes an MLP to int8 with per-output-channel weight scales (TFLite's default),
+    /// calibrating activation ranges on `calibration` (flattened raw observations, normal
+    /// operation only).
     pub fn quantize_int8(
         mlp: &FloatMlp,
         model_id: u32,
         head: OutputHead,
         calibration: &[f32],
+    ) -> Self {
+        Self::quantize_int8_with(mlp, model_id, head, calibration, WeightScales::PerChannel)
+    }
+
+    /// [`OwnedModel::quantize_int8`] with a choice of weight-scale granularity.
+    pub fn quantize_int8_with(
+        mlp: &FloatMlp,
+        model_id: u32,
+        head: OutputHead,
+        calibration: &[f32],
+        scales: WeightScales,
     ) -> Self {
         let dim = mlp.input_dim().max(1);
         let mut xs: Vec<Vec<f32>> = calibration
@@ -267,8 +288,12 @@ impl OwnedModel {
             let mut bias = Vec::with_capacity(layer.out_dim);
             let mut mult = Vec::with_capacity(layer.out_dim);
             let mut shift = Vec::with_capacity(layer.out_dim);
+            let layer_max = layer.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
             for (c, row) in layer.weights.chunks_exact(layer.in_dim.max(1)).enumerate() {
-                let max_abs = row.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+                let max_abs = match scales {
+                    WeightScales::PerChannel => row.iter().fold(0.0f32, |m, w| m.max(w.abs())),
+                    WeightScales::PerTensor => layer_max,
+                };
                 let s_w = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
                 weights.extend(
                     row.iter()

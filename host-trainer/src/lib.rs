@@ -1,11 +1,13 @@
 //! `host-trainer`: everything that learns or evaluates the AVRIL fault detector on the host.
 //!
 //! - [`dataset`]: episodes (exogenous observations, discretized actions, fault labels), their
-//!   transitions, and the safetensors episode file format;
+//!   transitions, and the conversion from sim-host's episode files (the one format);
 //! - [`maths`]: digamma, ln Γ, Beta and Normal KL divergences and log-densities (f64 references
 //!   and differentiable candle versions);
 //! - [`avril`]: the AVRIL model, loss (Eqs. 2–5), configuration, training loop and the export of
 //!   the reward encoder to `detector_core`;
+//! - [`export`]: the trained encoder as f32 / int8 detector blobs, and a reference integer
+//!   forward pass the device kernels are checked against;
 //! - [`metrics`]: the Mann–Whitney AUC, the 3-step window score r_a (Eq. 6) and AUC_a (Eq. 7);
 //! - [`alarm`]: the alarm threshold calibrated on normal windows at a false-alarm rate, and the
 //!   detection delay at that threshold;
@@ -13,16 +15,28 @@
 //! - [`ocsvm`]: the One-class SVM baseline (libsvm-style SMO, polynomial kernel, Eq. 8);
 //! - [`plot`]: dependency-free SVG line plots (loss curves, reward traces);
 //! - [`controller`]: the controller that drives episodes (SAC or scripted);
+//! - [`collect`]: the paper's data collection (normal episodes until N succeed, N faulty
+//!   episodes per fault kind), in parallel, written in sim-host's episode format;
+//! - [`experiment`]: the evaluation protocol (rounds, AUC_a per task × fault × faulty joints,
+//!   the per-step alarm study), its tables and figures, and the `pipeline` run folder;
+//! - [`sac`]: Soft Actor-Critic on candle (config, networks, replay, training, checkpoints,
+//!   the trained policy as a controller);
+//! - [`pendulum`]: Gymnasium Pendulum-v1 dynamics, the known problem SAC is checked on;
 //! - [`synthetic`]: simulator-free episodes (a phase-driven maneuver with drifting faults) for
 //!   tests and smoke runs.
 
 pub mod alarm;
 pub mod avril;
+pub mod collect;
 pub mod controller;
 pub mod dataset;
+pub mod experiment;
+pub mod export;
 pub mod lstm_ae;
 pub mod maths;
 pub mod metrics;
 pub mod ocsvm;
+pub mod pendulum;
 pub mod plot;
+pub mod sac;
 pub mod synthetic;

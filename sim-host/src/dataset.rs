@@ -174,13 +174,29 @@ fn f32_bytes(v: impl IntoIterator<Item = f32>) -> Vec<u8> {
     v.into_iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// Metadata keys the format owns; [`episodes_to_bytes_with_attrs`] refuses them as attributes.
+pub const RESERVED_KEYS: [&str; 5] = ["format", "task", "config", "config_hash", "episodes"];
+
 /// Serializes episodes (equal lengths) to safetensors bytes.
 pub fn episodes_to_bytes(cfg: &EnvConfig, eps: &[EpisodeRecord]) -> Result<Vec<u8>, DatasetError> {
+    episodes_to_bytes_with_attrs(cfg, eps, &std::collections::BTreeMap::new())
+}
+
+/// As [`episodes_to_bytes`], with extra free-form metadata entries (controller, collection
+/// seed, …) next to the format's own keys. An empty list gives a valid file of N = 0 episodes
+/// with T = `cfg.horizon`.
+pub fn episodes_to_bytes_with_attrs(
+    cfg: &EnvConfig,
+    eps: &[EpisodeRecord],
+    attrs: &std::collections::BTreeMap<String, String>,
+) -> Result<Vec<u8>, DatasetError> {
+    if let Some(k) = attrs.keys().find(|k| RESERVED_KEYS.contains(&k.as_str())) {
+        return Err(DatasetError::Metadata(format!(
+            "attribute '{k}' is reserved by the format"
+        )));
+    }
     let n = eps.len();
-    let t = eps
-        .first()
-        .map(|e| e.len())
-        .ok_or_else(|| DatasetError::Shape("no episodes".into()))?;
+    let t = eps.first().map_or(cfg.horizon, |e| e.len());
     if t == 0 || eps.iter().any(|e| e.len() != t) {
         return Err(DatasetError::Shape(format!(
             "all episodes need the same non-zero length, first has {t}"
@@ -320,7 +336,8 @@ pub fn episodes_to_bytes(cfg: &EnvConfig, eps: &[EpisodeRecord]) -> Result<Vec<u
             fault: e.fault.clone(),
         })
         .collect();
-    let mut meta = HashMap::new();
+    let mut meta: HashMap<String, String> =
+        attrs.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     meta.insert("format".to_string(), FORMAT.to_string());
     meta.insert("task".to_string(), cfg.task.name().to_string());
     meta.insert(
@@ -490,5 +507,18 @@ mod tests {
         c.exo.pop();
         assert!(episodes_to_bytes(&cfg, &[eps[0].clone(), c]).is_err());
         assert!(read_episodes(&bytes[..bytes.len() / 2]).is_err());
+        // extra attributes are stored; reserved ones refused; an empty set is a valid file
+        let mut attrs = std::collections::BTreeMap::new();
+        attrs.insert("controller".to_string(), "scripted".to_string());
+        let bytes = episodes_to_bytes_with_attrs(&cfg, &eps, &attrs).unwrap();
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        assert_eq!(
+            header.metadata().as_ref().unwrap()["controller"],
+            "scripted"
+        );
+        attrs.insert("task".to_string(), "x".to_string());
+        assert!(episodes_to_bytes_with_attrs(&cfg, &eps, &attrs).is_err());
+        let empty = episodes_to_bytes(&cfg, &[]).unwrap();
+        assert!(read_episodes(&empty).unwrap().1.is_empty());
     }
 }

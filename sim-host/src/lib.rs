@@ -3,6 +3,7 @@
 //! external (exogenous) sensor. See the crate README for defaults and figures.
 
 pub mod bench;
+pub mod can_log;
 pub mod check;
 pub mod dataset;
 pub mod env;

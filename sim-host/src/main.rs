@@ -9,11 +9,11 @@ use rand::{Rng, SeedableRng};
 
 use sim_host::bench::{bench_task, BenchPolicy};
 use sim_host::check::{par_map, run_check, CheckSettings, EnvCache};
-use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
+use sim_host::dataset::{read_episodes, record_episode, write_episodes, EpisodeRecord};
 use sim_host::plot::{load_font, render_comparison, Signals};
 use sim_host::scripted::Scripted;
 use sim_host::sensor::{NoiseConfig, QuantConfig};
-use sim_host::{EnvConfig, FaultKind, FaultSpec, Task};
+use sim_host::{Env, EnvConfig, FaultKind, FaultSpec, Task};
 
 /// Rapier simulation of a Panda arm (Door, Lift) with OSC control, torque faults and an
 /// external sensor.
@@ -34,6 +34,38 @@ enum Cmd {
     Bench(BenchArgs),
     /// Plot a normal and a faulty episode with the same seed (SVG or PNG).
     Render(RenderArgs),
+    /// Play episodes onto a CAN bus as the sensor nodes would (live simulation or a file).
+    Stream(StreamArgs),
+}
+
+#[derive(Args, Debug)]
+struct StreamArgs {
+    /// `socketcand://HOST:PORT` (e.g. firmware-sim's server) or a SocketCAN interface (`vcan0`).
+    #[arg(long, default_value = "socketcand://127.0.0.1:29536")]
+    bus: String,
+    /// Episodes recorded by `sim-host run` to play; without it, episodes are simulated live.
+    #[arg(long)]
+    episodes: Option<PathBuf>,
+    /// Task to simulate live.
+    #[arg(long, value_enum, default_value_t = TaskArg::Door)]
+    task: TaskArg,
+    /// Live episodes to simulate.
+    #[arg(long, default_value_t = 1)]
+    count: usize,
+    /// First seed of the live episodes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Fault injected into the live episodes.
+    #[arg(long, value_enum, default_value_t = FaultArg::None)]
+    fault: FaultArg,
+    #[command(flatten)]
+    fault_args: FaultArgs,
+    #[command(flatten)]
+    env: EnvArgs,
+    /// Send as fast as a saturated 1 Mbit/s classic CAN bus carries frames (~7.7k frames/s)
+    /// instead of at the 20 Hz control rate.
+    #[arg(long)]
+    fast: bool,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -178,6 +210,9 @@ struct RunArgs {
     /// Output safetensors file.
     #[arg(long)]
     out: PathBuf,
+    /// Also write the episodes as CAN frames to this candump `.log` (can/avril.dbc layout).
+    #[arg(long)]
+    candump: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -299,6 +334,30 @@ impl EpisodeSink for SafetensorsSink {
     }
 }
 
+/// Writes the kept episodes as the sensor side's CAN frames, in candump format.
+struct CandumpSink {
+    path: PathBuf,
+}
+
+impl EpisodeSink for CandumpSink {
+    fn finish(&mut self, _cfg: &EnvConfig, episodes: &[EpisodeRecord]) -> Result<String> {
+        let frames = sim_host::can_log::episode_frames(episodes, 0);
+        let start_us = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        std::fs::write(
+            &self.path,
+            sim_host::can_log::candump_text(&frames, "vcan0", start_us),
+        )
+        .with_context(|| format!("writing {}", self.path.display()))?;
+        Ok(format!(
+            "wrote {} CAN frames to {}",
+            frames.len(),
+            self.path.display()
+        ))
+    }
+}
+
 fn ensure_parent(path: &Path) -> Result<()> {
     if let Some(dir) = path.parent() {
         if !dir.as_os_str().is_empty() && !dir.exists() {
@@ -359,6 +418,10 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     let mut sinks: Vec<Box<dyn EpisodeSink>> = vec![Box::new(SafetensorsSink {
         path: a.out.clone(),
     })];
+    if let Some(path) = &a.candump {
+        ensure_parent(path)?;
+        sinks.push(Box::new(CandumpSink { path: path.clone() }));
+    }
     eprintln!("{ok}/{total} episodes succeeded");
     for s in sinks.iter_mut() {
         eprintln!("{}", s.finish(&cfg, &kept)?);
@@ -527,6 +590,72 @@ fn cmd_render(a: RenderArgs) -> Result<()> {
     Ok(())
 }
 
+fn cmd_stream(a: StreamArgs) -> Result<()> {
+    use firmware_sim::bus::{Bus, BusSpec};
+    let episodes: Vec<EpisodeRecord> = match &a.episodes {
+        Some(path) => {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            read_episodes(&bytes)
+                .with_context(|| format!("{} is not an episode file", path.display()))?
+                .1
+        }
+        None => {
+            let task: Task = a.task.into();
+            let cfg = a.env.build(task)?;
+            let mut env = Env::new(cfg).map_err(anyhow::Error::msg)?;
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xfa17_5eed);
+            let mut out = Vec::with_capacity(a.count);
+            for i in 0..a.count {
+                let fault = match a.fault.kind() {
+                    Some(k) => Some(a.fault_args.spec(k, &mut rng)?),
+                    None => None,
+                };
+                let mut ctl = Scripted::new(task);
+                out.push(
+                    record_episode(&mut env, a.seed + i as u64, fault, |e| {
+                        ctl.act(&e.privileged())
+                    })
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+                );
+            }
+            out
+        }
+    };
+    let frames = sim_host::can_log::episode_frames(&episodes, 0);
+    let spec: BusSpec = a.bus.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut bus: Box<dyn Bus> = match spec {
+        BusSpec::Socketcand(addr) => Box::new(
+            firmware_sim::socketcand::client::SocketcandClient::connect(addr, "vcan0")
+                .map_err(|e| anyhow::anyhow!("cannot join socketcand at {addr}: {e}"))?,
+        ),
+        BusSpec::SocketCan(iface) => Box::new(
+            firmware_sim::socketcan_bus::SocketCanBus::open(&iface)
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
+        ),
+    };
+    let start = std::time::Instant::now();
+    for (i, f) in frames.iter().enumerate() {
+        let due_us = if a.fast {
+            i as u64 * sim_host::can_log::SATURATED_FRAME_US
+        } else {
+            f.offset_us
+        };
+        if let Some(wait) = std::time::Duration::from_micros(due_us).checked_sub(start.elapsed()) {
+            std::thread::sleep(wait);
+        }
+        bus.send(&f.frame).map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    eprintln!(
+        "streamed {} episodes, {} frames to {} in {:.2} s",
+        episodes.len(),
+        frames.len(),
+        bus.describe(),
+        start.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let r = match cli.cmd {
@@ -534,6 +663,7 @@ fn main() -> std::process::ExitCode {
         Cmd::Check(a) => cmd_check(a),
         Cmd::Bench(a) => cmd_bench(a),
         Cmd::Render(a) => cmd_render(a),
+        Cmd::Stream(a) => cmd_stream(a),
     };
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,98 @@
+//! A reference integer forward pass over a stored int8 model, written from the TFLite
+//! reference kernels' definition and independent of detector-core's kernels: plain indexed
+//! loops, i64 accumulators, its own requantization. Tests hold detector-core's device kernels
+//! to it bit for bit.
+
+use detector_core::blob::Activation;
+use detector_core::owned::OwnedLayer;
+use detector_core::owned::OwnedModel;
+
+fn i32_le(bytes: &[u8], i: usize) -> i32 {
+    i32::from_le_bytes([bytes[4 * i], bytes[4 * i + 1], bytes[4 * i + 2], bytes[4 * i + 3]])
+}
+
+/// TFLite `SaturatingRoundingDoublingHighMul`.
+fn srdhm(a: i32, b: i32) -> i32 {
+    if a == i32::MIN && b == i32::MIN {
+        return i32::MAX;
+    }
+    let ab = i64::from(a) * i64::from(b);
+    let nudge = if ab >= 0 { 1i64 << 30 } else { 1 - (1i64 << 30) };
+    // Division truncating toward zero, as C's.
+    ((ab + nudge) / (1i64 << 31)) as i32
+}
+
+/// gemmlowp `RoundingDivideByPOT`.
+fn rdbpot(x: i32, exponent: i32) -> i32 {
+    let mask: i64 = (1i64 << exponent) - 1;
+    let remainder = i64::from(x) & mask;
+    let threshold = (mask >> 1) + i64::from(x < 0);
+    (x >> exponent) + i32::from(remainder > threshold)
+}
+
+/// TFLite `MultiplyByQuantizedMultiplier` (double rounding).
+fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
+    let left = if shift > 0 { shift } else { 0 };
+    let right = if shift > 0 { 0 } else { -shift };
+    rdbpot(srdhm(acc.wrapping_mul(1 << left), multiplier), right)
+}
+
+fn layer(l: &OwnedLayer, x: &[i8]) -> Vec<i8> {
+    let (n_in, n_out) = (usize::from(l.in_dim), usize::from(l.out_dim));
+    let mut out = vec![0i8; n_out];
+    for o in 0..n_out {
+        let mut acc: i64 = i64::from(i32_le(&l.bias, o));
+        for i in 0..n_in {
+            let w = i64::from(l.weights[o * n_in + i] as i8);
+            acc += w * (i64::from(x[i]) - i64::from(l.input_zero_point));
+        }
+        let shift = i32::from(l.shift[o] as i8);
+        let mut v = requantize(acc as i32, i32_le(&l.multiplier, o), shift) + l.output_zero_point;
+        let lo = if l.activation == Activation::Relu { l.output_zero_point } else { -128 };
+        v = v.clamp(lo, 127);
+        let mut q = v as i8;
+        if l.activation.needs_lut() {
+            q = l.lut[(i32::from(q) + 128) as usize] as i8;
+        }
+        out[o] = q;
+    }
+    out
+}
+
+/// The int8 network output for one raw observation (normalisation and input quantization as
+/// the blob defines them: f32 `(o − mean) / std`, round half away from zero, clamp).
+pub fn forward_int8(model: &OwnedModel, observation: &[f32]) -> [i8; 2] {
+    let q = model.input_quant;
+    let mut x: Vec<i8> = observation
+        .iter()
+        .zip(&model.norm_mean)
+        .zip(&model.norm_std)
+        .map(|((o, m), s)| {
+            let v = ((o - m) / s / q.scale).round();
+            ((v as i32).saturating_add(q.zero_point)).clamp(-128, 127) as i8
+        })
+        .collect();
+    for l in &model.layers {
+        x = layer(l, &x);
+    }
+    [x[0], x[1]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requantization_golden_vectors() {
+        // The golden vectors of notes/quantization.md, through this independent implementation.
+        for (m, shift, x, want) in [
+            (1077952569, -7, 1000, 4),
+            (1073741824, 0, -3, -1),
+            (1073741824, -1, -6, -2),
+            (1690499128, -6, -12345, -152),
+            (1610612736, 0, 7, 5),
+        ] {
+            assert_eq!(requantize(x, m, shift), want);
+        }
+    }
+}

@@ -1,0 +1,98 @@
+//! Episodes as the sensor side puts them on the CAN bus (the frames of `can/avril.dbc`, encoded
+//! by detector-core's codec): one step marker, four IMU frames and one target frame per control
+//! step, 20 Hz, the step marker of each episode's first step flagged `episode_start`.
+//!
+//! The observation sent for control step `t` is `EpisodeRecord::exo[t]`, the exogenous
+//! observation after that step: the sequence the offline detector scores.
+
+use std::fmt::Write as _;
+
+use detector_core::can::candump::write_line;
+use detector_core::can::{step_messages, RawFrame};
+
+use crate::dataset::EpisodeRecord;
+
+/// Control period, µs (20 Hz).
+pub const CONTROL_PERIOD_US: u64 = 50_000;
+/// Spacing of the frames inside one step, µs (a 1 Mbit/s bus needs ~130 µs per frame).
+pub const FRAME_SPACING_US: u64 = 150;
+
+/// Time of one 8-byte classic frame on a saturated 1 Mbit/s bus, µs (~130 bits with stuffing).
+pub const SATURATED_FRAME_US: u64 = 130;
+
+/// One frame and its time offset from the start of the stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TimedFrame {
+    /// µs from the first frame.
+    pub offset_us: u64,
+    /// The frame.
+    pub frame: RawFrame,
+}
+
+/// The frames of `episodes`, back to back, step counters continuing across episodes from
+/// `first_counter` (wrapping at 256).
+pub fn episode_frames(episodes: &[EpisodeRecord], first_counter: u8) -> Vec<TimedFrame> {
+    let mut out = Vec::new();
+    let mut step_index = 0u64;
+    for ep in episodes {
+        for (t, exo) in ep.exo.iter().enumerate() {
+            let counter = first_counter.wrapping_add(step_index as u8);
+            for (k, m) in step_messages(counter, t == 0, exo).iter().enumerate() {
+                out.push(TimedFrame {
+                    offset_us: step_index * CONTROL_PERIOD_US + k as u64 * FRAME_SPACING_US,
+                    frame: m.to_raw(),
+                });
+            }
+            step_index += 1;
+        }
+    }
+    out
+}
+
+/// A candump `.log` of `frames` on `interface`, starting at `start_us` (µs since the epoch).
+pub fn candump_text(frames: &[TimedFrame], interface: &str, start_us: u64) -> String {
+    let mut s = String::with_capacity(frames.len() * 40);
+    for f in frames {
+        // Writing into a String cannot fail.
+        let _ = write_line(&mut s, start_us + f.offset_us, interface, &f.frame);
+        let _ = writeln!(s);
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::record_episode;
+    use crate::scripted::Scripted;
+    use crate::{Env, EnvConfig, Task};
+    use detector_core::can::{quantize_observation, StepAssembler};
+
+    #[test]
+    fn frames_reassemble_into_the_episode_observations() {
+        let mut cfg = EnvConfig::new(Task::Lift);
+        cfg.horizon = 12;
+        let mut env = Env::new(cfg).unwrap();
+        let mut ctl = Scripted::new(Task::Lift);
+        let eps: Vec<_> = (0..2)
+            .map(|s| record_episode(&mut env, s, None, |e| ctl.act(&e.privileged())).unwrap())
+            .collect();
+        let frames = episode_frames(&eps, 250);
+        assert_eq!(frames.len(), 6 * 24);
+        let mut asm = StepAssembler::new();
+        let steps: Vec<_> = frames.iter().filter_map(|f| asm.push(&f.frame)).collect();
+        assert_eq!(steps.len(), 24);
+        let expected: Vec<_> = eps
+            .iter()
+            .flat_map(|e| e.exo.iter().map(quantize_observation))
+            .collect();
+        for (i, (s, want)) in steps.iter().zip(&expected).enumerate() {
+            assert_eq!(s.observation.as_ref(), Some(want), "step {i}");
+            assert_eq!(s.episode_start, i % 12 == 0);
+        }
+        let log = candump_text(&frames[..2], "vcan0", 1_700_000_000_000_000);
+        assert!(
+            log.starts_with("(1700000000.000000) vcan0 080#FA01\n(1700000000.000150) vcan0 181#")
+        );
+    }
+}
