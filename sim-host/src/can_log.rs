@@ -2,8 +2,10 @@
 //! by detector-core's codec): one step marker, four IMU frames and one target frame per control
 //! step, 20 Hz, the step marker of each episode's first step flagged `episode_start`.
 //!
-//! The observation sent for control step `t` is `EpisodeRecord::exo[t]`, the exogenous
-//! observation after that step: the sequence the offline detector scores.
+//! The observation sent for control step `t` is o_t, the exogenous observation at the start of
+//! that step (when the step marker opens it): `exo_initial` for t = 0, then `exo[t − 1]`
+//! ([`observation_sequence`]). It is the sequence the offline detector scores, paired with the
+//! action of step t.
 
 use std::fmt::Write as _;
 
@@ -29,13 +31,22 @@ pub struct TimedFrame {
     pub frame: RawFrame,
 }
 
+/// o_0 … o_{T−1} of an episode: the observation at the start of each control step.
+pub fn observation_sequence(ep: &EpisodeRecord) -> Vec<[f32; crate::EXO_DIM]> {
+    let n = ep.exo.len();
+    std::iter::once(ep.exo_initial)
+        .chain(ep.exo.iter().take(n.saturating_sub(1)).copied())
+        .take(n)
+        .collect()
+}
+
 /// The frames of `episodes`, back to back, step counters continuing across episodes from
 /// `first_counter` (wrapping at 256).
 pub fn episode_frames(episodes: &[EpisodeRecord], first_counter: u8) -> Vec<TimedFrame> {
     let mut out = Vec::new();
     let mut step_index = 0u64;
     for ep in episodes {
-        for (t, exo) in ep.exo.iter().enumerate() {
+        for (t, exo) in observation_sequence(ep).iter().enumerate() {
             let counter = first_counter.wrapping_add(step_index as u8);
             for (k, m) in step_messages(counter, t == 0, exo).iter().enumerate() {
                 out.push(TimedFrame {
@@ -84,8 +95,15 @@ mod tests {
         assert_eq!(steps.len(), 24);
         let expected: Vec<_> = eps
             .iter()
-            .flat_map(|e| e.exo.iter().map(quantize_observation))
+            .flat_map(|e| {
+                observation_sequence(e)
+                    .iter()
+                    .map(quantize_observation)
+                    .collect::<Vec<_>>()
+            })
             .collect();
+        assert_eq!(observation_sequence(&eps[0])[0], eps[0].exo_initial);
+        assert_eq!(observation_sequence(&eps[0])[5], eps[0].exo[4]);
         for (i, (s, want)) in steps.iter().zip(&expected).enumerate() {
             assert_eq!(s.observation.as_ref(), Some(want), "step {i}");
             assert_eq!(s.episode_start, i % 12 == 0);
