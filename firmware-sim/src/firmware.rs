@@ -138,6 +138,13 @@ impl<'a> Firmware<'a> {
         out
     }
 
+    /// Closes the open step now (end of input), returning its detector frame.
+    pub fn flush_step(&mut self) -> Option<RawFrame> {
+        self.step_opened_at = None;
+        let step = self.assembler.flush()?;
+        Some(self.report(step))
+    }
+
     /// The status frame for the current counters.
     pub fn status_frame(&self) -> RawFrame {
         let link = self.assembler.counters();

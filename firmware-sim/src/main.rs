@@ -77,6 +77,22 @@ enum Command {
         #[arg(long, default_value_t = 2000)]
         pace_us: u64,
     },
+    /// Run the firmware logic offline over a candump log (no bus, no timers): the detector
+    /// frames it would send, one per step, as candump lines or JSON.
+    Offline {
+        /// Detector blob.
+        #[arg(long)]
+        blob: PathBuf,
+        /// candump `.log` of sensor frames (e.g. `sim-host run --candump`).
+        #[arg(long)]
+        log: PathBuf,
+        /// Override the blob's alarm threshold.
+        #[arg(long)]
+        threshold: Option<f32>,
+        /// One JSON object per detector frame (decoded) instead of candump lines.
+        #[arg(long)]
+        json: bool,
+    },
     /// Check a blob and print what it holds.
     Inspect {
         /// The blob file.
@@ -135,6 +151,65 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
             m.alarm_threshold,
             blob.mac_count()
         );
+    }
+    Ok(())
+}
+
+fn offline(blob_path: &Path, log: &Path, threshold: Option<f32>, json: bool) -> Result<()> {
+    use detector_core::can::candump::{parse_line, write_line};
+    use detector_core::can::{ids, Message};
+    let bytes = read_blob(blob_path)?;
+    let encoder = RewardEncoder::from_bytes(&bytes).map_err(|e| anyhow!("{e}"))?;
+    let mut fw = Firmware::new(encoder, FirmwareConfig::default());
+    if let Some(t) = threshold {
+        fw.detector_mut().set_threshold(t);
+    }
+    let text =
+        std::fs::read_to_string(log).with_context(|| format!("cannot read {}", log.display()))?;
+    let now = std::time::Instant::now();
+    let mut outputs = Vec::new();
+    let mut bad_lines = 0usize;
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        match parse_line(line) {
+            Ok(l) => outputs.extend(fw.on_frame(&l.frame, now).map(|f| (l.timestamp_us, f))),
+            Err(_) => bad_lines += 1,
+        }
+    }
+    if let Some(f) = fw.flush_step() {
+        outputs.push((0, f));
+    }
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    for (ts, frame) in &outputs {
+        // A closed pipe (`| head`) ends the output quietly.
+        let written = if json {
+            if let Ok(Message::DetectorOutput(o)) =
+                Message::parse(ids::DETECTOR_OUTPUT, embedded_can::Frame::data(frame))
+            {
+                let hex: String = embedded_can::Frame::data(frame)
+                    .iter()
+                    .map(|b| format!("{b:02X}"))
+                    .collect();
+                writeln!(
+                    out,
+                    "{}",
+                    serde_json::json!({"counter": o.counter, "state": format!("{:?}", o.state), "reward": o.reward,
+                        "window_mean": o.window_mean, "alarm_latched": o.alarm_latched, "missing": o.missing, "data": hex})
+                )
+            } else {
+                Ok(())
+            }
+        } else {
+            let mut line = String::new();
+            let _ = write_line(&mut line, *ts, "vcan0", frame);
+            writeln!(out, "{line}")
+        };
+        if written.is_err() {
+            return Ok(());
+        }
+    }
+    if bad_lines > 0 {
+        eprintln!("firmware-sim: skipped {bad_lines} lines that are not classic candump frames");
     }
     Ok(())
 }
@@ -213,6 +288,12 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Inspect { blob, json } => inspect(&blob, json),
+        Command::Offline {
+            blob,
+            log,
+            threshold,
+            json,
+        } => offline(&blob, &log, threshold, json),
         Command::Bench {
             blob,
             rates,

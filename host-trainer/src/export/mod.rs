@@ -6,6 +6,7 @@
 //! The alarm window and threshold are written into every blob, so the firmware needs nothing else.
 
 pub mod reference;
+pub mod report;
 
 use std::fmt;
 
