@@ -16,7 +16,12 @@ import sys
 import threading
 import time
 
+import logging
+
 import can
+
+# python-can logs a warning for every read that ends inside a message: normal on a busy stream.
+logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
 
 DETECTOR_OUTPUT = 0x090
 
@@ -43,8 +48,10 @@ def main(argv=None) -> int:
         return 2
     proc, host, port = start_firmware(args.firmware, args.blob)
     try:
-        sensor = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port)
-        listener = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port)
+        # tcp_tune sets TCP_NODELAY: without it Nagle's algorithm holds a step's last frame back
+        # until the previous write is acknowledged (a 40 ms delayed ACK on Linux).
+        sensor = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port, tcp_tune=True)
+        listener = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port, tcp_tune=True)
         counts = {"sensor": 0, "detector": 0}
         done = threading.Event()
 
@@ -52,12 +59,12 @@ def main(argv=None) -> int:
             last = time.time()
             while counts["sensor"] + counts["detector"] < want and time.time() - last < 2:
                 m = listener.recv(0.2)
-                if m is None:
+                if m is None or m.arbitration_id == 0x7A0:  # status frames keep coming: not progress
                     continue
                 last = time.time()
                 if m.arbitration_id == DETECTOR_OUTPUT:
                     counts["detector"] += 1
-                elif m.arbitration_id != 0x7A0:
+                else:
                     counts["sensor"] += 1
             done.set()
 
@@ -65,15 +72,25 @@ def main(argv=None) -> int:
         t = threading.Thread(target=drain, args=(sent + sent // 6,))
         t.start()
         start = time.perf_counter()
-        for _ in range(args.repeat):
+        # Every sensor frame carries the step counter in byte 0: advance it on each repetition,
+        # or the monitor rightly drops the repeated steps as late.
+        steps_per_log = len(frames) // 6
+        for rep in range(args.repeat):
             for m in frames:
-                sensor.send(m)
+                data = bytearray(m.data)
+                data[0] = (data[0] + rep * steps_per_log) % 256
+                sensor.send(can.Message(arbitration_id=m.arbitration_id, data=data, is_extended_id=False))
         send_time = time.perf_counter() - start
         t.join()
         # Latency: one step at a time.
         lat = []
-        step = frames[:6]
-        for _ in range(args.latency_steps):
+        for i in range(args.latency_steps):
+            counter = (steps_per_log * args.repeat + i) % 256
+            step = []
+            for m in frames[:6]:
+                data = bytearray(m.data)
+                data[0] = counter
+                step.append(can.Message(arbitration_id=m.arbitration_id, data=data, is_extended_id=False))
             for m in step[:5]:
                 sensor.send(m)
             t0 = time.perf_counter()
@@ -81,24 +98,26 @@ def main(argv=None) -> int:
             deadline = t0 + 2
             while time.perf_counter() < deadline:
                 m = listener.recv(0.5)
-                if m is not None and m.arbitration_id == DETECTOR_OUTPUT:
+                if m is not None and m.arbitration_id == DETECTOR_OUTPUT and m.data[0] == counter:
                     lat.append((time.perf_counter() - t0) * 1e6)
                     break
             time.sleep(0.002)
         lat.sort()
         pct = lambda q: lat[min(len(lat) - 1, round((len(lat) - 1) * q))] if lat else float("nan")
-        report = {
+        report = {  # noqa: the firmware's own counters are added after it stops
             "client": "python-can " + can.__version__, "frames_sent": sent, "frames_received": counts["sensor"],
             "detector_frames": counts["detector"], "frames_per_second": sent / send_time,
-            "lossless": counts["sensor"] == sent, "latency_steps": len(lat),
+            "lossless": counts["sensor"] == sent and counts["detector"] == sent // 6, "latency_steps": len(lat),
             "latency_p50_us": pct(0.5), "latency_p99_us": pct(0.99), "cores": os.cpu_count(),
         }
-        print(json.dumps(report, indent=2))
         sensor.shutdown()
         listener.shutdown()
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=10)
+        out, _ = proc.communicate(timeout=10)
+    stopped = json.loads(out.strip().splitlines()[-1])
+    report["firmware"] = stopped["firmware"]
+    print(json.dumps(report, indent=2))
     return 0
 
 
