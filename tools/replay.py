@@ -53,6 +53,10 @@ def main(argv=None) -> int:
             bus.send(msg)
             sent += 1
     finally:
+        # This client never reads the frames the bus sends it; closing with them unread makes the
+        # kernel reset the connection, which can discard our last frames before the server has
+        # read them. Give the server a moment to read everything first.
+        time.sleep(0.5)
         bus.shutdown()
     print(f"sent {sent} frames in {time.monotonic() - start:.3f} s", file=sys.stderr)
     return 0

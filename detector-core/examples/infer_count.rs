@@ -8,7 +8,11 @@ use detector_core::RewardEncoder;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let n_arg = if args.get(1).map(String::as_str) == Some("--blob") { 3 } else { 2 };
+    let n_arg = if args.get(1).map(String::as_str) == Some("--blob") {
+        3
+    } else {
+        2
+    };
     if args.len() != n_arg + 1 || args.iter().any(|a| a == "--help") {
         eprintln!("usage: infer_count <f32|int8> <N> | infer_count --blob PATH <N>");
         std::process::exit(2);
@@ -32,7 +36,9 @@ fn main() {
         let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, 11);
         let model = match args[1].as_str() {
             "f32" => OwnedModel::from_f32(&mlp, 1, OutputHead::Beta),
-            "int8" => OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12)),
+            "int8" => {
+                OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12))
+            }
             other => {
                 eprintln!("numeric must be f32 or int8, got {other:?}");
                 std::process::exit(2);

@@ -1,29 +1,31 @@
-//! Episodes the detector learns from, their transitions, and their safetensors file format.
+//! Episodes the detector learns from, their transitions, and the episode files.
 //!
-//! An [`Episode`] is one run of the maneuver as the exogenous detector sees it: per control step
-//! `t`, the observation `exo[t]` (19 values, [`detector_core::OBS_DIM`]) and the discretized
-//! action `actions[t]` (per joint 0 = counter-clockwise, 1 = no torque, 2 = clockwise).
-//! `exo[t]` is the observation in which `actions[t]` was taken. A fault injected at step `t`
-//! (`FaultInfo::injection_step`, 0-based like sim-host's `start_step`) corrupts the torque of
-//! `actions[t]` onwards, so `exo[t + 1]` is the first observation it can change.
+//! **One format.** Episode files are sim-host's (`sim_host::dataset`, tag
+//! `sim-host-episodes/1`: N episodes of equal length T stacked, `exo_initial` [N,19], `exo`
+//! [N,T,19], `discrete_actions` u8 [N,T,7], rewards, torques, fault labels, and the metadata
+//! `task`, `config`, `config_hash`, `episodes`, plus free-form attributes such as `controller`).
+//! sim-host owns the layout and the only reader and writer; this module converts.
 //!
-//! # File format (`*.safetensors`), version 1
-//! Readable with `safetensors.numpy.load_file` plus the header's metadata:
-//! - tensor `exo`: F32 `[S, 19]`, all episodes' observations concatenated in order;
-//! - tensor `actions`: U8 `[S, 7]`, the same steps' actions;
-//! - metadata `format` = `"host-trainer/episodes"`, `version` = `"1"`;
-//! - metadata `episodes`: a JSON array, one object per episode in order:
-//!   `{"len": T, "seed": u64, "success": bool, "fault": null | {"kind": "stuck_at_zero" |
-//!   "stuck_at_constant", "joints": [u8], "injection_step": u32}}`; the `len`s sum to `S`;
-//! - any other metadata key (task, config hash, …) is kept in [`EpisodeSet::attrs`].
-//!
-//! [`read_episodes`] is the single place to change when sim-host's writer settles its layout.
+//! An [`Episode`] is the detector's in-memory view of one `EpisodeRecord`: per control step
+//! `t`, the observation `exo[t]` (19 values, [`detector_core::OBS_DIM`]) in which the
+//! discretized action `actions[t]` (per joint 0 = counter-clockwise, 1 = no torque,
+//! 2 = clockwise) was taken. So `exo[0]` is the record's `exo_initial` and `exo[t]` for
+//! t ≥ 1 is the record's `exo[t − 1]` (the observation after step t − 1); the record's last
+//! observation (after the final step, when no action follows) is not part of the view.
+//! A fault injected at step `t` (`FaultInfo::injection_step` = sim-host's `start_step`)
+//! corrupts the torque of `actions[t]` onwards, so `exo[t + 1]` is the first observation it can
+//! change.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use safetensors::tensor::SafeTensors;
 use serde::{Deserialize, Serialize};
+use sim_host::dataset::EpisodeRecord;
+use sim_host::{EnvConfig, Task};
+
+/// The two fault kinds of the paper (sim-host's type: one definition for the workspace).
+pub use sim_host::FaultKind;
 
 /// Length of one exogenous observation.
 pub const OBS_DIM: usize = detector_core::OBS_DIM;
@@ -32,18 +34,7 @@ pub const N_JOINTS: usize = 7;
 /// Discrete torque directions per joint: counter-clockwise, none, clockwise.
 pub const N_DIRECTIONS: usize = 3;
 
-const FORMAT: &str = "host-trainer/episodes";
-const VERSION: &str = "1";
-
-/// The two fault kinds of the paper.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum FaultKind {
-    /// The joints' torque commands become zero.
-    StuckAtZero,
-    /// The joints' torque commands stick at a random value.
-    StuckAtConstant,
-}
+const _: () = assert!(OBS_DIM == sim_host::EXO_DIM);
 
 /// Which fault an episode carries and from when.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -56,7 +47,8 @@ pub struct FaultInfo {
     pub injection_step: u32,
 }
 
-/// One recorded episode: exogenous observations, discretized actions, fault label, seed.
+/// One episode as the detector sees it: exogenous observations, discretized actions, fault
+/// label, seed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Episode {
     /// Observation per control step.
@@ -98,8 +90,8 @@ pub enum DatasetError {
     /// The safetensors container is malformed.
     #[error("not a valid safetensors file: {0}")]
     SafeTensors(#[from] safetensors::SafeTensorError),
-    /// The container is valid but its content breaks the format above.
-    #[error("bad episode file: {0}")]
+    /// sim-host's reader or writer refused the file or the records.
+    #[error("episode file: {0}")]
     Format(String),
     /// An episode is internally inconsistent.
     #[error("episode {index}: {reason}")]
@@ -111,24 +103,73 @@ pub enum DatasetError {
     },
 }
 
-/// A set of episodes with the file's free-form attributes (task, config hash, …).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct EpisodeSet {
-    /// Metadata other than the format's own keys.
-    pub attrs: BTreeMap<String, String>,
-    /// The episodes, in file order.
-    pub episodes: Vec<Episode>,
+impl From<sim_host::dataset::DatasetError> for DatasetError {
+    fn from(e: sim_host::dataset::DatasetError) -> Self {
+        DatasetError::Format(e.to_string())
+    }
 }
 
-#[derive(Serialize, Deserialize)]
-struct EpisodeMeta {
-    len: usize,
-    seed: u64,
-    success: bool,
-    fault: Option<FaultInfo>,
+/// The content of one episode file: sim-host's records, the environment configuration and
+/// the free-form attributes (controller, collection seed, …).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeSet {
+    /// Metadata other than the format's own keys (`format`, `config`, `episodes`); `task` and
+    /// `config_hash` are kept here when read.
+    pub attrs: BTreeMap<String, String>,
+    /// The environment configuration the episodes were recorded with.
+    pub config: EnvConfig,
+    /// The recorded episodes, in file order.
+    pub records: Vec<EpisodeRecord>,
+}
+
+impl Default for EpisodeSet {
+    fn default() -> Self {
+        Self {
+            attrs: BTreeMap::new(),
+            config: EnvConfig::new(Task::Door),
+            records: Vec::new(),
+        }
+    }
+}
+
+impl EpisodeSet {
+    /// The detector's view of every record (see the module docs for the step alignment).
+    pub fn episodes(&self) -> Vec<Episode> {
+        self.records.iter().map(Episode::from_record).collect()
+    }
+}
+
+impl From<&sim_host::FaultSpec> for FaultInfo {
+    fn from(f: &sim_host::FaultSpec) -> Self {
+        FaultInfo {
+            kind: f.kind,
+            joints: f.joints.iter().map(|&j| j.min(255) as u8).collect(),
+            injection_step: f.start_step.min(u32::MAX as usize) as u32,
+        }
+    }
 }
 
 impl Episode {
+    /// The detector's view of a sim-host record: `exo = [exo_initial, exo[0], …, exo[T−2]]`,
+    /// `actions = discrete_actions`, the fault label and the final success flag.
+    pub fn from_record(rec: &EpisodeRecord) -> Episode {
+        let n = rec.exo.len().min(rec.discrete_actions.len());
+        let exo = if n == 0 {
+            Vec::new()
+        } else {
+            std::iter::once(rec.exo_initial)
+                .chain(rec.exo[..n - 1].iter().copied())
+                .collect()
+        };
+        Episode {
+            exo,
+            actions: rec.discrete_actions[..n].to_vec(),
+            fault: rec.fault.as_ref().map(FaultInfo::from),
+            success: rec.final_success(),
+            seed: rec.seed,
+        }
+    }
+
     /// Number of control steps.
     pub fn len(&self) -> usize {
         self.exo.len()
@@ -198,141 +239,51 @@ fn io_err(path: &Path, source: std::io::Error) -> DatasetError {
     }
 }
 
-/// Serialises a set of episodes to the bytes of the format above (every episode validated).
+/// Serialises a set to sim-host's file format (its writer), with `attrs` as extra metadata.
 pub fn episodes_to_bytes(set: &EpisodeSet) -> Result<Vec<u8>, DatasetError> {
-    let mut meta = Vec::with_capacity(set.episodes.len());
-    let mut exo: Vec<u8> = Vec::new();
-    let mut actions: Vec<u8> = Vec::new();
-    for (index, ep) in set.episodes.iter().enumerate() {
-        ep.validate()
-            .map_err(|reason| DatasetError::BadEpisode { index, reason })?;
-        meta.push(EpisodeMeta {
-            len: ep.len(),
-            seed: ep.seed,
-            success: ep.success,
-            fault: ep.fault.clone(),
-        });
-        exo.extend(ep.exo.iter().flatten().flat_map(|v| v.to_le_bytes()));
-        actions.extend(ep.actions.iter().flatten());
-    }
-    let steps: usize = meta.iter().map(|m| m.len).sum();
-    let mut info: HashMap<String, String> = set
-        .attrs
-        .iter()
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
-    for key in ["format", "version", "episodes"] {
-        if info.contains_key(key) {
-            return Err(DatasetError::Format(format!(
-                "attribute '{key}' is reserved by the format"
-            )));
-        }
-    }
-    info.insert("format".into(), FORMAT.into());
-    info.insert("version".into(), VERSION.into());
-    info.insert(
-        "episodes".into(),
-        serde_json::to_string(&meta).map_err(|e| DatasetError::Format(e.to_string()))?,
-    );
-    let tensors = [
-        (
-            "exo",
-            TensorView::new(Dtype::F32, vec![steps, OBS_DIM], &exo)?,
-        ),
-        (
-            "actions",
-            TensorView::new(Dtype::U8, vec![steps, N_JOINTS], &actions)?,
-        ),
-    ];
-    Ok(safetensors::serialize(tensors, Some(info))?)
+    let mut attrs = set.attrs.clone();
+    // `task` and `config_hash` are rewritten by the writer from the config.
+    attrs.remove("task");
+    attrs.remove("config_hash");
+    Ok(sim_host::dataset::episodes_to_bytes_with_attrs(
+        &set.config,
+        &set.records,
+        &attrs,
+    )?)
 }
 
-/// Parses the bytes of the format above; every episode is validated.
+/// Parses a sim-host episode file (its reader); every episode's view is validated.
 pub fn episodes_from_bytes(bytes: &[u8]) -> Result<EpisodeSet, DatasetError> {
     let (_, header) = SafeTensors::read_metadata(bytes)?;
-    let mut info = header.metadata().clone().unwrap_or_default();
-    match info.remove("format").as_deref() {
-        Some(FORMAT) => {}
-        other => {
-            return Err(DatasetError::Format(format!(
-                "metadata 'format' is {other:?}, expected \"{FORMAT}\""
-            )))
-        }
+    let mut attrs: BTreeMap<String, String> = header
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect();
+    for key in ["format", "config", "episodes"] {
+        attrs.remove(key);
     }
-    match info.remove("version").as_deref() {
-        Some(VERSION) => {}
-        other => {
-            return Err(DatasetError::Format(format!(
-                "unsupported version {other:?}, this reader knows \"{VERSION}\""
-            )))
-        }
-    }
-    let meta: Vec<EpisodeMeta> = serde_json::from_str(
-        &info
-            .remove("episodes")
-            .ok_or_else(|| DatasetError::Format("metadata 'episodes' is missing".into()))?,
-    )
-    .map_err(|e| DatasetError::Format(format!("metadata 'episodes': {e}")))?;
-    let tensors = SafeTensors::deserialize(bytes)?;
-    let exo = tensors.tensor("exo")?;
-    let actions = tensors.tensor("actions")?;
-    let steps: usize = meta.iter().map(|m| m.len).sum();
-    check_tensor(&exo, "exo", Dtype::F32, [steps, OBS_DIM])?;
-    check_tensor(&actions, "actions", Dtype::U8, [steps, N_JOINTS])?;
-    let mut exo_rows = exo.data().chunks_exact(4 * OBS_DIM).map(|row| {
-        let mut o = [0.0f32; OBS_DIM];
-        for (v, b) in o.iter_mut().zip(row.chunks_exact(4)) {
-            *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        }
-        o
-    });
-    let mut act_rows = actions.data().chunks_exact(N_JOINTS).map(|row| {
-        let mut a = [0u8; N_JOINTS];
-        a.copy_from_slice(row);
-        a
-    });
-    let mut episodes = Vec::with_capacity(meta.len());
-    for (index, m) in meta.into_iter().enumerate() {
-        let ep = Episode {
-            exo: exo_rows.by_ref().take(m.len).collect(),
-            actions: act_rows.by_ref().take(m.len).collect(),
-            fault: m.fault,
-            success: m.success,
-            seed: m.seed,
-        };
-        ep.validate()
+    let (config, records) = sim_host::dataset::read_episodes(bytes)?;
+    for (index, rec) in records.iter().enumerate() {
+        Episode::from_record(rec)
+            .validate()
             .map_err(|reason| DatasetError::BadEpisode { index, reason })?;
-        episodes.push(ep);
     }
     Ok(EpisodeSet {
-        attrs: info.into_iter().collect(),
-        episodes,
+        attrs,
+        config,
+        records,
     })
 }
 
-fn check_tensor(
-    t: &TensorView<'_>,
-    name: &str,
-    dtype: Dtype,
-    shape: [usize; 2],
-) -> Result<(), DatasetError> {
-    if t.dtype() != dtype || t.shape() != shape {
-        return Err(DatasetError::Format(format!(
-            "tensor '{name}' is {:?} {:?}, the metadata implies {dtype:?} {shape:?}",
-            t.dtype(),
-            t.shape()
-        )));
-    }
-    Ok(())
-}
-
-/// Writes a set of episodes to a safetensors file.
+/// Writes a set of episodes to a safetensors file (sim-host's format).
 pub fn write_episodes(path: &Path, set: &EpisodeSet) -> Result<(), DatasetError> {
     let bytes = episodes_to_bytes(set)?;
     std::fs::write(path, bytes).map_err(|e| io_err(path, e))
 }
 
-/// Reads a set of episodes from a safetensors file.
+/// Reads a set of episodes from a safetensors file (sim-host's format).
 pub fn read_episodes(path: &Path) -> Result<EpisodeSet, DatasetError> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
     episodes_from_bytes(&bytes)
@@ -341,6 +292,8 @@ pub fn read_episodes(path: &Path) -> Result<EpisodeSet, DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sim_host::dataset::record_episode;
+    use sim_host::{Env, FaultSpec};
 
     fn episode(len: usize, seed: u64, fault: Option<FaultInfo>) -> Episode {
         Episode {
@@ -356,24 +309,28 @@ mod tests {
         }
     }
 
+    /// Two short simulated Lift episodes (horizon 4), the second with a fault.
     fn sample_set() -> EpisodeSet {
+        let mut config = EnvConfig::new(Task::Lift);
+        config.horizon = 4;
+        let mut env = Env::new(config.clone()).unwrap();
+        let a =
+            record_episode(&mut env, 10, None, |_| [0.3, 0.0, -0.2, 0.0, 0.0, 0.0, 1.0]).unwrap();
+        let fault = FaultSpec {
+            kind: FaultKind::StuckAtConstant,
+            joints: vec![0, 5],
+            start_step: 2,
+        };
+        let b = record_episode(&mut env, 11, Some(fault), |_| {
+            [0.0, 0.4, 0.0, 0.0, 0.0, 0.0, 1.0]
+        })
+        .unwrap();
         let mut attrs = BTreeMap::new();
-        attrs.insert("task".to_string(), "door".to_string());
+        attrs.insert("controller".to_string(), "test".to_string());
         EpisodeSet {
             attrs,
-            episodes: vec![
-                episode(4, 10, None),
-                episode(
-                    6,
-                    11,
-                    Some(FaultInfo {
-                        kind: FaultKind::StuckAtConstant,
-                        joints: vec![0, 5],
-                        injection_step: 3,
-                    }),
-                ),
-                episode(0, 12, None),
-            ],
+            config,
+            records: vec![a, b],
         }
     }
 
@@ -390,8 +347,32 @@ mod tests {
         }
         assert_eq!(episode(1, 1, None).transitions().count(), 0);
         assert_eq!(episode(0, 1, None).transitions().count(), 0);
+        assert_eq!(
+            transitions(&[episode(4, 1, None), episode(6, 2, None)]).len(),
+            3 + 5
+        );
+    }
+
+    #[test]
+    fn view_aligns_observations_with_the_actions_taken_in_them() {
         let set = sample_set();
-        assert_eq!(transitions(&set.episodes).len(), 3 + 5);
+        let eps = set.episodes();
+        for (rec, ep) in set.records.iter().zip(&eps) {
+            assert_eq!(ep.len(), rec.len());
+            assert_eq!(ep.exo[0], rec.exo_initial);
+            for t in 1..ep.len() {
+                assert_eq!(ep.exo[t], rec.exo[t - 1]);
+            }
+            assert_eq!(ep.actions, rec.discrete_actions);
+            assert_eq!(ep.seed, rec.seed);
+            assert_eq!(ep.success, rec.final_success());
+            assert!(ep.validate().is_ok());
+        }
+        assert!(eps[0].is_normal());
+        let f = eps[1].fault.as_ref().unwrap();
+        assert_eq!(f.kind, FaultKind::StuckAtConstant);
+        assert_eq!(f.joints, vec![0, 5]);
+        assert_eq!(f.injection_step, 2);
     }
 
     #[test]
@@ -399,71 +380,55 @@ mod tests {
         let set = sample_set();
         let bytes = episodes_to_bytes(&set).unwrap();
         let back = episodes_from_bytes(&bytes).unwrap();
-        assert_eq!(back, set);
+        assert_eq!(back.records, set.records);
+        assert_eq!(back.config, set.config);
+        assert_eq!(back.attrs["controller"], "test");
+        assert_eq!(back.attrs["task"], "lift");
+        assert!(back.attrs.contains_key("config_hash"));
         let dir = std::env::temp_dir().join(format!("ht-dataset-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("eps.safetensors");
         write_episodes(&path, &set).unwrap();
-        assert_eq!(read_episodes(&path).unwrap(), set);
+        let again = read_episodes(&path).unwrap();
+        assert_eq!(again.episodes(), set.episodes());
+        // Writing what was read gives the same records again.
+        assert_eq!(
+            episodes_from_bytes(&episodes_to_bytes(&again).unwrap())
+                .unwrap()
+                .records,
+            set.records
+        );
         std::fs::remove_dir_all(&dir).unwrap();
-    }
-
-    #[test]
-    fn metadata_is_plain_json() {
-        let bytes = episodes_to_bytes(&sample_set()).unwrap();
-        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
-        let info = header.metadata().clone().unwrap();
-        let v: serde_json::Value = serde_json::from_str(&info["episodes"]).unwrap();
-        assert_eq!(v[1]["fault"]["kind"], "stuck_at_constant");
-        assert_eq!(v[1]["fault"]["injection_step"], 3);
-        assert_eq!(v[0]["fault"], serde_json::Value::Null);
-        assert_eq!(info["task"], "door");
+        // An empty set is a valid file.
+        let empty = episodes_to_bytes(&EpisodeSet::default()).unwrap();
+        assert!(episodes_from_bytes(&empty).unwrap().records.is_empty());
     }
 
     #[test]
     fn refuses_bad_input() {
         let mut bad = sample_set();
-        bad.episodes[0].actions[1][2] = 3;
-        assert!(matches!(
-            episodes_to_bytes(&bad),
-            Err(DatasetError::BadEpisode { index: 0, .. })
-        ));
-        let mut bad = sample_set();
-        bad.episodes[1].exo.pop();
+        bad.records[1].exo.pop();
         assert!(episodes_to_bytes(&bad).is_err());
         let mut bad = sample_set();
-        bad.attrs.insert("version".into(), "9".into());
+        bad.attrs.insert("episodes".into(), "[]".into());
         assert!(matches!(
             episodes_to_bytes(&bad),
             Err(DatasetError::Format(_))
         ));
+        let mut bad = sample_set();
+        bad.records[0].discrete_actions[1][2] = 3;
+        let bytes = episodes_to_bytes(&bad).unwrap();
+        assert!(matches!(
+            episodes_from_bytes(&bytes),
+            Err(DatasetError::BadEpisode { index: 0, .. })
+        ));
+        let mut e = episode(3, 0, None);
+        e.exo[1][0] = f32::NAN;
+        assert!(e.validate().is_err());
 
         let bytes = episodes_to_bytes(&sample_set()).unwrap();
         assert!(episodes_from_bytes(&bytes[..bytes.len() - 3]).is_err());
         assert!(episodes_from_bytes(b"garbage").is_err());
-        // A well-formed container whose metadata lengths disagree with the tensors.
-        let exo = vec![0u8; 4 * OBS_DIM];
-        let act = vec![1u8; N_JOINTS];
-        let mut info = HashMap::new();
-        info.insert("format".to_string(), FORMAT.to_string());
-        info.insert("version".to_string(), VERSION.to_string());
-        info.insert(
-            "episodes".to_string(),
-            r#"[{"len":2,"seed":0,"success":true,"fault":null}]"#.to_string(),
-        );
-        let tensors = [
-            (
-                "exo",
-                TensorView::new(Dtype::F32, vec![1, OBS_DIM], &exo).unwrap(),
-            ),
-            (
-                "actions",
-                TensorView::new(Dtype::U8, vec![1, N_JOINTS], &act).unwrap(),
-            ),
-        ];
-        let bytes = safetensors::serialize(tensors, Some(info)).unwrap();
-        let err = episodes_from_bytes(&bytes).unwrap_err();
-        assert!(err.to_string().contains("metadata implies"), "{err}");
         let missing = read_episodes(Path::new("/nonexistent/eps.safetensors")).unwrap_err();
         assert!(missing.to_string().contains("/nonexistent"), "{missing}");
     }

@@ -67,7 +67,11 @@ pub struct QuantReportArgs {
 
 fn normal_episodes(path: &Path) -> Result<Vec<Episode>> {
     let set = read_episodes(path).with_context(|| format!("reading {}", path.display()))?;
-    let eps: Vec<Episode> = set.episodes().into_iter().filter(|e| e.is_normal()).collect();
+    let eps: Vec<Episode> = set
+        .episodes()
+        .into_iter()
+        .filter(|e| e.is_normal())
+        .collect();
     if eps.is_empty() {
         anyhow::bail!("{} holds no normal episode", path.display());
     }
@@ -93,16 +97,22 @@ pub fn run(a: ExportArgs) -> Result<()> {
             windows.push(min);
         }
     }
-    let threshold = host_trainer::alarm::calibrate_threshold(&windows, a.far).map_err(|e| anyhow!("{e}"))? as f32;
+    let threshold = host_trainer::alarm::calibrate_threshold(&windows, a.far)
+        .map_err(|e| anyhow!("{e}"))? as f32;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut files = serde_json::Map::new();
     for scheme in Scheme::ALL {
         let bytes = quantize(&model, scheme, a.model_id, &calib, a.window, threshold)?
             .to_bytes()
             .map_err(|e| anyhow!("{scheme}: {e}"))?;
-        let path = a.out.join(format!("detector_{}.blob", scheme.name().replace('-', "_")));
+        let path = a
+            .out
+            .join(format!("detector_{}.blob", scheme.name().replace('-', "_")));
         std::fs::write(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
-        files.insert(scheme.name().into(), serde_json::json!({"path": path.display().to_string(), "bytes": bytes.len()}));
+        files.insert(
+            scheme.name().into(),
+            serde_json::json!({"path": path.display().to_string(), "bytes": bytes.len()}),
+        );
     }
     let summary = serde_json::json!({
         "checkpoint": a.checkpoint.display().to_string(), "prior": format!("{:?}", cfg.prior),
@@ -110,7 +120,10 @@ pub fn run(a: ExportArgs) -> Result<()> {
         "window": a.window, "false_alarm_rate": a.far, "threshold": threshold, "model_id": a.model_id,
         "blobs": files,
     });
-    std::fs::write(a.out.join("export.json"), serde_json::to_string_pretty(&summary)?)?;
+    std::fs::write(
+        a.out.join("export.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     if a.json {
         println!("{summary}");
     } else {
@@ -127,12 +140,20 @@ pub fn run(a: ExportArgs) -> Result<()> {
 /// Instructions per inference of a blob, by callgrind over the `infer_count` example.
 fn count_instructions(blob: &Path) -> Result<u64> {
     let exe = std::env::current_exe()?;
-    let bin = exe.parent().map(|d| d.join("examples").join("infer_count")).filter(|p| p.exists());
-    let bin = bin.ok_or_else(|| anyhow!("build it first: cargo build --release -p detector-core --example infer_count"))?;
+    let bin = exe
+        .parent()
+        .map(|d| d.join("examples").join("infer_count"))
+        .filter(|p| p.exists());
+    let bin = bin.ok_or_else(|| {
+        anyhow!("build it first: cargo build --release -p detector-core --example infer_count")
+    })?;
     let run = |n: &str| -> Result<u64> {
         let out = std::env::temp_dir().join(format!("cg-{}-{n}.out", std::process::id()));
         let status = std::process::Command::new("valgrind")
-            .args(["--tool=callgrind", &format!("--callgrind-out-file={}", out.display())])
+            .args([
+                "--tool=callgrind",
+                &format!("--callgrind-out-file={}", out.display()),
+            ])
             .arg(&bin)
             .args(["--blob", &blob.display().to_string(), n])
             .stdout(std::process::Stdio::null())
@@ -158,26 +179,52 @@ pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
     let normal = normal_episodes(&a.normal)?;
     let mut faulty = Vec::new();
     for spec in &a.faulty {
-        let (name, path) = spec.split_once('=').ok_or_else(|| anyhow!("--faulty takes NAME=PATH, got {spec:?}"))?;
+        let (name, path) = spec
+            .split_once('=')
+            .ok_or_else(|| anyhow!("--faulty takes NAME=PATH, got {spec:?}"))?;
         let set = read_episodes(Path::new(path)).with_context(|| format!("reading {path}"))?;
-        let eps: Vec<Episode> = set.episodes().into_iter().filter(|e| !e.is_normal()).collect();
+        let eps: Vec<Episode> = set
+            .episodes()
+            .into_iter()
+            .filter(|e| !e.is_normal())
+            .collect();
         anyhow::ensure!(!eps.is_empty(), "{path} holds no faulty episode");
         faulty.push((name.to_string(), eps));
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut blobs = Vec::new();
     for scheme in Scheme::ALL {
-        let bytes = quantize(&model, scheme, 1, &calib, 3, 0.0)?.to_bytes().map_err(|e| anyhow!("{scheme}: {e}"))?;
-        let path = a.out.join(format!("{}_{}.blob", a.task, scheme.name().replace('-', "_")));
+        let bytes = quantize(&model, scheme, 1, &calib, 3, 0.0)?
+            .to_bytes()
+            .map_err(|e| anyhow!("{scheme}: {e}"))?;
+        let path = a.out.join(format!(
+            "{}_{}.blob",
+            a.task,
+            scheme.name().replace('-', "_")
+        ));
         std::fs::write(&path, &bytes)?;
-        let instr = if a.instructions { Some(count_instructions(&path)?) } else { None };
+        let instr = if a.instructions {
+            Some(count_instructions(&path)?)
+        } else {
+            None
+        };
         blobs.push((scheme.name().to_string(), bytes, instr));
     }
     let rows = report::task_rows(&a.task, &blobs, &normal, &faulty)?;
     let table = report::markdown(&rows);
     std::fs::write(a.out.join(format!("{}_quant_report.md", a.task)), &table)?;
-    std::fs::write(a.out.join(format!("{}_quant_report.json", a.task)), serde_json::to_string_pretty(&rows)?)?;
-    report::plot(&rows, &a.out.join(format!("{}_quant_report.svg", a.task)))?;
+    std::fs::write(
+        a.out.join(format!("{}_quant_report.json", a.task)),
+        serde_json::to_string_pretty(&rows)?,
+    )?;
+    let plot_path = a.out.join(format!("{}_quant_report.svg", a.task));
+    match sim_host::plot::load_font(None)
+        .map_err(|e| anyhow!(e))
+        .and_then(|()| report::plot(&rows, &plot_path))
+    {
+        Ok(()) => eprintln!("wrote {}", plot_path.display()),
+        Err(e) => eprintln!("warning: no plot ({e}); the table and JSON are written"),
+    }
     if a.json {
         println!("{}", serde_json::to_string(&rows)?);
     } else {

@@ -1,11 +1,120 @@
-//! `host-trainer pipeline` (being built: issue 5, item 6).
+//! `host-trainer pipeline`: collect, train AVRIL and both baselines, evaluate, write a run
+//! folder (layout: [`host_trainer::experiment::run`]), print the summary table.
+use std::path::PathBuf;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Context;
 use clap::Args;
+use host_trainer::collect::ControllerKind;
+use host_trainer::experiment::run::run_pipeline;
+use host_trainer::experiment::{PipelineConfig, Profile};
+use sim_host::Task;
+
+use super::collect::TaskArg;
 
 /// Arguments of `pipeline`.
 #[derive(Args)]
-pub struct PipelineArgs {}
+pub struct PipelineArgs {
+    /// Built-in profile the configuration starts from.
+    #[arg(long, value_enum, default_value_t = Profile::Quick)]
+    profile: Profile,
+    /// TOML file merged over the profile (e.g. configs/pipeline.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run folder (default: runs/<profile>-<unix time>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Read and write the episode files here instead of <run-dir>/data (files that match the
+    /// configuration are reused).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Tasks (default: both).
+    #[arg(long, value_enum, num_args = 1..)]
+    task: Vec<TaskArg>,
+    /// Override the number of rounds.
+    #[arg(long)]
+    rounds: Option<usize>,
+    /// Override the controller (default: sac when models/<task>_policy.safetensors exists).
+    #[arg(long, value_enum)]
+    controller: Option<ControllerKind>,
+    /// Override the worker threads.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Also print the results as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Print the resolved configuration as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
+}
 
 /// Runs `pipeline`.
-pub fn run(_args: PipelineArgs) -> anyhow::Result<()> {
-    anyhow::bail!("pipeline is not implemented yet (issue 5)")
+pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let base = PipelineConfig::profile(args.profile);
+    let mut cfg = match &args.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            PipelineConfig::merge_toml(&base, &text)
+                .map_err(anyhow::Error::msg)
+                .with_context(|| format!("in {}", p.display()))?
+        }
+        None => base,
+    };
+    if let Some(r) = args.rounds {
+        cfg.protocol.rounds = r;
+    }
+    if let Some(t) = args.threads {
+        cfg.protocol.threads = t;
+    }
+    if args.controller.is_some() {
+        cfg.collect.controller = args.controller;
+    }
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    if args.print_config {
+        print!("{}", cfg.to_toml_string());
+        return Ok(());
+    }
+    let tasks: Vec<Task> = if args.task.is_empty() {
+        vec![Task::Door, Task::Lift]
+    } else {
+        args.task.iter().map(|&t| t.into()).collect()
+    };
+    let run_dir = args.run_dir.unwrap_or_else(|| {
+        let secs = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
+        PathBuf::from(format!(
+            "runs/{}-{secs}",
+            if cfg.profile == Profile::Quick {
+                "quick"
+            } else {
+                "paper"
+            }
+        ))
+    });
+    eprintln!(
+        "pipeline: profile {:?}, {} rounds, {} episodes per set, run folder {}",
+        cfg.profile,
+        cfg.protocol.rounds,
+        cfg.collect.episodes,
+        run_dir.display()
+    );
+    let outcome = run_pipeline(&cfg, &tasks, &run_dir, args.data.as_deref(), true)
+        .map_err(anyhow::Error::msg)?;
+    let text = host_trainer::experiment::run::report(&outcome);
+    println!("{text}");
+    println!(
+        "wall time {:.0} s; results in {}",
+        start.elapsed().as_secs_f64(),
+        run_dir.display()
+    );
+    for f in outcome.figures.iter().filter(|f| f.starts_with("error")) {
+        eprintln!("warning: figure not drawn: {f}");
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&outcome.summary)?);
+    }
+    Ok(())
 }

@@ -64,8 +64,12 @@ pub fn quantize(
     }
     let owned = match scheme {
         Scheme::F32 => OwnedModel::from_f32(&mlp, model_id, head),
-        Scheme::Int8 => OwnedModel::quantize_int8_with(&mlp, model_id, head, &flat, WeightScales::PerChannel),
-        Scheme::Int8PerTensor => OwnedModel::quantize_int8_with(&mlp, model_id, head, &flat, WeightScales::PerTensor),
+        Scheme::Int8 => {
+            OwnedModel::quantize_int8_with(&mlp, model_id, head, &flat, WeightScales::PerChannel)
+        }
+        Scheme::Int8PerTensor => {
+            OwnedModel::quantize_int8_with(&mlp, model_id, head, &flat, WeightScales::PerTensor)
+        }
     };
     Ok(owned.with_alarm(window_len, threshold))
 }
@@ -87,9 +91,15 @@ mod tests {
         let val = task.normal(6, 1000);
         let mut cfg = AvrilConfig::door();
         cfg.max_epochs = 3;
-        let model = train_avril(&cfg, &train, &val).expect("training runs").model;
+        let model = train_avril(&cfg, &train, &val)
+            .expect("training runs")
+            .model;
         let calib: Vec<[f32; OBS_DIM]> = train.iter().flat_map(|e| e.exo.iter().copied()).collect();
-        let mut eval: Vec<[f32; OBS_DIM]> = task.normal(10, 5000).iter().flat_map(|e| e.exo.clone()).collect();
+        let mut eval: Vec<[f32; OBS_DIM]> = task
+            .normal(10, 5000)
+            .iter()
+            .flat_map(|e| e.exo.clone())
+            .collect();
         for ep in task.faulty(2, 1..=5, 9000) {
             eval.extend(ep.exo);
         }
@@ -102,10 +112,17 @@ mod tests {
             for o in &eval {
                 let device = enc.infer_raw_i8(o).expect("int8 blob");
                 let host = reference::forward_int8(&owned, o);
-                assert_eq!(device, host, "{scheme}: device kernels differ from the host reference");
+                assert_eq!(
+                    device, host,
+                    "{scheme}: device kernels differ from the host reference"
+                );
                 distinct.insert(device);
             }
-            assert!(distinct.len() > 10, "{scheme}: the evaluation set exercises the network ({} outputs)", distinct.len());
+            assert!(
+                distinct.len() > 10,
+                "{scheme}: the evaluation set exercises the network ({} outputs)",
+                distinct.len()
+            );
         }
     }
 }

@@ -8,7 +8,12 @@ use detector_core::owned::OwnedLayer;
 use detector_core::owned::OwnedModel;
 
 fn i32_le(bytes: &[u8], i: usize) -> i32 {
-    i32::from_le_bytes([bytes[4 * i], bytes[4 * i + 1], bytes[4 * i + 2], bytes[4 * i + 3]])
+    i32::from_le_bytes([
+        bytes[4 * i],
+        bytes[4 * i + 1],
+        bytes[4 * i + 2],
+        bytes[4 * i + 3],
+    ])
 }
 
 /// TFLite `SaturatingRoundingDoublingHighMul`.
@@ -17,7 +22,11 @@ fn srdhm(a: i32, b: i32) -> i32 {
         return i32::MAX;
     }
     let ab = i64::from(a) * i64::from(b);
-    let nudge = if ab >= 0 { 1i64 << 30 } else { 1 - (1i64 << 30) };
+    let nudge = if ab >= 0 {
+        1i64 << 30
+    } else {
+        1 - (1i64 << 30)
+    };
     // Division truncating toward zero, as C's.
     ((ab + nudge) / (1i64 << 31)) as i32
 }
@@ -37,6 +46,7 @@ fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
     rdbpot(srdhm(acc.wrapping_mul(1 << left), multiplier), right)
 }
 
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
 fn layer(l: &OwnedLayer, x: &[i8]) -> Vec<i8> {
     let (n_in, n_out) = (usize::from(l.in_dim), usize::from(l.out_dim));
     let mut out = vec![0i8; n_out];
@@ -48,7 +58,11 @@ fn layer(l: &OwnedLayer, x: &[i8]) -> Vec<i8> {
         }
         let shift = i32::from(l.shift[o] as i8);
         let mut v = requantize(acc as i32, i32_le(&l.multiplier, o), shift) + l.output_zero_point;
-        let lo = if l.activation == Activation::Relu { l.output_zero_point } else { -128 };
+        let lo = if l.activation == Activation::Relu {
+            l.output_zero_point
+        } else {
+            -128
+        };
         v = v.clamp(lo, 127);
         let mut q = v as i8;
         if l.activation.needs_lut() {

@@ -44,7 +44,9 @@ pub fn device_rewards(blob: &[u8], episodes: &[Episode]) -> anyhow::Result<Vec<V
         let mut r = Vec::with_capacity(ep.exo.len());
         for o in &ep.exo {
             let q: [f32; OBS_DIM] = quantize_observation(o);
-            let p = enc.infer(&q).map_err(|e| anyhow::anyhow!("inference: {e}"))?;
+            let p = enc
+                .infer(&q)
+                .map_err(|e| anyhow::anyhow!("inference: {e}"))?;
             r.push(f64::from(p.reward));
         }
         out.push(r);
@@ -72,17 +74,26 @@ pub fn task_rows(
 ) -> anyhow::Result<Vec<ReportRow>> {
     let mut rows = Vec::new();
     let mut reference: BTreeMap<String, f64> = BTreeMap::new();
-    let Some((_, f32_blob, _)) = blobs.first() else { anyhow::bail!("no blob to report") };
+    let Some((_, f32_blob, _)) = blobs.first() else {
+        anyhow::bail!("no blob to report")
+    };
     let f32_normal = device_rewards(f32_blob, normal)?;
     for (fault, eps) in faulty {
         let f32_faulty = device_rewards(f32_blob, eps)?;
         for (scheme, blob, instructions) in blobs {
             let n = device_rewards(blob, normal)?;
             let f = device_rewards(blob, eps)?;
-            let auc = auc_a(&n, &faulty_scores(eps, f.clone()), 1..=5, 3).map_err(|e| anyhow::anyhow!("{fault}: {e}"))?.mean;
+            let auc = auc_a(&n, &faulty_scores(eps, f.clone()), 1..=5, 3)
+                .map_err(|e| anyhow::anyhow!("{fault}: {e}"))?
+                .mean;
             let base = *reference.entry(fault.clone()).or_insert(auc);
             let (mut sum, mut max, mut count) = (0.0f64, 0.0f64, 0usize);
-            for (a, b) in n.iter().chain(&f).flatten().zip(f32_normal.iter().chain(&f32_faulty).flatten()) {
+            for (a, b) in n
+                .iter()
+                .chain(&f)
+                .flatten()
+                .zip(f32_normal.iter().chain(&f32_faulty).flatten())
+            {
                 let e = (a - b).abs();
                 sum += e;
                 max = max.max(e);
@@ -132,7 +143,10 @@ pub fn markdown(rows: &[ReportRow]) -> String {
 pub fn plot(rows: &[ReportRow], path: &std::path::Path) -> anyhow::Result<()> {
     use plotters::prelude::*;
     let combos: Vec<String> = {
-        let mut v: Vec<String> = rows.iter().map(|r| format!("{} / {}", r.task, r.fault)).collect();
+        let mut v: Vec<String> = rows
+            .iter()
+            .map(|r| format!("{} / {}", r.task, r.fault))
+            .collect();
         v.dedup();
         v
     };
@@ -150,7 +164,10 @@ pub fn plot(rows: &[ReportRow], path: &std::path::Path) -> anyhow::Result<()> {
     root.fill(&WHITE)?;
     let n = combos.len().max(1) as f64;
     let mut chart = ChartBuilder::on(&root)
-        .caption("AUC_a by deployment scheme (detector-core on CAN-quantized observations)", ("sans-serif", 18))
+        .caption(
+            "AUC_a by deployment scheme (detector-core on CAN-quantized observations)",
+            ("sans-serif", 18),
+        )
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(50)
@@ -166,16 +183,26 @@ pub fn plot(rows: &[ReportRow], path: &std::path::Path) -> anyhow::Result<()> {
     for (si, scheme) in schemes.iter().enumerate() {
         let colour = palette[si % palette.len()];
         let bars = rows.iter().filter(|r| &r.scheme == scheme).filter_map(|r| {
-            let ci = combos.iter().position(|c| *c == format!("{} / {}", r.task, r.fault))? as f64;
+            let ci = combos
+                .iter()
+                .position(|c| *c == format!("{} / {}", r.task, r.fault))?
+                as f64;
             let x0 = ci + 0.1 + si as f64 * width;
-            Some(Rectangle::new([(x0, lo - 0.02), (x0 + width * 0.9, r.auc_a)], colour.filled()))
+            Some(Rectangle::new(
+                [(x0, lo - 0.02), (x0 + width * 0.9, r.auc_a)],
+                colour.filled(),
+            ))
         });
         chart
             .draw_series(bars)?
             .label(scheme.clone())
             .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled()));
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     Ok(())
 }

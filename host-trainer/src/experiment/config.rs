@@ -1,0 +1,367 @@
+//! The pipeline configuration: collection, protocol, the four methods and the alarm study.
+//! Two built-in profiles: `paper` (the paper's protocol: 1000 episodes per set, 20 rounds of
+//! 500/500 with 100 validation episodes) and `quick` (the same protocol scaled down to fit a
+//! few minutes on 2 cores). A TOML file given with `--config` is merged over the chosen
+//! profile: any key it sets wins, every other key keeps the profile's value.
+
+use serde::{Deserialize, Serialize};
+
+use crate::avril::{AvrilConfig, Prior};
+use crate::collect::ControllerKind;
+use crate::lstm_ae::LstmAeConfig;
+use crate::ocsvm::OcSvmConfig;
+
+/// A built-in profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Profile {
+    /// Scaled-down protocol (minutes).
+    Quick,
+    /// The paper's protocol.
+    Paper,
+}
+
+/// Episode collection.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CollectSection {
+    /// Episodes per set (normal, each fault kind).
+    pub episodes: usize,
+    /// Controller; absent: `sac` when `models/<task>_policy.safetensors` exists, else scripted.
+    pub controller: Option<ControllerKind>,
+    /// Collection seed.
+    pub seed: u64,
+    /// Control steps per episode (absent: sim-host's 100).
+    pub horizon: Option<usize>,
+    /// Folder of the shipped policies.
+    pub models_dir: String,
+    /// Reuse episode files found in the run folder's `data/` instead of simulating again.
+    pub reuse: bool,
+}
+
+impl Default for CollectSection {
+    fn default() -> Self {
+        Self {
+            episodes: 1000,
+            controller: None,
+            seed: 0,
+            horizon: None,
+            models_dir: "models".into(),
+            reuse: true,
+        }
+    }
+}
+
+/// The evaluation protocol.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ProtocolSection {
+    /// Rounds with distinct seeds (the paper: 20).
+    pub rounds: usize,
+    /// Seed of round 0; round r uses `seed + r`.
+    pub seed: u64,
+    /// Normal episodes for training + validation per round (the paper: 500).
+    pub train_episodes: usize,
+    /// Of those, validation episodes (the paper: 100); OC-SVM trains on all of them.
+    pub val_episodes: usize,
+    /// Held-out normal episodes for evaluation per round (the paper: the other 500).
+    pub eval_episodes: usize,
+    /// Window of r_a (Eq. 6): 3.
+    pub window: usize,
+    /// Latest injection step T of AUC_a (Eq. 7): 5.
+    pub latest_injection: u32,
+    /// Worker threads for the (task, method) trainings of a round.
+    pub threads: usize,
+    /// Per-window scores saved for windows starting at t < this (0: all windows).
+    pub save_windows: usize,
+}
+
+impl Default for ProtocolSection {
+    fn default() -> Self {
+        Self {
+            rounds: 20,
+            seed: 0,
+            train_episodes: 500,
+            val_episodes: 100,
+            eval_episodes: 500,
+            window: crate::metrics::WINDOW,
+            latest_injection: crate::metrics::LATEST_INJECTION,
+            threads: crate::collect::default_threads(),
+            save_windows: 16,
+        }
+    }
+}
+
+/// AVRIL: one training configuration, the per-task Beta priors and the ablation prior.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AvrilSection {
+    /// Training configuration (its `prior` and `seed` are set per task and round).
+    pub train: AvrilConfig,
+    /// Door prior (the paper: Beta(5, 1.5)).
+    pub door_prior: Prior,
+    /// Lift prior (the paper: Beta(15, 1.5)).
+    pub lift_prior: Prior,
+    /// The "no expert knowledge" ablation prior (the paper: N(0, 1)).
+    pub ablation_prior: Prior,
+}
+
+impl Default for AvrilSection {
+    fn default() -> Self {
+        Self {
+            train: AvrilConfig {
+                progress: false,
+                ..AvrilConfig::default()
+            },
+            door_prior: Prior::DOOR,
+            lift_prior: Prior::LIFT,
+            ablation_prior: Prior::STANDARD_NORMAL,
+        }
+    }
+}
+
+/// The One-class SVM baseline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OcSvmSection {
+    /// SVM hyper-parameters.
+    pub svm: OcSvmConfig,
+    /// Observations subsampled from the training episodes (the SMO is O(l²)).
+    pub max_points: usize,
+}
+
+impl Default for OcSvmSection {
+    fn default() -> Self {
+        Self {
+            // ν = 0.1 and c₀ = 1 are chosen a priori (not tuned on faults): a tenth of normal
+            // training points allowed outside, and an inhomogeneous kernel (see `ocsvm`).
+            svm: OcSvmConfig {
+                nu: 0.1,
+                coef0: 1.0,
+                ..OcSvmConfig::default()
+            },
+            max_points: 4000,
+        }
+    }
+}
+
+/// The alarm study (beyond the paper).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AlarmSection {
+    /// Target false-alarm rate per judged window on normal validation data.
+    pub false_alarm_rate: f64,
+    /// Detection horizon in control steps (the paper's goal: 3).
+    pub horizon: usize,
+}
+
+impl Default for AlarmSection {
+    fn default() -> Self {
+        Self {
+            false_alarm_rate: 0.05,
+            horizon: 3,
+        }
+    }
+}
+
+/// Everything `pipeline` reads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// The profile these values started from.
+    pub profile: Profile,
+    /// Collection.
+    pub collect: CollectSection,
+    /// Protocol.
+    pub protocol: ProtocolSection,
+    /// AVRIL.
+    pub avril: AvrilSection,
+    /// OC-SVM.
+    pub ocsvm: OcSvmSection,
+    /// LSTM-AE.
+    pub lstm_ae: LstmAeConfig,
+    /// Alarm study.
+    pub alarm: AlarmSection,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+impl PipelineConfig {
+    /// The paper's protocol.
+    pub fn paper() -> Self {
+        Self {
+            profile: Profile::Paper,
+            collect: CollectSection::default(),
+            protocol: ProtocolSection::default(),
+            avril: AvrilSection::default(),
+            ocsvm: OcSvmSection::default(),
+            lstm_ae: LstmAeConfig::default(),
+            alarm: AlarmSection::default(),
+        }
+    }
+
+    /// The protocol scaled down: 100 episodes per set, 3 rounds of 50 (10 validation) / 50,
+    /// shorter trainings (AVRIL: lr 1e-3, batch 128, ≤ 40 epochs, patience 5; LSTM-AE ≤ 30
+    /// epochs, patience 5; OC-SVM on 1500 observations).
+    pub fn quick() -> Self {
+        let mut c = Self::paper();
+        c.profile = Profile::Quick;
+        c.collect.episodes = 100;
+        c.protocol.rounds = 3;
+        c.protocol.train_episodes = 50;
+        c.protocol.val_episodes = 10;
+        c.protocol.eval_episodes = 50;
+        c.protocol.save_windows = 0;
+        c.avril.train.max_epochs = 40;
+        c.avril.train.patience = 5;
+        c.avril.train.batch_size = 128;
+        c.avril.train.learning_rate = 1e-3;
+        c.ocsvm.max_points = 1500;
+        c.lstm_ae.max_epochs = 30;
+        c.lstm_ae.patience = 5;
+        c
+    }
+
+    /// The built-in profile.
+    pub fn profile(p: Profile) -> Self {
+        match p {
+            Profile::Quick => Self::quick(),
+            Profile::Paper => Self::paper(),
+        }
+    }
+
+    /// `base` with the keys of the TOML `text` merged over it (tables merge key by key).
+    pub fn merge_toml(base: &Self, text: &str) -> Result<Self, String> {
+        let over: toml::Table = toml::from_str(text).map_err(|e| format!("config: {e}"))?;
+        let mut value = toml::Value::try_from(base).map_err(|e| e.to_string())?;
+        merge(&mut value, toml::Value::Table(over));
+        let cfg: Self = value
+            .try_into()
+            .map_err(|e: toml::de::Error| format!("config: {e}"))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML.
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# not serialisable: {e}\n"))
+    }
+
+    /// Checks the protocol fits the data and every section is in its domain.
+    pub fn validate(&self) -> Result<(), String> {
+        let p = &self.protocol;
+        if self.collect.episodes == 0 {
+            return Err("collect.episodes must be at least 1".into());
+        }
+        if p.rounds == 0 || p.threads == 0 || p.window == 0 {
+            return Err("protocol.rounds, threads and window must be at least 1".into());
+        }
+        if p.val_episodes == 0 || p.val_episodes >= p.train_episodes {
+            return Err(format!(
+                "protocol.val_episodes ({}) must be in 1..train_episodes ({})",
+                p.val_episodes, p.train_episodes
+            ));
+        }
+        if p.eval_episodes == 0 || p.train_episodes + p.eval_episodes > self.collect.episodes {
+            return Err(format!(
+                "train_episodes + eval_episodes ({} + {}) exceed the {} normal episodes",
+                p.train_episodes, p.eval_episodes, self.collect.episodes
+            ));
+        }
+        if p.latest_injection == 0 {
+            return Err("protocol.latest_injection must be at least 1".into());
+        }
+        if !(self.alarm.false_alarm_rate > 0.0 && self.alarm.false_alarm_rate < 1.0) {
+            return Err("alarm.false_alarm_rate must be in (0, 1)".into());
+        }
+        if self.alarm.horizon == 0 {
+            return Err("alarm.horizon must be at least 1".into());
+        }
+        if self.ocsvm.max_points < 2 {
+            return Err("ocsvm.max_points must be at least 2".into());
+        }
+        for prior in [
+            self.avril.door_prior,
+            self.avril.lift_prior,
+            self.avril.ablation_prior,
+        ] {
+            AvrilConfig {
+                prior,
+                ..self.avril.train.clone()
+            }
+            .validate()?;
+        }
+        Ok(())
+    }
+}
+
+fn merge(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profiles_are_valid_and_roundtrip() {
+        for p in [Profile::Quick, Profile::Paper] {
+            let c = PipelineConfig::profile(p);
+            c.validate().unwrap();
+            let back = PipelineConfig::merge_toml(&c, &c.to_toml_string()).unwrap();
+            assert_eq!(back, c);
+        }
+        let paper = PipelineConfig::paper();
+        assert_eq!(paper.collect.episodes, 1000);
+        assert_eq!(paper.protocol.rounds, 20);
+        assert_eq!(
+            (paper.protocol.train_episodes, paper.protocol.val_episodes),
+            (500, 100)
+        );
+    }
+
+    #[test]
+    fn merge_overrides_only_given_keys() {
+        let c = PipelineConfig::merge_toml(
+            &PipelineConfig::quick(),
+            "[protocol]\nrounds = 2\n[avril.train]\nlambda = 1.0\n",
+        )
+        .unwrap();
+        assert_eq!(c.protocol.rounds, 2);
+        assert_eq!(c.avril.train.lambda, 1.0);
+        assert_eq!(c.protocol.train_episodes, 50);
+        assert!(PipelineConfig::merge_toml(&c, "[protocol]\nbogus = 1\n").is_err());
+        assert!(PipelineConfig::merge_toml(&c, "[protocol]\neval_episodes = 500\n").is_err());
+        assert!(PipelineConfig::merge_toml(&c, "not toml [").is_err());
+    }
+
+    #[test]
+    fn shipped_configs_parse() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        for (file, profile) in [
+            ("pipeline.toml", Profile::Paper),
+            ("pipeline-quick.toml", Profile::Quick),
+        ] {
+            let text = std::fs::read_to_string(dir.join(file)).unwrap();
+            let base = PipelineConfig::profile(profile);
+            let c = PipelineConfig::merge_toml(&base, &text).unwrap();
+            assert_eq!(c, base, "{file} is not the {profile:?} profile written out");
+        }
+    }
+}

@@ -1,0 +1,609 @@
+//! One evaluation round of the paper's protocol, and the alarm study beyond it.
+//!
+//! Round r (seed s = protocol.seed + r): the normal episodes are shuffled with s; the first
+//! `train_episodes` are for training (of which `val_episodes`, drawn with s, validate AVRIL and
+//! the LSTM-AE and calibrate the alarm thresholds; OC-SVM trains on all of them, as the
+//! paper), the next `eval_episodes` are the held-out normal set. Every faulty episode is
+//! evaluated; none is seen in training or calibration. The methods train once per task and
+//! round on normal data and are scored on both fault kinds (the training data do not depend on
+//! the fault kind, so this equals training per task × fault).
+//!
+//! Scores are normality scores (higher = more normal; `metrics`' fixed sign): R_AVRIL for both
+//! AVRIL priors, sigmoid of the signed distance for OC-SVM, 1 − sigmoid(MSE) for the LSTM-AE.
+//!
+//! **Alarm study.** Online, the window ending at step e is r_a(o_{e−w+1}) (the device's
+//! trailing window) and the alarm fires when it is below the threshold. One threshold for all
+//! steps detects almost nothing within 3 steps of injection and lets the LSTM-AE's warm-up
+//! (step 0 is predicted from the zero state) dominate, so thresholds are calibrated **per step
+//! index** e: θ_e is the `false_alarm_rate` quantile of the validation normal windows ending at
+//! e (`alarm::calibrate_threshold`). A fault injected at t₀ is detected within k steps if the
+//! first alarm at some e ≥ t₀ has e − t₀ < k; an alarm at e < t₀ is an early (false) alarm. The
+//! realised false-alarm rate is measured on the held-out normal episodes.
+
+use std::time::Instant;
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use sim_host::{FaultKind, Task};
+
+use super::config::PipelineConfig;
+use crate::alarm::{calibrate_threshold, Detection};
+use crate::avril::{checkpoint, train_avril, AvrilConfig};
+use crate::dataset::Episode;
+use crate::lstm_ae::{LstmAe, LstmAeConfig};
+use crate::metrics::{auc_a, window_scores, AucAtStep, FaultyScores};
+use crate::ocsvm::OcSvmDetector;
+
+/// The four detectors compared.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// AVRIL with the task's Beta prior (the paper's method).
+    AvrilBeta,
+    /// AVRIL with the N(0, 1) prior (the ablation).
+    AvrilNormal,
+    /// One-class SVM, degree-5 polynomial kernel (Eq. 8).
+    OcSvm,
+    /// LSTM autoencoder (Eq. 9).
+    LstmAe,
+}
+
+impl Method {
+    /// All methods, in table order.
+    pub const ALL: [Method; 4] = [
+        Method::AvrilBeta,
+        Method::OcSvm,
+        Method::LstmAe,
+        Method::AvrilNormal,
+    ];
+
+    /// File and table key.
+    pub fn key(self) -> &'static str {
+        match self {
+            Method::AvrilBeta => "avril_beta",
+            Method::AvrilNormal => "avril_normal",
+            Method::OcSvm => "ocsvm",
+            Method::LstmAe => "lstm_ae",
+        }
+    }
+
+    /// Human label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Method::AvrilBeta => "AVRIL Beta",
+            Method::AvrilNormal => "AVRIL N(0,1)",
+            Method::OcSvm => "O.-c. SVM",
+            Method::LstmAe => "LSTM-AE",
+        }
+    }
+}
+
+/// A task's episodes in the detector's view.
+#[derive(Debug, Clone)]
+pub struct TaskData {
+    /// Task.
+    pub task: Task,
+    /// Normal (successful) episodes.
+    pub normal: Vec<Episode>,
+    /// Faulty episodes per kind.
+    pub faulty: Vec<(FaultKind, Vec<Episode>)>,
+    /// A normal and a faulty episode from the same seed, for the Fig. 3 trace.
+    pub trace_pair: Option<(Episode, Episode)>,
+}
+
+/// A round's split of the normal episodes (indices into `TaskData::normal`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Split {
+    /// Training (AVRIL, LSTM-AE).
+    pub train: Vec<usize>,
+    /// Validation: early stopping and alarm calibration.
+    pub val: Vec<usize>,
+    /// Held-out normal evaluation episodes.
+    pub eval: Vec<usize>,
+}
+
+/// The round's seed.
+pub fn round_seed(cfg: &PipelineConfig, round: usize) -> u64 {
+    cfg.protocol.seed.wrapping_add(round as u64)
+}
+
+/// Shuffles `n_normal` episodes with the round's seed: train+val first, then eval.
+pub fn split(cfg: &PipelineConfig, n_normal: usize, round: usize) -> Result<Split, String> {
+    let p = &cfg.protocol;
+    if p.train_episodes + p.eval_episodes > n_normal {
+        return Err(format!(
+            "{} normal episodes, the protocol needs {} + {}",
+            n_normal, p.train_episodes, p.eval_episodes
+        ));
+    }
+    let seed = round_seed(cfg, round);
+    let mut order: Vec<usize> = (0..n_normal).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x53_504c_4954));
+    let first: Vec<usize> = order[..p.train_episodes].to_vec();
+    let eval = order[p.train_episodes..p.train_episodes + p.eval_episodes].to_vec();
+    // The validation subset is drawn from the first half by split_train_val's rule.
+    let mut inner: Vec<usize> = (0..first.len()).collect();
+    inner.shuffle(&mut ChaCha8Rng::seed_from_u64(seed));
+    let val = inner[..p.val_episodes].iter().map(|&i| first[i]).collect();
+    let train = inner[p.val_episodes..].iter().map(|&i| first[i]).collect();
+    Ok(Split { train, val, eval })
+}
+
+/// Per-step scores of one method on one task in one round.
+#[derive(Debug, Clone, Default)]
+pub struct MethodScores {
+    /// Validation normal episodes (calibration).
+    pub val: Vec<Vec<f64>>,
+    /// Held-out normal episodes.
+    pub eval: Vec<Vec<f64>>,
+    /// Faulty episodes, one list per kind in `TaskData::faulty` order.
+    pub faulty: Vec<Vec<Vec<f64>>>,
+    /// Training wall time (s).
+    pub train_seconds: f64,
+    /// Scoring wall time (s).
+    pub score_seconds: f64,
+    /// Training notes (epochs, early stop, support vectors).
+    pub note: String,
+}
+
+/// What round 0 keeps of AVRIL-Beta: the detector and its training record.
+#[derive(Debug, Clone, Default)]
+pub struct AvrilArtifacts {
+    /// Checkpoint (safetensors, `avril::checkpoint`).
+    pub checkpoint: Vec<u8>,
+    /// f32 device blob (postcard, `AvrilModel::export_f32_blob`), with a single alarm
+    /// threshold calibrated on all validation windows at the target rate.
+    pub blob: Vec<u8>,
+    /// The blob's threshold.
+    pub blob_threshold: f64,
+    /// Loss history (CSV).
+    pub loss_csv: String,
+    /// Loss curves (SVG).
+    pub loss_svg: String,
+    /// Fig. 3: (normal trace, faulty trace, injection step, faulty joints, kind, seed).
+    pub trace: Option<RewardTrace>,
+}
+
+/// R_AVRIL over the steps of a normal and a faulty episode from the same seed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RewardTrace {
+    /// Seed of both episodes.
+    pub seed: u64,
+    /// Fault kind.
+    pub kind: FaultKind,
+    /// Faulty joints (0-based).
+    pub joints: Vec<u8>,
+    /// Injection step.
+    pub injection_step: u32,
+    /// Reward per step, normal episode.
+    pub normal: Vec<f64>,
+    /// Reward per step, faulty episode.
+    pub faulty: Vec<f64>,
+}
+
+fn pick(eps: &[Episode], idx: &[usize]) -> Vec<Episode> {
+    idx.iter().map(|&i| eps[i].clone()).collect()
+}
+
+/// Per-step scores of (validation, held-out normal, faulty per kind) episodes.
+type AllScores = (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>);
+
+fn score_all(
+    data: &TaskData,
+    sp: &Split,
+    f: &dyn Fn(&Episode) -> Result<Vec<f64>, String>,
+) -> Result<AllScores, String> {
+    let val = sp
+        .val
+        .iter()
+        .map(|&i| f(&data.normal[i]))
+        .collect::<Result<_, _>>()?;
+    let eval = sp
+        .eval
+        .iter()
+        .map(|&i| f(&data.normal[i]))
+        .collect::<Result<_, _>>()?;
+    let faulty = data
+        .faulty
+        .iter()
+        .map(|(_, eps)| eps.iter().map(f).collect::<Result<Vec<_>, _>>())
+        .collect::<Result<_, _>>()?;
+    Ok((val, eval, faulty))
+}
+
+/// The AVRIL configuration of a task and round for a method.
+pub fn avril_config(cfg: &PipelineConfig, task: Task, method: Method, seed: u64) -> AvrilConfig {
+    let prior = match (method, task) {
+        (Method::AvrilNormal, _) => cfg.avril.ablation_prior,
+        (_, Task::Door) => cfg.avril.door_prior,
+        (_, Task::Lift) => cfg.avril.lift_prior,
+    };
+    AvrilConfig {
+        prior,
+        seed,
+        progress: false,
+        ..cfg.avril.train.clone()
+    }
+}
+
+/// Trains `method` on the round's normal training data and scores every evaluation episode.
+/// With `keep_artifacts`, AVRIL-Beta also returns its checkpoint, blob and Fig. 3 trace.
+pub fn run_method(
+    cfg: &PipelineConfig,
+    data: &TaskData,
+    sp: &Split,
+    method: Method,
+    round: usize,
+    keep_artifacts: bool,
+) -> Result<(MethodScores, Option<AvrilArtifacts>), String> {
+    let seed = round_seed(cfg, round)
+        .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        .wrapping_add(method as u64 * 7919 + data.task as u64 * 104_729);
+    let train = pick(&data.normal, &sp.train);
+    let val = pick(&data.normal, &sp.val);
+    let t0 = Instant::now();
+    let err = |e: &dyn std::fmt::Display| format!("{} {}: {e}", data.task.name(), method.key());
+    match method {
+        Method::AvrilBeta | Method::AvrilNormal => {
+            let acfg = avril_config(cfg, data.task, method, seed);
+            let out = train_avril(&acfg, &train, &val).map_err(|e| err(&e))?;
+            let train_seconds = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let model = &out.model;
+            let (v, e, f) = score_all(data, sp, &|ep| {
+                model.reward_trace(ep).map_err(|e| e.to_string())
+            })?;
+            let note = format!(
+                "best epoch {} of {}{}",
+                out.best_epoch,
+                out.history.val.len(),
+                if out.stopped_early {
+                    ", early stop"
+                } else {
+                    ""
+                }
+            );
+            let scores = MethodScores {
+                val: v,
+                eval: e,
+                faulty: f,
+                train_seconds,
+                score_seconds: t1.elapsed().as_secs_f64(),
+                note,
+            };
+            let artifacts = if keep_artifacts && method == Method::AvrilBeta {
+                let windows: Vec<f64> = scores
+                    .val
+                    .iter()
+                    .flat_map(|s| window_scores(s, cfg.protocol.window))
+                    .collect();
+                let thr = calibrate_threshold(&windows, cfg.alarm.false_alarm_rate)
+                    .map_err(|e| err(&e))?;
+                let blob = model
+                    .export_f32_blob(data.task as u32 + 1)
+                    .map_err(|e| err(&e))?
+                    .with_alarm(cfg.protocol.window.min(255) as u8, thr as f32)
+                    .to_bytes()
+                    .map_err(|e| err(&format!("{e:?}")))?;
+                let trace = match &data.trace_pair {
+                    Some((n, f)) => {
+                        let fi = f.fault.clone().ok_or("trace pair without a fault")?;
+                        Some(RewardTrace {
+                            seed: f.seed,
+                            kind: fi.kind,
+                            joints: fi.joints,
+                            injection_step: fi.injection_step,
+                            normal: model.reward_trace(n).map_err(|e| err(&e))?,
+                            faulty: model.reward_trace(f).map_err(|e| err(&e))?,
+                        })
+                    }
+                    None => None,
+                };
+                Some(AvrilArtifacts {
+                    checkpoint: checkpoint::to_bytes(model, &acfg).map_err(|e| err(&e))?,
+                    blob,
+                    blob_threshold: thr,
+                    loss_csv: out.history.to_csv(),
+                    loss_svg: out
+                        .history
+                        .to_svg(&format!("AVRIL {} loss, round {round}", data.task.name())),
+                    trace,
+                })
+            } else {
+                None
+            };
+            Ok((scores, artifacts))
+        }
+        Method::OcSvm => {
+            let all: Vec<Episode> = train.iter().chain(&val).cloned().collect();
+            let det = OcSvmDetector::fit(&cfg.ocsvm.svm, &all, cfg.ocsvm.max_points, seed)
+                .map_err(|e| err(&e))?;
+            let train_seconds = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let (v, e, f) = score_all(data, sp, &|ep| Ok(det.episode_scores(ep)))?;
+            Ok((
+                MethodScores {
+                    val: v,
+                    eval: e,
+                    faulty: f,
+                    train_seconds,
+                    score_seconds: t1.elapsed().as_secs_f64(),
+                    note: format!(
+                        "{} support vectors, {} SMO iterations{}",
+                        det.svm.support.len(),
+                        det.svm.iterations,
+                        if det.svm.converged {
+                            ""
+                        } else {
+                            " (not converged)"
+                        }
+                    ),
+                },
+                None,
+            ))
+        }
+        Method::LstmAe => {
+            let lcfg = LstmAeConfig {
+                seed,
+                ..cfg.lstm_ae.clone()
+            };
+            let ae = LstmAe::train(&lcfg, &train, &val).map_err(|e| err(&e))?;
+            let train_seconds = t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            let (v, e, f) = score_all(data, sp, &|ep| {
+                ae.episode_scores(ep).map_err(|e| e.to_string())
+            })?;
+            Ok((
+                MethodScores {
+                    val: v,
+                    eval: e,
+                    faulty: f,
+                    train_seconds,
+                    score_seconds: t1.elapsed().as_secs_f64(),
+                    note: format!("{} epochs", ae.val_loss.len()),
+                },
+                None,
+            ))
+        }
+    }
+}
+
+/// Which faulty episodes an entry covers: a number of faulty joints, or all.
+pub const JOINT_GROUPS: [Option<usize>; 4] = [Some(1), Some(2), Some(3), None];
+
+/// The name of a joint group: `1`, `2`, `3` or `all`.
+pub fn group_name(g: Option<usize>) -> String {
+    g.map_or_else(|| "all".to_string(), |n| n.to_string())
+}
+
+/// AUC_a of one round × task × method × fault kind × joint group.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AucEntry {
+    /// Round.
+    pub round: usize,
+    /// Task.
+    pub task: String,
+    /// Method key.
+    pub method: Method,
+    /// Fault kind.
+    pub fault: FaultKind,
+    /// `1`, `2`, `3` or `all`.
+    pub joints: String,
+    /// AUC_a (Eq. 7).
+    pub auc_a: f64,
+    /// Its per-injection-step AUCs.
+    pub per_step: Vec<AucAtStep>,
+}
+
+/// The alarm study of one round × task × method × fault kind × joint group.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AlarmEntry {
+    /// Round.
+    pub round: usize,
+    /// Task.
+    pub task: String,
+    /// Method key.
+    pub method: Method,
+    /// Fault kind.
+    pub fault: FaultKind,
+    /// `1`, `2`, `3` or `all`.
+    pub joints: String,
+    /// Target false-alarm rate per window (per-step calibration on validation normals).
+    pub target_far: f64,
+    /// Realised false-alarm rate over all windows of the held-out normal episodes.
+    pub realised_far: f64,
+    /// Share of faulty episodes whose first alarm at or after injection comes < horizon steps
+    /// after it.
+    pub detected_within_horizon: f64,
+    /// Share of faulty episodes with an alarm before injection.
+    pub early_alarm: f64,
+    /// Share never alarming at or after injection.
+    pub never: f64,
+    /// Delays (steps from injection to first alarm at or after it; `None`: never).
+    pub delays: Vec<Option<usize>>,
+    /// Faulty episodes.
+    pub n: usize,
+}
+
+/// Everything a round produced for one task.
+#[derive(Debug, Clone, Default)]
+pub struct TaskRound {
+    /// AUC_a entries.
+    pub auc: Vec<AucEntry>,
+    /// Alarm entries.
+    pub alarm: Vec<AlarmEntry>,
+}
+
+/// Per-step thresholds θ_e (index e = window end step), from validation normal scores.
+pub fn per_step_thresholds(val: &[Vec<f64>], window: usize, far: f64) -> Result<Vec<f64>, String> {
+    let online: Vec<Vec<f64>> = val.iter().map(|s| window_scores(s, window)).collect();
+    let n = online.iter().map(Vec::len).max().unwrap_or(0);
+    let mut thr = vec![f64::NEG_INFINITY; window.saturating_sub(1)];
+    for i in 0..n {
+        let at: Vec<f64> = online.iter().filter_map(|w| w.get(i).copied()).collect();
+        thr.push(calibrate_threshold(&at, far).map_err(|e| e.to_string())?);
+    }
+    Ok(thr)
+}
+
+/// Online alarms of an episode with per-step thresholds: `alarm[e]` for window end e.
+fn alarms(scores: &[f64], thr: &[f64], window: usize) -> Vec<bool> {
+    let mut a = vec![false; window.saturating_sub(1)];
+    for (i, w) in window_scores(scores, window).iter().enumerate() {
+        let e = i + window - 1;
+        a.push(thr.get(e).is_some_and(|t| *w < *t));
+    }
+    a
+}
+
+/// Detection of one faulty episode with per-step thresholds.
+pub fn detect(scores: &[f64], injection_step: u32, thr: &[f64], window: usize) -> Detection {
+    let a = alarms(scores, thr, window);
+    let t0 = injection_step as usize;
+    Detection {
+        injection_step,
+        early_alarm: a.iter().take(t0).any(|&x| x),
+        delay: a.iter().skip(t0).position(|&x| x),
+    }
+}
+
+/// AUC_a and the alarm study of one task's scores.
+pub fn assess(
+    cfg: &PipelineConfig,
+    data: &TaskData,
+    round: usize,
+    method: Method,
+    s: &MethodScores,
+) -> Result<TaskRound, String> {
+    let w = cfg.protocol.window;
+    let steps = 1..=cfg.protocol.latest_injection;
+    let thr = per_step_thresholds(&s.val, w, cfg.alarm.false_alarm_rate)?;
+    let (mut fa, mut nw) = (0usize, 0usize);
+    for e in &s.eval {
+        let a = alarms(e, &thr, w);
+        fa += a.iter().skip(w - 1).filter(|&&x| x).count();
+        nw += a.len().saturating_sub(w - 1);
+    }
+    let realised_far = fa as f64 / nw.max(1) as f64;
+    let mut out = TaskRound::default();
+    for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {
+        for g in JOINT_GROUPS {
+            let chosen: Vec<FaultyScores> = eps
+                .iter()
+                .zip(scores)
+                .filter_map(|(ep, sc)| {
+                    let f = ep.fault.as_ref()?;
+                    (g.is_none_or(|n| f.joints.len() == n)).then(|| FaultyScores {
+                        injection_step: f.injection_step,
+                        scores: sc.clone(),
+                    })
+                })
+                .collect();
+            if chosen.is_empty() {
+                continue;
+            }
+            if let Ok(a) = auc_a(&s.eval, &chosen, steps.clone(), w) {
+                out.auc.push(AucEntry {
+                    round,
+                    task: data.task.name().into(),
+                    method,
+                    fault: *kind,
+                    joints: group_name(g),
+                    auc_a: a.mean,
+                    per_step: a.per_step,
+                });
+            }
+            let dets: Vec<Detection> = chosen
+                .iter()
+                .map(|f| detect(&f.scores, f.injection_step, &thr, w))
+                .collect();
+            let n = dets.len();
+            let share = |p: &dyn Fn(&Detection) -> bool| {
+                dets.iter().filter(|d| p(d)).count() as f64 / n as f64
+            };
+            out.alarm.push(AlarmEntry {
+                round,
+                task: data.task.name().into(),
+                method,
+                fault: *kind,
+                joints: group_name(g),
+                target_far: cfg.alarm.false_alarm_rate,
+                realised_far,
+                detected_within_horizon: share(&|d| d.delay.is_some_and(|x| x < cfg.alarm.horizon)),
+                early_alarm: share(&|d| d.early_alarm),
+                never: share(&|d| d.delay.is_none()),
+                delays: dets.iter().map(|d| d.delay).collect(),
+                n,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// One round's results for every task and method.
+#[derive(Debug, Clone, Default)]
+pub struct RoundResult {
+    /// Round index.
+    pub round: usize,
+    /// Its seed.
+    pub seed: u64,
+    /// AUC_a entries.
+    pub auc: Vec<AucEntry>,
+    /// Alarm entries.
+    pub alarm: Vec<AlarmEntry>,
+    /// (task, method, train s, score s, note).
+    pub timings: Vec<(String, Method, f64, f64, String)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_is_disjoint_sized_and_seeded() {
+        let cfg = super::super::PipelineConfig::quick();
+        let a = split(&cfg, 120, 0).unwrap();
+        assert_eq!(a.train.len() + a.val.len(), cfg.protocol.train_episodes);
+        assert_eq!(a.val.len(), cfg.protocol.val_episodes);
+        assert_eq!(a.eval.len(), cfg.protocol.eval_episodes);
+        let mut all: Vec<usize> = a
+            .train
+            .iter()
+            .chain(&a.val)
+            .chain(&a.eval)
+            .copied()
+            .collect();
+        all.sort_unstable();
+        all.dedup();
+        let used = cfg.protocol.train_episodes + cfg.protocol.eval_episodes;
+        assert_eq!(all.len(), used, "disjoint");
+        assert!(all.iter().all(|&i| i < 120));
+        assert_eq!(a, split(&cfg, 120, 0).unwrap());
+        assert_ne!(a, split(&cfg, 120, 1).unwrap());
+        assert!(split(&cfg, used - 1, 0).is_err());
+    }
+
+    #[test]
+    fn per_step_thresholds_and_detection() {
+        // Validation: 20 episodes of constant 1.0 except one low episode → θ_e = 1.0 at 5 %.
+        let mut val = vec![vec![1.0; 10]; 19];
+        val.push(vec![0.0; 10]);
+        let thr = per_step_thresholds(&val, 3, 0.05).unwrap();
+        assert_eq!(thr.len(), 10);
+        assert!(thr[..2].iter().all(|t| t.is_infinite()));
+        assert!(thr[2..].iter().all(|&t| t == 1.0));
+        // A faulty episode dropping at step 4 with injection at 3: the window ending at 4
+        // (steps 2, 3, 4) is below 1 → delay 1; nothing before.
+        let mut s = vec![1.0; 10];
+        for v in s.iter_mut().skip(4) {
+            *v = 0.5;
+        }
+        let d = detect(&s, 3, &thr, 3);
+        assert_eq!(d.delay, Some(1));
+        assert!(!d.early_alarm);
+        let d = detect(&[1.0; 10], 3, &thr, 3);
+        assert_eq!(d.delay, None);
+    }
+}

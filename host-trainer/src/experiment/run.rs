@@ -1,0 +1,428 @@
+//! The whole experiment into a run folder: collect (or reuse) the episodes, run the rounds,
+//! write the tables, the per-window scores, the figures and the round-0 AVRIL detector.
+//!
+//! Run folder layout:
+//! ```text
+//! <run>/config.toml              the resolved configuration (profile + --config merged)
+//! <run>/data/<task>_<set>.safetensors, collect.json   episodes (sim-host format) + summary
+//! <run>/windows/round<r>_<task>.csv                   per-window scores r_a of every method
+//! <run>/detector/<task>_avril_beta.safetensors        round-0 AVRIL-Beta checkpoint
+//! <run>/detector/<task>_avril_beta_f32.blob           its f32 device blob (postcard)
+//! <run>/detector/<task>_avril_beta_loss.{csv,svg}     its loss curves
+//! <run>/auc_a.csv, alarm.csv, delays.csv, summary.csv every round / the summary over rounds
+//! <run>/results.json                                  all of it, with seeds, timings, goals
+//! <run>/summary.txt                                   the printed table
+//! <run>/fig5_auc_boxplot.{svg,png}, fig6_prior_ablation.{svg,png}, fig3_reward_trace.{svg,png}
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use sim_host::{Env, Task};
+
+use super::config::PipelineConfig;
+use super::evaluate::{
+    assess, round_seed, run_method, split, AlarmEntry, AucEntry, AvrilArtifacts, Method,
+    MethodScores, RewardTrace, Split, TaskData,
+};
+use super::{figures, tables};
+use crate::collect::{
+    collect_task, make_controller, resolve_controller, run_one, set_name_of, set_path, write_task,
+    CollectConfig, CollectSummary, FAULT_KINDS,
+};
+use crate::dataset::{read_episodes, Episode};
+
+/// How the episodes of a task were obtained.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DataSource {
+    /// Task.
+    pub task: String,
+    /// Controller.
+    pub controller: String,
+    /// Collected on this run (`false`: reused files).
+    pub collected: bool,
+    /// The collection summary when collected.
+    pub summary: Option<CollectSummary>,
+    /// Files.
+    pub files: Vec<String>,
+}
+
+fn err(e: impl std::fmt::Display) -> String {
+    e.to_string()
+}
+
+fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
+    let models = PathBuf::from(&cfg.collect.models_dir);
+    CollectConfig {
+        controller: resolve_controller(cfg.collect.controller, task, &models),
+        models_dir: models,
+        seed: cfg.collect.seed,
+        threads: cfg.protocol.threads,
+        horizon: cfg.collect.horizon,
+        ..CollectConfig::new(task, cfg.collect.episodes)
+    }
+}
+
+fn reusable(ccfg: &CollectConfig, dir: &Path) -> Option<Vec<crate::dataset::EpisodeSet>> {
+    let mut sets = Vec::new();
+    for kind in std::iter::once(None).chain(FAULT_KINDS.iter().copied().map(Some)) {
+        let set = read_episodes(&set_path(dir, ccfg.task, kind)).ok()?;
+        let a = &set.attrs;
+        let ok = a.get("controller").map(String::as_str) == Some(set_name_of(ccfg.controller))
+            && a.get("collect_seed") == Some(&ccfg.seed.to_string())
+            && set.records.len() == ccfg.episodes
+            && set.config == ccfg.env_config();
+        if !ok {
+            return None;
+        }
+        sets.push(set);
+    }
+    Some(sets)
+}
+
+/// Collects (or reuses from `data_dir`) a task's episodes and builds its [`TaskData`], with the
+/// Fig. 3 pair: the first single-joint stuck-at-zero episode (injection at step 3 preferred)
+/// and the same seed re-simulated without the fault.
+pub fn prepare_task(
+    cfg: &PipelineConfig,
+    task: Task,
+    data_dir: &Path,
+    progress: bool,
+) -> Result<(TaskData, DataSource), String> {
+    let ccfg = CollectConfig {
+        progress,
+        ..collect_config(cfg, task)
+    };
+    std::fs::create_dir_all(data_dir).map_err(|e| format!("{}: {e}", data_dir.display()))?;
+    let (sets, summary) = match reusable(&ccfg, data_dir).filter(|_| cfg.collect.reuse) {
+        Some(s) => (s, None),
+        None => {
+            let data = collect_task(&ccfg)?;
+            let summary = write_task(&ccfg, &data, data_dir)?;
+            let sets = std::iter::once(&data.normal)
+                .chain(&data.faulty)
+                .map(|s| crate::collect::to_episode_set(&ccfg, s))
+                .collect();
+            (sets, Some(summary))
+        }
+    };
+    let normal = sets[0].episodes();
+    let faulty: Vec<_> = FAULT_KINDS
+        .iter()
+        .zip(&sets[1..])
+        .map(|(&k, s)| (k, s.episodes()))
+        .collect();
+    let trace_pair = trace_pair(&ccfg, &faulty[0].1)?;
+    let files = std::iter::once(None)
+        .chain(FAULT_KINDS.iter().copied().map(Some))
+        .map(|k| set_path(data_dir, task, k).display().to_string())
+        .collect();
+    Ok((
+        TaskData {
+            task,
+            normal,
+            faulty,
+            trace_pair,
+        },
+        DataSource {
+            task: task.name().into(),
+            controller: set_name_of(ccfg.controller).into(),
+            collected: summary.is_some(),
+            summary,
+            files,
+        },
+    ))
+}
+
+fn trace_pair(
+    ccfg: &CollectConfig,
+    faulty: &[Episode],
+) -> Result<Option<(Episode, Episode)>, String> {
+    let single = |e: &&Episode| e.fault.as_ref().is_some_and(|f| f.joints.len() == 1);
+    let pick = faulty
+        .iter()
+        .filter(single)
+        .find(|e| e.fault.as_ref().is_some_and(|f| f.injection_step == 3))
+        .or_else(|| faulty.iter().find(single));
+    let Some(f) = pick else { return Ok(None) };
+    let mut env = Env::new(ccfg.env_config())?;
+    let mut ctl = make_controller(ccfg.controller, ccfg.task, &ccfg.models_dir)?;
+    let rec = run_one(&mut env, ctl.as_mut(), f.seed, None)?;
+    Ok(Some((Episode::from_record(&rec), f.clone())))
+}
+
+/// Wall time and notes of one training.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Timing {
+    /// Round.
+    pub round: usize,
+    /// Task.
+    pub task: String,
+    /// Method.
+    pub method: Method,
+    /// Training (s).
+    pub train_seconds: f64,
+    /// Scoring (s).
+    pub score_seconds: f64,
+    /// Notes.
+    pub note: String,
+}
+
+/// What a run produced (also `results.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Outcome {
+    /// Profile and configuration.
+    pub config: PipelineConfig,
+    /// Round seeds.
+    pub round_seeds: Vec<u64>,
+    /// Data sources.
+    pub data: Vec<DataSource>,
+    /// Every AUC_a entry.
+    pub auc: Vec<AucEntry>,
+    /// Every alarm entry.
+    pub alarm: Vec<AlarmEntry>,
+    /// Summary over rounds.
+    pub summary: Vec<tables::SummaryRow>,
+    /// The issue's goals on this run.
+    pub goals: Vec<tables::Goal>,
+    /// Trainings.
+    pub timings: Vec<Timing>,
+    /// Round-0 AVRIL-Beta blob thresholds per task (single threshold, all validation windows).
+    pub blob_thresholds: Vec<(String, f64)>,
+    /// Figure files written (or the error that prevented them).
+    pub figures: Vec<String>,
+    /// Seconds spent collecting / evaluating / in total.
+    pub seconds: (f64, f64, f64),
+}
+
+fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), String> {
+    std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Runs the rounds on prepared data and writes everything into `run_dir`.
+pub fn run_experiment(
+    cfg: &PipelineConfig,
+    data: &[TaskData],
+    sources: Vec<DataSource>,
+    run_dir: &Path,
+    progress: bool,
+) -> Result<Outcome, String> {
+    cfg.validate()?;
+    let start = Instant::now();
+    for sub in ["windows", "detector"] {
+        std::fs::create_dir_all(run_dir.join(sub)).map_err(err)?;
+    }
+    let jobs: Vec<(usize, Method)> = (0..data.len())
+        .flat_map(|t| Method::ALL.iter().map(move |&m| (t, m)))
+        .collect();
+    let bar = if progress {
+        let b = ProgressBar::new((cfg.protocol.rounds * jobs.len()) as u64);
+        if let Ok(s) = ProgressStyle::with_template(
+            "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta} {msg}",
+        ) {
+            b.set_style(s);
+        }
+        b.set_prefix("evaluate");
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut auc = Vec::new();
+    let mut alarm = Vec::new();
+    let mut timings = Vec::new();
+    let mut thresholds = Vec::new();
+    let mut traces: Vec<(String, RewardTrace)> = Vec::new();
+    let mut round_seeds = Vec::new();
+    for round in 0..cfg.protocol.rounds {
+        round_seeds.push(round_seed(cfg, round));
+        let splits: Vec<Split> = data
+            .iter()
+            .map(|d| split(cfg, d.normal.len(), round))
+            .collect::<Result<_, _>>()?;
+        let results: Vec<(MethodScores, Option<AvrilArtifacts>)> = sim_host::check::par_map(
+            &jobs,
+            cfg.protocol.threads,
+            &|| (),
+            &|_: &mut (), &(t, m): &(usize, Method)| {
+                run_method(cfg, &data[t], &splits[t], m, round, round == 0)
+            },
+            &|| bar.inc(1),
+        )?;
+        let mut per_task: Vec<Vec<(Method, MethodScores)>> = vec![Vec::new(); data.len()];
+        for (&(t, m), (scores, art)) in jobs.iter().zip(results) {
+            let r = assess(cfg, &data[t], round, m, &scores)?;
+            auc.extend(r.auc);
+            alarm.extend(r.alarm);
+            timings.push(Timing {
+                round,
+                task: data[t].task.name().into(),
+                method: m,
+                train_seconds: scores.train_seconds,
+                score_seconds: scores.score_seconds,
+                note: scores.note.clone(),
+            });
+            if let Some(a) = art {
+                let stem = run_dir
+                    .join("detector")
+                    .join(format!("{}_avril_beta", data[t].task.name()));
+                write(&stem.with_extension("safetensors"), &a.checkpoint)?;
+                write(
+                    &PathBuf::from(format!("{}_f32.blob", stem.display())),
+                    &a.blob,
+                )?;
+                write(
+                    &PathBuf::from(format!("{}_loss.csv", stem.display())),
+                    &a.loss_csv,
+                )?;
+                write(
+                    &PathBuf::from(format!("{}_loss.svg", stem.display())),
+                    &a.loss_svg,
+                )?;
+                thresholds.push((data[t].task.name().to_string(), a.blob_threshold));
+                if let Some(tr) = a.trace {
+                    traces.push((data[t].task.name().to_string(), tr));
+                }
+            }
+            per_task[t].push((m, scores));
+        }
+        for (t, scores) in per_task.iter().enumerate() {
+            let csv = tables::windows_csv(
+                round,
+                &data[t],
+                &splits[t],
+                scores,
+                cfg.protocol.window,
+                (cfg.protocol.save_windows > 0).then_some(cfg.protocol.save_windows),
+            );
+            write(
+                &run_dir
+                    .join("windows")
+                    .join(format!("round{round:02}_{}.csv", data[t].task.name())),
+                csv,
+            )?;
+        }
+        let partial = tables::summarise(&auc, &[]);
+        let beta: Vec<String> = partial
+            .iter()
+            .filter(|r| r.method == Method::AvrilBeta && r.joints == "all")
+            .map(|r| format!("{} {} {:.3}", r.task, r.fault.name(), r.auc_a.mean))
+            .collect();
+        bar.set_message(format!(
+            "round {round} done; AVRIL Beta: {}",
+            beta.join(", ")
+        ));
+    }
+    bar.finish_and_clear();
+
+    let summary = tables::summarise(&auc, &alarm);
+    let goals = tables::goals(&summary);
+    write(
+        &run_dir.join("auc_a.csv"),
+        tables::auc_csv(&auc, cfg.protocol.latest_injection),
+    )?;
+    write(&run_dir.join("alarm.csv"), tables::alarm_csv(&alarm))?;
+    write(&run_dir.join("delays.csv"), tables::delays_csv(&alarm))?;
+    write(&run_dir.join("summary.csv"), tables::summary_csv(&summary))?;
+
+    let values = tables::auc_values(&auc);
+    let mut figs = Vec::new();
+    for r in [
+        figures::write_fig5(run_dir, &values),
+        figures::write_fig6(run_dir, &values),
+        figures::write_fig3(run_dir, &traces),
+    ] {
+        match r {
+            Ok(files) => figs.extend(files.iter().map(|p| p.display().to_string())),
+            Err(e) => figs.push(format!("error: {e}")),
+        }
+    }
+    let traces_json = serde_json::to_string_pretty(&traces).map_err(err)?;
+    write(&run_dir.join("fig3_reward_trace.json"), traces_json)?;
+    let eval_s = start.elapsed().as_secs_f64();
+    let collect_s: f64 = sources
+        .iter()
+        .filter_map(|s| s.summary.as_ref().map(|c| c.seconds))
+        .fold(0.0, |a, b| a + b);
+    let outcome = Outcome {
+        config: cfg.clone(),
+        round_seeds,
+        data: sources,
+        auc,
+        alarm,
+        summary,
+        goals,
+        timings,
+        blob_thresholds: thresholds,
+        figures: figs,
+        seconds: (collect_s, eval_s, collect_s + eval_s),
+    };
+    Ok(outcome)
+}
+
+/// The printed report: the summary table, the goals and the timings.
+pub fn report(o: &Outcome) -> String {
+    let mut s = tables::summary_table(&o.summary, o.config.alarm.horizon);
+    s.push_str("\ngoals (mean AUC_a over rounds, all faulty joints):\n");
+    for g in &o.goals {
+        s.push_str(&format!(
+            "  [{}] {} ({})\n",
+            if g.holds { "x" } else { " " },
+            g.goal,
+            g.detail
+        ));
+    }
+    s.push_str(&format!(
+        "\nprofile {:?}: {} rounds, {} episodes per set; collect {:.0} s, evaluate {:.0} s\n",
+        o.config.profile,
+        o.config.protocol.rounds,
+        o.config.collect.episodes,
+        o.seconds.0,
+        o.seconds.1
+    ));
+    s
+}
+
+/// Writes `results.json` and `summary.txt`.
+pub fn write_outcome(o: &Outcome, run_dir: &Path) -> Result<String, String> {
+    write(
+        &run_dir.join("results.json"),
+        serde_json::to_string_pretty(o).map_err(err)?,
+    )?;
+    let text = report(o);
+    write(&run_dir.join("summary.txt"), &text)?;
+    Ok(text)
+}
+
+/// The whole pipeline: configuration file, data, rounds, outputs. Returns the outcome.
+pub fn run_pipeline(
+    cfg: &PipelineConfig,
+    tasks: &[Task],
+    run_dir: &Path,
+    data_dir: Option<&Path>,
+    progress: bool,
+) -> Result<Outcome, String> {
+    cfg.validate()?;
+    std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    write(&run_dir.join("config.toml"), cfg.to_toml_string())?;
+    let data_dir = data_dir.map_or_else(|| run_dir.join("data"), Path::to_path_buf);
+    let mut datas = Vec::new();
+    let mut sources = Vec::new();
+    for &task in tasks {
+        let (d, s) = prepare_task(cfg, task, &data_dir, progress)?;
+        datas.push(d);
+        sources.push(s);
+    }
+    let summaries: Vec<&CollectSummary> =
+        sources.iter().filter_map(|s| s.summary.as_ref()).collect();
+    if !summaries.is_empty() {
+        write(
+            &data_dir.join("collect.json"),
+            serde_json::to_string_pretty(&summaries).map_err(err)?,
+        )?;
+    }
+    let o = run_experiment(cfg, &datas, sources, run_dir, progress)?;
+    write_outcome(&o, run_dir)?;
+    Ok(o)
+}

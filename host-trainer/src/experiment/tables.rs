@@ -1,0 +1,423 @@
+//! Result tables: every round's AUC_a and alarm entries (CSV and JSON), their summary over
+//! rounds, the per-window score files, the printed summary table and the goal check.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::{Deserialize, Serialize};
+use sim_host::FaultKind;
+
+use super::evaluate::{AlarmEntry, AucEntry, Method, MethodScores, Split, TaskData};
+use crate::collect::FAULT_KINDS;
+use crate::metrics::window_scores;
+
+/// Mean, standard deviation (sample), median, min and max of values over rounds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Stats {
+    /// Rounds.
+    pub n: usize,
+    /// Mean.
+    pub mean: f64,
+    /// Sample standard deviation (0 for one value).
+    pub std: f64,
+    /// Median.
+    pub median: f64,
+    /// Minimum.
+    pub min: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl Stats {
+    /// The statistics of `v` (`None` if empty).
+    pub fn of(v: &[f64]) -> Option<Stats> {
+        if v.is_empty() {
+            return None;
+        }
+        let n = v.len();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let var = if n > 1 {
+            v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64
+        } else {
+            0.0
+        };
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        let median = if n % 2 == 1 {
+            s[n / 2]
+        } else {
+            0.5 * (s[n / 2 - 1] + s[n / 2])
+        };
+        Some(Stats {
+            n,
+            mean,
+            std: var.sqrt(),
+            median,
+            min: s[0],
+            max: s[n - 1],
+        })
+    }
+}
+
+/// Key of a summary row: task, fault kind name, method, joint group.
+pub type Key = (String, String, Method, String);
+
+/// AUC_a over rounds per key.
+pub fn auc_values(entries: &[AucEntry]) -> BTreeMap<Key, Vec<f64>> {
+    let mut m: BTreeMap<Key, Vec<f64>> = BTreeMap::new();
+    for e in entries {
+        m.entry((
+            e.task.clone(),
+            e.fault.name().to_string(),
+            e.method,
+            e.joints.clone(),
+        ))
+        .or_default()
+        .push(e.auc_a);
+    }
+    m
+}
+
+/// One row of the summary over rounds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SummaryRow {
+    /// Task.
+    pub task: String,
+    /// Fault kind.
+    pub fault: FaultKind,
+    /// Method.
+    pub method: Method,
+    /// `1`, `2`, `3` or `all`.
+    pub joints: String,
+    /// AUC_a over rounds.
+    pub auc_a: Stats,
+    /// Detection within the horizon over rounds (per-step thresholds).
+    pub detected_within_horizon: Option<Stats>,
+    /// Realised false-alarm rate over rounds.
+    pub realised_far: Option<Stats>,
+    /// Early-alarm share over rounds.
+    pub early_alarm: Option<Stats>,
+    /// Median delay over all rounds' detected episodes (steps).
+    pub median_delay: Option<f64>,
+}
+
+/// The summary over rounds.
+pub fn summarise(auc: &[AucEntry], alarm: &[AlarmEntry]) -> Vec<SummaryRow> {
+    let mut al: BTreeMap<Key, Vec<&AlarmEntry>> = BTreeMap::new();
+    for a in alarm {
+        al.entry((
+            a.task.clone(),
+            a.fault.name().to_string(),
+            a.method,
+            a.joints.clone(),
+        ))
+        .or_default()
+        .push(a);
+    }
+    auc_values(auc)
+        .into_iter()
+        .filter_map(|(k, v)| {
+            let a = al.get(&k).cloned().unwrap_or_default();
+            let get = |f: &dyn Fn(&AlarmEntry) -> f64| {
+                Stats::of(&a.iter().map(|e| f(e)).collect::<Vec<_>>())
+            };
+            let mut delays: Vec<f64> = a
+                .iter()
+                .flat_map(|e| e.delays.iter().flatten().map(|&d| d as f64))
+                .collect();
+            delays.sort_by(f64::total_cmp);
+            Some(SummaryRow {
+                auc_a: Stats::of(&v)?,
+                detected_within_horizon: get(&|e| e.detected_within_horizon),
+                realised_far: get(&|e| e.realised_far),
+                early_alarm: get(&|e| e.early_alarm),
+                median_delay: delays.get(delays.len() / 2).copied(),
+                fault: k.1.parse().ok()?,
+                task: k.0,
+                method: k.2,
+                joints: k.3,
+            })
+        })
+        .collect()
+}
+
+/// Every round's AUC_a as CSV: `round,task,fault,method,joints,auc_a,auc_t1..auc_tT`.
+pub fn auc_csv(entries: &[AucEntry], latest: u32) -> String {
+    let mut s = String::from("round,task,fault,method,joints,auc_a");
+    for t in 1..=latest {
+        let _ = write!(s, ",auc_t{t}");
+    }
+    s.push('\n');
+    for e in entries {
+        let _ = write!(
+            s,
+            "{},{},{},{},{},{:.6}",
+            e.round,
+            e.task,
+            e.fault.name(),
+            e.method.key(),
+            e.joints,
+            e.auc_a
+        );
+        for t in 1..=latest {
+            let v = e.per_step.iter().find(|p| p.t == t).and_then(|p| p.auc);
+            let _ = match v {
+                Some(v) => write!(s, ",{v:.6}"),
+                None => write!(s, ","),
+            };
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Every round's alarm study as CSV.
+pub fn alarm_csv(entries: &[AlarmEntry]) -> String {
+    let mut s = String::from(
+        "round,task,fault,method,joints,n,target_far,realised_far,detected_within_horizon,early_alarm,never\n",
+    );
+    for e in entries {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4}",
+            e.round,
+            e.task,
+            e.fault.name(),
+            e.method.key(),
+            e.joints,
+            e.n,
+            e.target_far,
+            e.realised_far,
+            e.detected_within_horizon,
+            e.early_alarm,
+            e.never
+        );
+    }
+    s
+}
+
+/// Delay histogram over all rounds (`joints` = `all` only): `task,fault,method,delay,count`
+/// with `delay` = steps, or `never`.
+pub fn delays_csv(entries: &[AlarmEntry]) -> String {
+    let mut h: BTreeMap<(String, &'static str, &'static str, String), usize> = BTreeMap::new();
+    for e in entries.iter().filter(|e| e.joints == "all") {
+        for d in &e.delays {
+            let k = d.map_or_else(|| "never".to_string(), |d| format!("{d:03}"));
+            *h.entry((e.task.clone(), e.fault.name(), e.method.key(), k))
+                .or_insert(0) += 1;
+        }
+    }
+    let mut s = String::from("task,fault,method,delay,count\n");
+    for ((t, f, m, d), c) in h {
+        let d = d.trim_start_matches('0');
+        let _ = writeln!(s, "{t},{f},{m},{},{c}", if d.is_empty() { "0" } else { d });
+    }
+    s
+}
+
+/// The summary as CSV.
+pub fn summary_csv(rows: &[SummaryRow]) -> String {
+    let mut s = String::from(
+        "task,fault,method,joints,rounds,auc_a_mean,auc_a_std,auc_a_median,auc_a_min,auc_a_max,detect3_mean,far_mean,early_alarm_mean,median_delay\n",
+    );
+    let f = |v: Option<Stats>| v.map_or(String::new(), |s| format!("{:.4}", s.mean));
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{},{},{},{}",
+            r.task,
+            r.fault.name(),
+            r.method.key(),
+            r.joints,
+            r.auc_a.n,
+            r.auc_a.mean,
+            r.auc_a.std,
+            r.auc_a.median,
+            r.auc_a.min,
+            r.auc_a.max,
+            f(r.detected_within_horizon),
+            f(r.realised_far),
+            f(r.early_alarm),
+            r.median_delay.map_or(String::new(), |d| d.to_string())
+        );
+    }
+    s
+}
+
+/// The per-window scores of one round and task, as CSV:
+/// `round,task,method,set,episode_seed,n_joints,injection_step,t,r_a` with `set` = `val`,
+/// `eval` (held-out normal) or the fault kind, `t` the window's first step (r_a(o_t), Eq. 6).
+/// Windows with t ≥ `max_t` are left out when it is given.
+pub fn windows_csv(
+    round: usize,
+    data: &TaskData,
+    sp: &Split,
+    scores: &[(Method, MethodScores)],
+    window: usize,
+    max_t: Option<usize>,
+) -> String {
+    let mut s = String::from("round,task,method,set,episode_seed,n_joints,injection_step,t,r_a\n");
+    let task = data.task.name();
+    let limit = max_t.unwrap_or(usize::MAX);
+    let mut push = |m: Method, set: &str, seed: u64, nj: String, inj: String, sc: &[f64]| {
+        for (t, r) in window_scores(sc, window).iter().enumerate().take(limit) {
+            let _ = writeln!(
+                s,
+                "{round},{task},{},{set},{seed},{nj},{inj},{t},{r:.7}",
+                m.key()
+            );
+        }
+    };
+    for (m, ms) in scores {
+        for (set, idx, sc) in [("val", &sp.val, &ms.val), ("eval", &sp.eval, &ms.eval)] {
+            for (&i, sc) in idx.iter().zip(sc) {
+                push(
+                    *m,
+                    set,
+                    data.normal[i].seed,
+                    String::new(),
+                    String::new(),
+                    sc,
+                );
+            }
+        }
+        for ((kind, eps), kscores) in data.faulty.iter().zip(&ms.faulty) {
+            for (ep, sc) in eps.iter().zip(kscores) {
+                let (nj, inj) = ep
+                    .fault
+                    .as_ref()
+                    .map_or((0, 0), |f| (f.joints.len(), f.injection_step));
+                push(
+                    *m,
+                    kind.name(),
+                    ep.seed,
+                    nj.to_string(),
+                    inj.to_string(),
+                    sc,
+                );
+            }
+        }
+    }
+    s
+}
+
+/// The printed summary: AUC_a (mean ± std over rounds, all faulty joints) per task × fault,
+/// one column per method, then the detection rate within the horizon.
+pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
+    let get = |t: &str, f: FaultKind, m: Method| {
+        rows.iter()
+            .find(|r| r.task == t && r.fault == f && r.method == m && r.joints == "all")
+    };
+    let mut s = String::new();
+    let _ = write!(s, "{:<6} {:<18}", "task", "fault");
+    for m in Method::ALL {
+        let _ = write!(s, " {:>15}", m.label());
+    }
+    s.push_str("   AUC_a, mean ± std over rounds\n");
+    let present = |t: &str| rows.iter().any(|r| r.task == t);
+    for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
+        for f in FAULT_KINDS {
+            let _ = write!(s, "{t:<6} {:<18}", f.name());
+            for m in Method::ALL {
+                match get(t, f, m) {
+                    Some(r) => {
+                        let _ = write!(s, " {:>8.3} ± {:.3}", r.auc_a.mean, r.auc_a.std);
+                    }
+                    None => {
+                        let _ = write!(s, " {:>15}", "-");
+                    }
+                }
+            }
+            s.push('\n');
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\ndetected within {horizon} steps at the per-step threshold (realised false-alarm rate)"
+    );
+    for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
+        for f in FAULT_KINDS {
+            let _ = write!(s, "{t:<6} {:<18}", f.name());
+            for m in Method::ALL {
+                match get(t, f, m).and_then(|r| Some((r.detected_within_horizon?, r.realised_far?)))
+                {
+                    Some((d, far)) => {
+                        let _ = write!(s, "  {:>6.3} ({:.3})", d.mean, far.mean);
+                    }
+                    None => {
+                        let _ = write!(s, " {:>15}", "-");
+                    }
+                }
+            }
+            s.push('\n');
+        }
+    }
+    s
+}
+
+/// One goal of issue 5 and whether it holds on this run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Goal {
+    /// The statement.
+    pub goal: String,
+    /// Whether it holds (on mean AUC_a over rounds, all faulty joints).
+    pub holds: bool,
+    /// The numbers behind it.
+    pub detail: String,
+}
+
+/// The issue's goals: AVRIL-Beta beats both baselines in every task × fault, and beats the
+/// N(0,1) prior on both tasks (stuck-at-constant, as Fig. 6, and over both kinds).
+pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
+    let mean = |t: &str, f: FaultKind, m: Method| {
+        rows.iter()
+            .find(|r| r.task == t && r.fault == f && r.method == m && r.joints == "all")
+            .map(|r| r.auc_a.mean)
+    };
+    let mut out = Vec::new();
+    for t in ["door", "lift"] {
+        for f in FAULT_KINDS {
+            for b in [Method::OcSvm, Method::LstmAe] {
+                if let (Some(a), Some(c)) = (mean(t, f, Method::AvrilBeta), mean(t, f, b)) {
+                    out.push(Goal {
+                        goal: format!("{t} {}: AVRIL Beta > {}", f.name(), b.label()),
+                        holds: a > c,
+                        detail: format!("{a:.3} vs {c:.3}"),
+                    });
+                }
+            }
+        }
+    }
+    for t in ["door", "lift"] {
+        for f in FAULT_KINDS {
+            if let (Some(a), Some(c)) = (
+                mean(t, f, Method::AvrilBeta),
+                mean(t, f, Method::AvrilNormal),
+            ) {
+                out.push(Goal {
+                    goal: format!("{t} {}: AVRIL Beta > AVRIL N(0,1)", f.name()),
+                    holds: a > c,
+                    detail: format!("{a:.3} vs {c:.3}"),
+                });
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_by_hand() {
+        let s = Stats::of(&[1.0, 3.0, 2.0, 4.0]).unwrap();
+        assert_eq!(
+            (s.n, s.mean, s.median, s.min, s.max),
+            (4, 2.5, 2.5, 1.0, 4.0)
+        );
+        assert!((s.std - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(Stats::of(&[0.7]).unwrap().std, 0.0);
+        assert!(Stats::of(&[]).is_none());
+    }
+}

@@ -1,0 +1,630 @@
+//! The SAC training loop: exploration, replay (with optional demonstrations), updates,
+//! deterministic evaluation, progress bar, learning curve, checkpoint and resume.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::agent::{Sac, UpdateStats};
+use super::buffer::{Batch, ReplayBuffer};
+use super::config::SacConfig;
+use super::env::SacEnv;
+use super::io;
+
+/// First seed of the fixed evaluation episodes run during training.
+pub const TRAIN_EVAL_SEED_BASE: u64 = 2_000_000_000;
+/// First seed of `sac eval` (never used for training, demonstrations or in-training evaluation).
+pub const FRESH_EVAL_SEED_BASE: u64 = 3_000_000_000;
+/// First seed of the scripted demonstrations.
+pub const DEMO_SEED_BASE: u64 = 1_000_000_000;
+
+/// Seed of training episode `ep` (disjoint from the evaluation and demonstration seeds for
+/// `seed ≥ 1`).
+pub fn train_seed(seed: u64, ep: u64) -> u64 {
+    (seed << 32).wrapping_add(ep)
+}
+
+/// One training episode of the learning curve.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    /// Environment steps at the episode's end.
+    pub step: usize,
+    /// Undiscounted return.
+    pub ret: f32,
+    /// Success at the last step (sim-host tasks).
+    pub success: Option<bool>,
+}
+
+/// One deterministic evaluation.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EvalRow {
+    /// Environment steps when it ran.
+    pub step: usize,
+    /// Mean return.
+    pub mean_return: f32,
+    /// Success rate (sim-host tasks).
+    pub success_rate: Option<f32>,
+}
+
+/// Everything of a run besides tensors (stored as JSON in the checkpoint's metadata).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct TrainState {
+    /// Environment steps done.
+    pub step: usize,
+    /// Training episodes finished.
+    pub episodes: u64,
+    /// Learning curve.
+    pub curve: Vec<EpisodeRow>,
+    /// Evaluations.
+    pub evals: Vec<EvalRow>,
+    /// Best evaluation so far (success rate, then mean return).
+    pub best: Option<EvalRow>,
+    /// Word position of the exploration RNG.
+    pub explore_rng_pos: String,
+    /// Word position of the replay-sampling RNG.
+    pub sample_rng_pos: String,
+    /// Seconds spent in `env.step` (this and earlier sessions).
+    pub env_seconds: f64,
+    /// Seconds spent in gradient updates.
+    pub update_seconds: f64,
+    /// Wall seconds of training (all sessions).
+    pub wall_seconds: f64,
+    /// Demonstration episodes kept.
+    pub demo_kept: usize,
+}
+
+/// Result of [`evaluate`].
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Episodes.
+    pub episodes: usize,
+    /// First seed (episode i uses `seed_base + i`).
+    pub seed_base: u64,
+    /// Mean return.
+    pub mean_return: f32,
+    /// Standard deviation of the return.
+    pub std_return: f32,
+    /// Success rate, where the task defines success (last step of the episode).
+    pub success_rate: Option<f32>,
+    /// Returns per episode.
+    pub returns: Vec<f32>,
+    /// Wall seconds.
+    pub seconds: f64,
+}
+
+/// Deterministic (tanh μ) evaluation on seeds `seed_base..seed_base + episodes`.
+pub fn evaluate(
+    sac: &Sac,
+    env: &mut dyn SacEnv,
+    episodes: usize,
+    seed_base: u64,
+) -> Result<EvalReport> {
+    let t0 = Instant::now();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let (mut returns, mut succ, mut has_succ) = (Vec::new(), 0usize, false);
+    for i in 0..episodes {
+        let mut obs = env.reset(seed_base + i as u64);
+        let mut ret = 0.0f32;
+        loop {
+            let a = sac.act(&obs, true, &mut rng)?;
+            let s = env.step(&a);
+            ret += s.reward;
+            obs = s.obs;
+            if s.done || s.terminal {
+                if let Some(ok) = s.success {
+                    has_succ = true;
+                    succ += ok as usize;
+                }
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    let n = returns.len().max(1) as f32;
+    let mean = returns.iter().sum::<f32>() / n;
+    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f32>() / n;
+    Ok(EvalReport {
+        episodes,
+        seed_base,
+        mean_return: mean,
+        std_return: var.sqrt(),
+        success_rate: has_succ.then(|| succ as f32 / n),
+        returns,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Options of [`train`] besides the config.
+pub struct TrainOptions {
+    /// Run folder (checkpoint, config, curve, policies); `None` keeps nothing on disk.
+    pub run_dir: Option<PathBuf>,
+    /// Continue from `run_dir/checkpoint.safetensors`.
+    pub resume: bool,
+    /// Draw a progress bar (stderr).
+    pub progress: bool,
+    /// Metadata added to the saved policies (task, env config…).
+    pub policy_meta: HashMap<String, String>,
+    /// Stop after this many wall seconds in this session (checkpointing first); `None` = no limit.
+    pub max_seconds: Option<f64>,
+}
+
+/// Summary of a finished (or stopped) training session.
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainReport {
+    /// Task.
+    pub task: String,
+    /// Master seed.
+    pub seed: u64,
+    /// Environment steps done.
+    pub steps: usize,
+    /// Gradient updates done.
+    pub updates: u64,
+    /// Training episodes.
+    pub episodes: u64,
+    /// Last evaluation.
+    pub last_eval: Option<EvalRow>,
+    /// Best evaluation.
+    pub best_eval: Option<EvalRow>,
+    /// Env steps per second of `env.step` time.
+    pub env_steps_per_s: f64,
+    /// Gradient updates per second of update time.
+    pub updates_per_s: f64,
+    /// Environment steps per wall second (everything included).
+    pub wall_steps_per_s: f64,
+    /// Wall seconds of training (all sessions).
+    pub wall_seconds: f64,
+    /// Demonstration episodes kept.
+    pub demo_kept: usize,
+    /// Whether `total_steps` was reached.
+    pub finished: bool,
+}
+
+fn checkpoint_path(dir: &Path) -> PathBuf {
+    dir.join("checkpoint.safetensors")
+}
+
+fn save_checkpoint(dir: &Path, sac: &Sac, buf: &ReplayBuffer, st: &TrainState) -> Result<()> {
+    let mut meta = sac.meta();
+    meta.insert("format".into(), "sac-checkpoint".into());
+    meta.insert("state".into(), serde_json::to_string(st)?);
+    meta.insert("config".into(), sac.cfg.to_toml_string());
+    meta.insert("buffer.len".into(), buf.len.to_string());
+    meta.insert("buffer.pos".into(), buf.pos.to_string());
+    let mut raw: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, t) in sac.named_tensors() {
+        let v = t.flatten_all()?.to_vec1::<f32>()?;
+        raw.push((name, t.dims().to_vec(), io::le_bytes(&v)));
+    }
+    let n = buf.len;
+    raw.push((
+        "buffer.obs".into(),
+        vec![n, buf.obs_dim],
+        io::le_bytes(&buf.obs),
+    ));
+    raw.push((
+        "buffer.act".into(),
+        vec![n, buf.act_dim],
+        io::le_bytes(&buf.act),
+    ));
+    raw.push(("buffer.rew".into(), vec![n], io::le_bytes(&buf.rew)));
+    raw.push((
+        "buffer.next_obs".into(),
+        vec![n, buf.obs_dim],
+        io::le_bytes(&buf.next_obs),
+    ));
+    raw.push((
+        "buffer.terminal".into(),
+        vec![n],
+        io::le_bytes(&buf.terminal),
+    ));
+    io::save_raw(&checkpoint_path(dir), &raw, meta)?;
+    std::fs::write(
+        dir.join("curve.json"),
+        serde_json::to_string_pretty(&(&st.curve, &st.evals))?,
+    )?;
+    if let Err(e) = plot_curve(&dir.join("curve.svg"), &sac.cfg, st) {
+        eprintln!("warning: learning curve not drawn: {e}");
+    }
+    Ok(())
+}
+
+fn load_checkpoint(dir: &Path, sac: &mut Sac, buf: &mut ReplayBuffer) -> Result<TrainState> {
+    let p = checkpoint_path(dir);
+    let (arrays, meta) = io::load(&p)?;
+    let ctx = || format!("checkpoint {}", p.display());
+    if meta.get("format").map(String::as_str) != Some("sac-checkpoint") {
+        bail!("{} is not a SAC checkpoint", p.display());
+    }
+    sac.restore(&arrays, &meta).with_context(ctx)?;
+    let len: usize = io::meta_get(&meta, "buffer.len")?
+        .parse()
+        .with_context(ctx)?;
+    let pos: usize = io::meta_get(&meta, "buffer.pos")?
+        .parse()
+        .with_context(ctx)?;
+    let get = |name: &str, shape: &[usize]| -> Result<Vec<f32>> {
+        let (s, v) = arrays
+            .get(name)
+            .with_context(|| format!("{}: '{name}' missing", ctx()))?;
+        if s != shape {
+            bail!("{}: '{name}' has shape {s:?}, expected {shape:?}", ctx());
+        }
+        Ok(v.clone())
+    };
+    buf.obs = get("buffer.obs", &[len, buf.obs_dim])?;
+    buf.act = get("buffer.act", &[len, buf.act_dim])?;
+    buf.rew = get("buffer.rew", &[len])?;
+    buf.next_obs = get("buffer.next_obs", &[len, buf.obs_dim])?;
+    buf.terminal = get("buffer.terminal", &[len])?;
+    buf.len = len;
+    buf.pos = pos % buf.capacity;
+    let st: TrainState = serde_json::from_str(io::meta_get(&meta, "state")?).with_context(ctx)?;
+    Ok(st)
+}
+
+fn parse_pos(s: &str) -> u128 {
+    s.parse().unwrap_or(0)
+}
+
+/// Moving average over the last `w` values.
+fn moving(v: &[f32], w: usize) -> Vec<f32> {
+    (0..v.len())
+        .map(|i| {
+            let lo = (i + 1).saturating_sub(w);
+            v[lo..=i].iter().sum::<f32>() / (i + 1 - lo) as f32
+        })
+        .collect()
+}
+
+/// Draws the learning curve (training return, evaluation return, success rates) as an SVG.
+pub fn plot_curve(path: &Path, cfg: &SacConfig, st: &TrainState) -> Result<()> {
+    use plotters::prelude::*;
+    let _ = sim_host::plot::load_font(None);
+    let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (top, bottom) = root.split_vertically(380);
+    let xmax = (st.step.max(cfg.total_steps.min(st.step.max(1) * 2))).max(1) as f32;
+    let rets: Vec<f32> = st.curve.iter().map(|r| r.ret).collect();
+    let sm = moving(&rets, 10);
+    let all: Vec<f32> = rets
+        .iter()
+        .copied()
+        .chain(st.evals.iter().map(|e| e.mean_return))
+        .collect();
+    let (mut lo, mut hi) = all
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), v| {
+            (l.min(*v), h.max(*v))
+        });
+    if !lo.is_finite() || !hi.is_finite() || lo == hi {
+        lo -= 1.0;
+        hi += 1.0;
+    }
+    let e = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("{e}");
+    let mut c = ChartBuilder::on(&top)
+        .caption("SAC return", ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f32..xmax, lo..hi)
+        .map_err(e)?;
+    c.configure_mesh()
+        .x_desc("environment steps")
+        .draw()
+        .map_err(e)?;
+    c.draw_series(LineSeries::new(
+        st.curve.iter().zip(&sm).map(|(r, v)| (r.step as f32, *v)),
+        BLUE.stroke_width(2),
+    ))
+    .map_err(e)?
+    .label("training episodes (mean of 10)")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
+    c.draw_series(LineSeries::new(
+        st.evals.iter().map(|r| (r.step as f32, r.mean_return)),
+        RED.stroke_width(2),
+    ))
+    .map_err(e)?
+    .label("deterministic evaluation")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(e)?;
+    let succ: Vec<f32> = st
+        .curve
+        .iter()
+        .map(|r| r.success.unwrap_or(false) as u8 as f32)
+        .collect();
+    if st.curve.iter().any(|r| r.success.is_some()) {
+        let ss = moving(&succ, 20);
+        let mut c = ChartBuilder::on(&bottom)
+            .caption("success rate", ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f32..xmax, 0f32..1.05f32)
+            .map_err(e)?;
+        c.configure_mesh()
+            .x_desc("environment steps")
+            .draw()
+            .map_err(e)?;
+        c.draw_series(LineSeries::new(
+            st.curve.iter().zip(&ss).map(|(r, v)| (r.step as f32, *v)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(e)?
+        .label("training episodes (mean of 20)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
+        c.draw_series(LineSeries::new(
+            st.evals
+                .iter()
+                .map(|r| (r.step as f32, r.success_rate.unwrap_or(0.0))),
+            RED.stroke_width(2),
+        ))
+        .map_err(e)?
+        .label("deterministic evaluation")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+fn better(a: &EvalRow, b: Option<&EvalRow>) -> bool {
+    match b {
+        None => true,
+        Some(b) => {
+            let (sa, sb) = (a.success_rate.unwrap_or(0.0), b.success_rate.unwrap_or(0.0));
+            sa > sb || (sa == sb && a.mean_return > b.mean_return)
+        }
+    }
+}
+
+fn sample_batch(
+    cfg: &SacConfig,
+    buf: &ReplayBuffer,
+    demos: Option<&ReplayBuffer>,
+    rng: &mut ChaCha8Rng,
+) -> Batch {
+    let mut b = Batch::default();
+    let n_demo = match demos {
+        Some(d) if d.len > 0 => {
+            if buf.len == 0 {
+                cfg.batch_size
+            } else {
+                (cfg.batch_size as f32 * cfg.demo_ratio).round() as usize
+            }
+        }
+        _ => 0,
+    };
+    if let Some(d) = demos {
+        d.sample_into(n_demo, rng, true, &mut b);
+    }
+    buf.sample_into(cfg.batch_size - n_demo, rng, false, &mut b);
+    b
+}
+
+/// Trains `cfg.total_steps` environment steps on `env` (evaluating on `eval_env`), seeding the
+/// replay with `demos` if given. Resumable from `opts.run_dir`.
+pub fn train(
+    cfg: &SacConfig,
+    env: &mut dyn SacEnv,
+    eval_env: &mut dyn SacEnv,
+    demos: Option<ReplayBuffer>,
+    opts: &TrainOptions,
+) -> Result<(Sac, TrainReport)> {
+    let (od, ad) = (env.obs_dim(), env.act_dim());
+    let mut sac = Sac::new(cfg, od, ad)?;
+    let mut buf = ReplayBuffer::new(cfg.buffer_size, od, ad);
+    let mut explore = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5ac0_0003);
+    let mut sampler = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5ac0_0004);
+    let demos = demos.filter(|d| d.len > 0);
+    let mut st = TrainState {
+        demo_kept: demos.as_ref().map_or(0, |d| d.len),
+        ..Default::default()
+    };
+    if let Some(dir) = &opts.run_dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        if opts.resume {
+            if !checkpoint_path(dir).exists() {
+                bail!(
+                    "--resume: no checkpoint at {}",
+                    checkpoint_path(dir).display()
+                );
+            }
+            st = load_checkpoint(dir, &mut sac, &mut buf)?;
+            explore.set_word_pos(parse_pos(&st.explore_rng_pos));
+            sampler.set_word_pos(parse_pos(&st.sample_rng_pos));
+            eprintln!(
+                "resumed at step {} ({} updates, {} episodes)",
+                st.step, sac.updates, st.episodes
+            );
+        } else if checkpoint_path(dir).exists() {
+            bail!(
+                "{} already holds a checkpoint: pass --resume to continue it or choose another --run-dir",
+                dir.display()
+            );
+        }
+        std::fs::write(dir.join("config.toml"), cfg.to_toml_string())?;
+    }
+    // Behaviour-cloning pre-training on the demonstrations (fresh runs only).
+    if st.step == 0 && cfg.bc_pretrain_steps > 0 {
+        if let Some(d) = demos.as_ref() {
+            let mut last = 0.0;
+            for _ in 0..cfg.bc_pretrain_steps {
+                let mut b = Batch::default();
+                d.sample_into(cfg.batch_size, &mut sampler, true, &mut b);
+                last = sac.bc_step(&b)?;
+            }
+            eprintln!(
+                "behaviour-cloning pre-training: {} steps, final MSE {last:.4}",
+                cfg.bc_pretrain_steps
+            );
+        }
+    }
+    let pb = if opts.progress {
+        ProgressBar::with_draw_target(Some(cfg.total_steps as u64), ProgressDrawTarget::stderr())
+    } else {
+        ProgressBar::hidden()
+    };
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} steps [{elapsed_precise}<{eta_precise}] {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb.set_position(st.step as u64);
+    let session = Instant::now();
+    let wall0 = st.wall_seconds;
+    let mut obs = env.reset(train_seed(cfg.seed, st.episodes));
+    let mut ep_ret = 0.0f32;
+    let mut next_eval = st
+        .step
+        .checked_div(cfg.eval_every)
+        .map_or(usize::MAX, |k| (k + 1) * cfg.eval_every);
+    let mut next_ckpt = (st.step / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+    let mut last_stats = UpdateStats::default();
+    let learn_ok = |buf: &ReplayBuffer, step: usize| {
+        step >= cfg.learning_starts && (buf.len >= cfg.batch_size || demos.is_some())
+    };
+    let mut stopped_early = false;
+    while st.step < cfg.total_steps {
+        let a: Vec<f32> = if st.step < cfg.learning_starts && demos.is_none() {
+            (0..ad)
+                .map(|_| explore.random_range(-1.0f32..=1.0))
+                .collect()
+        } else {
+            sac.act(&obs, false, &mut explore)?
+        };
+        let t0 = Instant::now();
+        let s = env.step(&a);
+        st.env_seconds += t0.elapsed().as_secs_f64();
+        buf.push(&obs, &a, s.reward, &s.obs, s.terminal);
+        ep_ret += s.reward;
+        st.step += 1;
+        obs = s.obs;
+        if learn_ok(&buf, st.step) && st.step % cfg.train_every == 0 {
+            let t1 = Instant::now();
+            for _ in 0..cfg.updates_per_step {
+                let b = sample_batch(cfg, &buf, demos.as_ref(), &mut sampler);
+                last_stats = sac.update(&b)?;
+            }
+            st.update_seconds += t1.elapsed().as_secs_f64();
+        }
+        pb.set_position(st.step as u64);
+        if s.done || s.terminal {
+            st.curve.push(EpisodeRow {
+                step: st.step,
+                ret: ep_ret,
+                success: s.success,
+            });
+            st.episodes += 1;
+            ep_ret = 0.0;
+            obs = env.reset(train_seed(cfg.seed, st.episodes));
+            if st.step >= next_eval {
+                next_eval += cfg.eval_every;
+                let r = evaluate(&sac, eval_env, cfg.eval_episodes, TRAIN_EVAL_SEED_BASE)?;
+                let row = EvalRow {
+                    step: st.step,
+                    mean_return: r.mean_return,
+                    success_rate: r.success_rate,
+                };
+                if better(&row, st.best.as_ref()) {
+                    st.best = Some(row.clone());
+                    if let Some(dir) = &opts.run_dir {
+                        let mut m = opts.policy_meta.clone();
+                        m.insert("step".into(), st.step.to_string());
+                        m.insert("seed".into(), cfg.seed.to_string());
+                        sac.save_policy(&dir.join("best_policy.safetensors"), m)?;
+                    }
+                }
+                let line = format!(
+                    "eval @ {}: return {:.1}{} (α {:.3}, Q {:.1}, critic loss {:.3}{})",
+                    st.step,
+                    r.mean_return,
+                    r.success_rate
+                        .map_or(String::new(), |s| format!(", success {:.0}%", 100.0 * s)),
+                    last_stats.alpha,
+                    last_stats.q_mean,
+                    last_stats.critic_loss,
+                    if last_stats.bc_mse > 0.0 {
+                        format!(", bc {:.4}", last_stats.bc_mse)
+                    } else {
+                        String::new()
+                    },
+                );
+                if pb.is_hidden() {
+                    eprintln!("{line}");
+                } else {
+                    pb.println(line);
+                }
+                st.evals.push(row);
+            }
+            let recent = &st.curve[st.curve.len().saturating_sub(20)..];
+            let mr = recent.iter().map(|r| r.ret).sum::<f32>() / recent.len().max(1) as f32;
+            let sr = recent.iter().filter(|r| r.success == Some(true)).count() as f32
+                / recent.len().max(1) as f32;
+            let has_s = recent.iter().any(|r| r.success.is_some());
+            pb.set_message(format!(
+                "return {mr:.1}{} ep {}",
+                if has_s {
+                    format!(" success {:.0}%", 100.0 * sr)
+                } else {
+                    String::new()
+                },
+                st.episodes
+            ));
+            let out_of_time = opts
+                .max_seconds
+                .is_some_and(|m| session.elapsed().as_secs_f64() >= m);
+            if st.step >= next_ckpt || st.step >= cfg.total_steps || out_of_time {
+                next_ckpt = (st.step / cfg.checkpoint_every + 1) * cfg.checkpoint_every;
+                st.explore_rng_pos = explore.get_word_pos().to_string();
+                st.sample_rng_pos = sampler.get_word_pos().to_string();
+                st.wall_seconds = wall0 + session.elapsed().as_secs_f64();
+                if let Some(dir) = &opts.run_dir {
+                    save_checkpoint(dir, &sac, &buf, &st)?;
+                }
+            }
+            if out_of_time && st.step < cfg.total_steps {
+                stopped_early = true;
+                break;
+            }
+        }
+    }
+    pb.finish_and_clear();
+    st.wall_seconds = wall0 + session.elapsed().as_secs_f64();
+    if let Some(dir) = &opts.run_dir {
+        let mut m = opts.policy_meta.clone();
+        m.insert("step".into(), st.step.to_string());
+        m.insert("seed".into(), cfg.seed.to_string());
+        sac.save_policy(&dir.join("policy.safetensors"), m)?;
+    }
+    let report = TrainReport {
+        task: env.name(),
+        seed: cfg.seed,
+        steps: st.step,
+        updates: sac.updates,
+        episodes: st.episodes,
+        last_eval: st.evals.last().cloned(),
+        best_eval: st.best.clone(),
+        env_steps_per_s: st.step as f64 / st.env_seconds.max(1e-9),
+        updates_per_s: sac.updates as f64 / st.update_seconds.max(1e-9),
+        wall_steps_per_s: st.step as f64 / st.wall_seconds.max(1e-9),
+        wall_seconds: st.wall_seconds,
+        demo_kept: st.demo_kept,
+        finished: !stopped_early && st.step >= cfg.total_steps,
+    };
+    Ok((sac, report))
+}
