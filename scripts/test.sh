@@ -15,7 +15,7 @@ cargo build --workspace --all-targets --quiet
 cargo test --workspace --quiet
 
 step "no_std proof: detector-core in a #![no_std] #![no_main] binary"
-(cd nostd-check && cargo rustc --quiet --release --bin nostd-check -- -C link-arg=-nostartfiles -C link-arg=-lc)
+(cd nostd-check && CARGO_TARGET_DIR=target cargo rustc --quiet --release --bin nostd-check -- -C link-arg=-nostartfiles -C link-arg=-lc)
 # Whatever the binary still needs from outside must be what a bare-metal runtime provides.
 undefined=$(nm -u nostd-check/target/release/nostd-check | awk '{print $2}' | sed 's/@.*//' | sort -u | tr '\n' ' ')
 for sym in $undefined; do
