@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Instructions per inference of the 19→64→64→2 encoder, f32 and int8, counted by callgrind
+# Instructions per inference of the 19→64→64→2 encoder, f32, int8 and int16x8, counted by callgrind
 # (deterministic, unlike timings). Each numeric runs N inferences and 0 inferences; the difference
 # over N is the per-inference count, printed as JSON beside the model's MAC count.
 set -euo pipefail
@@ -14,7 +14,7 @@ count() { # numeric n -> total instructions (Ir)
 }
 macs=$((19 * 64 + 64 * 64 + 64 * 2))
 json="{\"inferences\": $N, \"macs_per_inference\": $macs"
-for numeric in f32 int8; do
+for numeric in f32 int8 int16x8; do
   base=$(count "$numeric" 0)
   full=$(count "$numeric" "$N")
   per=$(( (full - base) / N ))

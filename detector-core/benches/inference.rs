@@ -1,13 +1,19 @@
-//! ns per inference of the paper-sized encoder (19→64→64→2, ELU), f32 against int8, plus one
+//! ns per inference of the paper-sized encoder (19→64→64→2, ELU), f32 against int8 and int16x8, plus one
 //! complete step through the CAN assembler and the detector.
 use criterion::{criterion_group, criterion_main, Criterion};
 use detector_core::blob::{Activation, OutputHead};
 use detector_core::can::{ImuRepr, Message, StepAssembler, StepMarkerRepr, TargetRepr};
-use detector_core::owned::{random_inputs, FloatMlp, OwnedModel};
+use detector_core::owned::{random_inputs, FloatMlp, OwnedModel, WeightScales};
 use detector_core::{Detector, RewardEncoder};
 use std::hint::black_box;
 
 fn models() -> (Vec<u8>, Vec<u8>) {
+    let (f, q, _) = all_models();
+    (f, q)
+}
+
+/// The same synthetic encoder as f32, int8 and int16x8 blobs.
+fn all_models() -> (Vec<u8>, Vec<u8>, Vec<u8>) {
     let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, 11);
     let f = OwnedModel::from_f32(&mlp, 1, OutputHead::Beta)
         .to_bytes()
@@ -15,14 +21,24 @@ fn models() -> (Vec<u8>, Vec<u8>) {
     let q = OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12))
         .to_bytes()
         .expect("valid");
-    (f, q)
+    let w = OwnedModel::quantize_int16x8(
+        &mlp,
+        1,
+        OutputHead::Beta,
+        &random_inputs(19, 256, 12),
+        WeightScales::PerChannel,
+        1.0,
+    )
+    .to_bytes()
+    .expect("valid");
+    (f, q, w)
 }
 
 fn inference(c: &mut Criterion) {
-    let (f, q) = models();
+    let (f, q, w) = all_models();
     let inputs = random_inputs(19, 64, 13);
     let mut g = c.benchmark_group("inference_19_64_64_2");
-    for (name, bytes) in [("f32", &f), ("int8", &q)] {
+    for (name, bytes) in [("f32", &f), ("int8", &q), ("int16x8", &w)] {
         let enc = RewardEncoder::from_bytes(bytes).expect("valid blob");
         let mut i = 0;
         g.bench_function(name, |b| {

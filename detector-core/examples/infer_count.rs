@@ -1,7 +1,7 @@
 //! Runs N inferences of a 19→64→64→2 encoder, for counting instructions under callgrind
 //! (`scripts/count-instructions.sh` runs it with N and with 0 and takes the difference).
 //!
-//! Usage: `infer_count <f32|int8> <N>` (a synthetic model) or `infer_count --blob PATH <N>`
+//! Usage: `infer_count <f32|int8|int16x8> <N>` (a synthetic model) or `infer_count --blob PATH <N>`
 use detector_core::blob::{Activation, OutputHead};
 use detector_core::owned::{random_inputs, FloatMlp, OwnedModel};
 use detector_core::RewardEncoder;
@@ -14,7 +14,7 @@ fn main() {
         2
     };
     if args.len() != n_arg + 1 || args.iter().any(|a| a == "--help") {
-        eprintln!("usage: infer_count <f32|int8> <N> | infer_count --blob PATH <N>");
+        eprintln!("usage: infer_count <f32|int8|int16x8> <N> | infer_count --blob PATH <N>");
         std::process::exit(2);
     }
     let n: usize = match args[n_arg].parse() {
@@ -39,8 +39,16 @@ fn main() {
             "int8" => {
                 OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12))
             }
+            "int16x8" => OwnedModel::quantize_int16x8(
+                &mlp,
+                1,
+                OutputHead::Beta,
+                &random_inputs(19, 256, 12),
+                detector_core::owned::WeightScales::PerChannel,
+                1.0,
+            ),
             other => {
-                eprintln!("numeric must be f32 or int8, got {other:?}");
+                eprintln!("numeric must be f32, int8 or int16x8, got {other:?}");
                 std::process::exit(2);
             }
         };

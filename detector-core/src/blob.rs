@@ -38,6 +38,9 @@ pub const FORMAT_VERSION: u16 = 1;
 pub const HEADER_LEN: usize = 16;
 /// Entries of an int8 activation lookup table (one per int8 input value).
 pub const LUT_LEN: usize = 256;
+/// Entries of an int16 activation table: 512 segments over the int16 range plus the end
+/// point, linearly interpolated (as TFLite's int16 tables).
+pub const LUT16_LEN: usize = 513;
 
 const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
@@ -132,6 +135,9 @@ pub enum Numeric {
     F32,
     /// int8 weights (per-output-channel scales folded into multipliers), int32 biases.
     Int8,
+    /// int8 weights and int32 biases as [`Numeric::Int8`], int16 symmetric activations
+    /// (TFLite's "16x8" mode): 256 times the activation resolution for a few hundred bytes.
+    Int16x8,
 }
 
 /// The activation after a layer.
@@ -490,7 +496,7 @@ impl<'a> ModelBlob<'a> {
                 });
             }
         }
-        if m.numeric == Numeric::Int8 {
+        if m.numeric != Numeric::F32 {
             for q in [m.input_quant, m.output_quant] {
                 if !(q.scale.is_finite() && q.scale > 0.0) {
                     return Err(LoadError::InvalidParameter {
@@ -500,6 +506,11 @@ impl<'a> ModelBlob<'a> {
                 if !(-128..=127).contains(&q.zero_point) {
                     return Err(LoadError::InvalidParameter {
                         what: "zero point outside int8",
+                    });
+                }
+                if m.numeric == Numeric::Int16x8 && q.zero_point != 0 {
+                    return Err(LoadError::InvalidParameter {
+                        what: "int16 activations are symmetric: zero points must be 0",
                     });
                 }
             }
@@ -529,6 +540,28 @@ impl<'a> ModelBlob<'a> {
                     check_len("multiplier bytes", li, 0, l.multiplier.len())?;
                     check_len("shift bytes", li, 0, l.shift.len())?;
                     check_len("lookup table bytes", li, 0, l.lut.len())?;
+                }
+                Numeric::Int16x8 => {
+                    check_len("weight bytes", li, din * dout, l.weights.len())?;
+                    check_len("bias bytes", li, 4 * dout, l.bias.len())?;
+                    check_len("multiplier bytes", li, 4 * dout, l.multiplier.len())?;
+                    check_len("shift bytes", li, dout, l.shift.len())?;
+                    let lut = if l.activation.needs_lut() {
+                        2 * LUT16_LEN
+                    } else {
+                        0
+                    };
+                    check_len("lookup table bytes", li, lut, l.lut.len())?;
+                    if l.input_zero_point != 0 || l.output_zero_point != 0 {
+                        return Err(LoadError::InvalidParameter {
+                            what: "int16 activations are symmetric: zero points must be 0",
+                        });
+                    }
+                    if l.shift.iter().any(|s| !(-31..=30).contains(&(*s as i8))) {
+                        return Err(LoadError::InvalidParameter {
+                            what: "requantization shift outside [-31, 30]",
+                        });
+                    }
                 }
                 Numeric::Int8 => {
                     check_len("weight bytes", li, din * dout, l.weights.len())?;
@@ -651,6 +684,14 @@ mod tests {
                 OutputHead::Beta,
                 &random_inputs(19, 64, 1),
             ),
+            Numeric::Int16x8 => OwnedModel::quantize_int16x8(
+                &mlp,
+                0xA11CE,
+                OutputHead::Beta,
+                &random_inputs(19, 64, 1),
+                crate::owned::WeightScales::PerChannel,
+                1.0,
+            ),
         }
         .with_alarm(3, 0.42)
     }
@@ -677,8 +718,8 @@ mod tests {
     }
 
     #[test]
-    fn round_trip_both_numerics() {
-        for numeric in [Numeric::F32, Numeric::Int8] {
+    fn round_trip_every_numeric() {
+        for numeric in [Numeric::F32, Numeric::Int8, Numeric::Int16x8] {
             let m = model(numeric);
             let bytes = m.to_bytes().unwrap();
             let blob = ModelBlob::parse(&bytes).unwrap();
@@ -694,6 +735,44 @@ mod tests {
         let bytes = model(Numeric::Int8).to_bytes().unwrap();
         std::println!("int8 19-64-64-2 blob: {} bytes", bytes.len());
         assert!(bytes.len() <= 8 * 1024, "{} bytes", bytes.len());
+    }
+
+    #[test]
+    fn int16x8_blob_adds_only_its_tables() {
+        let (q8, q16) = (
+            model(Numeric::Int8).to_bytes().unwrap(),
+            model(Numeric::Int16x8).to_bytes().unwrap(),
+        );
+        std::println!("int16x8 19-64-64-2 blob: {} bytes", q16.len());
+        // Two ELU tables of 513 i16 instead of 256 i8, and a few varint bytes.
+        let tables = 2 * (2 * LUT16_LEN - LUT_LEN);
+        assert!(
+            q16.len() <= q8.len() + tables + 16,
+            "{} vs {}",
+            q16.len(),
+            q8.len()
+        );
+    }
+
+    #[test]
+    fn int16x8_rules() {
+        let good = model(Numeric::Int16x8);
+        let refuse = |m: &OwnedModel, what: &str| {
+            let err = ModelBlob::parse(&craft(m)).unwrap_err();
+            assert!(std::format!("{err}").contains(what), "{err}");
+        };
+        let mut m = good.clone();
+        m.layers[0].input_zero_point = 3;
+        refuse(&m, "symmetric");
+        let mut m = good.clone();
+        m.input_quant.zero_point = -1;
+        refuse(&m, "symmetric");
+        let mut m = good.clone();
+        m.layers[1].lut.truncate(LUT_LEN);
+        refuse(&m, "lookup table");
+        let mut m = good;
+        m.layers[2].shift[0] = 40;
+        refuse(&m, "shift");
     }
 
     #[test]

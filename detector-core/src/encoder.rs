@@ -7,16 +7,25 @@
 //!   core but differ from the training graph by ~1e-3, more than the 1e-5 we promise.
 //! - **int8**: TFLite-style quantized layers ([`crate::kernels`]), ELU/tanh by 256-entry lookup
 //!   tables; only the two output values are dequantized for the head.
+//! - **int16x8**: the same int8 weights with symmetric int16 activations, ELU/tanh by 513-entry
+//!   interpolated tables: for encoders whose decisions ride on reward differences finer than
+//!   int8 activations resolve.
 //!
 //! Scratch activations live on the stack (`MAX_LAYER_WIDTH` × 4 bytes × 2 at most), never in the
 //! encoder, so the encoder itself is a few pointers into the blob.
 
 use core::fmt;
 
-use crate::blob::{Activation, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT_LEN};
+use crate::blob::{
+    Activation, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT16_LEN, LUT_LEN,
+};
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
-use crate::kernels::{f32_at, fully_connected_f32, fully_connected_i8, Requant};
-use crate::quant::{dequantize_i8, quantize_i8};
+use crate::kernels::{
+    f32_at, fully_connected_f32, fully_connected_i16x8, fully_connected_i8, Requant,
+};
+use crate::quant::{
+    dequantize_i16, dequantize_i8, lut16_lookup, quantize_i16, quantize_i8, I16_MAX,
+};
 
 /// Added to each Beta concentration so α/(α+β) stays defined when both softplus outputs vanish.
 /// The trainer's graph uses the same constant.
@@ -105,6 +114,7 @@ impl<'a> RewardEncoder<'a> {
         let z = match meta.numeric {
             Numeric::F32 => self.forward_f32(&x[..n]),
             Numeric::Int8 => self.forward_i8(&x[..n]).1,
+            Numeric::Int16x8 => self.forward_i16x8(&x[..n]).1,
         };
         Ok(head(meta.head, z))
     }
@@ -112,19 +122,71 @@ impl<'a> RewardEncoder<'a> {
     /// The raw int8 output of the network (before dequantization), for host cross-checks.
     /// `None` for an f32 blob or a refused observation.
     pub fn infer_raw_i8(&self, observation: &[f32]) -> Option<[i8; 2]> {
+        let x = self.normalised_for(Numeric::Int8, observation)?;
+        Some(self.forward_i8(&x[..self.input_dim()]).0)
+    }
+
+    /// The normalised observation when the blob is `numeric` and the observation acceptable.
+    fn normalised_for(
+        &self,
+        numeric: Numeric,
+        observation: &[f32],
+    ) -> Option<[f32; MAX_INPUT_DIM]> {
         let n = self.input_dim();
-        if self.blob.meta.numeric != Numeric::Int8 || observation.len() != n {
+        let meta = &self.blob.meta;
+        if meta.numeric != numeric || observation.len() != n {
             return None;
         }
         if observation.iter().any(|v| !v.is_finite()) {
             return None;
         }
-        let meta = &self.blob.meta;
         let mut x = [0.0f32; MAX_INPUT_DIM];
         for (i, (xi, o)) in x.iter_mut().zip(observation).enumerate() {
             *xi = (o - f32_at(meta.norm_mean, i)) / f32_at(meta.norm_std, i);
         }
-        Some(self.forward_i8(&x[..n]).0)
+        Some(x)
+    }
+
+    /// The raw int16 output of an int16x8 network (before dequantization), for host
+    /// cross-checks. `None` for another numeric or a refused observation.
+    pub fn infer_raw_i16(&self, observation: &[f32]) -> Option<[i16; 2]> {
+        let x = self.normalised_for(Numeric::Int16x8, observation)?;
+        Some(self.forward_i16x8(&x[..self.input_dim()]).0)
+    }
+
+    fn forward_i16x8(&self, input: &[f32]) -> ([i16; 2], [f32; 2]) {
+        let meta = &self.blob.meta;
+        let mut a = [0i16; MAX_LAYER_WIDTH];
+        let mut b = [0i16; MAX_LAYER_WIDTH];
+        let mut width = input.len();
+        for (q, v) in a.iter_mut().zip(input) {
+            *q = quantize_i16(*v, meta.input_quant.scale);
+        }
+        for layer in &self.blob.layers {
+            let out = usize::from(layer.out_dim);
+            let rq = Requant {
+                output_zero_point: 0,
+                output_min: if layer.activation == Activation::Relu {
+                    0
+                } else {
+                    -I16_MAX
+                },
+                ..requant_of(layer)
+            };
+            fully_connected_i16x8(layer.weights, &a[..width], &rq, &mut b[..out]);
+            if layer.lut.len() == 2 * LUT16_LEN {
+                for v in &mut b[..out] {
+                    *v = lut16_lookup(layer.lut, *v);
+                }
+            }
+            core::mem::swap(&mut a, &mut b);
+            width = out;
+        }
+        let s = meta.output_quant.scale;
+        (
+            [a[0], a[1]],
+            [dequantize_i16(a[0], s), dequantize_i16(a[1], s)],
+        )
     }
 
     fn forward_f32(&self, input: &[f32]) -> [f32; 2] {
@@ -315,6 +377,48 @@ mod tests {
         assert!(
             mean < 0.01 && max < 0.1,
             "reward error int8 vs f32: mean {mean}, max {max}"
+        );
+    }
+
+    #[test]
+    fn int16x8_encoder_tracks_f32_far_closer_than_int8() {
+        let (mut e8, mut e16, mut max16, mut count) = (0.0f32, 0.0f32, 0.0f32, 0);
+        for seed in 0..20u64 {
+            let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, seed);
+            let calib = crate::owned::random_inputs(19, 512, seed ^ 0x5eed);
+            let bytes = |m: OwnedModel| m.to_bytes().unwrap();
+            let fb = bytes(OwnedModel::from_f32(&mlp, 1, OutputHead::Beta));
+            let qb = bytes(OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib));
+            let wb = bytes(OwnedModel::quantize_int16x8(
+                &mlp,
+                1,
+                OutputHead::Beta,
+                &calib,
+                crate::owned::WeightScales::PerChannel,
+                1.0,
+            ));
+            let (fe, qe, we) = (
+                RewardEncoder::from_bytes(&fb).unwrap(),
+                RewardEncoder::from_bytes(&qb).unwrap(),
+                RewardEncoder::from_bytes(&wb).unwrap(),
+            );
+            assert_eq!(we.blob().meta.numeric, Numeric::Int16x8);
+            for obs in crate::owned::random_inputs(19, 50, seed + 1000).chunks(19) {
+                let f = fe.infer(obs).unwrap().reward;
+                e8 += (f - qe.infer(obs).unwrap().reward).abs();
+                let d = (f - we.infer(obs).unwrap().reward).abs();
+                e16 += d;
+                max16 = max16.max(d);
+                count += 1;
+                assert!(we.infer_raw_i16(obs).is_some() && qe.infer_raw_i16(obs).is_none());
+            }
+        }
+        let (e8, e16) = (e8 / count as f32, e16 / count as f32);
+        std::println!("reward error vs f32: int8 {e8}, int16x8 {e16} (max {max16})");
+        // The weights are the same int8; what remains is weight rounding.
+        assert!(
+            e16 < 0.5 * e8 && max16 < 0.05,
+            "int8 {e8}, int16x8 {e16}, max {max16}"
         );
     }
 

@@ -5,7 +5,7 @@
 //! plainly written reference twin (`*_reference`) that tests hold the fast one to: exactly for
 //! int8, within float rounding for f32.
 
-use crate::quant::multiply_by_quantized_multiplier;
+use crate::quant::{multiply_by_quantized_multiplier, I16_MAX};
 
 /// A little-endian `f32` at element `i` of a byte slice (length checked by the blob loader).
 #[inline(always)]
@@ -137,6 +137,43 @@ pub fn fully_connected_i8_reference(
     }
 }
 
+/// int16 × int8 fully connected (TFLite's 16x8): `acc = bias[o] + Σ w[o,i] · x[i]` with
+/// symmetric int16 inputs (no zero point), then requantize to int16 and clamp to
+/// `[output_min, 32767]` (`output_min` −32767, or 0 for a fused ReLU; `output_zero_point` is 0).
+///
+/// With |w| ≤ 127, |x| ≤ 32767 and at most `MAX_LAYER_WIDTH` inputs the sum stays far inside i32.
+pub fn fully_connected_i16x8(weights: &[u8], x: &[i16], rq: &Requant<'_>, out: &mut [i16]) {
+    let n = x.len().max(1);
+    let (bias, _) = rq.bias.as_chunks::<4>();
+    let (mult, _) = rq.multiplier.as_chunks::<4>();
+    let channels = weights.chunks_exact(n).zip(bias).zip(mult).zip(rq.shift);
+    for (y, (((row, b), m), s)) in out.iter_mut().zip(channels) {
+        let acc = dot_i8_i16(row, x).wrapping_add(i32::from_le_bytes(*b));
+        let v = multiply_by_quantized_multiplier(acc, i32::from_le_bytes(*m), i32::from(*s as i8));
+        *y = v.clamp(rq.output_min, I16_MAX) as i16;
+    }
+}
+
+/// Reference for [`fully_connected_i16x8`]: indexed loops, i64 accumulator.
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
+pub fn fully_connected_i16x8_reference(
+    weights: &[u8],
+    x: &[i16],
+    rq: &Requant<'_>,
+    out: &mut [i16],
+) {
+    for o in 0..out.len() {
+        let mut acc: i64 = 0;
+        for i in 0..x.len() {
+            acc += i64::from(weights[o * x.len() + i] as i8) * i64::from(x[i]);
+        }
+        let acc = (acc + i64::from(i32_at(rq.bias, o))) as i32;
+        let shift = i32::from(rq.shift[o] as i8);
+        let v = multiply_by_quantized_multiplier(acc, i32_at(rq.multiplier, o), shift);
+        out[o] = v.clamp(rq.output_min, I16_MAX) as i16;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,6 +255,36 @@ mod tests {
             let mut slow = std::vec![0i8; n_out];
             fully_connected_i8(&wb, &x_off, &rq, &mut fast);
             fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
+            prop_assert_eq!(fast, slow);
+        }
+
+        #[test]
+        fn int16x8_kernel_equals_reference_exactly(
+            (w, x, bias, d, relu) in (1usize..64, 1usize..64).prop_flat_map(|(n_in, n_out)| (
+                proptest::collection::vec(-127i8..=127, n_in * n_out),
+                proptest::collection::vec(-32767i16..=32767, n_in),
+                proptest::collection::vec(-10_000_000i32..10_000_000, n_out),
+                proptest::collection::vec(1e-6f64..0.9, n_out),
+                any::<bool>(),
+            ))
+        ) {
+            let n_out = bias.len();
+            let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
+            let (mults, shifts): (std::vec::Vec<i32>, std::vec::Vec<u8>) = d
+                .iter()
+                .map(|d| { let (m, s) = crate::quant::quantize_multiplier(*d); (m, s as i8 as u8) })
+                .unzip();
+            let bias_b = le_i32(&bias);
+            let mult_b = le_i32(&mults);
+            let rq = Requant {
+                bias: &bias_b, multiplier: &mult_b, shift: &shifts,
+                output_zero_point: 0, output_min: if relu { 0 } else { -32767 },
+            };
+            let mut fast = std::vec![0i16; n_out];
+            let mut slow = std::vec![0i16; n_out];
+            fully_connected_i16x8(&wb, &x, &rq, &mut fast);
+            fully_connected_i16x8_reference(&wb, &x, &rq, &mut slow);
+            prop_assert!(fast.iter().all(|v| *v >= -32767));
             prop_assert_eq!(fast, slow);
         }
 

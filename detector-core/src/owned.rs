@@ -1,6 +1,7 @@
 //! Host-side models (feature `std`): an f32 MLP as the trainer holds it, its int8 quantization
 //! (TFLite's scheme: per-channel symmetric weights, asymmetric activations calibrated on data),
-//! and heap-owned blobs that serialise through [`ModelBlob::emit`].
+//! its int16x8 quantization (the same weights, symmetric int16 activations), and heap-owned
+//! blobs that serialise through [`ModelBlob::emit`].
 //!
 //! The device never needs this module; the trainer and the tests do.
 
@@ -14,10 +15,10 @@ use std::vec::Vec;
 
 use crate::blob::{
     Activation, EmitError, LayerRecord, ModelBlob, ModelMeta, Numeric, OutputHead, QuantParams,
-    LUT_LEN,
+    LUT16_LEN, LUT_LEN,
 };
 use crate::encoder::activate_f32;
-use crate::quant::{quantize_i8, quantize_multiplier};
+use crate::quant::{quantize_i16, quantize_i8, quantize_multiplier, I16_MAX};
 
 /// One f32 fully connected layer, weights row-major by output.
 #[derive(Debug, Clone, PartialEq)]
@@ -262,15 +263,7 @@ impl OwnedModel {
         let mut layers = Vec::with_capacity(mlp.layers.len());
         let mut output_quant = input_quant;
         for layer in &mlp.layers {
-            let pre: Vec<Vec<f32>> = xs.iter().map(|x| linear(layer, x)).collect();
-            let post: Vec<Vec<f32>> = pre
-                .iter()
-                .map(|p| {
-                    p.iter()
-                        .map(|v| activate_f32(layer.activation, *v))
-                        .collect()
-                })
-                .collect();
+            let (pre, post) = pre_and_post(layer, &xs);
             let (plo, phi) = min_max(pre.iter().flatten().copied());
             let (alo, ahi) = min_max(post.iter().flatten().copied());
             // ReLU is fused: requantize straight to the post-activation range and clamp at its zero.
@@ -284,29 +277,8 @@ impl OwnedModel {
             } else {
                 pre_q
             };
-            let mut weights = Vec::with_capacity(layer.weights.len());
-            let mut bias = Vec::with_capacity(layer.out_dim);
-            let mut mult = Vec::with_capacity(layer.out_dim);
-            let mut shift = Vec::with_capacity(layer.out_dim);
-            let layer_max = layer.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
-            for (c, row) in layer.weights.chunks_exact(layer.in_dim.max(1)).enumerate() {
-                let max_abs = match scales {
-                    WeightScales::PerChannel => row.iter().fold(0.0f32, |m, w| m.max(w.abs())),
-                    WeightScales::PerTensor => layer_max,
-                };
-                let s_w = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
-                weights.extend(
-                    row.iter()
-                        .map(|w| (libm::roundf(w / s_w) as i32).clamp(-127, 127) as i8 as u8),
-                );
-                let s_acc = f64::from(in_q.scale) * f64::from(s_w);
-                let b = libm::round(f64::from(layer.bias[c]) / s_acc)
-                    .clamp(i32::MIN as f64, i32::MAX as f64);
-                bias.push(b as i32);
-                let (m, s) = quantize_multiplier(s_acc / f64::from(pre_q.scale));
-                mult.push(m);
-                shift.push(s.clamp(-31, 30) as i8 as u8);
-            }
+            let (weights, bias, mult, shift) =
+                integer_layer(layer, scales, in_q.scale, pre_q.scale);
             let lut = if layer.activation.needs_lut() {
                 (0..LUT_LEN)
                     .map(|i| {
@@ -398,6 +370,141 @@ impl OwnedModel {
         buf.truncate(n);
         Ok(buf)
     }
+}
+
+/// A layer's int8 weights and int32 biases, with the per-channel requantization from the
+/// input scale `s_in` to the output scale `s_out`: (weights, bias, multiplier, shift) as stored.
+fn integer_layer(
+    layer: &FloatLayer,
+    scales: WeightScales,
+    s_in: f32,
+    s_out: f32,
+) -> (Vec<u8>, Vec<i32>, Vec<i32>, Vec<u8>) {
+    let mut weights = Vec::with_capacity(layer.weights.len());
+    let mut bias = Vec::with_capacity(layer.out_dim);
+    let mut mult = Vec::with_capacity(layer.out_dim);
+    let mut shift = Vec::with_capacity(layer.out_dim);
+    let layer_max = layer.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+    for (c, row) in layer.weights.chunks_exact(layer.in_dim.max(1)).enumerate() {
+        let max_abs = match scales {
+            WeightScales::PerChannel => row.iter().fold(0.0f32, |m, w| m.max(w.abs())),
+            WeightScales::PerTensor => layer_max,
+        };
+        let s_w = if max_abs > 0.0 { max_abs / 127.0 } else { 1.0 };
+        weights.extend(
+            row.iter()
+                .map(|w| (libm::roundf(w / s_w) as i32).clamp(-127, 127) as i8 as u8),
+        );
+        let s_acc = f64::from(s_in) * f64::from(s_w);
+        let b =
+            libm::round(f64::from(layer.bias[c]) / s_acc).clamp(i32::MIN as f64, i32::MAX as f64);
+        bias.push(b as i32);
+        let (m, s) = quantize_multiplier(s_acc / f64::from(s_out));
+        mult.push(m);
+        shift.push(s.clamp(-31, 30) as i8 as u8);
+    }
+    (weights, bias, mult, shift)
+}
+
+/// The symmetric int16 scale covering `values` (max |v| maps to 32767).
+fn symmetric16_scale(values: &mut dyn Iterator<Item = f32>) -> f32 {
+    let m = values.fold(0.0f32, |m, v| m.max(v.abs()));
+    if m > 1e-12 {
+        m / I16_MAX as f32
+    } else {
+        1.0 / I16_MAX as f32
+    }
+}
+
+impl OwnedModel {
+    /// Quantizes an MLP to int16 activations with int8 weights (TFLite's 16x8): symmetric
+    /// activation scales covering `headroom` times the largest magnitude seen on `calibration`
+    /// (normal operation only), int8 weights with `scales`, ELU/tanh by 513-entry interpolated
+    /// tables. A fault detector is fed exactly the inputs calibration never saw; int16 has the
+    /// bits to spare to represent them instead of saturating (headroom 16 keeps 11 bits for
+    /// the normal range, against int8's 8).
+    pub fn quantize_int16x8(
+        mlp: &FloatMlp,
+        model_id: u32,
+        head: OutputHead,
+        calibration: &[f32],
+        scales: WeightScales,
+        headroom: f32,
+    ) -> Self {
+        let headroom = if headroom.is_finite() && headroom >= 1.0 {
+            headroom
+        } else {
+            1.0
+        };
+        let symmetric16_scale = |v: &mut dyn Iterator<Item = f32>| symmetric16_scale(v) * headroom;
+        let dim = mlp.input_dim().max(1);
+        let mut xs: Vec<Vec<f32>> = calibration
+            .chunks_exact(dim)
+            .map(|o| mlp.normalise(o))
+            .collect();
+        let input_scale = symmetric16_scale(&mut xs.iter().flatten().copied());
+        let mut s_in = input_scale;
+        let mut layers = Vec::with_capacity(mlp.layers.len());
+        for layer in &mlp.layers {
+            let (pre, post) = pre_and_post(layer, &xs);
+            let s_post = symmetric16_scale(&mut post.iter().flatten().copied());
+            // ReLU is fused into the clamp, so its output is requantized straight to s_post.
+            let s_pre = if layer.activation.needs_lut() {
+                symmetric16_scale(&mut pre.iter().flatten().copied())
+            } else {
+                s_post
+            };
+            let (weights, bias, mult, shift) = integer_layer(layer, scales, s_in, s_pre);
+            let lut = if layer.activation.needs_lut() {
+                (0..LUT16_LEN)
+                    .flat_map(|k| {
+                        let x = (128 * k as i32 - 32768) as f32 * s_pre;
+                        quantize_i16(activate_f32(layer.activation, x), s_post).to_le_bytes()
+                    })
+                    .collect()
+            } else {
+                Vec::new()
+            };
+            layers.push(OwnedLayer {
+                in_dim: layer.in_dim as u16,
+                out_dim: layer.out_dim as u16,
+                activation: layer.activation,
+                input_zero_point: 0,
+                output_zero_point: 0,
+                weights,
+                bias: le_i32(&bias),
+                multiplier: le_i32(&mult),
+                shift,
+                lut,
+            });
+            s_in = s_post;
+            xs = post;
+        }
+        let mut m = Self::new(model_id, Numeric::Int16x8, head, mlp, layers);
+        m.input_quant = QuantParams {
+            scale: input_scale,
+            zero_point: 0,
+        };
+        m.output_quant = QuantParams {
+            scale: s_in,
+            zero_point: 0,
+        };
+        m
+    }
+}
+
+/// A layer's pre- and post-activation values on every calibration input.
+fn pre_and_post(layer: &FloatLayer, xs: &[Vec<f32>]) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
+    let pre: Vec<Vec<f32>> = xs.iter().map(|x| linear(layer, x)).collect();
+    let post = pre
+        .iter()
+        .map(|p| {
+            p.iter()
+                .map(|v| activate_f32(layer.activation, *v))
+                .collect()
+        })
+        .collect();
+    (pre, post)
 }
 
 fn linear(layer: &FloatLayer, x: &[f32]) -> Vec<f32> {

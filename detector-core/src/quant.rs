@@ -95,9 +95,60 @@ pub fn dequantize_i8(q: i8, scale: f32, zero_point: i32) -> f32 {
     (i32::from(q) - zero_point) as f32 * scale
 }
 
+/// Largest int16 activation magnitude: symmetric, so −32768 is never produced.
+pub const I16_MAX: i32 = 32767;
+
+/// Quantizes a real value to a symmetric int16 activation (round half away from zero, clamp
+/// to ±32767).
+#[inline]
+pub fn quantize_i16(x: f32, scale: f32) -> i16 {
+    let q = libm::roundf(x / scale);
+    let q = if q.is_nan() { 0 } else { q as i32 };
+    q.clamp(-I16_MAX, I16_MAX) as i16
+}
+
+/// The real value of a symmetric int16 activation.
+#[inline]
+pub fn dequantize_i16(q: i16, scale: f32) -> f32 {
+    f32::from(q) * scale
+}
+
+/// An int16 activation through a [`crate::blob::LUT16_LEN`]-entry table (little-endian i16
+/// bytes): the table holds f at every 128th input code from −32768; between two entries the
+/// value is interpolated, rounding half up.
+#[inline]
+pub fn lut16_lookup(lut: &[u8], x: i16) -> i16 {
+    let u = (i32::from(x) + 32768) as usize;
+    let (k, r) = (u >> 7, (u & 127) as i32);
+    let at = |i: usize| match lut.get(2 * i..2 * i + 2) {
+        Some(&[a, b]) => i32::from(i16::from_le_bytes([a, b])),
+        _ => 0,
+    };
+    let (y0, y1) = (at(k), at(k + 1));
+    (y0 + (((y1 - y0) * r + 64) >> 7)).clamp(-I16_MAX, I16_MAX) as i16
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lut16_interpolates_between_entries_and_hits_them_exactly() {
+        // f(u) = u / 4 on the entry grid: entry k holds 32·k − 8192 (the code −32768 + 128·k, /4).
+        let lut: std::vec::Vec<u8> = (0..crate::blob::LUT16_LEN)
+            .flat_map(|k| ((32 * k as i32 - 8192) as i16).to_le_bytes())
+            .collect();
+        assert_eq!(lut16_lookup(&lut, -32768), -8192);
+        assert_eq!(lut16_lookup(&lut, 0), 0);
+        assert_eq!(lut16_lookup(&lut, 128), 32);
+        // Between entries: 64/128 of the way from 0 to 32.
+        assert_eq!(lut16_lookup(&lut, 64), 16);
+        assert_eq!(lut16_lookup(&lut, 2), 1); // 0.5 rounds up
+        assert_eq!(lut16_lookup(&lut, -1), 0); // −0.25 rounds to 0
+        assert_eq!(lut16_lookup(&lut, 32767), 8192);
+        // A short table never panics.
+        assert_eq!(lut16_lookup(&lut[..4], 32767), 0);
+    }
 
     /// The golden vectors of `notes/quantization.md`: (d, m, shift, x, result).
     const GOLDEN: [(f64, i32, i32, i32, i32); 5] = [
@@ -176,5 +227,11 @@ mod tests {
         assert_eq!(quantize_i8(1e9, 0.01, 0), 127);
         assert_eq!(quantize_i8(-1e9, 0.01, 0), -128);
         assert_eq!(quantize_i8(f32::NAN, 0.01, 5), 5);
+        assert_eq!(quantize_i16(0.5, 0.001), 500);
+        assert_eq!(quantize_i16(-0.0015, 0.001), -2);
+        assert_eq!(quantize_i16(1e9, 0.001), 32767);
+        assert_eq!(quantize_i16(-1e9, 0.001), -32767);
+        assert_eq!(quantize_i16(f32::NAN, 0.001), 0);
+        assert_eq!(dequantize_i16(-2, 0.5), -1.0);
     }
 }

@@ -126,6 +126,7 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
     let numeric = match m.numeric {
         Numeric::F32 => "f32",
         Numeric::Int8 => "int8",
+        Numeric::Int16x8 => "int16x8",
     };
     if json {
         let v = serde_json::json!({
@@ -241,7 +242,14 @@ fn run_firmware(
     let mut _server = None;
     let mut port: Box<dyn Bus> = match spec {
         BusSpec::SocketCan(iface) => {
-            Box::new(SocketCanBus::open(&iface).map_err(|e| anyhow!("{e}"))?)
+            let bus = SocketCanBus::open(&iface).map_err(|e| anyhow!("{e}"))?;
+            if json {
+                println!(
+                    "{}",
+                    serde_json::json!({"event": "listening", "bus": iface, "model_id": model_id})
+                );
+            }
+            Box::new(bus)
         }
         BusSpec::Socketcand(addr) => {
             let hub = Hub::new();
