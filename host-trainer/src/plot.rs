@@ -1,16 +1,15 @@
-//! Dependency-free SVG line plots (loss curves, reward traces): one polyline per series, linear
-//! axes with min/max tick labels, a legend. Non-finite points are skipped.
+//! Line plots as SVG text (loss curves), drawn with plotters: one line per series against its
+//! index, a legend. Non-finite points split a line rather than bend it to zero.
 
-use std::fmt::Write;
+use plotters::prelude::*;
 
-const W: f64 = 640.0;
-const H: f64 = 400.0;
-const LEFT: f64 = 70.0;
-const RIGHT: f64 = 150.0;
-const TOP: f64 = 40.0;
-const BOTTOM: f64 = 50.0;
-const COLOURS: [&str; 6] = [
-    "#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b",
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(0x1f, 0x77, 0xb4),
+    RGBColor(0xd6, 0x27, 0x28),
+    RGBColor(0x2c, 0xa0, 0x2c),
+    RGBColor(0xff, 0x7f, 0x0e),
+    RGBColor(0x94, 0x67, 0xbd),
+    RGBColor(0x8c, 0x56, 0x4b),
 ];
 
 /// One named line; point i is drawn at x = i (e.g. the epoch or the control step).
@@ -22,189 +21,154 @@ pub struct Series<'a> {
     pub values: &'a [f64],
 }
 
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
-/// An SVG document plotting `series` against their index.
-pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series<'_>]) -> String {
-    let finite = series
+/// The y range of the finite values, widened when flat or empty.
+fn y_range(series: &[Series<'_>]) -> (f64, f64) {
+    let (lo, hi) = series
         .iter()
         .flat_map(|s| s.values.iter().copied())
-        .filter(|v| v.is_finite());
-    let (mut lo, mut hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-        (a.min(v), b.max(v))
-    });
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
     if !lo.is_finite() {
-        (lo, hi) = (0.0, 1.0);
+        return (0.0, 1.0);
     }
-    if hi - lo < 1e-12 {
-        (lo, hi) = (lo - 0.5, hi + 0.5);
-    }
-    let n_max = series.iter().map(|s| s.values.len()).max().unwrap_or(0);
-    let x_span = (n_max.max(2) - 1) as f64;
-    let (pw, ph) = (W - LEFT - RIGHT, H - TOP - BOTTOM);
-    let px = |i: usize| LEFT + pw * i as f64 / x_span;
-    let py = |v: f64| TOP + ph * (1.0 - (v - lo) / (hi - lo));
+    let pad = ((hi - lo) * 0.05).max(1e-9 * (1.0 + lo.abs()));
+    (lo - pad, hi + pad)
+}
 
-    let mut svg = String::new();
-    let _ = write!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {W} {H}" width="{W}" height="{H}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = write!(svg, r#"<rect width="{W}" height="{H}" fill="white"/>"#);
-    let _ = write!(
-        svg,
-        r#"<text x="{}" y="22" text-anchor="middle" font-size="15">{}</text>"#,
-        W / 2.0,
-        escape(title)
-    );
-    let _ = write!(
-        svg,
-        "<path d=\"M{LEFT} {TOP} V{} H{}\" fill=\"none\" stroke=\"black\"/>",
-        TOP + ph,
-        LEFT + pw
-    );
-    for (v, anchor_y) in [(lo, TOP + ph), (hi, TOP)] {
-        let _ = write!(
-            svg,
-            r#"<text x="{}" y="{}" text-anchor="end">{:.4}</text>"#,
-            LEFT - 6.0,
-            anchor_y + 4.0,
-            v
-        );
+/// Runs of consecutive finite points of `values`, as (index, value) pairs.
+fn finite_runs(values: &[f64]) -> Vec<Vec<(f64, f64)>> {
+    let mut runs = vec![Vec::new()];
+    for (i, v) in values.iter().enumerate() {
+        match (v.is_finite(), runs.last_mut()) {
+            (true, Some(run)) => run.push((i as f64, *v)),
+            (false, Some(run)) if !run.is_empty() => runs.push(Vec::new()),
+            _ => {}
+        }
     }
-    let _ = write!(
-        svg,
-        r#"<text x="{LEFT}" y="{}" text-anchor="middle">0</text><text x="{}" y="{}" text-anchor="middle">{}</text>"#,
-        TOP + ph + 16.0,
-        LEFT + pw,
-        TOP + ph + 16.0,
-        n_max.saturating_sub(1)
-    );
-    let _ = write!(
-        svg,
-        r#"<text x="{}" y="{}" text-anchor="middle">{}</text>"#,
-        LEFT + pw / 2.0,
-        H - 12.0,
-        escape(x_label)
-    );
-    let _ = write!(
-        svg,
-        r#"<text x="16" y="{}" text-anchor="middle" transform="rotate(-90 16 {})">{}</text>"#,
-        TOP + ph / 2.0,
-        TOP + ph / 2.0,
-        escape(y_label)
-    );
+    runs.retain(|r| !r.is_empty());
+    runs
+}
+
+fn draw(
+    svg: &mut String,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+) -> Result<(), String> {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let root = SVGBackend::with_string(svg, (640, 400)).into_drawing_area();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0);
+    let (lo, hi) = y_range(series);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..(n.max(2) - 1) as f64, lo..hi)
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()
+        .map_err(|x| e(&x))?;
     for (k, s) in series.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
-        let points: Vec<String> = s
-            .values
-            .iter()
-            .enumerate()
-            .filter(|(_, v)| v.is_finite())
-            .map(|(i, v)| format!("{:.2},{:.2}", px(i), py(*v)))
-            .collect();
-        let _ = write!(
-            svg,
-            r#"<polyline fill="none" stroke="{colour}" stroke-width="1.8" points="{}"/>"#,
-            points.join(" ")
-        );
-        let ly = TOP + 16.0 * k as f64 + 8.0;
-        let _ = write!(
-            svg,
-            r#"<line x1="{}" y1="{ly}" x2="{}" y2="{ly}" stroke="{colour}" stroke-width="3"/><text x="{}" y="{}">{}</text>"#,
-            LEFT + pw + 10.0,
-            LEFT + pw + 30.0,
-            LEFT + pw + 36.0,
-            ly + 4.0,
-            escape(s.name)
+        for (r, run) in finite_runs(s.values).into_iter().enumerate() {
+            let drawn = chart
+                .draw_series(LineSeries::new(run, colour.stroke_width(2)))
+                .map_err(|x| e(&x))?;
+            if r == 0 {
+                drawn.label(s.name).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))
+}
+
+/// An SVG document plotting `series` against their index. Text needs a registered font
+/// (`sim_host::plot::load_font`); without one the lines are still drawn.
+pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series<'_>]) -> String {
+    let _ = sim_host::plot::load_font(None);
+    let mut svg = String::new();
+    if let Err(err) = draw(&mut svg, title, x_label, y_label, series) {
+        // Keep a valid document that says why the plot is missing.
+        svg = format!(
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"640\" height=\"40\">\
+             <text x=\"10\" y=\"25\">plot failed: {}</text></svg>",
+            err.replace('&', "&amp;").replace('<', "&lt;")
         );
     }
-    svg.push_str("</svg>\n");
     svg
 }
+
+/// How a data line's stroke reads in the SVG (tests count them).
+#[cfg(test)]
+pub(crate) const DATA_STROKE: &str = "stroke-width=\"2\"";
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn coords(svg: &str) -> Vec<(f64, f64)> {
-        svg.split("points=\"")
-            .skip(1)
-            .flat_map(|p| p.split('"').next().unwrap_or("").split(' '))
-            .filter(|p| !p.is_empty())
-            .map(|p| {
-                let (x, y) = p.split_once(',').unwrap();
-                (x.parse().unwrap(), y.parse().unwrap())
-            })
-            .collect()
-    }
-
     #[test]
-    fn draws_every_finite_point_inside_the_plot_area() {
-        let train = [3.0, 2.0, 1.5, f64::NAN, 1.0];
-        let val = [3.5, 2.5, 2.0];
+    fn one_line_per_finite_run_and_a_legend_entry_per_series() {
+        let a = [3.0, 2.0, 1.5, 1.2];
+        let b = [f64::NAN, 2.5, f64::INFINITY, 1.0, 0.9];
         let svg = line_plot_svg(
-            "AVRIL <loss>",
+            "loss",
             "epoch",
             "loss",
             &[
                 Series {
                     name: "train",
-                    values: &train,
+                    values: &a,
                 },
                 Series {
-                    name: "val & more",
-                    values: &val,
+                    name: "val",
+                    values: &b,
                 },
             ],
         );
-        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-        assert_eq!(svg.matches("<polyline").count(), 2);
-        let pts = coords(&svg);
-        assert_eq!(pts.len(), 4 + 3, "NaN skipped");
-        for (x, y) in &pts {
-            assert!(
-                (LEFT..=W - RIGHT).contains(x) && (TOP..=H - BOTTOM).contains(y),
-                "{x},{y}"
-            );
-        }
-        // The highest value is drawn at the top, the lowest at the bottom.
-        assert!(pts.iter().any(|p| (p.1 - TOP).abs() < 0.01));
-        assert!(pts.iter().any(|p| (p.1 - (H - BOTTOM)).abs() < 0.01));
-        assert!(svg.contains("AVRIL &lt;loss&gt;") && svg.contains("val &amp; more"));
+        assert!(svg.starts_with("<svg"), "{svg}");
+        assert!(svg.contains("train") && svg.contains("val"));
+        // Data lines are the 2-pixel strokes (axes and ticks are 1): a is one run, b is
+        // [2.5] and [1.0, 0.9], plus one legend sample per series.
+        assert_eq!(svg.matches(DATA_STROKE).count(), 1 + 2 + 2, "{svg}");
+    }
+
+    #[test]
+    fn finite_runs_split_at_non_finite_points() {
+        let r = finite_runs(&[f64::NAN, 1.0, 2.0, f64::NAN, f64::NAN, 3.0]);
+        assert_eq!(r, vec![vec![(1.0, 1.0), (2.0, 2.0)], vec![(5.0, 3.0)]]);
+        assert!(finite_runs(&[f64::NAN]).is_empty());
     }
 
     #[test]
     fn degenerate_inputs_still_give_a_document() {
-        let flat = [1.0; 4];
-        for s in [
-            line_plot_svg("t", "x", "y", &[]),
-            line_plot_svg(
-                "t",
-                "x",
-                "y",
-                &[Series {
-                    name: "c",
-                    values: &flat,
-                }],
-            ),
-            line_plot_svg(
-                "t",
-                "x",
-                "y",
-                &[Series {
-                    name: "e",
-                    values: &[],
-                }],
-            ),
-        ] {
-            assert!(s.starts_with("<svg") && s.contains("</svg>"));
-            assert!(!s.contains("NaN") && !s.contains("inf"));
+        for values in [&[][..], &[f64::NAN][..], &[1.0][..], &[2.0, 2.0][..]] {
+            let svg = line_plot_svg("t", "x", "y", &[Series { name: "s", values }]);
+            assert!(
+                svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+                "{svg}"
+            );
         }
+        assert_eq!(y_range(&[]), (0.0, 1.0));
+        let (lo, hi) = y_range(&[Series {
+            name: "s",
+            values: &[2.0, 2.0],
+        }]);
+        assert!(lo < 2.0 && hi > 2.0);
     }
 }

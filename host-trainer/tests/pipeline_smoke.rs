@@ -1,5 +1,6 @@
 //! The experiment end to end on synthetic episodes (no simulator): two rounds, every method,
-//! every table, figure and the round-0 detector in the run folder (~3 s in the dev profile).
+//! every table, figure and the round-0 detector in the run folder (~3 s in the dev profile),
+//! and the AVRIL ablation on the same synthetic data.
 //! `pipeline_sim_tiny` runs the real pipeline, collection included, on 12 simulated Door
 //! episodes per set with the scripted controller, then again to check the files are reused
 //! (~8 s in the dev profile).
@@ -8,7 +9,7 @@ use std::path::Path;
 
 use host_trainer::dataset::{Episode, FaultInfo, FaultKind};
 use host_trainer::experiment::run::{run_experiment, run_pipeline, write_outcome};
-use host_trainer::experiment::{PipelineConfig, TaskData};
+use host_trainer::experiment::{Method, PipelineConfig, TaskData};
 use host_trainer::synthetic::SyntheticTask;
 use sim_host::Task;
 
@@ -82,8 +83,12 @@ fn check_run_folder(dir: &Path, o: &host_trainer::experiment::run::Outcome, task
     for t in tasks {
         let ckpt = dir.join(format!("detector/{t}_avril_beta.safetensors"));
         host_trainer::avril::checkpoint::load(&ckpt).expect("checkpoint loads");
-        let blob = std::fs::read(dir.join(format!("detector/{t}_avril_beta_f32.blob"))).unwrap();
-        assert!(!blob.is_empty());
+        for scheme in ["f32", "int8", "int16x8"] {
+            let blob =
+                std::fs::read(dir.join(format!("detector/{t}_avril_beta_{scheme}.blob"))).unwrap();
+            let enc = detector_core::RewardEncoder::from_bytes(&blob).unwrap();
+            assert_eq!(enc.blob().meta.window_len, 3, "{scheme}");
+        }
         assert!(dir.join(format!("windows/round00_{t}.csv")).is_file());
     }
     if o.figures.iter().all(|f| !f.starts_with("error")) {
@@ -97,8 +102,8 @@ fn check_run_folder(dir: &Path, o: &host_trainer::experiment::run::Outcome, task
         }
     }
     assert!(o.auc.iter().all(|e| (0.0..=1.0).contains(&e.auc_a)));
-    // 4 methods × 2 kinds × 4 joint groups per task.
-    assert_eq!(o.summary.len(), tasks.len() * 4 * 2 * 4);
+    // Every method × 2 kinds × 4 joint groups per task.
+    assert_eq!(o.summary.len(), tasks.len() * Method::ALL.len() * 2 * 4);
     assert!(o
         .alarm
         .iter()
@@ -115,13 +120,13 @@ fn pipeline_on_synthetic_data_writes_the_run_folder() {
     assert!(text.contains("AVRIL Beta"), "{text}");
     check_run_folder(&dir, &o, &["door", "lift"]);
     // Every round × task × method × kind × group has an AUC_a entry.
-    assert_eq!(o.auc.len(), 2 * 2 * 4 * 2 * 4);
+    assert_eq!(o.auc.len(), 2 * 2 * Method::ALL.len() * 2 * 4);
     // The per-window file lets anyone recompute: header and one row per window.
     let csv = std::fs::read_to_string(dir.join("windows/round00_door.csv")).unwrap();
     assert!(csv.starts_with("round,task,method,set,episode_seed,n_joints,injection_step,t,r_a"));
     let rows = csv.lines().count() - 1;
-    // 4 methods × (5 val + 20 eval + 60 faulty) episodes × 28 windows of 3 in 30 steps.
-    assert_eq!(rows, 4 * (5 + 20 + 60) * 28);
+    // Every method × (5 val + 20 eval + 60 faulty) episodes × 28 windows of 3 in 30 steps.
+    assert_eq!(rows, Method::ALL.len() * (5 + 20 + 60) * 28);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -145,4 +150,94 @@ fn pipeline_sim_tiny() {
     let o2 = run_pipeline(&cfg, &[Task::Door], &dir, None, false).unwrap();
     assert!(!o2.data[0].collected);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn ablation_runs_every_variant_and_summarises() {
+    use host_trainer::experiment::ablation::{csv, markdown, run_variant, summarise, VariantFile};
+    let cfg = tiny_config();
+    let data = synthetic(Task::Door, 3);
+    let file = VariantFile::from_toml_str(
+        "[[variant]]\nname = \"paper loss\"\ncontrast_weight = 0.0\n\
+         [[variant]]\nname = \"contrast\"\n\
+         [[variant]]\nname = \"N(0,1)\"\ndoor_prior = { kind = \"normal\", mean = 0.0, sd = 1.0 }\n",
+        &cfg,
+    )
+    .unwrap();
+    let mut entries = Vec::new();
+    for round in 0..2 {
+        for v in &file.variant {
+            entries.push(run_variant(&cfg, v, &data, round).unwrap());
+        }
+    }
+    for e in &entries {
+        assert_eq!(e.auc_a.len(), 2, "{e:?}");
+        assert!(e.auc_a.values().all(|a| (0.0..=1.0).contains(a)), "{e:?}");
+        assert!(e.val_reward_sd.is_finite() && e.val_reward_sd >= 0.0);
+    }
+    // Same seed, same variant → same result; a different loss → a different model.
+    let again = run_variant(&cfg, &file.variant[1], &data, 0).unwrap();
+    assert_eq!(again.auc_a, entries[1].auc_a);
+    assert_ne!(entries[0].val_reward_mean, entries[1].val_reward_mean);
+    let rows = summarise(&entries, &file.variant);
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().all(|r| r.val_reward_sd.n == 2));
+    assert_eq!(markdown(&rows).lines().count(), 2 + 3);
+    assert_eq!(csv(&entries).lines().count(), 1 + 6);
+}
+
+#[test]
+fn slices_merge_into_the_single_run() {
+    let mut cfg = tiny_config();
+    cfg.protocol.rounds = 2;
+    let data = [synthetic(Task::Door, 1)];
+    let whole_dir = tmp("ht-merge-whole");
+    let whole = run_experiment(&cfg, &data, Vec::new(), &whole_dir, false).unwrap();
+    write_outcome(&whole, &whole_dir).unwrap();
+    let mut dirs = Vec::new();
+    for first in [1, 0] {
+        let mut c = cfg.clone();
+        c.protocol.first_round = first;
+        c.protocol.rounds = 1;
+        let d = tmp(&format!("ht-merge-slice{first}"));
+        let o = run_experiment(&c, &data, Vec::new(), &d, false).unwrap();
+        write_outcome(&o, &d).unwrap();
+        dirs.push(d);
+    }
+    let out = tmp("ht-merge-out");
+    let merged = host_trainer::experiment::run::merge_runs(&dirs, &out).unwrap();
+    assert_eq!(merged.config.protocol.rounds, 2);
+    assert_eq!(merged.round_seeds, whole.round_seeds);
+    let key = |e: &host_trainer::experiment::evaluate::AucEntry| {
+        (
+            e.round,
+            e.method,
+            e.fault.name(),
+            e.joints.clone(),
+            e.auc_a.to_bits(),
+        )
+    };
+    let mut a: Vec<_> = merged.auc.iter().map(key).collect();
+    let mut b: Vec<_> = whole.auc.iter().map(key).collect();
+    a.sort();
+    b.sort();
+    assert_eq!(a, b, "slices reproduce the single run's rounds exactly");
+    assert!(out.join("detector/door_avril_beta.safetensors").is_file());
+    assert!(out.join("windows/round01_door.csv").is_file());
+    // A slice with another configuration, or a round twice, is refused.
+    let mut other = cfg.clone();
+    other.avril.train.lambda = 1.0;
+    other.protocol.rounds = 1;
+    let od = tmp("ht-merge-other");
+    let o = run_experiment(&other, &data, Vec::new(), &od, false).unwrap();
+    write_outcome(&o, &od).unwrap();
+    let e = host_trainer::experiment::run::merge_runs(&[dirs[1].clone(), od.clone()], &out)
+        .unwrap_err();
+    assert!(e.contains("another configuration"), "{e}");
+    let e = host_trainer::experiment::run::merge_runs(&[dirs[1].clone(), dirs[1].clone()], &out)
+        .unwrap_err();
+    assert!(e.contains("twice"), "{e}");
+    for d in dirs.iter().chain([&whole_dir, &out, &od]) {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }

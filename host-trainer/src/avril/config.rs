@@ -33,6 +33,14 @@ impl Prior {
     /// The ablation's prior, N(0, 1).
     pub const STANDARD_NORMAL: Prior = Prior::Normal { mean: 0.0, sd: 1.0 };
 
+    /// The prior's standard deviation (the natural scale of a reward difference).
+    pub fn sd(&self) -> f64 {
+        match *self {
+            Prior::Beta { a, b } => ((a * b) / ((a + b).powi(2) * (a + b + 1.0))).sqrt(),
+            Prior::Normal { sd, .. } => sd,
+        }
+    }
+
     /// The device-side output head this prior's encoder exports to.
     pub fn head(&self) -> detector_core::blob::OutputHead {
         match self {
@@ -75,6 +83,12 @@ pub struct AvrilConfig {
     pub variance_weight: f64,
     /// How the TD value is mapped into (0, 1) for a Beta posterior.
     pub td_mapping: TdMapping,
+    /// Weight of the state-contrast term (beyond the paper; 0, the paper's loss, switches it
+    /// off): the expert's observations should have a higher expected reward than the same
+    /// observations perturbed off its support (see `loss`).
+    pub contrast_weight: f64,
+    /// Standard deviation of the contrast term's Gaussian perturbation, in normalised units.
+    pub contrast_noise: f64,
     /// Hidden widths of both encoders (AVRIL: two layers of 64, ELU).
     pub hidden: Vec<usize>,
     /// Adam learning rate (AVRIL reference: 1e-4).
@@ -106,6 +120,8 @@ impl Default for AvrilConfig {
             target_variance: 0.01,
             variance_weight: 1.0,
             td_mapping: TdMapping::LogitBeta,
+            contrast_weight: 0.0,
+            contrast_noise: 1.0,
             hidden: vec![64, 64],
             learning_rate: 1e-4,
             weight_decay: 0.0,
@@ -190,6 +206,8 @@ impl AvrilConfig {
         positive("psi", self.psi)?;
         non_negative("target_variance", self.target_variance)?;
         non_negative("variance_weight", self.variance_weight)?;
+        non_negative("contrast_weight", self.contrast_weight)?;
+        positive("contrast_noise", self.contrast_noise)?;
         positive("learning_rate", self.learning_rate)?;
         non_negative("weight_decay", self.weight_decay)?;
         non_negative("min_delta", self.min_delta)?;

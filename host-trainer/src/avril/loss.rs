@@ -5,7 +5,17 @@
 //!   + mean_b[ KL(q_φ(R(o)) ‖ p(R)) ]                      KL to the prior (Eq. 2, second term)
 //!   − λ · mean_b[ ln q_φ(R(o))(TD) ]                      consistency     (Eq. 3)
 //!   + w · (Var_b[E_q R(o)] − v)²                          variance reg.   (Eq. 4)
+//!   + κ · mean_b[ softplus((E_q R(õ) − E_q R(o)) / s₀) ]   state contrast  (beyond the paper)
 //! ```
+//!
+//! The state-contrast term (κ = `contrast_weight`, 0 in the paper's loss) is the IRL premise
+//! written out: the states the expert visits are worth more than states next to them that it
+//! does not visit. õ = o + σ·ε is the observation perturbed by Gaussian noise (σ =
+//! `contrast_noise`, normalised units) and s₀ the prior's standard deviation, so the term has
+//! the same scale under both priors. Nothing in Eqs. 2–5 says what the reward of an unseen
+//! observation is; without this term the encoder extrapolates in whatever direction its
+//! weights happen to point, which is what a fault detector cannot afford. Only normal
+//! observations and noise enter it: the detector stays zero-shot.
 //!
 //! Readings (stated once, here):
 //! - Eq. 2 prints the softmax itself; AVRIL's ELBO (and the notes) use its logarithm.
@@ -37,6 +47,8 @@ pub struct Batch {
     pub next_obs: Tensor,
     /// a_{t+1}.
     pub next_actions: Tensor,
+    /// õ_t = o_t + σ·ε for the state-contrast term (`None` when it is off).
+    pub perturbed: Option<Tensor>,
 }
 
 /// The loss of one batch: the differentiable total and each term's value.
@@ -61,6 +73,9 @@ pub struct LossValues {
     pub consistency: f64,
     /// (Var_b[E_q R] − v)² (multiplied by the variance weight in the total).
     pub variance: f64,
+    /// The state-contrast term (multiplied by its weight in the total; 0 when off).
+    #[serde(default)]
+    pub contrast: f64,
 }
 
 impl LossValues {
@@ -72,6 +87,7 @@ impl LossValues {
             kl: self.kl + other.kl * w,
             consistency: self.consistency + other.consistency * w,
             variance: self.variance + other.variance * w,
+            contrast: self.contrast + other.contrast * w,
         }
     }
 }
@@ -132,16 +148,26 @@ pub fn avril_loss(model: &AvrilModel, batch: &Batch, cfg: &AvrilConfig) -> Resul
     };
     let kl = kl.mean_all()?;
     let consistency = loglik.neg()?.mean_all()?;
-    let variance = (post.mean()?.var(0)? - cfg.target_variance)?.sqr()?;
+    let mean = post.mean()?;
+    let variance = (mean.var(0)? - cfg.target_variance)?.sqr()?;
+    let contrast = match (&batch.perturbed, cfg.contrast_weight > 0.0) {
+        (Some(p), true) => {
+            let off = model.posterior(p)?.mean()?;
+            softplus_t(&((off - &mean)? / cfg.prior.sd())?)?.mean_all()?
+        }
+        _ => Tensor::new(0f64, model.device())?,
+    };
 
-    let total = (((&behaviour + &kl)? + (&consistency * cfg.lambda)?)?
-        + (&variance * cfg.variance_weight)?)?;
+    let total = ((((&behaviour + &kl)? + (&consistency * cfg.lambda)?)?
+        + (&variance * cfg.variance_weight)?)?
+        + (&contrast * cfg.contrast_weight)?)?;
     let values = LossValues {
         total: total.to_scalar()?,
         behaviour: behaviour.to_scalar()?,
         kl: kl.to_scalar()?,
         consistency: consistency.to_scalar()?,
         variance: variance.to_scalar()?,
+        contrast: contrast.to_scalar()?,
     };
     Ok(LossTerms { total, values })
 }
@@ -227,20 +253,38 @@ mod tests {
             actions: acts(0),
             next_obs: model.observations_tensor(&next).unwrap(),
             next_actions: acts(1),
+            perturbed: Some(
+                model
+                    .observations_tensor(&obs)
+                    .unwrap()
+                    .affine(1.0, 0.5)
+                    .unwrap(),
+            ),
         }
     }
 
     #[test]
     fn loss_terms_add_up_and_every_weight_gets_a_gradient() {
-        for prior in [Prior::DOOR, Prior::STANDARD_NORMAL] {
+        for (prior, contrast_weight) in [
+            (Prior::DOOR, 0.0),
+            (Prior::STANDARD_NORMAL, 0.0),
+            (Prior::DOOR, 2.0),
+            (Prior::STANDARD_NORMAL, 2.0),
+        ] {
             let cfg = AvrilConfig {
                 prior,
+                contrast_weight,
                 ..AvrilConfig::default()
             };
             let model = AvrilModel::new(&cfg, Normaliser::fit(&[[0.0; OBS_DIM]])).unwrap();
             let terms = avril_loss(&model, &batch(&model, 16), &cfg).unwrap();
             let v = terms.values;
-            let sum = v.behaviour + v.kl + cfg.lambda * v.consistency + v.variance;
+            let sum = v.behaviour
+                + v.kl
+                + cfg.lambda * v.consistency
+                + v.variance
+                + contrast_weight * v.contrast;
+            assert_eq!(v.contrast > 0.0, contrast_weight > 0.0, "{v:?}");
             assert!((v.total - sum).abs() < 1e-9 * (1.0 + sum.abs()), "{v:?}");
             // Uniform-ish policy at init: NLL near 7 ln 3.
             assert!((v.behaviour - 7.0 * 3f64.ln()).abs() < 2.0, "{v:?}");
@@ -258,6 +302,51 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn contrast_term_is_softplus_of_the_scaled_reward_gap() {
+        let cfg = AvrilConfig {
+            contrast_weight: 1.0,
+            ..AvrilConfig::default()
+        };
+        let model = AvrilModel::new(&cfg, Normaliser::fit(&[[0.0; OBS_DIM]])).unwrap();
+        let bt = batch(&model, 8);
+        let got = avril_loss(&model, &bt, &cfg).unwrap().values.contrast;
+        let mean = |x: &Tensor| -> Vec<f64> {
+            model
+                .posterior(x)
+                .unwrap()
+                .mean()
+                .unwrap()
+                .to_vec1()
+                .unwrap()
+        };
+        let (on, off) = (mean(&bt.obs), mean(bt.perturbed.as_ref().unwrap()));
+        // Beta(5, 1.5): sd = sqrt(7.5 / (6.5² · 7.5)) = 1 / 6.5.
+        let sd = 1.0 / 6.5;
+        assert!((cfg.prior.sd() - sd).abs() < 1e-12);
+        let want = on
+            .iter()
+            .zip(&off)
+            .map(|(a, b)| ((b - a) / sd).exp().ln_1p())
+            .sum::<f64>()
+            / on.len() as f64;
+        assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+        // Off, or without perturbed observations, it is exactly zero.
+        let off_cfg = AvrilConfig::default();
+        assert_eq!(
+            avril_loss(&model, &bt, &off_cfg).unwrap().values.contrast,
+            0.0
+        );
+        let bare = Batch {
+            perturbed: None,
+            ..bt
+        };
+        assert_eq!(
+            avril_loss(&model, &bare, &cfg).unwrap().values.contrast,
+            0.0
+        );
     }
 
     #[test]

@@ -7,6 +7,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use super::config::AvrilConfig;
@@ -71,15 +72,16 @@ impl LossHistory {
     pub fn to_csv(&self) -> String {
         let cols = |v: &LossValues| {
             format!(
-                "{},{},{},{},{}",
-                v.total, v.behaviour, v.kl, v.consistency, v.variance
+                "{},{},{},{},{},{}",
+                v.total, v.behaviour, v.kl, v.consistency, v.variance, v.contrast
             )
         };
         let mut out = String::from(
             "epoch,train_total,train_behaviour,train_kl,train_consistency,train_variance,\
-             val_total,val_behaviour,val_kl,val_consistency,val_variance\n",
+             train_contrast,val_total,val_behaviour,val_kl,val_consistency,val_variance,\
+             val_contrast\n",
         );
-        out.push_str(&format!("0,,,,,,{}\n", cols(&self.initial_val)));
+        out.push_str(&format!("0,,,,,,,{}\n", cols(&self.initial_val)));
         for (e, (t, v)) in self.train.iter().zip(&self.val).enumerate() {
             out.push_str(&format!("{},{},{}\n", e + 1, cols(t), cols(v)));
         }
@@ -157,7 +159,14 @@ impl Flat {
         self.actions.len() / N_JOINTS
     }
 
-    fn batch(&self, idx: &[usize], device: &Device) -> candle_core::Result<Batch> {
+    /// The transitions `idx` as a batch; with `noise` = (rng, σ) also their observations
+    /// perturbed by N(0, σ²) per component, for the state-contrast term.
+    fn batch(
+        &self,
+        idx: &[usize],
+        device: &Device,
+        noise: Option<(&mut ChaCha8Rng, f32)>,
+    ) -> candle_core::Result<Batch> {
         let rows = |src: &[f32], w: usize| -> Vec<f32> {
             idx.iter()
                 .flat_map(|&i| &src[i * w..(i + 1) * w])
@@ -171,8 +180,17 @@ impl Flat {
                 .collect()
         };
         let n = idx.len();
+        let obs = rows(&self.obs, OBS_DIM);
+        let perturbed = match noise {
+            Some((rng, sd)) => {
+                let normal = Normal::new(0.0f32, sd).map_err(candle_core::Error::wrap)?;
+                let p: Vec<f32> = obs.iter().map(|&x| x + normal.sample(&mut *rng)).collect();
+                Some(Tensor::from_vec(p, (n, OBS_DIM), device)?)
+            }
+            None => None,
+        };
         Ok(Batch {
-            obs: Tensor::from_vec(rows(&self.obs, OBS_DIM), (n, OBS_DIM), device)?,
+            obs: Tensor::from_vec(obs, (n, OBS_DIM), device)?,
             next_obs: Tensor::from_vec(rows(&self.next_obs, OBS_DIM), (n, OBS_DIM), device)?,
             actions: Tensor::from_vec(rows_u(&self.actions, N_JOINTS), (n, N_JOINTS), device)?,
             next_actions: Tensor::from_vec(
@@ -180,6 +198,7 @@ impl Flat {
                 (n, N_JOINTS),
                 device,
             )?,
+            perturbed,
         })
     }
 }
@@ -209,8 +228,11 @@ fn evaluate(
 ) -> Result<LossValues, TrainError> {
     let mut acc = LossValues::default();
     let mut n = 0usize;
+    // The same perturbations at every evaluation, so validation losses compare across epochs.
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x7661_6c5f_6e6f_6973);
     for idx in chunks(order, cfg.batch_size) {
-        let terms = avril_loss(model, &data.batch(idx, model.device())?, cfg)?;
+        let noise = (cfg.contrast_weight > 0.0).then_some((&mut rng, cfg.contrast_noise as f32));
+        let terms = avril_loss(model, &data.batch(idx, model.device(), noise)?, cfg)?;
         acc = acc.add_scaled(&terms.values, idx.len() as f64);
         n += idx.len();
     }
@@ -264,6 +286,7 @@ pub fn train_avril(
     let mut val_order: Vec<usize> = (0..val_f.len()).collect();
     val_order.shuffle(&mut rng);
     let mut order: Vec<usize> = (0..train_f.len()).collect();
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x636f_6e74_7261_7374);
 
     let mut opt = AdamW::new(
         model.vars(),
@@ -295,7 +318,9 @@ pub fn train_avril(
         let mut acc = LossValues::default();
         let mut n = 0usize;
         for idx in chunks(&order, cfg.batch_size) {
-            let terms = avril_loss(&model, &train_f.batch(idx, model.device())?, cfg)?;
+            let noise =
+                (cfg.contrast_weight > 0.0).then_some((&mut noise_rng, cfg.contrast_noise as f32));
+            let terms = avril_loss(&model, &train_f.batch(idx, model.device(), noise)?, cfg)?;
             if !terms.values.total.is_finite() {
                 return Err(TrainError::Diverged { epoch });
             }
@@ -424,8 +449,10 @@ mod tests {
         assert_eq!(a.seed, 0);
         let csv = a.history.to_csv();
         assert_eq!(csv.lines().count(), 1 + 1 + 3);
-        assert!(csv.lines().all(|l| l.split(',').count() == 11));
-        assert_eq!(a.history.to_svg("loss").matches("<polyline").count(), 2);
+        assert!(csv.lines().all(|l| l.split(',').count() == 13));
+        // Two data lines and their two legend samples.
+        let svg = a.history.to_svg("loss");
+        assert_eq!(svg.matches(crate::plot::DATA_STROKE).count(), 4, "{svg}");
         // The kept weights are those of the best validation epoch.
         let best = a
             .history

@@ -31,6 +31,9 @@ pub struct ExportArgs {
     /// Output folder.
     #[arg(long, default_value = "runs/export")]
     pub out: PathBuf,
+    /// File name prefix: `<prefix>_int8.blob`, `<prefix>_export.json` (e.g. the task name).
+    #[arg(long, default_value = "detector")]
+    pub prefix: String,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -39,20 +42,28 @@ pub struct ExportArgs {
 /// Arguments of `quant-report`.
 #[derive(Args)]
 pub struct QuantReportArgs {
-    /// Trained AVRIL checkpoint of the task.
-    #[arg(long)]
-    pub checkpoint: PathBuf,
+    /// A finished `pipeline` run folder: every task with a detector checkpoint is reported,
+    /// calibrated on the run's first round's training episodes and scored on its held-out
+    /// normal episodes and every faulty episode (the split the checkpoint was trained with).
+    #[arg(long, conflicts_with_all = ["checkpoint", "task", "calibration", "normal", "faulty"])]
+    pub run: Option<PathBuf>,
+    /// The run's episode folder, when not `<run>/data` (the pipeline's `--data`).
+    #[arg(long, requires = "run")]
+    pub data: Option<PathBuf>,
+    /// Trained AVRIL checkpoint of the task (without `--run`).
+    #[arg(long, required_unless_present = "run")]
+    pub checkpoint: Option<PathBuf>,
     /// Task name for the table (door, lift).
-    #[arg(long)]
-    pub task: String,
+    #[arg(long, required_unless_present = "run")]
+    pub task: Option<String>,
     /// Normal training episodes: int8 calibration only.
-    #[arg(long)]
-    pub calibration: PathBuf,
+    #[arg(long, required_unless_present = "run")]
+    pub calibration: Option<PathBuf>,
     /// Held-out normal episodes for AUC_a.
-    #[arg(long)]
-    pub normal: PathBuf,
+    #[arg(long, required_unless_present = "run")]
+    pub normal: Option<PathBuf>,
     /// Faulty episode files, one per fault kind, as `NAME=PATH` (e.g. `stuck-at-zero=sz.safetensors`).
-    #[arg(long, value_delimiter = ',', required = true)]
+    #[arg(long, value_delimiter = ',', required_unless_present = "run")]
     pub faulty: Vec<String>,
     /// Count instructions per inference of each blob with callgrind (needs valgrind).
     #[arg(long)]
@@ -105,23 +116,25 @@ pub fn run(a: ExportArgs) -> Result<()> {
         let bytes = quantize(&model, scheme, a.model_id, &calib, a.window, threshold)?
             .to_bytes()
             .map_err(|e| anyhow!("{scheme}: {e}"))?;
-        let path = a
-            .out
-            .join(format!("detector_{}.blob", scheme.name().replace('-', "_")));
+        let name = format!("{}_{}.blob", a.prefix, scheme.name().replace('-', "_"));
+        let path = a.out.join(&name);
         std::fs::write(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        // File names only: the record stays valid wherever the folder is moved.
         files.insert(
             scheme.name().into(),
-            serde_json::json!({"path": path.display().to_string(), "bytes": bytes.len()}),
+            serde_json::json!({"file": name, "bytes": bytes.len()}),
         );
     }
     let summary = serde_json::json!({
-        "checkpoint": a.checkpoint.display().to_string(), "prior": format!("{:?}", cfg.prior),
+        "checkpoint": a.checkpoint.file_name().map(|f| f.to_string_lossy().into_owned()),
+        "normal": a.normal.file_name().map(|f| f.to_string_lossy().into_owned()),
+        "prior": format!("{:?}", cfg.prior),
         "calibration_episodes": normal.len(), "calibration_observations": calib.len(),
         "window": a.window, "false_alarm_rate": a.far, "threshold": threshold, "model_id": a.model_id,
         "blobs": files,
     });
     std::fs::write(
-        a.out.join("export.json"),
+        a.out.join(format!("{}_export.json", a.prefix)),
         serde_json::to_string_pretty(&summary)?,
     )?;
     if a.json {
@@ -172,11 +185,99 @@ fn count_instructions(blob: &Path) -> Result<u64> {
     Ok((run(&n.to_string())? - run("0")?) / n)
 }
 
-/// Runs `quant-report`.
-pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
-    let (model, _cfg) = checkpoint::load(&a.checkpoint).map_err(|e| anyhow!("{e}"))?;
-    let calib = observations(&normal_episodes(&a.calibration)?);
-    let normal = normal_episodes(&a.normal)?;
+/// One task's rows: every scheme's blob written to `out`, run through detector-core.
+fn report_task(
+    task: &str,
+    checkpoint_path: &Path,
+    calib: &[[f32; OBS_DIM]],
+    normal: &[Episode],
+    faulty: &[(String, Vec<Episode>)],
+    a: &QuantReportArgs,
+) -> Result<Vec<report::ReportRow>> {
+    let (model, _cfg) = checkpoint::load(checkpoint_path).map_err(|e| anyhow!("{e}"))?;
+    let mut blobs = Vec::new();
+    for scheme in Scheme::ALL {
+        let bytes = quantize(&model, scheme, 1, calib, 3, 0.0)?
+            .to_bytes()
+            .map_err(|e| anyhow!("{scheme}: {e}"))?;
+        let path = a
+            .out
+            .join(format!("{task}_{}.blob", scheme.name().replace('-', "_")));
+        std::fs::write(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        let instr = if a.instructions {
+            Some(count_instructions(&path)?)
+        } else {
+            None
+        };
+        blobs.push((scheme.name().to_string(), bytes, instr));
+    }
+    report::task_rows(task, &blobs, normal, faulty)
+}
+
+/// The rows of every task of a pipeline run folder.
+fn report_run(run: &Path, a: &QuantReportArgs) -> Result<Vec<report::ReportRow>> {
+    use host_trainer::experiment::{evaluate::split, run::load_task, PipelineConfig};
+    let cfg_path = run.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path).with_context(|| {
+        format!(
+            "reading {} (is this a pipeline run folder?)",
+            cfg_path.display()
+        )
+    })?;
+    let cfg = PipelineConfig::merge_toml(&PipelineConfig::quick(), &text)
+        .map_err(|e| anyhow!("{}: {e}", cfg_path.display()))?;
+    let data_dir = a.data.clone().unwrap_or_else(|| run.join("data"));
+    let mut rows = Vec::new();
+    for task in [sim_host::Task::Door, sim_host::Task::Lift] {
+        let ckpt = run
+            .join("detector")
+            .join(format!("{}_avril_beta.safetensors", task.name()));
+        if !ckpt.exists() {
+            continue;
+        }
+        let data = load_task(&cfg, task, &data_dir).map_err(|e| anyhow!("{e}"))?;
+        // The run's first round trained the checkpoint: calibrate on its training episodes,
+        // score on its held-out normal episodes.
+        let sp =
+            split(&cfg, data.normal.len(), cfg.protocol.first_round).map_err(|e| anyhow!("{e}"))?;
+        let pick = |idx: &[usize]| -> Vec<Episode> {
+            idx.iter().map(|&i| data.normal[i].clone()).collect()
+        };
+        let calib = observations(&pick(&sp.train));
+        let faulty: Vec<(String, Vec<Episode>)> = data
+            .faulty
+            .iter()
+            .map(|(k, eps)| (k.name().to_string(), eps.clone()))
+            .collect();
+        rows.extend(report_task(
+            task.name(),
+            &ckpt,
+            &calib,
+            &pick(&sp.eval),
+            &faulty,
+            a,
+        )?);
+    }
+    anyhow::ensure!(
+        !rows.is_empty(),
+        "{} has no detector/<task>_avril_beta.safetensors",
+        run.display()
+    );
+    Ok(rows)
+}
+
+/// The rows of one task given as files.
+fn report_files(a: &QuantReportArgs) -> Result<Vec<report::ReportRow>> {
+    let need = |v: &Option<PathBuf>, flag: &str| {
+        v.clone()
+            .ok_or_else(|| anyhow!("{flag} is required without --run"))
+    };
+    let task = a
+        .task
+        .clone()
+        .ok_or_else(|| anyhow!("--task is required without --run"))?;
+    let calib = observations(&normal_episodes(&need(&a.calibration, "--calibration")?)?);
+    let normal = normal_episodes(&need(&a.normal, "--normal")?)?;
     let mut faulty = Vec::new();
     for spec in &a.faulty {
         let (name, path) = spec
@@ -191,33 +292,35 @@ pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
         anyhow::ensure!(!eps.is_empty(), "{path} holds no faulty episode");
         faulty.push((name.to_string(), eps));
     }
+    anyhow::ensure!(!faulty.is_empty(), "--faulty is required without --run");
+    report_task(
+        &task,
+        &need(&a.checkpoint, "--checkpoint")?,
+        &calib,
+        &normal,
+        &faulty,
+        a,
+    )
+}
+
+/// Runs `quant-report`.
+pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let mut blobs = Vec::new();
-    for scheme in Scheme::ALL {
-        let bytes = quantize(&model, scheme, 1, &calib, 3, 0.0)?
-            .to_bytes()
-            .map_err(|e| anyhow!("{scheme}: {e}"))?;
-        let path = a.out.join(format!(
-            "{}_{}.blob",
-            a.task,
-            scheme.name().replace('-', "_")
-        ));
-        std::fs::write(&path, &bytes)?;
-        let instr = if a.instructions {
-            Some(count_instructions(&path)?)
-        } else {
-            None
-        };
-        blobs.push((scheme.name().to_string(), bytes, instr));
-    }
-    let rows = report::task_rows(&a.task, &blobs, &normal, &faulty)?;
+    let rows = match &a.run {
+        Some(run) => report_run(run, &a)?,
+        None => report_files(&a)?,
+    };
+    let stem = match (&a.run, &a.task) {
+        (None, Some(t)) => format!("{t}_quant_report"),
+        _ => "quant_report".to_string(),
+    };
     let table = report::markdown(&rows);
-    std::fs::write(a.out.join(format!("{}_quant_report.md", a.task)), &table)?;
+    std::fs::write(a.out.join(format!("{stem}.md")), &table)?;
     std::fs::write(
-        a.out.join(format!("{}_quant_report.json", a.task)),
+        a.out.join(format!("{stem}.json")),
         serde_json::to_string_pretty(&rows)?,
     )?;
-    let plot_path = a.out.join(format!("{}_quant_report.svg", a.task));
+    let plot_path = a.out.join(format!("{stem}.svg"));
     match sim_host::plot::load_font(None)
         .map_err(|e| anyhow!(e))
         .and_then(|()| report::plot(&rows, &plot_path))

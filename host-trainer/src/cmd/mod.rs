@@ -1,4 +1,5 @@
 //! One module per subcommand; each has its clap arguments and a `run` function.
+pub mod ablation;
 pub mod collect;
 pub mod export;
 pub mod pipeline;

@@ -1,6 +1,6 @@
 //! `host-trainer pipeline`: collect, train AVRIL and both baselines, evaluate, write a run
 //! folder (layout: [`host_trainer::experiment::run`]), print the summary table.
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
@@ -34,6 +34,10 @@ pub struct PipelineArgs {
     /// Override the number of rounds.
     #[arg(long)]
     rounds: Option<usize>,
+    /// Evaluate rounds `first-round .. first-round + rounds` only (one slice of the protocol;
+    /// `host-trainer merge` joins slices).
+    #[arg(long)]
+    first_round: Option<usize>,
     /// Override the controller (default: sac when models/<task>_policy.safetensors exists).
     #[arg(long, value_enum)]
     controller: Option<ControllerKind>,
@@ -48,11 +52,15 @@ pub struct PipelineArgs {
     print_config: bool,
 }
 
-/// Runs `pipeline`.
-pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
-    let start = Instant::now();
-    let base = PipelineConfig::profile(args.profile);
-    let mut cfg = match &args.config {
+/// The profile, merged with `config` (a TOML file) and the command line's overrides.
+pub fn resolve_config(
+    profile: Profile,
+    config: Option<&Path>,
+    rounds: Option<usize>,
+    threads: Option<usize>,
+) -> anyhow::Result<PipelineConfig> {
+    let base = PipelineConfig::profile(profile);
+    let mut cfg = match config {
         Some(p) => {
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
@@ -62,11 +70,26 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         }
         None => base,
     };
-    if let Some(r) = args.rounds {
+    if let Some(r) = rounds {
         cfg.protocol.rounds = r;
     }
-    if let Some(t) = args.threads {
+    if let Some(t) = threads {
         cfg.protocol.threads = t;
+    }
+    Ok(cfg)
+}
+
+/// Runs `pipeline`.
+pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let mut cfg = resolve_config(
+        args.profile,
+        args.config.as_deref(),
+        args.rounds,
+        args.threads,
+    )?;
+    if let Some(f) = args.first_round {
+        cfg.protocol.first_round = f;
     }
     if args.controller.is_some() {
         cfg.collect.controller = args.controller;
@@ -115,6 +138,37 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&outcome.summary)?);
+    }
+    Ok(())
+}
+
+/// Arguments of `merge`.
+#[derive(Args)]
+pub struct MergeArgs {
+    /// Run folders that are slices of one protocol (`pipeline --first-round K --rounds N`).
+    #[arg(required = true, num_args = 1..)]
+    runs: Vec<PathBuf>,
+    /// The merged run folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Also print the summary rows as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `merge`.
+pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
+    let o = host_trainer::experiment::run::merge_runs(&args.runs, &args.out)
+        .map_err(anyhow::Error::msg)?;
+    println!("{}", host_trainer::experiment::run::report(&o));
+    println!(
+        "{} rounds from {} runs; results in {}",
+        o.config.protocol.rounds,
+        args.runs.len(),
+        args.out.display()
+    );
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&o.summary)?);
     }
     Ok(())
 }

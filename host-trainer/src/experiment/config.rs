@@ -58,6 +58,10 @@ impl Default for CollectSection {
 pub struct ProtocolSection {
     /// Rounds with distinct seeds (the paper: 20).
     pub rounds: usize,
+    /// Index of the first round this run evaluates: a run can be one slice of the protocol
+    /// (rounds `first_round..first_round + rounds`), and `host-trainer merge` joins slices into
+    /// the run a single invocation would have produced.
+    pub first_round: usize,
     /// Seed of round 0; round r uses `seed + r`.
     pub seed: u64,
     /// Normal episodes for training + validation per round (the paper: 500).
@@ -80,6 +84,7 @@ impl Default for ProtocolSection {
     fn default() -> Self {
         Self {
             rounds: 20,
+            first_round: 0,
             seed: 0,
             train_episodes: 500,
             val_episodes: 100,
@@ -109,8 +114,12 @@ pub struct AvrilSection {
 impl Default for AvrilSection {
     fn default() -> Self {
         Self {
+            // The pipeline's AVRIL adds the state-contrast term (beyond the paper, κ = 1 and
+            // σ = 1, the unit values); the method `avril_beta_paper` runs the paper's loss.
             train: AvrilConfig {
                 progress: false,
+                contrast_weight: 1.0,
+                contrast_noise: 1.0,
                 ..AvrilConfig::default()
             },
             door_prior: Prior::DOOR,
@@ -299,7 +308,7 @@ impl PipelineConfig {
     }
 }
 
-fn merge(base: &mut toml::Value, over: toml::Value) {
+pub(crate) fn merge(base: &mut toml::Value, over: toml::Value) {
     match (base, over) {
         (toml::Value::Table(b), toml::Value::Table(o)) => {
             for (k, v) in o {

@@ -32,6 +32,7 @@ use super::config::PipelineConfig;
 use crate::alarm::{calibrate_threshold, Detection};
 use crate::avril::{checkpoint, train_avril, AvrilConfig};
 use crate::dataset::Episode;
+use crate::export::{quantize, Scheme};
 use crate::lstm_ae::{LstmAe, LstmAeConfig};
 use crate::metrics::{auc_a, window_scores, AucAtStep, FaultyScores};
 use crate::ocsvm::OcSvmDetector;
@@ -48,15 +49,18 @@ pub enum Method {
     OcSvm,
     /// LSTM autoencoder (Eq. 9).
     LstmAe,
+    /// AVRIL with the task's Beta prior and the paper's loss exactly (no state-contrast term).
+    AvrilBetaPaper,
 }
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 4] = [
+    pub const ALL: [Method; 5] = [
         Method::AvrilBeta,
         Method::OcSvm,
         Method::LstmAe,
         Method::AvrilNormal,
+        Method::AvrilBetaPaper,
     ];
 
     /// File and table key.
@@ -66,6 +70,7 @@ impl Method {
             Method::AvrilNormal => "avril_normal",
             Method::OcSvm => "ocsvm",
             Method::LstmAe => "lstm_ae",
+            Method::AvrilBetaPaper => "avril_beta_paper",
         }
     }
 
@@ -76,6 +81,7 @@ impl Method {
             Method::AvrilNormal => "AVRIL N(0,1)",
             Method::OcSvm => "O.-c. SVM",
             Method::LstmAe => "LSTM-AE",
+            Method::AvrilBetaPaper => "AVRIL paper",
         }
     }
 }
@@ -158,6 +164,9 @@ pub struct AvrilArtifacts {
     pub blob: Vec<u8>,
     /// The blob's threshold.
     pub blob_threshold: f64,
+    /// The same detector quantized (scheme name, blob), calibrated on the round's normal
+    /// training observations, with the same window and threshold.
+    pub quantized: Vec<(String, Vec<u8>)>,
     /// Loss history (CSV).
     pub loss_csv: String,
     /// Loss curves (SVG).
@@ -220,10 +229,15 @@ pub fn avril_config(cfg: &PipelineConfig, task: Task, method: Method, seed: u64)
         (_, Task::Door) => cfg.avril.door_prior,
         (_, Task::Lift) => cfg.avril.lift_prior,
     };
+    let contrast_weight = match method {
+        Method::AvrilBetaPaper => 0.0,
+        _ => cfg.avril.train.contrast_weight,
+    };
     AvrilConfig {
         prior,
         seed,
         progress: false,
+        contrast_weight,
         ..cfg.avril.train.clone()
     }
 }
@@ -246,7 +260,7 @@ pub fn run_method(
     let t0 = Instant::now();
     let err = |e: &dyn std::fmt::Display| format!("{} {}: {e}", data.task.name(), method.key());
     match method {
-        Method::AvrilBeta | Method::AvrilNormal => {
+        Method::AvrilBeta | Method::AvrilNormal | Method::AvrilBetaPaper => {
             let acfg = avril_config(cfg, data.task, method, seed);
             let out = train_avril(&acfg, &train, &val).map_err(|e| err(&e))?;
             let train_seconds = t0.elapsed().as_secs_f64();
@@ -287,6 +301,23 @@ pub fn run_method(
                     .with_alarm(cfg.protocol.window.min(255) as u8, thr as f32)
                     .to_bytes()
                     .map_err(|e| err(&format!("{e:?}")))?;
+                let calib: Vec<[f32; crate::dataset::OBS_DIM]> =
+                    train.iter().flat_map(|e| e.exo.iter().copied()).collect();
+                let mut quantized = Vec::new();
+                for scheme in [Scheme::Int8, Scheme::Int16x8] {
+                    let q = quantize(
+                        model,
+                        scheme,
+                        data.task as u32 + 1,
+                        &calib,
+                        cfg.protocol.window.min(255) as u8,
+                        thr as f32,
+                    )
+                    .map_err(|e| err(&e))?
+                    .to_bytes()
+                    .map_err(|e| err(&format!("{e:?}")))?;
+                    quantized.push((scheme.name().to_string(), q));
+                }
                 let trace = match &data.trace_pair {
                     Some((n, f)) => {
                         let fi = f.fault.clone().ok_or("trace pair without a fault")?;
@@ -305,6 +336,7 @@ pub fn run_method(
                     checkpoint: checkpoint::to_bytes(model, &acfg).map_err(|e| err(&e))?,
                     blob,
                     blob_threshold: thr,
+                    quantized,
                     loss_csv: out.history.to_csv(),
                     loss_svg: out
                         .history

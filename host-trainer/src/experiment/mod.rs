@@ -11,6 +11,7 @@
 //!   (plotters, SVG and PNG);
 //! - [`run`]: the whole pipeline into a run folder (its layout is documented there).
 
+pub mod ablation;
 pub mod config;
 pub mod evaluate;
 pub mod figures;

@@ -8,6 +8,8 @@
 //! <run>/windows/round<r>_<task>.csv                   per-window scores r_a of every method
 //! <run>/detector/<task>_avril_beta.safetensors        round-0 AVRIL-Beta checkpoint
 //! <run>/detector/<task>_avril_beta_f32.blob           its f32 device blob (postcard)
+//! <run>/detector/<task>_avril_beta_int8.blob          … int8, calibrated on normal training data
+//! <run>/detector/<task>_avril_beta_int16x8.blob       … int16x8 (int8 weights, int16 activations)
 //! <run>/detector/<task>_avril_beta_loss.{csv,svg}     its loss curves
 //! <run>/auc_a.csv, alarm.csv, delays.csv, summary.csv every round / the summary over rounds
 //! <run>/results.json                                  all of it, with seeds, timings, goals
@@ -91,13 +93,38 @@ pub fn prepare_task(
     data_dir: &Path,
     progress: bool,
 ) -> Result<(TaskData, DataSource), String> {
+    task_data(cfg, task, data_dir, progress, true)
+}
+
+/// A task's episodes from `data_dir` as a finished run wrote them; never collects, and fails
+/// naming the folder when the files do not match `cfg`.
+pub fn load_task(cfg: &PipelineConfig, task: Task, data_dir: &Path) -> Result<TaskData, String> {
+    task_data(cfg, task, data_dir, false, false).map(|(d, _)| d)
+}
+
+fn task_data(
+    cfg: &PipelineConfig,
+    task: Task,
+    data_dir: &Path,
+    progress: bool,
+    collect: bool,
+) -> Result<(TaskData, DataSource), String> {
     let ccfg = CollectConfig {
         progress,
         ..collect_config(cfg, task)
     };
     std::fs::create_dir_all(data_dir).map_err(|e| format!("{}: {e}", data_dir.display()))?;
-    let (sets, summary) = match reusable(&ccfg, data_dir).filter(|_| cfg.collect.reuse) {
+    let (sets, summary) = match reusable(&ccfg, data_dir).filter(|_| cfg.collect.reuse || !collect)
+    {
         Some(s) => (s, None),
+        None if !collect => {
+            return Err(format!(
+                "{}: no {} episode files matching the run's configuration (controller, seed, \
+                 episode count, environment)",
+                data_dir.display(),
+                task.name()
+            ))
+        }
         None => {
             let data = collect_task(&ccfg)?;
             let summary = write_task(&ccfg, &data, data_dir)?;
@@ -114,7 +141,12 @@ pub fn prepare_task(
         .zip(&sets[1..])
         .map(|(&k, s)| (k, s.episodes()))
         .collect();
-    let trace_pair = trace_pair(&ccfg, &faulty[0].1)?;
+    // The Fig. 3 pair re-simulates one episode: the pipeline's business, not a reader's.
+    let trace_pair = if collect {
+        trace_pair(&ccfg, &faulty[0].1)?
+    } else {
+        None
+    };
     let files = std::iter::once(None)
         .chain(FAULT_KINDS.iter().copied().map(Some))
         .map(|k| set_path(data_dir, task, k).display().to_string())
@@ -235,7 +267,8 @@ pub fn run_experiment(
     let mut thresholds = Vec::new();
     let mut traces: Vec<(String, RewardTrace)> = Vec::new();
     let mut round_seeds = Vec::new();
-    for round in 0..cfg.protocol.rounds {
+    let first = cfg.protocol.first_round;
+    for round in first..first + cfg.protocol.rounds {
         round_seeds.push(round_seed(cfg, round));
         let splits: Vec<Split> = data
             .iter()
@@ -246,7 +279,7 @@ pub fn run_experiment(
             cfg.protocol.threads,
             &|| (),
             &|_: &mut (), &(t, m): &(usize, Method)| {
-                run_method(cfg, &data[t], &splits[t], m, round, round == 0)
+                run_method(cfg, &data[t], &splits[t], m, round, round == first)
             },
             &|| bar.inc(1),
         )?;
@@ -272,6 +305,16 @@ pub fn run_experiment(
                     &PathBuf::from(format!("{}_f32.blob", stem.display())),
                     &a.blob,
                 )?;
+                for (scheme, bytes) in &a.quantized {
+                    write(
+                        &PathBuf::from(format!(
+                            "{}_{}.blob",
+                            stem.display(),
+                            scheme.replace('-', "_")
+                        )),
+                        bytes,
+                    )?;
+                }
                 write(
                     &PathBuf::from(format!("{}_loss.csv", stem.display())),
                     &a.loss_csv,
@@ -316,30 +359,7 @@ pub fn run_experiment(
     }
     bar.finish_and_clear();
 
-    let summary = tables::summarise(&auc, &alarm);
-    let goals = tables::goals(&summary);
-    write(
-        &run_dir.join("auc_a.csv"),
-        tables::auc_csv(&auc, cfg.protocol.latest_injection),
-    )?;
-    write(&run_dir.join("alarm.csv"), tables::alarm_csv(&alarm))?;
-    write(&run_dir.join("delays.csv"), tables::delays_csv(&alarm))?;
-    write(&run_dir.join("summary.csv"), tables::summary_csv(&summary))?;
-
-    let values = tables::auc_values(&auc);
-    let mut figs = Vec::new();
-    for r in [
-        figures::write_fig5(run_dir, &values),
-        figures::write_fig6(run_dir, &values),
-        figures::write_fig3(run_dir, &traces),
-    ] {
-        match r {
-            Ok(files) => figs.extend(files.iter().map(|p| p.display().to_string())),
-            Err(e) => figs.push(format!("error: {e}")),
-        }
-    }
-    let traces_json = serde_json::to_string_pretty(&traces).map_err(err)?;
-    write(&run_dir.join("fig3_reward_trace.json"), traces_json)?;
+    let (summary, goals, figs) = write_results(cfg, run_dir, &auc, &alarm, &traces)?;
     let eval_s = start.elapsed().as_secs_f64();
     let collect_s: f64 = sources
         .iter()
@@ -358,6 +378,141 @@ pub fn run_experiment(
         figures: figs,
         seconds: (collect_s, eval_s, collect_s + eval_s),
     };
+    Ok(outcome)
+}
+
+/// What [`write_results`] computed: the summary, the goals, the figure files (or why one is
+/// missing).
+type Written = (Vec<tables::SummaryRow>, Vec<tables::Goal>, Vec<String>);
+
+/// Tables, figures and the Fig. 3 traces of a run's entries into `run_dir`.
+fn write_results(
+    cfg: &PipelineConfig,
+    run_dir: &Path,
+    auc: &[AucEntry],
+    alarm: &[AlarmEntry],
+    traces: &[(String, RewardTrace)],
+) -> Result<Written, String> {
+    let summary = tables::summarise(auc, alarm);
+    let goals = tables::goals(&summary);
+    write(
+        &run_dir.join("auc_a.csv"),
+        tables::auc_csv(auc, cfg.protocol.latest_injection),
+    )?;
+    write(&run_dir.join("alarm.csv"), tables::alarm_csv(alarm))?;
+    write(&run_dir.join("delays.csv"), tables::delays_csv(alarm))?;
+    write(&run_dir.join("summary.csv"), tables::summary_csv(&summary))?;
+    let values = tables::auc_values(auc);
+    let mut figs = Vec::new();
+    for r in [
+        figures::write_fig5(run_dir, &values),
+        figures::write_fig6(run_dir, &values),
+        figures::write_fig3(run_dir, traces),
+    ] {
+        match r {
+            Ok(files) => figs.extend(files.iter().map(|p| p.display().to_string())),
+            Err(e) => figs.push(format!("error: {e}")),
+        }
+    }
+    let traces_json = serde_json::to_string_pretty(traces).map_err(err)?;
+    write(&run_dir.join("fig3_reward_trace.json"), traces_json)?;
+    Ok((summary, goals, figs))
+}
+
+/// Copies every file of `from` (one level) into `to`.
+fn copy_files(from: &Path, to: &Path) -> Result<(), String> {
+    let Ok(entries) = std::fs::read_dir(from) else {
+        return Ok(());
+    };
+    std::fs::create_dir_all(to).map_err(|e| format!("{}: {e}", to.display()))?;
+    for e in entries.flatten() {
+        if e.path().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name()))
+                .map_err(|x| format!("{}: {x}", e.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Joins run folders that are slices of one protocol (`protocol.first_round`, `rounds`; every
+/// other setting equal) into `out`, as one run over all their rounds would have written it:
+/// every entry, summary, goals, tables and Fig. 5/6 over all rounds; Fig. 3, the detector
+/// and the data record from the slice with the lowest first round; every per-window file.
+pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
+    let mut parts: Vec<(PathBuf, Outcome)> = Vec::new();
+    for r in runs {
+        let path = r.join("results.json");
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let o: Outcome =
+            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+        parts.push((r.clone(), o));
+    }
+    parts.sort_by_key(|(_, o)| o.config.protocol.first_round);
+    let Some((first_dir, first)) = parts.first().cloned() else {
+        return Err("merge needs at least one run folder".into());
+    };
+    let same = |c: &PipelineConfig| {
+        let mut c = c.clone();
+        c.protocol.rounds = 0;
+        c.protocol.first_round = 0;
+        c.protocol.threads = 1;
+        c
+    };
+    let mut rounds: Vec<usize> = Vec::new();
+    for (dir, o) in &parts {
+        if same(&o.config) != same(&first.config) {
+            return Err(format!(
+                "{} was run with another configuration than {} (only rounds, first_round and \
+                 threads may differ)",
+                dir.display(),
+                first_dir.display()
+            ));
+        }
+        let p = &o.config.protocol;
+        for r in p.first_round..p.first_round + p.rounds {
+            if rounds.contains(&r) {
+                return Err(format!("round {r} appears twice ({})", dir.display()));
+            }
+            rounds.push(r);
+        }
+    }
+    let mut cfg = first.config.clone();
+    cfg.protocol.rounds = rounds.len();
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    write(&out.join("config.toml"), cfg.to_toml_string())?;
+    let auc: Vec<AucEntry> = parts.iter().flat_map(|(_, o)| o.auc.clone()).collect();
+    let alarm: Vec<AlarmEntry> = parts.iter().flat_map(|(_, o)| o.alarm.clone()).collect();
+    let timings: Vec<Timing> = parts.iter().flat_map(|(_, o)| o.timings.clone()).collect();
+    let round_seeds: Vec<u64> = parts
+        .iter()
+        .flat_map(|(_, o)| o.round_seeds.clone())
+        .collect();
+    let traces: Vec<(String, RewardTrace)> =
+        std::fs::read_to_string(first_dir.join("fig3_reward_trace.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or_default();
+    for (dir, _) in &parts {
+        copy_files(&dir.join("windows"), &out.join("windows"))?;
+    }
+    copy_files(&first_dir.join("detector"), &out.join("detector"))?;
+    let (summary, goals, figures) = write_results(&cfg, out, &auc, &alarm, &traces)?;
+    let eval_s: f64 = parts.iter().map(|(_, o)| o.seconds.1).sum();
+    let outcome = Outcome {
+        config: cfg,
+        round_seeds,
+        data: first.data.clone(),
+        auc,
+        alarm,
+        summary,
+        goals,
+        timings,
+        blob_thresholds: first.blob_thresholds.clone(),
+        figures,
+        seconds: (first.seconds.0, eval_s, first.seconds.0 + eval_s),
+    };
+    write_outcome(&outcome, out)?;
     Ok(outcome)
 }
 

@@ -366,8 +366,8 @@ pub struct Goal {
     pub detail: String,
 }
 
-/// The goals: AVRIL-Beta beats both baselines in every task × fault, and beats the
-/// N(0,1) prior on both tasks (stuck-at-constant, as Fig. 6, and over both kinds).
+/// The goals: AVRIL-Beta beats both baselines in every task × fault (checked for the
+/// pipeline's AVRIL and for the paper's loss), and beats the N(0,1) prior on both tasks.
 pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
     let mean = |t: &str, f: FaultKind, m: Method| {
         rows.iter()
@@ -377,13 +377,15 @@ pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
     let mut out = Vec::new();
     for t in ["door", "lift"] {
         for f in FAULT_KINDS {
-            for b in [Method::OcSvm, Method::LstmAe] {
-                if let (Some(a), Some(c)) = (mean(t, f, Method::AvrilBeta), mean(t, f, b)) {
-                    out.push(Goal {
-                        goal: format!("{t} {}: AVRIL Beta > {}", f.name(), b.label()),
-                        holds: a > c,
-                        detail: format!("{a:.3} vs {c:.3}"),
-                    });
+            for m in [Method::AvrilBeta, Method::AvrilBetaPaper] {
+                for b in [Method::OcSvm, Method::LstmAe] {
+                    if let (Some(a), Some(c)) = (mean(t, f, m), mean(t, f, b)) {
+                        out.push(Goal {
+                            goal: format!("{t} {}: {} > {}", f.name(), m.label(), b.label()),
+                            holds: a > c,
+                            detail: format!("{a:.3} vs {c:.3}"),
+                        });
+                    }
                 }
             }
         }

@@ -1,8 +1,9 @@
 //! Export of a trained AVRIL reward encoder as detector blobs for the firmware.
 //!
 //! Schemes: f32 (the reference), int8 with per-channel weight scales (TFLite / CMSIS-NN's
-//! default), and int8 with per-tensor scales (for the quantization report). int8 activation
-//! ranges are calibrated on **normal training observations only**: no fault is ever seen.
+//! default), int8 with per-tensor scales (for the quantization report), and int16x8 (int8
+//! weights, int16 activations). Activation ranges are calibrated on **normal training
+//! observations only**: no fault is ever seen.
 //! The alarm window and threshold are written into every blob, so the firmware needs nothing else.
 
 pub mod reference;
@@ -10,8 +11,9 @@ pub mod report;
 
 use std::fmt;
 
-use detector_core::owned::{OwnedModel, WeightScales};
-use detector_core::OBS_DIM;
+use detector_core::blob::OutputHead;
+use detector_core::owned::{FloatMlp, OwnedModel, WeightScales};
+use detector_core::{RewardEncoder, OBS_DIM};
 
 use crate::avril::AvrilModel;
 
@@ -25,11 +27,18 @@ pub enum Scheme {
     Int8,
     /// int8, one weight scale per layer.
     Int8PerTensor,
+    /// int8 per-channel weights, int16 activations (TFLite's 16x8).
+    Int16x8,
 }
 
 impl Scheme {
     /// Every scheme, reference first.
-    pub const ALL: [Scheme; 3] = [Scheme::F32, Scheme::Int8, Scheme::Int8PerTensor];
+    pub const ALL: [Scheme; 4] = [
+        Scheme::F32,
+        Scheme::Int8,
+        Scheme::Int8PerTensor,
+        Scheme::Int16x8,
+    ];
 
     /// Short name used in file names and tables.
     pub fn name(self) -> &'static str {
@@ -37,6 +46,7 @@ impl Scheme {
             Scheme::F32 => "f32",
             Scheme::Int8 => "int8",
             Scheme::Int8PerTensor => "int8-per-tensor",
+            Scheme::Int16x8 => "int16x8",
         }
     }
 }
@@ -45,6 +55,57 @@ impl fmt::Display for Scheme {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
     }
+}
+
+/// Headrooms the int16x8 calibration tries, smallest first.
+pub const INT16_HEADROOMS: [f32; 7] = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0];
+
+/// Rewards of `obs` through a blob (detector-core, as the device runs it).
+fn device_rewards(blob: &[u8], obs: &[[f32; OBS_DIM]]) -> anyhow::Result<Vec<f32>> {
+    let enc = RewardEncoder::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
+    obs.iter()
+        .map(|o| Ok(enc.infer(o).map_err(|e| anyhow::anyhow!("{e}"))?.reward))
+        .collect()
+}
+
+/// The int16x8 activation headroom: the largest of [`INT16_HEADROOMS`] whose reward error on
+/// the (normal) calibration observations is no worse than with no headroom at all. A fault
+/// detector's inputs leave the normal range by design, and int16 has bits to spare for them;
+/// this takes as many as cost nothing on normal data, judged on normal data alone. (Too much
+/// headroom coarsens the interpolated ELU table, which is where the error comes back.)
+pub fn int16_headroom(
+    mlp: &FloatMlp,
+    head: OutputHead,
+    flat: &[f32],
+    calibration: &[[f32; OBS_DIM]],
+) -> anyhow::Result<f32> {
+    let reference = OwnedModel::from_f32(mlp, 0, head)
+        .to_bytes()
+        .map_err(|e| anyhow::anyhow!("f32 blob: {e}"))?;
+    // Every k-th observation, at most 4000: the error is an average, not a tail.
+    let step = calibration.len().div_ceil(4000).max(1);
+    let sample: Vec<[f32; OBS_DIM]> = calibration.iter().step_by(step).copied().collect();
+    // The f32 rewards once; each candidate is compared against them.
+    let want = device_rewards(&reference, &sample)?;
+    let mut best = (INT16_HEADROOMS[0], f64::INFINITY);
+    let mut base = None;
+    for h in INT16_HEADROOMS {
+        let blob = OwnedModel::quantize_int16x8(mlp, 0, head, flat, WeightScales::PerChannel, h)
+            .to_bytes()
+            .map_err(|e| anyhow::anyhow!("int16x8 blob: {e}"))?;
+        let got = device_rewards(&blob, &sample)?;
+        let mae = got
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| f64::from((a - b).abs()))
+            .sum::<f64>()
+            / want.len().max(1) as f64;
+        let limit = *base.get_or_insert(mae);
+        if mae <= limit {
+            best = (h, mae);
+        }
+    }
+    Ok(best.0)
 }
 
 /// Builds the stored model of `scheme` for a trained encoder.
@@ -69,6 +130,10 @@ pub fn quantize(
         }
         Scheme::Int8PerTensor => {
             OwnedModel::quantize_int8_with(&mlp, model_id, head, &flat, WeightScales::PerTensor)
+        }
+        Scheme::Int16x8 => {
+            let h = int16_headroom(&mlp, head, &flat, calibration)?;
+            OwnedModel::quantize_int16x8(&mlp, model_id, head, &flat, WeightScales::PerChannel, h)
         }
     };
     Ok(owned.with_alarm(window_len, threshold))
@@ -124,5 +189,19 @@ mod tests {
                 distinct.len()
             );
         }
+        let owned = quantize(&model, Scheme::Int16x8, 1, &calib, 3, 0.5).unwrap();
+        let bytes = owned.to_bytes().unwrap();
+        let enc = RewardEncoder::from_bytes(&bytes).unwrap();
+        let mut distinct = std::collections::BTreeSet::new();
+        for o in &eval {
+            let device = enc.infer_raw_i16(o).expect("int16x8 blob");
+            assert_eq!(
+                device,
+                reference::forward_int16x8(&owned, o),
+                "int16x8: device kernels differ from the host reference"
+            );
+            distinct.insert(device);
+        }
+        assert!(distinct.len() > 100, "{} distinct outputs", distinct.len());
     }
 }

@@ -1,7 +1,7 @@
-//! A reference integer forward pass over a stored int8 model, written from the TFLite
-//! reference kernels' definition and independent of detector-core's kernels: plain indexed
-//! loops, i64 accumulators, its own requantization. Tests hold detector-core's device kernels
-//! to it bit for bit.
+//! Reference integer forward passes over a stored int8 or int16x8 model, written from the
+//! TFLite reference kernels' definition and independent of detector-core's kernels: plain
+//! indexed loops, i64 accumulators, their own requantization and table interpolation. Tests
+//! hold detector-core's device kernels to them bit for bit.
 
 use detector_core::blob::Activation;
 use detector_core::owned::OwnedLayer;
@@ -88,6 +88,57 @@ pub fn forward_int8(model: &OwnedModel, observation: &[f32]) -> [i8; 2] {
         .collect();
     for l in &model.layers {
         x = layer(l, &x);
+    }
+    [x[0], x[1]]
+}
+
+/// The int16 value of a 513-entry table at `x`: entries every 128 codes from −32768, linear
+/// interpolation between them, rounding half up (the blob's definition).
+fn lut16(lut: &[u8], x: i32) -> i32 {
+    let u = x + 32768;
+    let (k, r) = ((u / 128) as usize, u % 128);
+    let at = |i: usize| i32::from(i16::from_le_bytes([lut[2 * i], lut[2 * i + 1]]));
+    let (y0, y1) = (at(k), at(k + 1));
+    let v = y0 + ((y1 - y0) * r + 64).div_euclid(128);
+    v.clamp(-32767, 32767)
+}
+
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
+fn layer16(l: &OwnedLayer, x: &[i16]) -> Vec<i16> {
+    let (n_in, n_out) = (usize::from(l.in_dim), usize::from(l.out_dim));
+    let mut out = vec![0i16; n_out];
+    for o in 0..n_out {
+        let mut acc: i64 = i64::from(i32_le(&l.bias, o));
+        for i in 0..n_in {
+            acc += i64::from(l.weights[o * n_in + i] as i8) * i64::from(x[i]);
+        }
+        let shift = i32::from(l.shift[o] as i8);
+        let lo = if l.activation == Activation::Relu {
+            0
+        } else {
+            -32767
+        };
+        let mut v = requantize(acc as i32, i32_le(&l.multiplier, o), shift).clamp(lo, 32767);
+        if l.activation.needs_lut() {
+            v = lut16(&l.lut, v);
+        }
+        out[o] = v as i16;
+    }
+    out
+}
+
+/// The int16x8 network output for one raw observation (symmetric int16 input: round half away
+/// from zero, clamp to ±32767).
+pub fn forward_int16x8(model: &OwnedModel, observation: &[f32]) -> [i16; 2] {
+    let s = model.input_quant.scale;
+    let mut x: Vec<i16> = observation
+        .iter()
+        .zip(&model.norm_mean)
+        .zip(&model.norm_std)
+        .map(|((o, m), sd)| (((o - m) / sd / s).round() as i32).clamp(-32767, 32767) as i16)
+        .collect();
+    for l in &model.layers {
+        x = layer16(l, &x);
     }
     [x[0], x[1]]
 }

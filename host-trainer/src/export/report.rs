@@ -28,6 +28,9 @@ pub struct ReportRow {
     pub reward_mae: f64,
     /// Max |reward − f32 reward|.
     pub reward_max_err: f64,
+    /// Mean |reward − f32 reward| over the held-out normal episodes only (inside the
+    /// calibrated ranges, where quantization error is all there is).
+    pub reward_mae_normal: f64,
     /// Blob size, bytes.
     pub blob_bytes: usize,
     /// Detector + assembler state and inference scratch, bytes (this build's pointer width).
@@ -87,6 +90,12 @@ pub fn task_rows(
                 .map_err(|e| anyhow::anyhow!("{fault}: {e}"))?
                 .mean;
             let base = *reference.entry(fault.clone()).or_insert(auc);
+            let normal_err: Vec<f64> = n
+                .iter()
+                .flatten()
+                .zip(f32_normal.iter().flatten())
+                .map(|(a, b)| (a - b).abs())
+                .collect();
             let (mut sum, mut max, mut count) = (0.0f64, 0.0f64, 0usize);
             for (a, b) in n
                 .iter()
@@ -107,6 +116,7 @@ pub fn task_rows(
                 delta_auc_a: auc - base,
                 reward_mae: sum / count.max(1) as f64,
                 reward_max_err: max,
+                reward_mae_normal: normal_err.iter().sum::<f64>() / normal_err.len().max(1) as f64,
                 blob_bytes: blob.len(),
                 state_bytes: state_bytes(),
                 instructions: *instructions,
@@ -119,11 +129,11 @@ pub fn task_rows(
 /// The rows as a Markdown table.
 pub fn markdown(rows: &[ReportRow]) -> String {
     let mut s = String::from(
-        "| task | fault | scheme | AUC_a | ΔAUC_a | reward MAE | reward max err | blob B | state B | instr/inference |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| task | fault | scheme | AUC_a | ΔAUC_a | reward MAE | reward max err | MAE on normal | blob B | state B | instr/inference |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.4} | {:+.4} | {:.2e} | {:.2e} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.4} | {:+.4} | {:.2e} | {:.2e} | {:.2e} | {} | {} | {} |\n",
             r.task,
             r.fault,
             r.scheme,
@@ -131,6 +141,7 @@ pub fn markdown(rows: &[ReportRow]) -> String {
             r.delta_auc_a,
             r.reward_mae,
             r.reward_max_err,
+            r.reward_mae_normal,
             r.blob_bytes,
             r.state_bytes,
             r.instructions.map_or("-".to_string(), |i| i.to_string())

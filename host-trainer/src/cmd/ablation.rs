@@ -1,0 +1,139 @@
+//! `host-trainer ablation`: AVRIL alone, once per variant of its configuration, on the
+//! pipeline's rounds and data ([`host_trainer::experiment::ablation`]).
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use host_trainer::experiment::ablation::{self, AblationEntry, VariantFile};
+use host_trainer::experiment::run::prepare_task;
+use host_trainer::experiment::Profile;
+use indicatif::{ProgressBar, ProgressStyle};
+use sim_host::Task;
+
+use super::collect::TaskArg;
+
+/// Arguments of `ablation`.
+#[derive(Args)]
+pub struct AblationArgs {
+    /// The variants (`[[variant]]` tables, e.g. configs/ablation.toml).
+    #[arg(long, default_value = "configs/ablation.toml")]
+    variants: PathBuf,
+    /// Built-in profile the pipeline configuration starts from.
+    #[arg(long, value_enum, default_value_t = Profile::Quick)]
+    profile: Profile,
+    /// TOML file merged over the profile (as for `pipeline`).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Episode folder (a pipeline run's `data`; missing or mismatched files are collected).
+    #[arg(long)]
+    data: PathBuf,
+    /// Output folder for ablation.{json,csv,md}.
+    #[arg(long)]
+    out: PathBuf,
+    /// Tasks (default: both).
+    #[arg(long, value_enum, num_args = 1..)]
+    task: Vec<TaskArg>,
+    /// Override the number of rounds.
+    #[arg(long)]
+    rounds: Option<usize>,
+    /// Only the variants whose names contain one of these strings.
+    #[arg(long, num_args = 1..)]
+    only: Vec<String>,
+    /// Worker threads (default: the profile's).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the per-round entries as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs `ablation`.
+pub fn run(args: AblationArgs) -> anyhow::Result<()> {
+    let start = Instant::now();
+    let cfg = super::pipeline::resolve_config(
+        args.profile,
+        args.config.as_deref(),
+        args.rounds,
+        args.threads,
+    )?;
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    let text = std::fs::read_to_string(&args.variants)
+        .with_context(|| format!("reading {}", args.variants.display()))?;
+    let mut file = VariantFile::from_toml_str(&text, &cfg)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("in {}", args.variants.display()))?;
+    if !args.only.is_empty() {
+        file.variant
+            .retain(|v| args.only.iter().any(|o| v.name.contains(o.as_str())));
+        anyhow::ensure!(
+            !file.variant.is_empty(),
+            "no variant matches --only {:?}",
+            args.only
+        );
+    }
+    let tasks: Vec<Task> = if args.task.is_empty() {
+        vec![Task::Door, Task::Lift]
+    } else {
+        args.task.iter().map(|&t| t.into()).collect()
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("{}", args.out.display()))?;
+    let data = tasks
+        .iter()
+        .map(|&t| prepare_task(&cfg, t, &args.data, true).map(|(d, _)| d))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(anyhow::Error::msg)?;
+    let jobs: Vec<(usize, usize, usize)> = (0..cfg.protocol.rounds)
+        .flat_map(|r| {
+            let nv = file.variant.len();
+            (0..data.len()).flat_map(move |t| (0..nv).map(move |v| (r, t, v)))
+        })
+        .collect();
+    let bar = ProgressBar::new(jobs.len() as u64);
+    if let Ok(s) = ProgressStyle::with_template(
+        "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta}",
+    ) {
+        bar.set_style(s);
+    }
+    bar.set_prefix("ablation");
+    let entries: Vec<AblationEntry> = sim_host::check::par_map(
+        &jobs,
+        cfg.protocol.threads,
+        &|| (),
+        &|_: &mut (), &(r, t, v): &(usize, usize, usize)| {
+            ablation::run_variant(&cfg, &file.variant[v], &data[t], r)
+        },
+        &|| bar.inc(1),
+    )
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    let rows = ablation::summarise(&entries, &file.variant);
+    let md = ablation::markdown(&rows);
+    let record = serde_json::json!({
+        "profile": cfg.profile,
+        "rounds": cfg.protocol.rounds,
+        "protocol": cfg.protocol,
+        "variants": file.variant,
+        "entries": entries,
+        "summary": rows,
+        "seconds": start.elapsed().as_secs_f64(),
+    });
+    let write = |name: &str, text: &str| {
+        let p = args.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+    };
+    write("ablation.json", &serde_json::to_string_pretty(&record)?)?;
+    write("ablation.csv", &ablation::csv(&entries))?;
+    write("ablation.md", &md)?;
+    println!("{md}");
+    println!(
+        "{} trainings in {:.0} s; tables in {}",
+        entries.len(),
+        start.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&entries)?);
+    }
+    Ok(())
+}
