@@ -26,4 +26,4 @@ echo "nostd-check links; external symbols: ${undefined:-none}"
 step "Python tooling (python-can, cantools) in .venv"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tools/requirements.txt
-.venv/bin/python -m pytest -q tools/tests
+.venv/bin/python -m pytest -q -rs tools/tests

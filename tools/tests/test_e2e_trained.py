@@ -1,14 +1,18 @@
 """End to end with the shipped, trained detector (models/detector/door_int8.blob, written by
 `host-trainer pipeline` + `host-trainer export`): sim-host records a normal and a faulty Door
-episode as candump logs, python-can replays each onto firmware-sim's socketcand server, and
+episode as candump logs, python-can replays each onto firmware-sim's bus, and
 
 - every detector frame equals, byte for byte, what detector-core computes offline
   (`firmware-sim offline`, the same firmware logic without a bus);
 - the normal episode raises no alarm;
-- the faulty episode raises its alarm within 3 control steps of the injection wherever the
-  offline detector does, and never before the injection.
+- the faulty episode raises its alarm within 3 control steps of the injection (the offline
+  detector does, for this episode; the online frames equal the offline ones), never before.
+
+Two transports: firmware-sim's socketcand server (always), and kernel SocketCAN on vcan0
+(where the interface exists; skipped with a message elsewhere).
 """
 import json
+import pathlib
 import signal
 import subprocess
 import sys
@@ -16,12 +20,14 @@ import threading
 import time
 
 import can
+import pytest
 
 from conftest import ROOT, rust_binary
 
 BLOB = ROOT / "models" / "detector" / "door_int8.blob"
 DETECTOR_OUTPUT = 0x090
 INJECTION_STEP = 3
+HORIZON = 3
 
 
 def record(tmp, name, *fault):
@@ -38,17 +44,24 @@ def offline(log):
     return [json.loads(l) for l in out.splitlines()]
 
 
-def online(log, steps):
-    proc = subprocess.Popen([str(rust_binary("firmware-sim")), "run", "--blob", str(BLOB), "--bus",
-                             "socketcand://127.0.0.1:0", "--json",
+def online(log, steps, transport):
+    bus = "socketcand://127.0.0.1:0" if transport == "socketcand" else "vcan0"
+    proc = subprocess.Popen([str(rust_binary("firmware-sim")), "run", "--blob", str(BLOB), "--bus", bus, "--json",
                              # python-can writes frame by frame with Nagle on: a step can stall for a
                              # delayed ACK (40 ms), so the step timer gets room here.
                              "--step-timeout-ms", "2000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
-    host, port = json.loads(proc.stdout.readline())["addr"].rsplit(":", 1)
+    ready = json.loads(proc.stdout.readline())
+    if transport == "socketcand":
+        host, port = ready["addr"].rsplit(":", 1)
+        bus_args = dict(interface="socketcand", channel="vcan0", host=host, port=int(port))
+        replay_args = ["--host", host, "--port", port]
+    else:
+        bus_args = dict(interface="socketcan", channel="vcan0")
+        replay_args = ["--interface", "socketcan", "--channel", "vcan0"]
     got = []
     try:
-        listener = can.Bus(interface="socketcand", channel="vcan0", host=host, port=int(port))
+        listener = can.Bus(**bus_args)
 
         def collect():
             deadline = time.time() + 60
@@ -61,8 +74,8 @@ def online(log, steps):
         t.start()
         # tools/replay.py (python-can) rather than can.player: the player closes its socket with
         # unread frames queued, and the reset that follows can cut its last frames off.
-        subprocess.run([sys.executable, str(ROOT / "tools" / "replay.py"), "--host", host, "--port", port, "--fast",
-                        str(log)], check=True, capture_output=True, timeout=120)
+        subprocess.run([sys.executable, str(ROOT / "tools" / "replay.py"), *replay_args, "--fast", str(log)],
+                       check=True, capture_output=True, timeout=120)
         t.join()
         listener.shutdown()
     finally:
@@ -75,19 +88,33 @@ def first_alarm(frames):
     return next((i for i, f in enumerate(frames) if f["state"] == "Alarm"), None)
 
 
-def test_trained_detector_end_to_end(tmp_path):
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("trained")
+    normal = record(tmp, "normal")
+    faulty = record(tmp, "faulty", "--fault", "stuck-at-constant", "--joints", "4",
+                    "--start-step", str(INJECTION_STEP))
+    return normal, faulty
+
+
+def test_offline_detector_separates_the_two_episodes(logs):
     assert BLOB.exists(), f"{BLOB} is shipped by the project (host-trainer export)"
-    normal_log = record(tmp_path, "normal")
-    faulty_log = record(tmp_path, "faulty", "--fault", "stuck-at-constant", "--joints", "4",
-                        "--start-step", str(INJECTION_STEP))
-    for log in (normal_log, faulty_log):
+    normal_log, faulty_log = logs
+    assert first_alarm(offline(normal_log)) is None, "the normal episode raises no alarm"
+    alarm = first_alarm(offline(faulty_log))
+    assert alarm is not None, "the faulty episode raises an alarm"
+    assert alarm >= INJECTION_STEP, f"alarm at step {alarm}, before the injection at {INJECTION_STEP}"
+    assert alarm - INJECTION_STEP < HORIZON, f"alarm {alarm - INJECTION_STEP} steps after the injection"
+
+
+@pytest.mark.parametrize("transport", ["socketcand", "socketcan"])
+def test_trained_detector_end_to_end(logs, transport):
+    if transport == "socketcan" and not pathlib.Path("/sys/class/net/vcan0").exists():
+        pytest.skip("no vcan0 on this machine (modprobe vcan; ip link add dev vcan0 type vcan; "
+                    "ip link set up vcan0); the socketcand transport covers the same path")
+    for log in logs:
         expected = offline(log)
-        got = online(log, len(expected))
-        assert got == [f["data"] for f in expected], f"{log.name}: firmware frames differ from detector-core offline"
-    normal = offline(normal_log)
-    assert first_alarm(normal) is None, "the normal episode raises no alarm"
-    faulty = offline(faulty_log)
-    alarm = first_alarm(faulty)
-    assert alarm is None or alarm >= INJECTION_STEP, "no alarm before the injection"
-    if alarm is not None and alarm <= INJECTION_STEP + 2:
-        print(f"faulty episode: alarm at step {alarm}, {alarm - INJECTION_STEP} steps after injection")
+        got = online(log, len(expected), transport)
+        assert got == [f["data"] for f in expected], f"{log.name} over {transport}: firmware frames differ from detector-core offline"
+    # The frames are identical, so the alarms are: none for the normal episode, the faulty one's
+    # within the horizon (test_offline_detector_separates_the_two_episodes).
