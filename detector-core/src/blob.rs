@@ -3,7 +3,7 @@
 //! ```text
 //! offset  size  field
 //!      0     4  magic "AVRD"
-//!      4     2  format version (u16 LE), currently 1
+//!      4     2  format version (u16 LE), currently 2
 //!      6     2  reserved, must be 0
 //!      8     4  payload length in bytes (u32 LE)
 //!     12     4  CRC-32/ISO-HDLC of the payload (u32 LE)
@@ -17,6 +17,12 @@
 //! the weights without further checks failing. Writing ([`ModelBlob::emit`]) needs no heap either.
 //!
 //! All multi-byte numbers inside byte fields are little-endian.
+//!
+//! In an integer blob the last layer is not requantized: its int32 accumulators times
+//! [`ModelMeta::output_scale`] are the network's outputs. A fault drives the outputs beyond
+//! anything calibration saw; an int8 output would saturate there and turn the most anomalous
+//! steps into ties, and the head after it (softplus, a division) is float anyway. Version 1
+//! requantized the last layer to int8 and is no longer read.
 //!
 //! ```
 //! use detector_core::blob::{LoadError, ModelBlob};
@@ -33,7 +39,7 @@ use crate::capacity::{MAX_INPUT_DIM, MAX_LAYERS, MAX_LAYER_WIDTH, MAX_WINDOW, OU
 /// The four bytes every blob starts with.
 pub const MAGIC: [u8; 4] = *b"AVRD";
 /// The payload layout this build reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Size of the fixed header.
 pub const HEADER_LEN: usize = 16;
 /// Entries of an int8 activation lookup table (one per int8 input value).
@@ -201,8 +207,9 @@ pub struct ModelMeta<'a> {
     pub norm_std: &'a [u8],
     /// Quantization of the normalised input (int8 blobs).
     pub input_quant: QuantParams,
-    /// Quantization of the last layer's output (int8 blobs).
-    pub output_quant: QuantParams,
+    /// Real value of one unit of the last layer's int32 accumulator, per output (integer
+    /// blobs: `s_in · s_w[c]`; ones for f32).
+    pub output_scale: [f32; OUTPUT_DIM],
     /// Number of [`LayerRecord`]s that follow.
     pub layer_count: u8,
 }
@@ -213,9 +220,12 @@ pub struct ModelMeta<'a> {
 /// |--------------|-----------------|------------------------------|
 /// | `weights`    | f32 × out × in  | i8 × out × in                |
 /// | `bias`       | f32 × out       | i32 × out                    |
-/// | `multiplier` | empty           | i32 × out (Q31)              |
-/// | `shift`      | empty           | i8 × out                     |
+/// | `multiplier` | empty           | i32 × out (Q31); empty in the last layer |
+/// | `shift`      | empty           | i8 × out; empty in the last layer |
 /// | `lut`        | empty           | 256 × i8 for Elu/Tanh, else empty |
+///
+/// int16x8 blobs store the same, with 513 × i16 tables. The last layer of an integer blob has
+/// the identity activation and output zero point 0 (its accumulators are the output).
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
 pub struct LayerRecord<'a> {
     /// Inputs of the layer.
@@ -497,24 +507,25 @@ impl<'a> ModelBlob<'a> {
             }
         }
         if m.numeric != Numeric::F32 {
-            for q in [m.input_quant, m.output_quant] {
-                if !(q.scale.is_finite() && q.scale > 0.0) {
-                    return Err(LoadError::InvalidParameter {
-                        what: "quantization scale must be finite and > 0",
-                    });
-                }
-                if !(-128..=127).contains(&q.zero_point) {
-                    return Err(LoadError::InvalidParameter {
-                        what: "zero point outside int8",
-                    });
-                }
-                if m.numeric == Numeric::Int16x8 && q.zero_point != 0 {
-                    return Err(LoadError::InvalidParameter {
-                        what: "int16 activations are symmetric: zero points must be 0",
-                    });
-                }
+            let q = m.input_quant;
+            let mut scales = m.output_scale.iter().chain([&q.scale]);
+            if !scales.all(|s| s.is_finite() && *s > 0.0) {
+                return Err(LoadError::InvalidParameter {
+                    what: "quantization scale must be finite and > 0",
+                });
+            }
+            if !(-128..=127).contains(&q.zero_point) {
+                return Err(LoadError::InvalidParameter {
+                    what: "zero point outside int8",
+                });
+            }
+            if m.numeric == Numeric::Int16x8 && q.zero_point != 0 {
+                return Err(LoadError::InvalidParameter {
+                    what: "int16 activations are symmetric: zero points must be 0",
+                });
             }
         }
+        let last = self.layers.len().saturating_sub(1);
         let mut expected_in = input_dim;
         for (i, l) in self.layers.iter().enumerate() {
             let li = Some(i as u8);
@@ -533,6 +544,14 @@ impl<'a> ModelBlob<'a> {
             }
             check_len("input dimension", li, expected_in, din)?;
             expected_in = dout;
+            // The last integer layer keeps its accumulators: nothing to requantize.
+            let requantized = if i == last { 0 } else { dout };
+            let linear = l.activation == Activation::Identity && l.output_zero_point == 0;
+            if m.numeric != Numeric::F32 && i == last && !linear {
+                return Err(LoadError::InvalidParameter {
+                    what: "the last integer layer must be linear with output zero point 0",
+                });
+            }
             match m.numeric {
                 Numeric::F32 => {
                     check_len("weight bytes", li, 4 * din * dout, l.weights.len())?;
@@ -544,8 +563,8 @@ impl<'a> ModelBlob<'a> {
                 Numeric::Int16x8 => {
                     check_len("weight bytes", li, din * dout, l.weights.len())?;
                     check_len("bias bytes", li, 4 * dout, l.bias.len())?;
-                    check_len("multiplier bytes", li, 4 * dout, l.multiplier.len())?;
-                    check_len("shift bytes", li, dout, l.shift.len())?;
+                    check_len("multiplier bytes", li, 4 * requantized, l.multiplier.len())?;
+                    check_len("shift bytes", li, requantized, l.shift.len())?;
                     let lut = if l.activation.needs_lut() {
                         2 * LUT16_LEN
                     } else {
@@ -566,8 +585,8 @@ impl<'a> ModelBlob<'a> {
                 Numeric::Int8 => {
                     check_len("weight bytes", li, din * dout, l.weights.len())?;
                     check_len("bias bytes", li, 4 * dout, l.bias.len())?;
-                    check_len("multiplier bytes", li, 4 * dout, l.multiplier.len())?;
-                    check_len("shift bytes", li, dout, l.shift.len())?;
+                    check_len("multiplier bytes", li, 4 * requantized, l.multiplier.len())?;
+                    check_len("shift bytes", li, requantized, l.shift.len())?;
                     let lut = if l.activation.needs_lut() { LUT_LEN } else { 0 };
                     check_len("lookup table bytes", li, lut, l.lut.len())?;
                     for zp in [l.input_zero_point, l.output_zero_point] {
@@ -771,8 +790,38 @@ mod tests {
         m.layers[1].lut.truncate(LUT_LEN);
         refuse(&m, "lookup table");
         let mut m = good;
-        m.layers[2].shift[0] = 40;
+        m.layers[1].shift[0] = 40;
         refuse(&m, "shift");
+    }
+
+    #[test]
+    fn last_integer_layer_keeps_its_accumulators() {
+        for numeric in [Numeric::Int8, Numeric::Int16x8] {
+            let good = model(numeric);
+            let last = good.layers.len() - 1;
+            assert!(good.layers[last].multiplier.is_empty() && good.layers[last].shift.is_empty());
+            let mut m = good.clone();
+            m.layers[last].multiplier = std::vec![0; 8];
+            assert!(matches!(
+                ModelBlob::parse(&craft(&m)),
+                Err(LoadError::DimensionMismatch {
+                    what: "multiplier bytes",
+                    ..
+                })
+            ));
+            let mut m = good.clone();
+            m.layers[last].activation = Activation::Relu;
+            assert!(matches!(
+                ModelBlob::parse(&craft(&m)),
+                Err(LoadError::InvalidParameter { .. })
+            ));
+            let mut m = good;
+            m.output_scale[1] = 0.0;
+            assert!(matches!(
+                ModelBlob::parse(&craft(&m)),
+                Err(LoadError::InvalidParameter { .. })
+            ));
+        }
     }
 
     #[test]
@@ -780,7 +829,7 @@ mod tests {
         let bytes = model(Numeric::F32).to_bytes().unwrap();
         assert_eq!(
             &bytes[0..8],
-            &[b'A', b'V', b'R', b'D', 0x01, 0x00, 0x00, 0x00]
+            &[b'A', b'V', b'R', b'D', 0x02, 0x00, 0x00, 0x00]
         );
         let h = BlobHeader::new_checked(&bytes[..]).unwrap();
         assert_eq!(h.payload_len() as usize, bytes.len() - HEADER_LEN);
@@ -820,12 +869,12 @@ mod tests {
             })
         ));
         bytes[0] = b'A';
-        bytes[4] = 2;
+        bytes[4] = 1;
         assert_eq!(
             ModelBlob::parse(&bytes),
             Err(LoadError::UnsupportedVersion {
-                found: 2,
-                supported: 1
+                found: 1,
+                supported: 2
             })
         );
     }

@@ -6,7 +6,8 @@
 //!   bits wherever both use `libm`; `micromath`'s approximations would be faster on an FPU-less
 //!   core but differ from the training graph by ~1e-3, more than the 1e-5 we promise.
 //! - **int8**: TFLite-style quantized layers ([`crate::kernels`]), ELU/tanh by 256-entry lookup
-//!   tables; only the two output values are dequantized for the head.
+//!   tables; the last layer's two int32 accumulators are scaled to floats for the head (never
+//!   saturated to int8: see [`crate::blob`]).
 //! - **int16x8**: the same int8 weights with symmetric int16 activations, ELU/tanh by 513-entry
 //!   interpolated tables: for encoders whose decisions ride on reward differences finer than
 //!   int8 activations resolve.
@@ -21,11 +22,9 @@ use crate::blob::{
 };
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
 use crate::kernels::{
-    f32_at, fully_connected_f32, fully_connected_i16x8, fully_connected_i8, Requant,
+    accumulate, f32_at, fully_connected_f32, fully_connected_i16x8, fully_connected_i8, Requant,
 };
-use crate::quant::{
-    dequantize_i16, dequantize_i8, lut16_lookup, quantize_i16, quantize_i8, I16_MAX,
-};
+use crate::quant::{lut16_lookup, quantize_i16, quantize_i8, I16_MAX};
 
 /// Added to each Beta concentration so α/(α+β) stays defined when both softplus outputs vanish.
 /// The trainer's graph uses the same constant.
@@ -106,11 +105,8 @@ impl<'a> RewardEncoder<'a> {
         if let Some(index) = observation.iter().position(|v| !v.is_finite()) {
             return Err(InferenceError::NonFiniteInput { index });
         }
-        let mut x = [0.0f32; MAX_INPUT_DIM];
+        let x = self.normalise(observation);
         let meta = &self.blob.meta;
-        for (i, (xi, o)) in x.iter_mut().zip(observation).enumerate() {
-            *xi = (o - f32_at(meta.norm_mean, i)) / f32_at(meta.norm_std, i);
-        }
         let z = match meta.numeric {
             Numeric::F32 => self.forward_f32(&x[..n]),
             Numeric::Int8 => self.forward_i8(&x[..n]).1,
@@ -119,42 +115,42 @@ impl<'a> RewardEncoder<'a> {
         Ok(head(meta.head, z))
     }
 
-    /// The raw int8 output of the network (before dequantization), for host cross-checks.
+    /// The last layer's int32 accumulators (before the output scales), for host cross-checks.
     /// `None` for an f32 blob or a refused observation.
-    pub fn infer_raw_i8(&self, observation: &[f32]) -> Option<[i8; 2]> {
-        let x = self.normalised_for(Numeric::Int8, observation)?;
-        Some(self.forward_i8(&x[..self.input_dim()]).0)
+    pub fn infer_accumulators(&self, observation: &[f32]) -> Option<[i32; 2]> {
+        let x = self.normalised(observation)?;
+        let x = &x[..self.input_dim()];
+        match self.blob.meta.numeric {
+            Numeric::F32 => None,
+            Numeric::Int8 => Some(self.forward_i8(x).0),
+            Numeric::Int16x8 => Some(self.forward_i16x8(x).0),
+        }
     }
 
-    /// The normalised observation when the blob is `numeric` and the observation acceptable.
-    fn normalised_for(
-        &self,
-        numeric: Numeric,
-        observation: &[f32],
-    ) -> Option<[f32; MAX_INPUT_DIM]> {
-        let n = self.input_dim();
+    /// The normalised observation, when it is acceptable.
+    fn normalised(&self, observation: &[f32]) -> Option<[f32; MAX_INPUT_DIM]> {
+        let acceptable =
+            observation.len() == self.input_dim() && observation.iter().all(|v| v.is_finite());
+        acceptable.then(|| self.normalise(observation))
+    }
+
+    /// `(o − mean) / std` per input (the first `input_dim` entries; the rest stay 0).
+    fn normalise(&self, observation: &[f32]) -> [f32; MAX_INPUT_DIM] {
         let meta = &self.blob.meta;
-        if meta.numeric != numeric || observation.len() != n {
-            return None;
-        }
-        if observation.iter().any(|v| !v.is_finite()) {
-            return None;
-        }
         let mut x = [0.0f32; MAX_INPUT_DIM];
         for (i, (xi, o)) in x.iter_mut().zip(observation).enumerate() {
             *xi = (o - f32_at(meta.norm_mean, i)) / f32_at(meta.norm_std, i);
         }
-        Some(x)
+        x
     }
 
-    /// The raw int16 output of an int16x8 network (before dequantization), for host
-    /// cross-checks. `None` for another numeric or a refused observation.
-    pub fn infer_raw_i16(&self, observation: &[f32]) -> Option<[i16; 2]> {
-        let x = self.normalised_for(Numeric::Int16x8, observation)?;
-        Some(self.forward_i16x8(&x[..self.input_dim()]).0)
+    /// The network's outputs from the last layer's accumulators.
+    fn dequantized(&self, acc: [i32; 2]) -> ([i32; 2], [f32; 2]) {
+        let s = self.blob.meta.output_scale;
+        (acc, [acc[0] as f32 * s[0], acc[1] as f32 * s[1]])
     }
 
-    fn forward_i16x8(&self, input: &[f32]) -> ([i16; 2], [f32; 2]) {
+    fn forward_i16x8(&self, input: &[f32]) -> ([i32; 2], [f32; 2]) {
         let meta = &self.blob.meta;
         let mut a = [0i16; MAX_LAYER_WIDTH];
         let mut b = [0i16; MAX_LAYER_WIDTH];
@@ -162,7 +158,10 @@ impl<'a> RewardEncoder<'a> {
         for (q, v) in a.iter_mut().zip(input) {
             *q = quantize_i16(*v, meta.input_quant.scale);
         }
-        for layer in &self.blob.layers {
+        let Some((last, hidden)) = self.blob.layers.split_last() else {
+            return ([0; 2], [0.0; 2]);
+        };
+        for layer in hidden {
             let out = usize::from(layer.out_dim);
             let rq = Requant {
                 output_zero_point: 0,
@@ -182,11 +181,9 @@ impl<'a> RewardEncoder<'a> {
             core::mem::swap(&mut a, &mut b);
             width = out;
         }
-        let s = meta.output_quant.scale;
-        (
-            [a[0], a[1]],
-            [dequantize_i16(a[0], s), dequantize_i16(a[1], s)],
-        )
+        let mut acc = [0i32; 2];
+        accumulate(last.weights, last.bias, &a[..width], &mut acc);
+        self.dequantized(acc)
     }
 
     fn forward_f32(&self, input: &[f32]) -> [f32; 2] {
@@ -206,7 +203,7 @@ impl<'a> RewardEncoder<'a> {
         [a[0], a[1]]
     }
 
-    fn forward_i8(&self, input: &[f32]) -> ([i8; 2], [f32; 2]) {
+    fn forward_i8(&self, input: &[f32]) -> ([i32; 2], [f32; 2]) {
         let meta = &self.blob.meta;
         let mut a = [0i8; MAX_LAYER_WIDTH];
         let mut b = [0i8; MAX_LAYER_WIDTH];
@@ -215,11 +212,17 @@ impl<'a> RewardEncoder<'a> {
         for (q, v) in a.iter_mut().zip(input) {
             *q = quantize_i8(*v, meta.input_quant.scale, meta.input_quant.zero_point);
         }
-        for layer in &self.blob.layers {
-            let out = usize::from(layer.out_dim);
-            for (o, q) in x_off.iter_mut().zip(&a[..width]) {
-                *o = (i32::from(*q) - layer.input_zero_point) as i16;
+        let offset = |x_off: &mut [i16], a: &[i8], zero_point: i32| {
+            for (o, q) in x_off.iter_mut().zip(a) {
+                *o = (i32::from(*q) - zero_point) as i16;
             }
+        };
+        let Some((last, hidden)) = self.blob.layers.split_last() else {
+            return ([0; 2], [0.0; 2]);
+        };
+        for layer in hidden {
+            let out = usize::from(layer.out_dim);
+            offset(&mut x_off, &a[..width], layer.input_zero_point);
             fully_connected_i8(
                 layer.weights,
                 &x_off[..width],
@@ -237,14 +240,10 @@ impl<'a> RewardEncoder<'a> {
             core::mem::swap(&mut a, &mut b);
             width = out;
         }
-        let q = meta.output_quant;
-        (
-            [a[0], a[1]],
-            [
-                dequantize_i8(a[0], q.scale, q.zero_point),
-                dequantize_i8(a[1], q.scale, q.zero_point),
-            ],
-        )
+        offset(&mut x_off, &a[..width], last.input_zero_point);
+        let mut acc = [0i32; 2];
+        accumulate(last.weights, last.bias, &x_off[..width], &mut acc);
+        self.dequantized(acc)
     }
 }
 
@@ -410,7 +409,9 @@ mod tests {
                 e16 += d;
                 max16 = max16.max(d);
                 count += 1;
-                assert!(we.infer_raw_i16(obs).is_some() && qe.infer_raw_i16(obs).is_none());
+                assert!(
+                    we.infer_accumulators(obs).is_some() && fe.infer_accumulators(obs).is_none()
+                );
             }
         }
         let (e8, e16) = (e8 / count as f32, e16 / count as f32);

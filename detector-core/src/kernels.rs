@@ -86,6 +86,30 @@ pub fn fully_connected_i8(weights: &[u8], x_off: &[i16], rq: &Requant<'_>, out: 
     }
 }
 
+/// The int32 accumulators of an integer layer, unrequantized: `out[o] = bias[o] + Σ w[o,i] · x[i]`
+/// for int8 weights and 16-bit inputs (int8 inputs minus their zero point, or int16 activations).
+/// The last layer of an integer blob ends here; its accumulators times the output scales are the
+/// network's outputs.
+pub fn accumulate(weights: &[u8], bias: &[u8], x: &[i16], out: &mut [i32]) {
+    let n = x.len().max(1);
+    let (bias, _) = bias.as_chunks::<4>();
+    for (y, (row, b)) in out.iter_mut().zip(weights.chunks_exact(n).zip(bias)) {
+        *y = dot_i8_i16(row, x).wrapping_add(i32::from_le_bytes(*b));
+    }
+}
+
+/// Reference for [`accumulate`]: indexed loops, i64 accumulator.
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
+pub fn accumulate_reference(weights: &[u8], bias: &[u8], x: &[i16], out: &mut [i32]) {
+    for o in 0..out.len() {
+        let mut acc = i64::from(i32_at(bias, o));
+        for i in 0..x.len() {
+            acc += i64::from(weights[o * x.len() + i] as i8) * i64::from(x[i]);
+        }
+        out[o] = acc as i32;
+    }
+}
+
 /// Requantization, output zero point and clamp of one accumulator (bias included).
 #[inline(always)]
 fn requantize(acc: i32, multiplier: i32, shift: i32, rq: &Requant<'_>) -> i8 {
@@ -219,6 +243,16 @@ mod tests {
         assert_eq!(reference, out);
     }
 
+    #[test]
+    fn accumulate_known_values() {
+        // [[2, -3], [1, 1]] · [4, 6] + [100, -7] = [90, 3]
+        let w = [2u8, (-3i8) as u8, 1, 1];
+        let bias = le_i32(&[100, -7]);
+        let mut out = [0i32; 2];
+        accumulate(&w, &bias, &[4, 6], &mut out);
+        assert_eq!(out, [90, 3]);
+    }
+
     prop_compose! {
         fn int8_layer()(n_in in 1usize..48, n_out in 1usize..48)
             (w in proptest::collection::vec(-127i8..=127, n_in * n_out),
@@ -285,6 +319,23 @@ mod tests {
             fully_connected_i16x8(&wb, &x, &rq, &mut fast);
             fully_connected_i16x8_reference(&wb, &x, &rq, &mut slow);
             prop_assert!(fast.iter().all(|v| *v >= -32767));
+            prop_assert_eq!(fast, slow);
+        }
+
+        #[test]
+        fn accumulators_equal_reference_exactly(
+            (w, x, bias) in (1usize..64, 1usize..8).prop_flat_map(|(n_in, n_out)| (
+                proptest::collection::vec(-127i8..=127, n_in * n_out),
+                proptest::collection::vec(-32767i16..=32767, n_in),
+                proptest::collection::vec(-10_000_000i32..10_000_000, n_out),
+            ))
+        ) {
+            let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
+            let bias_b = le_i32(&bias);
+            let mut fast = std::vec![0i32; bias.len()];
+            let mut slow = std::vec![0i32; bias.len()];
+            accumulate(&wb, &bias_b, &x, &mut fast);
+            accumulate_reference(&wb, &bias_b, &x, &mut slow);
             prop_assert_eq!(fast, slow);
         }
 

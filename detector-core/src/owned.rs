@@ -17,6 +17,7 @@ use crate::blob::{
     Activation, EmitError, LayerRecord, ModelBlob, ModelMeta, Numeric, OutputHead, QuantParams,
     LUT16_LEN, LUT_LEN,
 };
+use crate::capacity::OUTPUT_DIM;
 use crate::encoder::activate_f32;
 use crate::quant::{quantize_i16, quantize_i8, quantize_multiplier, I16_MAX};
 
@@ -145,8 +146,8 @@ pub struct OwnedModel {
     pub norm_std: Vec<f32>,
     /// Input quantization (int8).
     pub input_quant: QuantParams,
-    /// Output quantization (int8).
-    pub output_quant: QuantParams,
+    /// Real value of one unit of each output accumulator (integer blobs; ones for f32).
+    pub output_scale: [f32; OUTPUT_DIM],
     /// Layers in stored form.
     pub layers: Vec<OwnedLayer>,
 }
@@ -206,7 +207,7 @@ impl OwnedModel {
             norm_mean: mlp.norm_mean.clone(),
             norm_std: mlp.norm_std.clone(),
             input_quant: unit,
-            output_quant: unit,
+            output_scale: [1.0; OUTPUT_DIM],
             layers,
         }
     }
@@ -261,8 +262,10 @@ impl OwnedModel {
         let input_quant = asymmetric_params(lo, hi);
         let mut in_q = input_quant;
         let mut layers = Vec::with_capacity(mlp.layers.len());
-        let mut output_quant = input_quant;
-        for layer in &mlp.layers {
+        let Some((last, hidden)) = mlp.layers.split_last() else {
+            return Self::new(model_id, Numeric::Int8, head, mlp, layers);
+        };
+        for layer in hidden {
             let (pre, post) = pre_and_post(layer, &xs);
             let (plo, phi) = min_max(pre.iter().flatten().copied());
             let (alo, ahi) = min_max(post.iter().flatten().copied());
@@ -277,8 +280,8 @@ impl OwnedModel {
             } else {
                 pre_q
             };
-            let (weights, bias, mult, shift) =
-                integer_layer(layer, scales, in_q.scale, pre_q.scale);
+            let (weights, bias, mult, shift, _) =
+                integer_layer(layer, scales, in_q.scale, Some(pre_q.scale));
             let lut = if layer.activation.needs_lut() {
                 (0..LUT_LEN)
                     .map(|i| {
@@ -306,12 +309,13 @@ impl OwnedModel {
                 lut,
             });
             in_q = post_q;
-            output_quant = post_q;
             xs = post;
         }
+        let (output, output_scale) = output_layer(last, scales, in_q);
+        layers.push(output);
         let mut m = Self::new(model_id, Numeric::Int8, head, mlp, layers);
         m.input_quant = input_quant;
-        m.output_quant = output_quant;
+        m.output_scale = output_scale;
         m
     }
 
@@ -335,7 +339,7 @@ impl OwnedModel {
             norm_mean: bytemuck::cast_slice(&self.norm_mean),
             norm_std: bytemuck::cast_slice(&self.norm_std),
             input_quant: self.input_quant,
-            output_quant: self.output_quant,
+            output_scale: self.output_scale,
             layer_count: self.layers.len().min(255) as u8,
         };
         let mut layers = heapless::Vec::new();
@@ -372,18 +376,50 @@ impl OwnedModel {
     }
 }
 
-/// A layer's int8 weights and int32 biases, with the per-channel requantization from the
-/// input scale `s_in` to the output scale `s_out`: (weights, bias, multiplier, shift) as stored.
+/// The stored form of an integer blob's last layer, whose accumulators are dequantized rather
+/// than requantized (see [`crate::blob`]), and its output scales. `input` is the layer's input
+/// quantization (zero point 0 for int16 activations).
+fn output_layer(
+    layer: &FloatLayer,
+    scales: WeightScales,
+    input: QuantParams,
+) -> (OwnedLayer, [f32; OUTPUT_DIM]) {
+    let (weights, bias, _, _, s_acc) = integer_layer(layer, scales, input.scale, None);
+    let mut output_scale = [1.0; OUTPUT_DIM];
+    for (o, s) in output_scale.iter_mut().zip(&s_acc) {
+        *o = *s as f32;
+    }
+    let stored = OwnedLayer {
+        in_dim: layer.in_dim as u16,
+        out_dim: layer.out_dim as u16,
+        activation: layer.activation,
+        input_zero_point: input.zero_point,
+        output_zero_point: 0,
+        weights,
+        bias: le_i32(&bias),
+        multiplier: Vec::new(),
+        shift: Vec::new(),
+        lut: Vec::new(),
+    };
+    (stored, output_scale)
+}
+
+/// The parts of an integer layer: int8 weights, int32 biases, the per-channel requantization
+/// from the input scale `s_in` to the output scale `s_out` (empty without one), and each
+/// channel's accumulator scale `s_in · s_w[c]`: (weights, bias, multiplier, shift, s_acc).
+type IntegerLayer = (Vec<u8>, Vec<i32>, Vec<i32>, Vec<u8>, Vec<f64>);
+
 fn integer_layer(
     layer: &FloatLayer,
     scales: WeightScales,
     s_in: f32,
-    s_out: f32,
-) -> (Vec<u8>, Vec<i32>, Vec<i32>, Vec<u8>) {
+    s_out: Option<f32>,
+) -> IntegerLayer {
     let mut weights = Vec::with_capacity(layer.weights.len());
     let mut bias = Vec::with_capacity(layer.out_dim);
     let mut mult = Vec::with_capacity(layer.out_dim);
     let mut shift = Vec::with_capacity(layer.out_dim);
+    let mut accumulator_scales = Vec::with_capacity(layer.out_dim);
     let layer_max = layer.weights.iter().fold(0.0f32, |m, w| m.max(w.abs()));
     for (c, row) in layer.weights.chunks_exact(layer.in_dim.max(1)).enumerate() {
         let max_abs = match scales {
@@ -399,11 +435,14 @@ fn integer_layer(
         let b =
             libm::round(f64::from(layer.bias[c]) / s_acc).clamp(i32::MIN as f64, i32::MAX as f64);
         bias.push(b as i32);
-        let (m, s) = quantize_multiplier(s_acc / f64::from(s_out));
-        mult.push(m);
-        shift.push(s.clamp(-31, 30) as i8 as u8);
+        accumulator_scales.push(s_acc);
+        if let Some(s_out) = s_out {
+            let (m, s) = quantize_multiplier(s_acc / f64::from(s_out));
+            mult.push(m);
+            shift.push(s.clamp(-31, 30) as i8 as u8);
+        }
     }
-    (weights, bias, mult, shift)
+    (weights, bias, mult, shift, accumulator_scales)
 }
 
 /// The symmetric int16 scale covering `values` (max |v| maps to 32767).
@@ -445,7 +484,10 @@ impl OwnedModel {
         let input_scale = symmetric16_scale(&mut xs.iter().flatten().copied());
         let mut s_in = input_scale;
         let mut layers = Vec::with_capacity(mlp.layers.len());
-        for layer in &mlp.layers {
+        let Some((last, hidden)) = mlp.layers.split_last() else {
+            return Self::new(model_id, Numeric::Int16x8, head, mlp, layers);
+        };
+        for layer in hidden {
             let (pre, post) = pre_and_post(layer, &xs);
             let s_post = symmetric16_scale(&mut post.iter().flatten().copied());
             // ReLU is fused into the clamp, so its output is requantized straight to s_post.
@@ -454,7 +496,7 @@ impl OwnedModel {
             } else {
                 s_post
             };
-            let (weights, bias, mult, shift) = integer_layer(layer, scales, s_in, s_pre);
+            let (weights, bias, mult, shift, _) = integer_layer(layer, scales, s_in, Some(s_pre));
             let lut = if layer.activation.needs_lut() {
                 (0..LUT16_LEN)
                     .flat_map(|k| {
@@ -480,15 +522,18 @@ impl OwnedModel {
             s_in = s_post;
             xs = post;
         }
+        let symmetric = QuantParams {
+            scale: s_in,
+            zero_point: 0,
+        };
+        let (output, output_scale) = output_layer(last, scales, symmetric);
+        layers.push(output);
         let mut m = Self::new(model_id, Numeric::Int16x8, head, mlp, layers);
         m.input_quant = QuantParams {
             scale: input_scale,
             zero_point: 0,
         };
-        m.output_quant = QuantParams {
-            scale: s_in,
-            zero_point: 0,
-        };
+        m.output_scale = output_scale;
         m
     }
 }

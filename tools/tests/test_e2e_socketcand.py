@@ -85,7 +85,9 @@ def test_replay_through_python_can_matches_offline(fixture_dir, dbc_path):
 
 def test_bad_blob_is_refused_with_a_clear_error(tmp_path):
     bad = tmp_path / "bad.blob"
-    bad.write_bytes(b"AVRD\x01\x00\x00\x00" + b"\xff" * 40)
+    # A current header (magic, this build's format version) declaring 0xffffffff payload bytes.
+    header = (ROOT / "models" / "detector" / "door_int8.blob").read_bytes()[:8]
+    bad.write_bytes(header + b"\xff" * 40)
     res = subprocess.run([str(rust_binary("firmware-sim")), "run", "--blob", str(bad)],
                          capture_output=True, text=True, timeout=10)
     assert res.returncode == 2

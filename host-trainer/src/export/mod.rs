@@ -175,7 +175,7 @@ mod tests {
             let enc = RewardEncoder::from_bytes(&bytes).unwrap();
             let mut distinct = std::collections::BTreeSet::new();
             for o in &eval {
-                let device = enc.infer_raw_i8(o).expect("int8 blob");
+                let device = enc.infer_accumulators(o).expect("int8 blob");
                 let host = reference::forward_int8(&owned, o);
                 assert_eq!(
                     device, host,
@@ -194,7 +194,7 @@ mod tests {
         let enc = RewardEncoder::from_bytes(&bytes).unwrap();
         let mut distinct = std::collections::BTreeSet::new();
         for o in &eval {
-            let device = enc.infer_raw_i16(o).expect("int16x8 blob");
+            let device = enc.infer_accumulators(o).expect("int16x8 blob");
             assert_eq!(
                 device,
                 reference::forward_int16x8(&owned, o),

@@ -73,9 +73,26 @@ fn layer(l: &OwnedLayer, x: &[i8]) -> Vec<i8> {
     out
 }
 
-/// The int8 network output for one raw observation (normalisation and input quantization as
-/// the blob defines them: f32 `(o − mean) / std`, round half away from zero, clamp).
-pub fn forward_int8(model: &OwnedModel, observation: &[f32]) -> [i8; 2] {
+/// The last layer's int32 accumulators, which an integer blob scales to its outputs instead of
+/// requantizing them; `x` is the layer's input with its zero point already subtracted.
+#[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
+fn accumulators(l: &OwnedLayer, x: &[i64]) -> [i32; 2] {
+    let n_in = usize::from(l.in_dim);
+    let mut out = [0i32; 2];
+    for o in 0..2 {
+        let mut acc: i64 = i64::from(i32_le(&l.bias, o));
+        for i in 0..n_in {
+            acc += i64::from(l.weights[o * n_in + i] as i8) * x[i];
+        }
+        out[o] = acc as i32;
+    }
+    out
+}
+
+/// The int8 network's output accumulators for one raw observation (normalisation and input
+/// quantization as the blob defines them: f32 `(o − mean) / std`, round half away from zero,
+/// clamp).
+pub fn forward_int8(model: &OwnedModel, observation: &[f32]) -> [i32; 2] {
     let q = model.input_quant;
     let mut x: Vec<i8> = observation
         .iter()
@@ -86,10 +103,15 @@ pub fn forward_int8(model: &OwnedModel, observation: &[f32]) -> [i8; 2] {
             ((v as i32).saturating_add(q.zero_point)).clamp(-128, 127) as i8
         })
         .collect();
-    for l in &model.layers {
+    let (last, hidden) = model.layers.split_last().expect("a model has layers");
+    for l in hidden {
         x = layer(l, &x);
     }
-    [x[0], x[1]]
+    let offset: Vec<i64> = x
+        .iter()
+        .map(|v| i64::from(*v) - i64::from(last.input_zero_point))
+        .collect();
+    accumulators(last, &offset)
 }
 
 /// The int16 value of a 513-entry table at `x`: entries every 128 codes from −32768, linear
@@ -127,9 +149,9 @@ fn layer16(l: &OwnedLayer, x: &[i16]) -> Vec<i16> {
     out
 }
 
-/// The int16x8 network output for one raw observation (symmetric int16 input: round half away
-/// from zero, clamp to ±32767).
-pub fn forward_int16x8(model: &OwnedModel, observation: &[f32]) -> [i16; 2] {
+/// The int16x8 network's output accumulators for one raw observation (symmetric int16 input:
+/// round half away from zero, clamp to ±32767).
+pub fn forward_int16x8(model: &OwnedModel, observation: &[f32]) -> [i32; 2] {
     let s = model.input_quant.scale;
     let mut x: Vec<i16> = observation
         .iter()
@@ -137,10 +159,12 @@ pub fn forward_int16x8(model: &OwnedModel, observation: &[f32]) -> [i16; 2] {
         .zip(&model.norm_std)
         .map(|((o, m), sd)| (((o - m) / sd / s).round() as i32).clamp(-32767, 32767) as i16)
         .collect();
-    for l in &model.layers {
+    let (last, hidden) = model.layers.split_last().expect("a model has layers");
+    for l in hidden {
         x = layer16(l, &x);
     }
-    [x[0], x[1]]
+    let wide: Vec<i64> = x.iter().map(|v| i64::from(*v)).collect();
+    accumulators(last, &wide)
 }
 
 #[cfg(test)]
