@@ -210,6 +210,18 @@ mod tests {
         v.iter().flat_map(|x| x.to_le_bytes()).collect()
     }
 
+    /// Stored multipliers and shifts of real requantization factors `d`.
+    fn multipliers(d: &[f64]) -> (std::vec::Vec<u8>, std::vec::Vec<u8>) {
+        let (m, s): (std::vec::Vec<i32>, std::vec::Vec<u8>) = d
+            .iter()
+            .map(|d| {
+                let (m, s) = crate::quant::quantize_multiplier(*d);
+                (m, s as i8 as u8)
+            })
+            .unzip();
+        (le_i32(&m), s)
+    }
+
     #[test]
     fn f32_known_values() {
         // [[1, 2], [3, 4], [-1, 0.5]] · [10, -1] + [0.5, 0, 1]
@@ -274,12 +286,8 @@ mod tests {
         #[test]
         fn int8_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
             let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
-            let (mults, shifts): (std::vec::Vec<i32>, std::vec::Vec<u8>) = d
-                .iter()
-                .map(|d| { let (m, s) = crate::quant::quantize_multiplier(*d); (m, s as i8 as u8) })
-                .unzip();
+            let (mult_b, shifts) = multipliers(&d);
             let bias_b = le_i32(&bias);
-            let mult_b = le_i32(&mults);
             let rq = Requant {
                 bias: &bias_b, multiplier: &mult_b, shift: &shifts,
                 output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
@@ -304,12 +312,8 @@ mod tests {
         ) {
             let n_out = bias.len();
             let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
-            let (mults, shifts): (std::vec::Vec<i32>, std::vec::Vec<u8>) = d
-                .iter()
-                .map(|d| { let (m, s) = crate::quant::quantize_multiplier(*d); (m, s as i8 as u8) })
-                .unzip();
+            let (mult_b, shifts) = multipliers(&d);
             let bias_b = le_i32(&bias);
-            let mult_b = le_i32(&mults);
             let rq = Requant {
                 bias: &bias_b, multiplier: &mult_b, shift: &shifts,
                 output_zero_point: 0, output_min: if relu { 0 } else { -32767 },

@@ -280,8 +280,7 @@ impl OwnedModel {
             } else {
                 pre_q
             };
-            let (weights, bias, mult, shift, _) =
-                integer_layer(layer, scales, in_q.scale, Some(pre_q.scale));
+            let parts = integer_layer(layer, scales, in_q.scale, Some(pre_q.scale));
             let lut = if layer.activation.needs_lut() {
                 (0..LUT_LEN)
                     .map(|i| {
@@ -296,18 +295,7 @@ impl OwnedModel {
             } else {
                 Vec::new()
             };
-            layers.push(OwnedLayer {
-                in_dim: layer.in_dim as u16,
-                out_dim: layer.out_dim as u16,
-                activation: layer.activation,
-                input_zero_point: in_q.zero_point,
-                output_zero_point: pre_q.zero_point,
-                weights,
-                bias: le_i32(&bias),
-                multiplier: le_i32(&mult),
-                shift,
-                lut,
-            });
+            layers.push(parts.stored(layer, (in_q.zero_point, pre_q.zero_point), lut));
             in_q = post_q;
             xs = post;
         }
@@ -384,31 +372,51 @@ fn output_layer(
     scales: WeightScales,
     input: QuantParams,
 ) -> (OwnedLayer, [f32; OUTPUT_DIM]) {
-    let (weights, bias, _, _, s_acc) = integer_layer(layer, scales, input.scale, None);
+    let parts = integer_layer(layer, scales, input.scale, None);
     let mut output_scale = [1.0; OUTPUT_DIM];
-    for (o, s) in output_scale.iter_mut().zip(&s_acc) {
+    for (o, s) in output_scale.iter_mut().zip(&parts.accumulator_scales) {
         *o = *s as f32;
     }
-    let stored = OwnedLayer {
-        in_dim: layer.in_dim as u16,
-        out_dim: layer.out_dim as u16,
-        activation: layer.activation,
-        input_zero_point: input.zero_point,
-        output_zero_point: 0,
-        weights,
-        bias: le_i32(&bias),
-        multiplier: Vec::new(),
-        shift: Vec::new(),
-        lut: Vec::new(),
-    };
-    (stored, output_scale)
+    (
+        parts.stored(layer, (input.zero_point, 0), Vec::new()),
+        output_scale,
+    )
 }
 
-/// The parts of an integer layer: int8 weights, int32 biases, the per-channel requantization
-/// from the input scale `s_in` to the output scale `s_out` (empty without one), and each
-/// channel's accumulator scale `s_in · s_w[c]`: (weights, bias, multiplier, shift, s_acc).
-type IntegerLayer = (Vec<u8>, Vec<i32>, Vec<i32>, Vec<u8>, Vec<f64>);
+/// The quantized parts of one layer.
+struct IntegerLayer {
+    /// int8 weights as stored.
+    weights: Vec<u8>,
+    /// int32 biases at the accumulator scale.
+    bias: Vec<i32>,
+    /// Q31 requantization multipliers to the output scale (empty for an unrequantized layer).
+    multiplier: Vec<i32>,
+    /// Requantization shifts as stored (empty for an unrequantized layer).
+    shift: Vec<u8>,
+    /// Each channel's accumulator scale `s_in · s_w[c]`.
+    accumulator_scales: Vec<f64>,
+}
 
+impl IntegerLayer {
+    /// The stored layer, with its (input, output) zero points and activation table.
+    fn stored(self, layer: &FloatLayer, zero_points: (i32, i32), lut: Vec<u8>) -> OwnedLayer {
+        OwnedLayer {
+            in_dim: layer.in_dim as u16,
+            out_dim: layer.out_dim as u16,
+            activation: layer.activation,
+            input_zero_point: zero_points.0,
+            output_zero_point: zero_points.1,
+            weights: self.weights,
+            bias: le_i32(&self.bias),
+            multiplier: le_i32(&self.multiplier),
+            shift: self.shift,
+            lut,
+        }
+    }
+}
+
+/// A layer's int8 weights and int32 biases, with the per-channel requantization from the input
+/// scale `s_in` to the output scale `s_out` (none without one).
 fn integer_layer(
     layer: &FloatLayer,
     scales: WeightScales,
@@ -442,7 +450,13 @@ fn integer_layer(
             shift.push(s.clamp(-31, 30) as i8 as u8);
         }
     }
-    (weights, bias, mult, shift, accumulator_scales)
+    IntegerLayer {
+        weights,
+        bias,
+        multiplier: mult,
+        shift,
+        accumulator_scales,
+    }
 }
 
 /// The symmetric int16 scale covering `values` (max |v| maps to 32767).
@@ -496,7 +510,7 @@ impl OwnedModel {
             } else {
                 s_post
             };
-            let (weights, bias, mult, shift, _) = integer_layer(layer, scales, s_in, Some(s_pre));
+            let parts = integer_layer(layer, scales, s_in, Some(s_pre));
             let lut = if layer.activation.needs_lut() {
                 (0..LUT16_LEN)
                     .flat_map(|k| {
@@ -507,18 +521,7 @@ impl OwnedModel {
             } else {
                 Vec::new()
             };
-            layers.push(OwnedLayer {
-                in_dim: layer.in_dim as u16,
-                out_dim: layer.out_dim as u16,
-                activation: layer.activation,
-                input_zero_point: 0,
-                output_zero_point: 0,
-                weights,
-                bias: le_i32(&bias),
-                multiplier: le_i32(&mult),
-                shift,
-                lut,
-            });
+            layers.push(parts.stored(layer, (0, 0), lut));
             s_in = s_post;
             xs = post;
         }
