@@ -37,6 +37,14 @@ enum Command {
 
 fn main() {
     let cli = Cli::parse();
+    // candle's CPU matmuls use RAYON_NUM_THREADS threads, and without the variable they look the
+    // core count up again (parsing /proc/cpuinfo) on every matmul: 9 % of a pipeline's time. The
+    // commands parallelise across whole jobs themselves (`--threads`), and on 2 cores one candle
+    // thread was 2.5–7× faster per SAC update than two, so candle runs single-threaded unless
+    // the user sets the variable. Set before any thread exists.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     let result = match cli.command {
         Command::Sac(c) => cmd::sac::run(c),
         Command::Collect(a) => cmd::collect::run(a),

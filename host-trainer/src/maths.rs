@@ -1,20 +1,20 @@
-//! Special functions and divergences for the AVRIL loss: digamma ψ and ln Γ (f64 references and
-//! differentiable candle versions built from tensor primitives), Beta and Normal log-densities,
-//! and the closed-form KL divergences against a fixed prior.
+//! Special functions and divergences for the AVRIL loss: digamma ψ, trigamma ψ′ and ln Γ (f64
+//! functions and differentiable candle ops), Beta and Normal log-densities, and the closed-form KL
+//! divergences against a fixed prior.
 //!
-//! candle has no `lgamma`/`digamma` op, so the tensor versions shift the argument by the
-//! recurrences ψ(x) = ψ(x + 6) − Σₖ₌₀⁵ 1/(x + k) and ln Γ(x) = ln Γ(x + 6) − Σₖ₌₀⁵ ln(x + k),
-//! then evaluate the asymptotic (Stirling) series at x + 6 ≥ 6, where its truncation error is
-//! below 1e-10. Every step is an ordinary tensor op, so autograd flows through them. Valid for
-//! x > 0, which the Beta head guarantees (α, β ≥ `BETA_EPSILON`).
+//! The f64 functions shift the argument by the recurrences ψ(x) = ψ(x + 1) − 1/x,
+//! ψ′(x) = ψ′(x + 1) + 1/x², ln Γ(x) = ln Γ(x + 1) − ln x up to x ≥ 10, then evaluate the
+//! asymptotic (Stirling) series, exact there to ~1e-14. candle has no `lgamma`/`digamma` op, so
+//! [`ln_gamma_t`] and [`digamma_t`] are custom candle ops over those functions whose backward
+//! passes are ψ and ψ′ (ln Γ′ = ψ, ψ′′ is never needed): one op each in the graph, where a
+//! composition of tensor primitives took ~30 ops per call and dominated an AVRIL training step.
+//! Valid for x > 0, which the Beta head guarantees (α, β ≥ `BETA_EPSILON`).
 
-use candle_core::{Result, Tensor};
+use candle_core::{bail, CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 
 /// ½ ln(2π).
 const HALF_LN_2PI: f64 = 0.918_938_533_204_672_8;
-/// How far the tensor versions shift their argument before the asymptotic series.
-const SHIFT: usize = 6;
-/// The f64 references shift up to x ≥ 10, where the truncated series is exact to ~1e-14.
+/// The f64 functions shift up to x ≥ 10, where the truncated series is exact to ~1e-14.
 const REFERENCE_SHIFT_TO: f64 = 10.0;
 
 /// Digamma ψ(x) = d/dx ln Γ(x) for x > 0 (f64 reference; NaN for x ≤ 0).
@@ -37,6 +37,24 @@ fn digamma_asymptotic(x: f64) -> f64 {
         - 0.5 / x
         - r * (1.0 / 12.0
             - r * (1.0 / 120.0 - r * (1.0 / 252.0 - r * (1.0 / 240.0 - r * (1.0 / 132.0)))))
+}
+
+/// Trigamma ψ′(x) = d/dx ψ(x) for x > 0 (NaN for x ≤ 0).
+pub fn trigamma(x: f64) -> f64 {
+    if x.is_nan() || x <= 0.0 {
+        return f64::NAN;
+    }
+    let mut x = x;
+    let mut acc = 0.0;
+    while x < REFERENCE_SHIFT_TO {
+        acc += 1.0 / (x * x);
+        x += 1.0;
+    }
+    // 1/x + 1/(2x²) + 1/(6x³) − 1/(30x⁵) + 1/(42x⁷) − 1/(30x⁹).
+    let r = 1.0 / (x * x);
+    acc + 1.0 / x
+        + 0.5 * r
+        + (r / x) * (1.0 / 6.0 - r * (1.0 / 30.0 - r * (1.0 / 42.0 - r * (1.0 / 30.0))))
 }
 
 /// ln Γ(x) for x > 0 (f64 reference; NaN for x ≤ 0).
@@ -78,37 +96,75 @@ pub fn normal_kl(mean: f64, sd: f64, mean0: f64, sd0: f64) -> f64 {
     (sd0 / sd).ln() + (sd * sd + (mean - mean0).powi(2)) / (2.0 * sd0 * sd0) - 0.5
 }
 
-/// Element-wise ψ(x) for x > 0, differentiable.
-pub fn digamma_t(x: &Tensor) -> Result<Tensor> {
-    let mut correction = x.recip()?;
-    for k in 1..SHIFT {
-        correction = (correction + (x + k as f64)?.recip()?)?;
-    }
-    let z = (x + SHIFT as f64)?;
-    let r = z.sqr()?.recip()?;
-    // Horner in r = 1/z²: 1/12 − r(1/120 − r(1/252 − r(1/240 − r/132))).
-    let mut series = r.affine(-1.0 / 132.0, 1.0 / 240.0)?;
-    series = (&r * series)?.affine(-1.0, 1.0 / 252.0)?;
-    series = (&r * series)?.affine(-1.0, 1.0 / 120.0)?;
-    series = (&r * series)?.affine(-1.0, 1.0 / 12.0)?;
-    let asym = ((z.log()? - (z.recip()? * 0.5)?)? - (r * series)?)?;
-    asym - correction
+/// ln Γ, ψ and ψ′ as element-wise candle ops (f32 or f64, computed in f64).
+#[derive(Debug, Clone, Copy)]
+enum Special {
+    LnGamma,
+    Digamma,
+    Trigamma,
 }
 
-/// Element-wise ln Γ(x) for x > 0, differentiable.
-pub fn ln_gamma_t(x: &Tensor) -> Result<Tensor> {
-    let mut correction = x.log()?;
-    for k in 1..SHIFT {
-        correction = (correction + (x + k as f64)?.log()?)?;
+impl Special {
+    fn f(self, x: f64) -> f64 {
+        match self {
+            Special::LnGamma => ln_gamma(x),
+            Special::Digamma => digamma(x),
+            Special::Trigamma => trigamma(x),
+        }
     }
-    let z = (x + SHIFT as f64)?;
-    let r = z.sqr()?.recip()?;
-    // (1/z)(1/12 − r(1/360 − r(1/1260 − r/1680))).
-    let mut series = r.affine(-1.0 / 1680.0, 1.0 / 1260.0)?;
-    series = (&r * series)?.affine(-1.0, 1.0 / 360.0)?;
-    series = (&r * series)?.affine(-1.0, 1.0 / 12.0)?;
-    let stirling = (((z.affine(1.0, -0.5)? * z.log()?)? - &z)? + HALF_LN_2PI)?;
-    (stirling + (z.recip()? * series)?)? - correction
+
+    /// Applies the op to a tensor of any layout.
+    fn apply(self, x: &Tensor) -> Result<Tensor> {
+        x.contiguous()?.apply_op1(self)
+    }
+}
+
+impl CustomOp1 for Special {
+    fn name(&self) -> &'static str {
+        match self {
+            Special::LnGamma => "ln-gamma",
+            Special::Digamma => "digamma",
+            Special::Trigamma => "trigamma",
+        }
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let Some((start, end)) = layout.contiguous_offsets() else {
+            bail!("{}: needs a contiguous tensor", self.name())
+        };
+        let out = match storage {
+            CpuStorage::F32(v) => CpuStorage::F32(
+                v[start..end]
+                    .iter()
+                    .map(|x| self.f(f64::from(*x)) as f32)
+                    .collect(),
+            ),
+            CpuStorage::F64(v) => {
+                CpuStorage::F64(v[start..end].iter().map(|x| self.f(*x)).collect())
+            }
+            _ => bail!("{}: needs f32 or f64", self.name()),
+        };
+        Ok((out, layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad_res: &Tensor) -> Result<Option<Tensor>> {
+        let derivative = match self {
+            Special::LnGamma => Special::Digamma.apply(arg)?,
+            Special::Digamma => Special::Trigamma.apply(arg)?,
+            Special::Trigamma => bail!("trigamma has no backward pass (never needed)"),
+        };
+        Ok(Some(grad_res.mul(&derivative)?))
+    }
+}
+
+/// Element-wise ψ(x) for x > 0, differentiable (its gradient is ψ′).
+pub fn digamma_t(x: &Tensor) -> Result<Tensor> {
+    Special::Digamma.apply(x)
+}
+
+/// Element-wise ln Γ(x) for x > 0, differentiable (its gradient is ψ).
+pub fn ln_gamma_t(x: &Tensor) -> Result<Tensor> {
+    Special::LnGamma.apply(x)
 }
 
 /// Element-wise ln B(a, b), differentiable.
@@ -186,6 +242,52 @@ mod tests {
             assert!((lhs - rhs).abs() < 1e-9 * (1.0 + rhs.abs()), "x={x}");
         }
         assert!(digamma(0.0).is_nan() && digamma(-1.0).is_nan());
+    }
+
+    #[test]
+    fn trigamma_known_values() {
+        let pi2 = std::f64::consts::PI * std::f64::consts::PI;
+        assert!((trigamma(1.0) - pi2 / 6.0).abs() < 1e-12);
+        assert!((trigamma(0.5) - pi2 / 2.0).abs() < 1e-12);
+        // Trigamma is the derivative of digamma.
+        for &x in &[0.05f64, 0.9, 3.0, 12.5, 400.0] {
+            let h = 1e-5 * x.max(1.0);
+            let fd = (digamma(x + h) - digamma(x - h)) / (2.0 * h);
+            assert!((fd - trigamma(x)).abs() < 1e-5 * (1.0 + fd.abs()), "x={x}");
+        }
+        assert!(trigamma(0.0).is_nan());
+    }
+
+    #[test]
+    fn special_ops_differentiate_to_their_derivatives() {
+        let xs = [1e-4, 0.3, 1.0, 7.5, 250.0];
+        let x = Var::new(&xs, &Device::Cpu).unwrap();
+        let g = ln_gamma_t(x.as_tensor())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let dl = values(g.get(x.as_tensor()).unwrap());
+        let g = digamma_t(x.as_tensor())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let dd = values(g.get(x.as_tensor()).unwrap());
+        for (i, &xi) in xs.iter().enumerate() {
+            assert_eq!(dl[i], digamma(xi), "d lnΓ/dx at {xi}");
+            assert_eq!(dd[i], trigamma(xi), "dψ/dx at {xi}");
+        }
+        // A strided (transposed) input goes through the same ops.
+        let m = t64(&[0.5, 1.5, 2.5, 3.5])
+            .reshape((2, 2))
+            .unwrap()
+            .t()
+            .unwrap();
+        let v: Vec<Vec<f64>> = digamma_t(&m).unwrap().to_vec2().unwrap();
+        assert_eq!((v[0][1], v[1][0]), (digamma(2.5), digamma(1.5)));
     }
 
     #[test]

@@ -126,12 +126,6 @@ pub struct PendulumArgs {
 
 /// Runs a `sac` subcommand.
 pub fn run(cmd: SacCommand) -> Result<()> {
-    // candle's CPU matmuls use RAYON_NUM_THREADS threads. On the 2 shared cores measured here
-    // one thread is 2.5–7× faster per update than two (threads spin against the other load), so
-    // SAC runs single-threaded unless the user sets the variable.
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-    }
     match cmd {
         SacCommand::Train(a) => train(a),
         SacCommand::Eval(a) => eval(a),
