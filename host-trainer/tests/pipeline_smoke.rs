@@ -2,8 +2,8 @@
 //! every table, figure and the round-0 detector in the run folder (~3 s in the dev profile),
 //! and the AVRIL ablation on the same synthetic data.
 //! `pipeline_sim_tiny` runs the real pipeline, collection included, on 12 simulated Door
-//! episodes per set with the scripted controller, then again to check the files are reused
-//! (~8 s in the dev profile).
+//! episodes per set with the scripted controller, then again to check the files are reused, and
+//! once more with another seed to check they are never overwritten (~8 s in the dev profile).
 
 use std::path::Path;
 
@@ -149,6 +149,21 @@ fn pipeline_sim_tiny() {
     // A second run reuses the collected files.
     let o2 = run_pipeline(&cfg, &[Task::Door], &dir, None, false).unwrap();
     assert!(!o2.data[0].collected);
+    // Another configuration never overwrites them: the run stops, naming the file and the reason.
+    let normal = std::fs::read(dir.join("data/door_normal.safetensors")).unwrap();
+    let mut other = cfg.clone();
+    other.collect.seed = 7;
+    let err = run_pipeline(&other, &[Task::Door], &dir, None, false).unwrap_err();
+    assert!(
+        err.contains("refusing to overwrite")
+            && err.contains("door_normal.safetensors")
+            && err.contains("collection seed 0"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(dir.join("data/door_normal.safetensors")).unwrap(),
+        normal
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

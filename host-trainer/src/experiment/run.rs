@@ -67,21 +67,64 @@ fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
     }
 }
 
+/// Why an episode set on disk is not what `ccfg` would collect, if it is not.
+fn mismatch(ccfg: &CollectConfig, set: &crate::dataset::EpisodeSet) -> Option<String> {
+    let a = &set.attrs;
+    let field = |k: &str| a.get(k).map_or("none", String::as_str).to_string();
+    let controller = set_name_of(ccfg.controller);
+    if field("controller") != controller {
+        return Some(format!(
+            "controller {} where this run uses {controller}",
+            field("controller")
+        ));
+    }
+    if field("collect_seed") != ccfg.seed.to_string() {
+        return Some(format!(
+            "collection seed {} where this run uses {}",
+            field("collect_seed"),
+            ccfg.seed
+        ));
+    }
+    if set.records.len() != ccfg.episodes {
+        return Some(format!(
+            "{} episodes where this run uses {}",
+            set.records.len(),
+            ccfg.episodes
+        ));
+    }
+    (set.config != ccfg.env_config()).then(|| "another environment configuration".into())
+}
+
+fn kinds() -> impl Iterator<Item = Option<sim_host::FaultKind>> {
+    std::iter::once(None).chain(FAULT_KINDS.iter().copied().map(Some))
+}
+
 fn reusable(ccfg: &CollectConfig, dir: &Path) -> Option<Vec<crate::dataset::EpisodeSet>> {
     let mut sets = Vec::new();
-    for kind in std::iter::once(None).chain(FAULT_KINDS.iter().copied().map(Some)) {
+    for kind in kinds() {
         let set = read_episodes(&set_path(dir, ccfg.task, kind)).ok()?;
-        let a = &set.attrs;
-        let ok = a.get("controller").map(String::as_str) == Some(set_name_of(ccfg.controller))
-            && a.get("collect_seed") == Some(&ccfg.seed.to_string())
-            && set.records.len() == ccfg.episodes
-            && set.config == ccfg.env_config();
-        if !ok {
+        if mismatch(ccfg, &set).is_some() {
             return None;
         }
         sets.push(set);
     }
     Some(sets)
+}
+
+/// The first episode file of the task in `dir` that collecting would overwrite although it
+/// holds other data (or cannot be read), with the reason.
+fn overwrite_conflict(ccfg: &CollectConfig, dir: &Path) -> Option<String> {
+    kinds().find_map(|kind| {
+        let path = set_path(dir, ccfg.task, kind);
+        if !path.exists() {
+            return None;
+        }
+        let why = match read_episodes(&path) {
+            Ok(set) => mismatch(ccfg, &set)?,
+            Err(e) => format!("unreadable ({e})"),
+        };
+        Some(format!("{}: {why}", path.display()))
+    })
 }
 
 /// Collects (or reuses from `data_dir`) a task's episodes and builds its [`TaskData`], with the
@@ -126,6 +169,14 @@ fn task_data(
             ))
         }
         None => {
+            // Reuse on and the files differ: they are someone's data, not a stale cache.
+            if let Some(why) = overwrite_conflict(&ccfg, data_dir).filter(|_| cfg.collect.reuse) {
+                return Err(format!(
+                    "refusing to overwrite episodes collected for another configuration, {why}; \
+                     give another --data folder, move the files away, or set collect.reuse = \
+                     false to recollect in place"
+                ));
+            }
             let data = collect_task(&ccfg)?;
             let summary = write_task(&ccfg, &data, data_dir)?;
             let sets = std::iter::once(&data.normal)
