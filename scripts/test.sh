@@ -10,6 +10,10 @@ step "format and lints"
 cargo fmt --all --check
 cargo clippy --workspace --all-targets --quiet -- -D warnings
 
+# candle runs single-threaded, as every host-trainer command does: the tests run in parallel
+# already, and their float results then do not depend on the machine's core count.
+export RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-1}"
+
 step "Rust tests (workspace)"
 cargo build --workspace --all-targets --quiet
 cargo test --workspace --quiet
