@@ -19,16 +19,21 @@ const REFERENCE_SHIFT_TO: f64 = 10.0;
 
 /// Digamma ψ(x) = d/dx ln Γ(x) for x > 0 (f64 reference; NaN for x ≤ 0).
 pub fn digamma(x: f64) -> f64 {
+    shift(x, |x| -1.0 / x).map_or(f64::NAN, |(acc, x)| acc + digamma_asymptotic(x))
+}
+
+/// The recurrence's shifts up to x ≥ 10: (Σ term(x + k), the shifted x); `None` for x ≤ 0.
+fn shift(x: f64, term: impl Fn(f64) -> f64) -> Option<(f64, f64)> {
     if x.is_nan() || x <= 0.0 {
-        return f64::NAN;
+        return None;
     }
     let mut x = x;
     let mut acc = 0.0;
     while x < REFERENCE_SHIFT_TO {
-        acc -= 1.0 / x;
+        acc += term(x);
         x += 1.0;
     }
-    acc + digamma_asymptotic(x)
+    Some((acc, x))
 }
 
 fn digamma_asymptotic(x: f64) -> f64 {
@@ -41,15 +46,9 @@ fn digamma_asymptotic(x: f64) -> f64 {
 
 /// Trigamma ψ′(x) = d/dx ψ(x) for x > 0 (NaN for x ≤ 0).
 pub fn trigamma(x: f64) -> f64 {
-    if x.is_nan() || x <= 0.0 {
+    let Some((acc, x)) = shift(x, |x| 1.0 / (x * x)) else {
         return f64::NAN;
-    }
-    let mut x = x;
-    let mut acc = 0.0;
-    while x < REFERENCE_SHIFT_TO {
-        acc += 1.0 / (x * x);
-        x += 1.0;
-    }
+    };
     // 1/x + 1/(2x²) + 1/(6x³) − 1/(30x⁵) + 1/(42x⁷) − 1/(30x⁹).
     let r = 1.0 / (x * x);
     acc + 1.0 / x
@@ -59,16 +58,7 @@ pub fn trigamma(x: f64) -> f64 {
 
 /// ln Γ(x) for x > 0 (f64 reference; NaN for x ≤ 0).
 pub fn ln_gamma(x: f64) -> f64 {
-    if x.is_nan() || x <= 0.0 {
-        return f64::NAN;
-    }
-    let mut x = x;
-    let mut acc = 0.0;
-    while x < REFERENCE_SHIFT_TO {
-        acc -= x.ln();
-        x += 1.0;
-    }
-    acc + ln_gamma_asymptotic(x)
+    shift(x, |x| -x.ln()).map_or(f64::NAN, |(acc, x)| acc + ln_gamma_asymptotic(x))
 }
 
 fn ln_gamma_asymptotic(x: f64) -> f64 {
