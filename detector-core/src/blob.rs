@@ -13,8 +13,10 @@
 //! The fixed header is a checked byte view ([`BlobHeader`]) so a wrong file is refused before the
 //! payload is touched. The payload borrows weights in place: loading a blob from flash copies no
 //! weight into RAM. [`ModelBlob::parse`] validates every dimension and byte length against the
-//! compile-time capacities and returns a typed [`LoadError`]; once parsed, the kernels can index
-//! the weights without further checks failing. Writing ([`ModelBlob::emit`]) needs no heap either.
+//! compile-time capacities, and every value the kernels rely on (finite f32s, positive scales
+//! and multipliers, chained zero points: [`ModelBlob::validate`]), and returns a typed
+//! [`LoadError`] naming the field; once parsed, the kernels can index the weights without
+//! further checks failing. Writing ([`ModelBlob::emit`]) needs no heap either.
 //!
 //! All multi-byte numbers inside byte fields are little-endian.
 //!
@@ -42,6 +44,10 @@ pub const MAGIC: [u8; 4] = *b"AVRD";
 pub const FORMAT_VERSION: u16 = 2;
 /// Size of the fixed header.
 pub const HEADER_LEN: usize = 16;
+/// Smallest normalisation std a blob may hold. A std is a divisor: one below this (a
+/// subnormal passes `> 0`) turns a sensor's quantization step into an input of millions and
+/// an ordinary reading into infinity. The trainer replaces any std below it by 1.
+pub const NORM_STD_FLOOR: f32 = 1e-6;
 /// Entries of an int8 activation lookup table (one per int8 input value).
 pub const LUT_LEN: usize = 256;
 /// Entries of an int16 activation table: 512 segments over the int16 range plus the end
@@ -202,7 +208,7 @@ pub struct ModelMeta<'a> {
     /// Per-input mean subtracted before the network (f32 LE × input_dim).
     #[serde(borrow, with = "serde_bytes")]
     pub norm_mean: &'a [u8],
-    /// Per-input standard deviation divided out (f32 LE × input_dim, each > 0).
+    /// Per-input standard deviation divided out (f32 LE × input_dim, each ≥ [`NORM_STD_FLOOR`]).
     #[serde(borrow, with = "serde_bytes")]
     pub norm_std: &'a [u8],
     /// Quantization of the normalised input (int8 blobs).
@@ -220,12 +226,15 @@ pub struct ModelMeta<'a> {
 /// |--------------|-----------------|------------------------------|
 /// | `weights`    | f32 × out × in  | i8 × out × in                |
 /// | `bias`       | f32 × out       | i32 × out                    |
-/// | `multiplier` | empty           | i32 × out (Q31); empty in the last layer |
+/// | `multiplier` | empty           | i32 × out (Q31, > 0); empty in the last layer |
 /// | `shift`      | empty           | i8 × out; empty in the last layer |
 /// | `lut`        | empty           | 256 × i8 for Elu/Tanh, else empty |
 ///
 /// int16x8 blobs store the same, with 513 × i16 tables. The last layer of an integer blob has
-/// the identity activation and output zero point 0 (its accumulators are the output).
+/// the identity activation and output zero point 0 (its accumulators are the output). Zero
+/// points chain: an integer layer's `input_zero_point` is the code the stage before it
+/// produces for real 0 (the input quantization's zero point for the first layer; the previous
+/// layer's output zero point, through its table if it has one, for the others).
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
 pub struct LayerRecord<'a> {
     /// Inputs of the layer.
@@ -292,8 +301,56 @@ pub enum LoadError {
         expected: usize,
         found: usize,
     },
-    /// A parameter outside its domain (non-positive scale, NaN threshold, …).
+    /// A structural rule broken (no layers, a window of 0, an asymmetric int16 zero point, …).
     InvalidParameter { what: &'static str },
+    /// A NaN or infinite f32 (weight, bias, normaliser, threshold or scale): the model would
+    /// compute NaN, and a NaN reward compares as "not below the threshold".
+    NonFinite {
+        /// The field, e.g. "weight", "normalisation std", "output scale".
+        field: &'static str,
+        /// The layer, for a layer's field.
+        layer: Option<u8>,
+        /// The element within the field (None for a scalar).
+        index: Option<usize>,
+    },
+    /// A finite number outside the domain the kernels rely on: a normalisation std below
+    /// [`NORM_STD_FLOOR`], a scale that is not a positive normal f32, a requantization
+    /// multiplier that is not positive, a shift out of range.
+    OutOfDomain {
+        /// The field, e.g. "requantization multiplier".
+        field: &'static str,
+        /// The layer, for a layer's field.
+        layer: Option<u8>,
+        /// The element within the field (None for a scalar).
+        index: Option<usize>,
+        /// What the value must be, e.g. "> 0".
+        domain: &'static str,
+    },
+    /// Integer zero points that do not chain: `layer`'s input zero point (`found`) differs from
+    /// the code the stage before it produces for real 0 (`expected`): the input quantization's
+    /// zero point for layer 0, else the previous layer's output zero point, passed through its
+    /// activation table when it has one (ELU and tanh map 0 to 0).
+    ZeroPointMismatch {
+        layer: u8,
+        expected: i32,
+        found: i32,
+    },
+}
+
+/// Writes "layer L: " for a layer's field.
+fn layer_prefix(f: &mut fmt::Formatter<'_>, layer: Option<u8>) -> fmt::Result {
+    match layer {
+        Some(l) => write!(f, "layer {l}: "),
+        None => Ok(()),
+    }
+}
+
+/// Writes the field's name and, for an element of an array, its index.
+fn field_name(f: &mut fmt::Formatter<'_>, field: &str, index: Option<usize>) -> fmt::Result {
+    match index {
+        Some(i) => write!(f, "{field} [{i}]"),
+        None => write!(f, "{field}"),
+    }
 }
 
 impl fmt::Display for LoadError {
@@ -344,6 +401,33 @@ impl fmt::Display for LoadError {
                 write!(f, "{what} is {found}, expected {expected}")
             }
             LoadError::InvalidParameter { what } => write!(f, "invalid parameter: {what}"),
+            LoadError::NonFinite {
+                field,
+                layer,
+                index,
+            } => {
+                layer_prefix(f, layer)?;
+                field_name(f, field, index)?;
+                write!(f, " is not finite")
+            }
+            LoadError::OutOfDomain {
+                field,
+                layer,
+                index,
+                domain,
+            } => {
+                layer_prefix(f, layer)?;
+                field_name(f, field, index)?;
+                write!(f, " must be {domain}")
+            }
+            LoadError::ZeroPointMismatch {
+                layer,
+                expected,
+                found,
+            } => write!(
+                f,
+                "layer {layer}: input zero point is {found}, the stage before it produces {expected} for 0"
+            ),
         }
     }
 }
@@ -436,6 +520,14 @@ impl<'a> ModelBlob<'a> {
     }
 
     /// Checks every dimension, byte length and parameter domain.
+    ///
+    /// Beyond the shapes, every f32 the model computes with must be finite (weights, biases,
+    /// normalisers, threshold, scales), a normalisation std at least [`NORM_STD_FLOOR`], and in
+    /// an integer blob every scale a positive normal f32, every requantization multiplier
+    /// positive with its shift in `[-31, 30]`, and the zero points chained from the input
+    /// through every layer ([`LoadError::ZeroPointMismatch`]). A blob that breaks one would
+    /// not crash the kernels, it would score wrongly: NaN rewards, flipped signs, shifted
+    /// activations.
     pub fn validate(&self) -> Result<(), LoadError> {
         let m = &self.meta;
         let input_dim = usize::from(m.input_dim);
@@ -463,11 +555,7 @@ impl<'a> ModelBlob<'a> {
                 what: "window length is 0",
             });
         }
-        if !m.alarm_threshold.is_finite() {
-            return Err(LoadError::InvalidParameter {
-                what: "alarm threshold is not finite",
-            });
-        }
+        check_finite_scalar("alarm threshold", m.alarm_threshold)?;
         if m.layer_count == 0 || self.layers.is_empty() {
             return Err(LoadError::InvalidParameter {
                 what: "model has no layers",
@@ -493,26 +581,30 @@ impl<'a> ModelBlob<'a> {
             4 * input_dim,
             m.norm_std.len(),
         )?;
-        for i in 0..input_dim {
-            let s = crate::kernels::f32_at(m.norm_std, i);
-            if !(s.is_finite() && s > 0.0) {
-                return Err(LoadError::InvalidParameter {
-                    what: "normalisation std must be finite and > 0",
-                });
-            }
-            if !crate::kernels::f32_at(m.norm_mean, i).is_finite() {
-                return Err(LoadError::InvalidParameter {
-                    what: "normalisation mean must be finite",
-                });
-            }
+        check_finite("normalisation mean", None, m.norm_mean)?;
+        check_finite("normalisation std", None, m.norm_std)?;
+        if let Some(i) = f32s(m.norm_std).position(|s| s < NORM_STD_FLOOR) {
+            return Err(LoadError::OutOfDomain {
+                field: "normalisation std",
+                layer: None,
+                index: Some(i),
+                domain: "≥ 1e-6",
+            });
+        }
+        // f32 blobs do not use the scales (written as ones), but a NaN is never a valid value.
+        check_finite_scalar("input scale", m.input_quant.scale)?;
+        if let Some(i) = m.output_scale.iter().position(|s| !s.is_finite()) {
+            return Err(LoadError::NonFinite {
+                field: "output scale",
+                layer: None,
+                index: Some(i),
+            });
         }
         if m.numeric != Numeric::F32 {
             let q = m.input_quant;
-            let mut scales = m.output_scale.iter().chain([&q.scale]);
-            if !scales.all(|s| s.is_finite() && *s > 0.0) {
-                return Err(LoadError::InvalidParameter {
-                    what: "quantization scale must be finite and > 0",
-                });
+            check_scale("input scale", None, q.scale)?;
+            for (i, s) in m.output_scale.iter().enumerate() {
+                check_scale("output scale", Some(i), *s)?;
             }
             if !(-128..=127).contains(&q.zero_point) {
                 return Err(LoadError::InvalidParameter {
@@ -527,6 +619,8 @@ impl<'a> ModelBlob<'a> {
         }
         let last = self.layers.len().saturating_sub(1);
         let mut expected_in = input_dim;
+        // The integer code that stands for real 0 at the current layer's input.
+        let mut zero_code = m.input_quant.zero_point;
         for (i, l) in self.layers.iter().enumerate() {
             let li = Some(i as u8);
             let (din, dout) = (usize::from(l.in_dim), usize::from(l.out_dim));
@@ -559,6 +653,9 @@ impl<'a> ModelBlob<'a> {
                     check_len("multiplier bytes", li, 0, l.multiplier.len())?;
                     check_len("shift bytes", li, 0, l.shift.len())?;
                     check_len("lookup table bytes", li, 0, l.lut.len())?;
+                    check_finite("weight", li, l.weights)?;
+                    check_finite("bias", li, l.bias)?;
+                    continue;
                 }
                 Numeric::Int16x8 => {
                     check_len("weight bytes", li, din * dout, l.weights.len())?;
@@ -576,11 +673,6 @@ impl<'a> ModelBlob<'a> {
                             what: "int16 activations are symmetric: zero points must be 0",
                         });
                     }
-                    if l.shift.iter().any(|s| !(-31..=30).contains(&(*s as i8))) {
-                        return Err(LoadError::InvalidParameter {
-                            what: "requantization shift outside [-31, 30]",
-                        });
-                    }
                 }
                 Numeric::Int8 => {
                     check_len("weight bytes", li, din * dout, l.weights.len())?;
@@ -596,20 +688,17 @@ impl<'a> ModelBlob<'a> {
                             });
                         }
                     }
-                    if l.shift.iter().any(|s| !(-31..=30).contains(&(*s as i8))) {
-                        return Err(LoadError::InvalidParameter {
-                            what: "requantization shift outside [-31, 30]",
-                        });
-                    }
                 }
             }
-        }
-        if let Some(first) = self.layers.first() {
-            if m.numeric == Numeric::Int8 && first.input_zero_point != m.input_quant.zero_point {
-                return Err(LoadError::InvalidParameter {
-                    what: "first layer's input zero point differs from the input's",
+            check_requantization(li, l)?;
+            if l.input_zero_point != zero_code {
+                return Err(LoadError::ZeroPointMismatch {
+                    layer: i as u8,
+                    expected: zero_code,
+                    found: l.input_zero_point,
                 });
             }
+            zero_code = output_zero_code(m.numeric, l);
         }
         check_len("output dimension", None, OUTPUT_DIM, expected_in)?;
         Ok(())
@@ -684,6 +773,107 @@ fn check_len(
             expected,
             found,
         })
+    }
+}
+
+/// The little-endian f32 values of a byte field (lengths are checked before).
+fn f32s(bytes: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    bytes
+        .as_chunks::<4>()
+        .0
+        .iter()
+        .map(|c| f32::from_le_bytes(*c))
+}
+
+/// Refuses a NaN or infinite element of an f32 byte field.
+fn check_finite(field: &'static str, layer: Option<u8>, bytes: &[u8]) -> Result<(), LoadError> {
+    match f32s(bytes).position(|v| !v.is_finite()) {
+        Some(i) => Err(LoadError::NonFinite {
+            field,
+            layer,
+            index: Some(i),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Refuses a NaN or infinite scalar.
+fn check_finite_scalar(field: &'static str, value: f32) -> Result<(), LoadError> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(LoadError::NonFinite {
+            field,
+            layer: None,
+            index: None,
+        })
+    }
+}
+
+/// Refuses an integer blob's scale unless it is a positive normal f32 (a subnormal scale is
+/// a writer bug: no calibrated range is 1e-38 wide).
+fn check_scale(field: &'static str, index: Option<usize>, value: f32) -> Result<(), LoadError> {
+    if !value.is_finite() {
+        return Err(LoadError::NonFinite {
+            field,
+            layer: None,
+            index,
+        });
+    }
+    if !(value.is_normal() && value > 0.0) {
+        return Err(LoadError::OutOfDomain {
+            field,
+            layer: None,
+            index,
+            domain: "a normal f32 > 0",
+        });
+    }
+    Ok(())
+}
+
+/// Refuses a requantization multiplier ≤ 0 (a negative one flips the sign of every output of
+/// its channel, 0 silences it; calibration yields Q31 mantissas in [2³⁰, 2³¹)) and a shift
+/// outside [-31, 30] (the range [`crate::quant::multiply_by_quantized_multiplier`] takes).
+fn check_requantization(layer: Option<u8>, l: &LayerRecord<'_>) -> Result<(), LoadError> {
+    let (multipliers, _) = l.multiplier.as_chunks::<4>();
+    if let Some(i) = multipliers.iter().position(|b| i32::from_le_bytes(*b) <= 0) {
+        return Err(LoadError::OutOfDomain {
+            field: "requantization multiplier",
+            layer,
+            index: Some(i),
+            domain: "> 0",
+        });
+    }
+    if let Some(i) = l
+        .shift
+        .iter()
+        .position(|s| !(-31..=30).contains(&(*s as i8)))
+    {
+        return Err(LoadError::OutOfDomain {
+            field: "requantization shift",
+            layer,
+            index: Some(i),
+            domain: "in [-31, 30]",
+        });
+    }
+    Ok(())
+}
+
+/// The code a hidden integer layer hands the next one for real 0: its output zero point,
+/// through its activation table when it has one (the kernels' own lookup). ELU and tanh map
+/// 0 to 0, so a correct table maps the output zero point to the next input zero point.
+fn output_zero_code(numeric: Numeric, l: &LayerRecord<'_>) -> i32 {
+    match numeric {
+        Numeric::Int8 if l.lut.len() == LUT_LEN => {
+            usize::try_from(l.output_zero_point.saturating_add(128))
+                .ok()
+                .and_then(|i| l.lut.get(i))
+                .map_or(l.output_zero_point, |q| i32::from(*q as i8))
+        }
+        Numeric::Int16x8 if l.lut.len() == 2 * LUT16_LEN => {
+            i32::from(crate::quant::lut16_lookup(l.lut, 0))
+        }
+        _ => l.output_zero_point,
     }
 }
 
@@ -819,7 +1009,11 @@ mod tests {
             m.output_scale[1] = 0.0;
             assert!(matches!(
                 ModelBlob::parse(&craft(&m)),
-                Err(LoadError::InvalidParameter { .. })
+                Err(LoadError::OutOfDomain {
+                    field: "output scale",
+                    index: Some(1),
+                    ..
+                })
             ));
         }
     }
@@ -1043,13 +1237,19 @@ mod tests {
         );
         assert!(matches!(
             ModelBlob::parse(&craft(&fixed)),
-            Err(LoadError::InvalidParameter { .. })
+            Err(LoadError::OutOfDomain {
+                field: "normalisation std",
+                index: Some(3),
+                ..
+            })
         ));
         let nan = model(Numeric::F32).with_alarm(3, f32::NAN);
         assert_eq!(
             ModelBlob::parse(&craft(&nan)),
-            Err(LoadError::InvalidParameter {
-                what: "alarm threshold is not finite"
+            Err(LoadError::NonFinite {
+                field: "alarm threshold",
+                layer: None,
+                index: None
             })
         );
         let zero = model(Numeric::F32).with_alarm(0, 0.5);
@@ -1063,16 +1263,310 @@ mod tests {
         q.input_quant.scale = -1.0;
         assert!(matches!(
             ModelBlob::parse(&craft(&q)),
-            Err(LoadError::InvalidParameter { .. })
+            Err(LoadError::OutOfDomain {
+                field: "input scale",
+                ..
+            })
         ));
         let mut q = model(Numeric::Int8);
         q.layers[0].shift[0] = 40;
         assert!(matches!(
             ModelBlob::parse(&craft(&q)),
-            Err(LoadError::InvalidParameter { .. })
+            Err(LoadError::OutOfDomain {
+                field: "requantization shift",
+                layer: Some(0),
+                index: Some(0),
+                ..
+            })
         ));
         // And emit refuses what parse would refuse.
         assert!(matches!(nan.to_bytes(), Err(EmitError::Invalid(_))));
+    }
+
+    /// The bytes of a blob shipped in `models/detector/`.
+    fn shipped(name: &str) -> Vec<u8> {
+        let path = std::format!("{}/../models/detector/{name}", env!("CARGO_MANIFEST_DIR"));
+        std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
+    }
+
+    /// A shipped blob and a freshly built one of the same scheme: the corruptions below run
+    /// on both.
+    fn sources(numeric: Numeric) -> [Vec<u8>; 2] {
+        let name = match numeric {
+            Numeric::F32 => "door_f32.blob",
+            Numeric::Int8 => "door_int8.blob",
+            Numeric::Int16x8 => "door_int16x8.blob",
+        };
+        [shipped(name), model(numeric).to_bytes().unwrap()]
+    }
+
+    /// Serialises an edited blob view, unvalidated, with a correct header and CRC.
+    fn seal(blob: &ModelBlob<'_>) -> Vec<u8> {
+        let mut buf = vec![0u8; blob.max_emitted_len()];
+        let n = blob.emit_unvalidated(&mut buf).unwrap();
+        buf.truncate(n);
+        buf
+    }
+
+    /// A copy of `bytes` with element `i` (4 bytes wide) replaced.
+    fn with_word(bytes: &[u8], i: usize, word: [u8; 4]) -> Vec<u8> {
+        let mut out = bytes.to_vec();
+        out[4 * i..4 * i + 4].copy_from_slice(&word);
+        out
+    }
+
+    fn i32_at(bytes: &[u8], i: usize) -> i32 {
+        crate::kernels::i32_at(bytes, i)
+    }
+
+    #[test]
+    fn shipped_blobs_pass_validation() {
+        let dir = std::format!("{}/../models/detector", env!("CARGO_MANIFEST_DIR"));
+        let mut names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.ends_with(".blob"))
+            .collect();
+        names.sort();
+        assert!(names.len() >= 6, "{names:?}");
+        for name in &names {
+            let bytes = shipped(name);
+            let parsed = ModelBlob::parse(&bytes).map(|_| ());
+            assert_eq!(parsed, Ok(()), "{name}");
+        }
+    }
+
+    #[test]
+    fn f32_blob_refuses_non_finite_values_naming_the_field() {
+        for bytes in sources(Numeric::F32) {
+            let good = ModelBlob::parse(&bytes).unwrap();
+            let nan = f32::NAN.to_le_bytes();
+            let refused = |blob: &ModelBlob<'_>| ModelBlob::parse(&seal(blob)).unwrap_err();
+            let non_finite = |field, layer, index| LoadError::NonFinite {
+                field,
+                layer,
+                index,
+            };
+
+            let w = with_word(good.layers[1].weights, 17, nan);
+            let mut b = good.clone();
+            b.layers[1].weights = &w;
+            assert_eq!(refused(&b), non_finite("weight", Some(1), Some(17)));
+
+            let bias = with_word(good.layers[2].bias, 1, f32::INFINITY.to_le_bytes());
+            let mut b = good.clone();
+            b.layers[2].bias = &bias;
+            assert_eq!(refused(&b), non_finite("bias", Some(2), Some(1)));
+
+            let mean = with_word(good.meta.norm_mean, 4, f32::NEG_INFINITY.to_le_bytes());
+            let mut b = good.clone();
+            b.meta.norm_mean = &mean;
+            assert_eq!(refused(&b), non_finite("normalisation mean", None, Some(4)));
+
+            let std_nan = with_word(good.meta.norm_std, 3, nan);
+            let mut b = good.clone();
+            b.meta.norm_std = &std_nan;
+            assert_eq!(refused(&b), non_finite("normalisation std", None, Some(3)));
+
+            let mut b = good.clone();
+            b.meta.alarm_threshold = f32::INFINITY;
+            assert_eq!(refused(&b), non_finite("alarm threshold", None, None));
+
+            let mut b = good.clone();
+            b.meta.output_scale[0] = f32::NAN;
+            assert_eq!(refused(&b), non_finite("output scale", None, Some(0)));
+
+            let mut b = good.clone();
+            b.meta.input_quant.scale = f32::NAN;
+            assert_eq!(refused(&b), non_finite("input scale", None, None));
+        }
+    }
+
+    #[test]
+    fn norm_std_below_the_floor_is_refused_in_every_scheme() {
+        for numeric in [Numeric::F32, Numeric::Int8, Numeric::Int16x8] {
+            for bytes in sources(numeric) {
+                let good = ModelBlob::parse(&bytes).unwrap();
+                // A subnormal passes `> 0`; 5e-7 is normal but below the floor.
+                for tiny in [1e-40f32, 5e-7, 0.0, -1.0] {
+                    let std_tiny = with_word(good.meta.norm_std, 11, tiny.to_le_bytes());
+                    let mut b = good.clone();
+                    b.meta.norm_std = &std_tiny;
+                    assert_eq!(
+                        ModelBlob::parse(&seal(&b)),
+                        Err(LoadError::OutOfDomain {
+                            field: "normalisation std",
+                            layer: None,
+                            index: Some(11),
+                            domain: "≥ 1e-6"
+                        }),
+                        "{numeric:?} std {tiny}"
+                    );
+                }
+                let at_floor = with_word(good.meta.norm_std, 11, NORM_STD_FLOOR.to_le_bytes());
+                let mut b = good.clone();
+                b.meta.norm_std = &at_floor;
+                assert!(ModelBlob::parse(&seal(&b)).is_ok());
+            }
+        }
+    }
+
+    #[test]
+    fn int8_blob_refuses_bad_scales_multipliers_and_unchained_zero_points() {
+        for bytes in sources(Numeric::Int8) {
+            let good = ModelBlob::parse(&bytes).unwrap();
+            let refused = |blob: &ModelBlob<'_>| ModelBlob::parse(&seal(blob)).unwrap_err();
+            let domain = |field, layer, index, domain| LoadError::OutOfDomain {
+                field,
+                layer,
+                index,
+                domain,
+            };
+            let scale = "a normal f32 > 0";
+
+            let mut b = good.clone();
+            b.meta.input_quant.scale = f32::INFINITY;
+            assert_eq!(
+                refused(&b),
+                LoadError::NonFinite {
+                    field: "input scale",
+                    layer: None,
+                    index: None
+                }
+            );
+            let mut b = good.clone();
+            b.meta.input_quant.scale = 1e-40; // subnormal
+            assert_eq!(refused(&b), domain("input scale", None, None, scale));
+            let mut b = good.clone();
+            b.meta.output_scale[1] = f32::NAN;
+            assert_eq!(
+                refused(&b),
+                LoadError::NonFinite {
+                    field: "output scale",
+                    layer: None,
+                    index: Some(1)
+                }
+            );
+            let mut b = good.clone();
+            b.meta.output_scale[0] = -1e-4;
+            assert_eq!(refused(&b), domain("output scale", None, Some(0), scale));
+
+            // Multipliers: negative (sign flip) and zero (dead channel).
+            let m0 = i32_at(good.layers[0].multiplier, 5);
+            let neg = with_word(good.layers[0].multiplier, 5, (-m0).to_le_bytes());
+            let mut b = good.clone();
+            b.layers[0].multiplier = &neg;
+            let multiplier = "requantization multiplier";
+            assert_eq!(refused(&b), domain(multiplier, Some(0), Some(5), "> 0"));
+            let zero = with_word(good.layers[1].multiplier, 0, [0; 4]);
+            let mut b = good.clone();
+            b.layers[1].multiplier = &zero;
+            assert_eq!(refused(&b), domain(multiplier, Some(1), Some(0), "> 0"));
+            let mut shift = good.layers[1].shift.to_vec();
+            shift[2] = 31;
+            let mut b = good.clone();
+            b.layers[1].shift = &shift;
+            let shift_rule = domain("requantization shift", Some(1), Some(2), "in [-31, 30]");
+            assert_eq!(refused(&b), shift_rule);
+
+            // Zero points: each layer's input must be what the stage before produces for 0.
+            let zp = |i: usize| good.layers[i].input_zero_point;
+            let mut b = good.clone();
+            b.layers[0].input_zero_point = good.meta.input_quant.zero_point + 1;
+            assert_eq!(
+                refused(&b),
+                LoadError::ZeroPointMismatch {
+                    layer: 0,
+                    expected: good.meta.input_quant.zero_point,
+                    found: good.meta.input_quant.zero_point + 1
+                }
+            );
+            for layer in [1u8, 2] {
+                let mut b = good.clone();
+                let wrong = zp(layer.into()).wrapping_add(1);
+                b.layers[usize::from(layer)].input_zero_point = wrong;
+                assert_eq!(
+                    refused(&b),
+                    LoadError::ZeroPointMismatch {
+                        layer,
+                        expected: zp(layer.into()),
+                        found: wrong
+                    }
+                );
+            }
+            // Through the table: layer 0's ELU table no longer maps its zero to layer 1's.
+            let at = (good.layers[0].output_zero_point + 128) as usize;
+            let mut lut = good.layers[0].lut.to_vec();
+            lut[at] = (lut[at] as i8).wrapping_add(1) as u8;
+            let mut b = good.clone();
+            b.layers[0].lut = &lut;
+            assert_eq!(
+                refused(&b),
+                LoadError::ZeroPointMismatch {
+                    layer: 1,
+                    expected: zp(1).wrapping_add(1),
+                    found: zp(1)
+                }
+            );
+        }
+    }
+
+    #[test]
+    fn int16x8_blob_refuses_bad_scales_multipliers_and_tables() {
+        for bytes in sources(Numeric::Int16x8) {
+            let good = ModelBlob::parse(&bytes).unwrap();
+            let refused = |blob: &ModelBlob<'_>| ModelBlob::parse(&seal(blob)).unwrap_err();
+
+            let mut b = good.clone();
+            b.meta.input_quant.scale = f32::NEG_INFINITY;
+            assert_eq!(
+                refused(&b),
+                LoadError::NonFinite {
+                    field: "input scale",
+                    layer: None,
+                    index: None
+                }
+            );
+            let mut b = good.clone();
+            b.meta.output_scale[1] = 1e-39; // subnormal
+            assert_eq!(
+                refused(&b),
+                LoadError::OutOfDomain {
+                    field: "output scale",
+                    layer: None,
+                    index: Some(1),
+                    domain: "a normal f32 > 0"
+                }
+            );
+
+            let m = i32_at(good.layers[1].multiplier, 3);
+            let neg = with_word(good.layers[1].multiplier, 3, (-m).to_le_bytes());
+            let mut b = good.clone();
+            b.layers[1].multiplier = &neg;
+            assert_eq!(
+                refused(&b),
+                LoadError::OutOfDomain {
+                    field: "requantization multiplier",
+                    layer: Some(1),
+                    index: Some(3),
+                    domain: "> 0"
+                }
+            );
+
+            // Symmetric activations: real 0 is code 0 everywhere, so each table maps 0 to 0.
+            let mut lut = good.layers[0].lut.to_vec();
+            lut[2 * 256..2 * 256 + 2].copy_from_slice(&7i16.to_le_bytes());
+            let mut b = good.clone();
+            b.layers[0].lut = &lut;
+            assert_eq!(
+                refused(&b),
+                LoadError::ZeroPointMismatch {
+                    layer: 1,
+                    expected: 7,
+                    found: 0
+                }
+            );
+        }
     }
 
     #[test]
@@ -1092,6 +1586,34 @@ mod tests {
             computed: 2,
         };
         assert!(std::format!("{e}").contains("corrupt"));
+        let e = LoadError::NonFinite {
+            field: "weight",
+            layer: Some(1),
+            index: Some(17),
+        };
+        assert_eq!(std::format!("{e}"), "layer 1: weight [17] is not finite");
+        let e = LoadError::NonFinite {
+            field: "alarm threshold",
+            layer: None,
+            index: None,
+        };
+        assert_eq!(std::format!("{e}"), "alarm threshold is not finite");
+        let e = LoadError::OutOfDomain {
+            field: "normalisation std",
+            layer: None,
+            index: Some(3),
+            domain: "≥ 1e-6",
+        };
+        assert_eq!(std::format!("{e}"), "normalisation std [3] must be ≥ 1e-6");
+        let e = LoadError::ZeroPointMismatch {
+            layer: 2,
+            expected: -94,
+            found: -93,
+        };
+        assert_eq!(
+            std::format!("{e}"),
+            "layer 2: input zero point is -93, the stage before it produces -94 for 0"
+        );
     }
 
     proptest! {

@@ -9,6 +9,13 @@
 //!   The window keeps the rewards it had, so one lost step does not blind the monitor for the
 //!   next `len` steps; after more than `len` consecutive degraded steps it is cleared, since its
 //!   contents no longer describe the recent motion;
+//! - non-finite values fail closed: a NaN or infinite reward (finite weights and inputs can
+//!   still overflow) makes the step **Degraded** ([`DegradedReason::NonFiniteReward`]) and is
+//!   *not* pushed into the window: it would stay there for `len` steps, and a NaN mean compares
+//!   as "not below the threshold" (Normal), +∞ would hide every low reward beside it and −∞
+//!   would raise alarms on them. Kept out, it costs one step, like a lost frame. A window mean
+//!   that is not finite although every reward in it is (their sum overflowed) is **Degraded**
+//!   too ([`DegradedReason::NonFiniteWindow`]); those rewards are real outputs and stay;
 //! - the alarm latches ([`StepReport::alarm_latched`]) until [`Detector::reset`] (a new episode or
 //!   an operator acknowledging it), while the per-step state keeps following r_a.
 //!
@@ -24,6 +31,8 @@
 //! assert_eq!(detector.step(Some(&obs)).state, DetectorState::WarmingUp);
 //! assert_eq!(detector.step(None).state, DetectorState::Degraded);
 //! ```
+
+use core::fmt;
 
 use crate::encoder::{InferenceError, RewardEncoder};
 use crate::window::RewardWindow;
@@ -55,19 +64,44 @@ impl DetectorState {
     }
 }
 
+/// Why a step is [`DetectorState::Degraded`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DegradedReason {
+    /// No complete observation: frames missing, late or corrupt (the firmware passed `None`).
+    Incomplete,
+    /// The encoder refused the observation.
+    Refused(InferenceError),
+    /// The encoder's reward was NaN or infinite; it was kept out of the window.
+    NonFiniteReward,
+    /// The window mean was NaN or infinite (the sum of its rewards overflowed).
+    NonFiniteWindow,
+}
+
+impl fmt::Display for DegradedReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            DegradedReason::Incomplete => write!(f, "observation incomplete"),
+            DegradedReason::Refused(e) => write!(f, "observation refused: {e}"),
+            DegradedReason::NonFiniteReward => write!(f, "reward is not finite"),
+            DegradedReason::NonFiniteWindow => write!(f, "window mean is not finite"),
+        }
+    }
+}
+
 /// The detector's answer for one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
-    /// R_AVRIL of this step (None when degraded).
+    /// R_AVRIL of this step (None when degraded; always finite).
     pub reward: Option<f32>,
-    /// r_a over the window ending at this step (None while warming up or degraded).
+    /// r_a over the window ending at this step (None while warming up or degraded; always
+    /// finite).
     pub window_mean: Option<f32>,
     /// This step's state.
     pub state: DetectorState,
     /// Whether an alarm has been raised since the last reset.
     pub alarm_latched: bool,
-    /// Why the observation was refused, when it was.
-    pub refused: Option<InferenceError>,
+    /// Why the step is degraded (Some exactly when `state` is Degraded).
+    pub degraded: Option<DegradedReason>,
 }
 
 /// Counts of what the detector has seen since it was created.
@@ -75,7 +109,7 @@ pub struct StepReport {
 pub struct DetectorCounters {
     /// Steps scored.
     pub scored: u32,
-    /// Steps degraded (missing frames or refused observations).
+    /// Steps degraded (missing frames, refused observations, non-finite values).
     pub degraded: u32,
     /// Steps in alarm.
     pub alarms: u32,
@@ -137,17 +171,29 @@ impl<'a> Detector<'a> {
 
     /// Processes one control step: `Some(observation)` when complete, `None` when degraded.
     pub fn step(&mut self, observation: Option<&[f32]>) -> StepReport {
-        let posterior = match observation.map(|o| self.encoder.infer(o)) {
-            Some(Ok(p)) => p,
-            Some(Err(e)) => return self.degraded(Some(e)),
-            None => return self.degraded(None),
+        let reward = match observation.map(|o| self.encoder.infer(o)) {
+            Some(Ok(p)) if p.reward.is_finite() => p.reward,
+            Some(Ok(_)) => return self.degraded(DegradedReason::NonFiniteReward),
+            Some(Err(e)) => return self.degraded(DegradedReason::Refused(e)),
+            None => return self.degraded(DegradedReason::Incomplete),
         };
         self.degraded_run = 0;
         self.counters.scored = self.counters.scored.saturating_add(1);
-        self.window.push(posterior.reward);
+        self.window.push(reward);
         let window_mean = self.window.mean();
         let state = match window_mean {
             None => DetectorState::WarmingUp,
+            Some(m) if !m.is_finite() => {
+                // The reward was scored and stays in the window; the verdict cannot be made.
+                self.counters.degraded = self.counters.degraded.saturating_add(1);
+                return StepReport {
+                    reward: None,
+                    window_mean: None,
+                    state: DetectorState::Degraded,
+                    alarm_latched: self.latched,
+                    degraded: Some(DegradedReason::NonFiniteWindow),
+                };
+            }
             Some(m) if m < self.threshold => DetectorState::Alarm,
             Some(_) => DetectorState::Normal,
         };
@@ -156,15 +202,15 @@ impl<'a> Detector<'a> {
             self.counters.alarms = self.counters.alarms.saturating_add(1);
         }
         StepReport {
-            reward: Some(posterior.reward),
+            reward: Some(reward),
             window_mean,
             state,
             alarm_latched: self.latched,
-            refused: None,
+            degraded: None,
         }
     }
 
-    fn degraded(&mut self, refused: Option<InferenceError>) -> StepReport {
+    fn degraded(&mut self, reason: DegradedReason) -> StepReport {
         self.counters.degraded = self.counters.degraded.saturating_add(1);
         self.degraded_run = self.degraded_run.saturating_add(1);
         if self.degraded_run > self.window.len() {
@@ -175,7 +221,7 @@ impl<'a> Detector<'a> {
             window_mean: None,
             state: DetectorState::Degraded,
             alarm_latched: self.latched,
-            refused,
+            degraded: Some(reason),
         }
     }
 }
@@ -200,6 +246,28 @@ mod tests {
             .with_alarm(3, threshold)
             .to_bytes()
             .unwrap()
+    }
+
+    /// reward = w0 · obs[0] + w1 · obs[1] (Normal head, f32): finite weights and inputs whose
+    /// products overflow give an infinite or NaN reward from a valid blob.
+    fn linear_model(w0: f32, w1: f32, threshold: f32) -> Vec<u8> {
+        let mut mlp = FloatMlp::random(19, &[], Activation::Identity, 0);
+        mlp.norm_mean = vec![0.0; 19];
+        mlp.norm_std = vec![1.0; 19];
+        let l = &mut mlp.layers[0];
+        l.weights = vec![0.0; 38];
+        (l.weights[0], l.weights[1]) = (w0, w1);
+        l.bias = vec![0.0; 2];
+        OwnedModel::from_f32(&mlp, 9, OutputHead::Normal)
+            .with_alarm(3, threshold)
+            .to_bytes()
+            .unwrap()
+    }
+
+    fn obs2(a: f32, b: f32) -> [f32; 19] {
+        let mut o = [0.0; 19];
+        (o[0], o[1]) = (a, b);
+        o
     }
 
     fn obs(r: f32) -> [f32; 19] {
@@ -244,8 +312,13 @@ mod tests {
         }
         let s = d.step(None);
         assert_eq!(
-            (s.state, s.reward, s.window_mean),
-            (DetectorState::Degraded, None, None)
+            (s.state, s.reward, s.window_mean, s.degraded),
+            (
+                DetectorState::Degraded,
+                None,
+                None,
+                Some(DegradedReason::Incomplete)
+            )
         );
         // One degraded step: the window still holds three rewards.
         assert_eq!(d.step(Some(&obs(0.9))).state, DetectorState::Normal);
@@ -264,8 +337,10 @@ mod tests {
         let s = d.step(Some(&[0.0; 5]));
         assert_eq!(s.state, DetectorState::Degraded);
         assert!(matches!(
-            s.refused,
-            Some(InferenceError::WrongInputLength { .. })
+            s.degraded,
+            Some(DegradedReason::Refused(
+                InferenceError::WrongInputLength { .. }
+            ))
         ));
     }
 
@@ -280,5 +355,81 @@ mod tests {
             assert_eq!(DetectorState::from_code(s as u8), Some(s));
         }
         assert_eq!(DetectorState::from_code(4), None);
+    }
+
+    #[test]
+    fn non_finite_reward_is_degraded_and_kept_out_of_the_window() {
+        use DetectorState::*;
+        let bytes = linear_model(2.0, -2.0, 0.5);
+        let mut d = Detector::new(RewardEncoder::from_bytes(&bytes).unwrap());
+        let max = f32::MAX;
+        let steps = [
+            (obs2(0.45, 0.0), WarmingUp, None), // reward 0.9
+            (obs2(0.45, 0.0), WarmingUp, None),
+            (
+                obs2(max, max),
+                Degraded,
+                Some(DegradedReason::NonFiniteReward),
+            ), // ∞ − ∞
+            (obs2(0.45, 0.0), Normal, None), // the window holds three 0.9, no NaN
+            (
+                obs2(max, 0.0),
+                Degraded,
+                Some(DegradedReason::NonFiniteReward),
+            ), // +∞
+            (
+                obs2(-max, 0.0),
+                Degraded,
+                Some(DegradedReason::NonFiniteReward),
+            ), // −∞
+            (obs2(0.15, 0.0), Normal, None), // (0.9 + 0.9 + 0.3) / 3 = 0.7
+        ];
+        for (k, (o, state, reason)) in steps.iter().enumerate() {
+            let s = d.step(Some(o));
+            assert_eq!((s.state, s.degraded), (*state, *reason), "step {k}: {s:?}");
+            assert!(s.reward.is_none_or(f32::is_finite), "step {k}: {s:?}");
+            assert!(s.window_mean.is_none_or(f32::is_finite), "step {k}: {s:?}");
+            if *state == Degraded {
+                assert_eq!((s.reward, s.window_mean), (None, None));
+            }
+        }
+        let s = d.step(Some(&obs2(0.45, 0.0)));
+        assert!((s.window_mean.unwrap() - 0.7).abs() < 1e-6, "{s:?}");
+        // −∞ raised no alarm, and the counters saw three degraded steps.
+        assert!(!s.alarm_latched);
+        assert_eq!((d.counters().scored, d.counters().degraded), (5, 3));
+        assert_eq!(
+            std::format!("{}", DegradedReason::NonFiniteReward),
+            "reward is not finite"
+        );
+    }
+
+    #[test]
+    fn overflowing_window_mean_is_degraded() {
+        use DetectorState::*;
+        let bytes = identity_model(0.5);
+        let mut d = Detector::new(RewardEncoder::from_bytes(&bytes).unwrap());
+        let big = obs(f32::MAX);
+        let states: Vec<_> = [&big, &big, &big, &obs(0.9), &obs(0.9), &obs(0.9)]
+            .iter()
+            .map(|o| {
+                let s = d.step(Some(&o[..]));
+                assert!(s.window_mean.is_none_or(f32::is_finite), "{s:?}");
+                (s.state, s.degraded)
+            })
+            .collect();
+        let overflow = (Degraded, Some(DegradedReason::NonFiniteWindow));
+        assert_eq!(
+            states,
+            vec![
+                (WarmingUp, None),
+                (WarmingUp, None),
+                overflow,       // MAX + MAX + MAX
+                overflow,       // MAX + MAX + 0.9
+                (Normal, None), // (MAX + 0.9 + 0.9) / 3 is finite
+                (Normal, None),
+            ]
+        );
+        assert_eq!(d.counters().degraded, 2);
     }
 }

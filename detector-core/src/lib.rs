@@ -25,6 +25,6 @@ pub mod quant;
 pub mod window;
 
 pub use blob::{LoadError, ModelBlob};
-pub use detector::{Detector, DetectorState, StepReport};
+pub use detector::{DegradedReason, Detector, DetectorState, StepReport};
 pub use encoder::{Posterior, RewardEncoder};
 pub use observation::{Observation, OBS_DIM};
