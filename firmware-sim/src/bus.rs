@@ -51,6 +51,9 @@ pub enum BusError {
     Io(std::io::Error),
     /// The bus was closed (all peers gone, or shut down).
     Closed,
+    /// The connection under the bus is gone: the peer hung up, or the receive path failed
+    /// (its reader thread ended); the text says which.
+    Disconnected(String),
 }
 
 impl fmt::Display for BusError {
@@ -69,6 +72,7 @@ impl fmt::Display for BusError {
             BusError::Protocol(s) => write!(f, "socketcand protocol error: {s}"),
             BusError::Io(e) => write!(f, "bus I/O error: {e}"),
             BusError::Closed => write!(f, "bus closed"),
+            BusError::Disconnected(why) => write!(f, "bus connection closed: {why}"),
         }
     }
 }

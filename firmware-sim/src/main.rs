@@ -12,7 +12,7 @@ use firmware_sim::bus::{Bus, BusSpec};
 use firmware_sim::firmware::{run, Firmware, FirmwareConfig, RunLimits};
 use firmware_sim::hub::Hub;
 use firmware_sim::socketcan_bus::SocketCanBus;
-use firmware_sim::socketcand::server::SocketcandServer;
+use firmware_sim::socketcand::server::{ServerConfig, SocketcandServer};
 
 #[derive(Parser)]
 #[command(
@@ -54,6 +54,8 @@ enum Command {
         /// Print events and the final counters as JSON lines.
         #[arg(long)]
         json: bool,
+        #[command(flatten)]
+        server: ServerArgs,
     },
     /// Measure the socketcand path: lossless frames/s at rising rates and step latency (JSON).
     Bench {
@@ -101,6 +103,35 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// The socketcand server's limits (`--bus socketcand://…` only).
+#[derive(clap::Args)]
+struct ServerArgs {
+    /// socketcand clients served at once; one more gets `< error … >` and is closed.
+    #[arg(long, default_value_t = 16)]
+    max_clients: usize,
+    /// A socketcand client must reach raw mode within this long, ms.
+    #[arg(long, default_value_t = 10_000)]
+    handshake_timeout_ms: u64,
+    /// A raw client with no traffic either way for this long is closed, ms (0: never).
+    #[arg(long, default_value_t = 300_000)]
+    idle_timeout_ms: u64,
+    /// A client whose socket accepts nothing for this long is evicted, ms.
+    #[arg(long, default_value_t = 5_000)]
+    write_timeout_ms: u64,
+}
+
+impl ServerArgs {
+    fn config(&self) -> ServerConfig {
+        ServerConfig {
+            max_clients: self.max_clients,
+            handshake_timeout: Duration::from_millis(self.handshake_timeout_ms),
+            idle_timeout: (self.idle_timeout_ms > 0)
+                .then(|| Duration::from_millis(self.idle_timeout_ms)),
+            write_timeout: Duration::from_millis(self.write_timeout_ms.max(1)),
+        }
+    }
 }
 
 fn read_blob(path: &Path) -> Result<Vec<u8>> {
@@ -223,6 +254,7 @@ fn run_firmware(
     threshold: Option<f32>,
     limits: RunLimits,
     json: bool,
+    server_config: ServerConfig,
 ) -> Result<()> {
     let bytes = read_blob(blob_path)?;
     let encoder = RewardEncoder::from_bytes(&bytes).map_err(|e| anyhow!("{e}"))?;
@@ -238,8 +270,8 @@ fn run_firmware(
         ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
             .context("cannot install the Ctrl-C handler")?;
     }
-    // Keep the server alive for the whole run.
-    let mut _server = None;
+    // Keep the server (and its hub, for the counters) alive for the whole run.
+    let mut served: Option<(SocketcandServer, Arc<Hub>)> = None;
     let mut port: Box<dyn Bus> = match spec {
         BusSpec::SocketCan(iface) => {
             let bus = SocketCanBus::open(&iface).map_err(|e| anyhow!("{e}"))?;
@@ -253,7 +285,13 @@ fn run_firmware(
         }
         BusSpec::Socketcand(addr) => {
             let hub = Hub::new();
-            let server = SocketcandServer::start(addr, Arc::clone(&hub))
+            if server_config.max_clients == 0 {
+                return Err(anyhow!("--max-clients must be at least 1"));
+            }
+            if server_config.handshake_timeout.is_zero() {
+                return Err(anyhow!("--handshake-timeout-ms must be at least 1"));
+            }
+            let server = SocketcandServer::start_with(addr, Arc::clone(&hub), server_config)
                 .with_context(|| format!("cannot serve socketcand on {addr}"))?;
             let local = server.local_addr();
             eprintln!("firmware-sim: serving socketcand on {local} (python-can: interface socketcand, host {}, port {}, channel vcan0)", local.ip(), local.port());
@@ -263,8 +301,9 @@ fn run_firmware(
                     serde_json::json!({"event": "listening", "addr": local.to_string(), "model_id": model_id})
                 );
             }
-            _server = Some(server);
-            Box::new(hub.port())
+            let port = hub.port();
+            served = Some((server, hub));
+            Box::new(port)
         }
     };
     eprintln!(
@@ -280,7 +319,16 @@ fn run_firmware(
         "steps_degraded": l.steps_degraded, "steps_lost": l.steps_lost, "frames_missing": l.frames_missing,
         "target_lost": l.target_lost,
     });
-    let summary = serde_json::json!({"event": "stopped", "firmware": c, "link": link});
+    let mut summary = serde_json::json!({"event": "stopped", "firmware": c, "link": link});
+    if let Some((server, hub)) = &served {
+        let h = hub.counters();
+        summary["server"] = serde_json::json!(server.counters().snapshot());
+        summary["bus"] = serde_json::json!({
+            "frames": h.frames.load(Ordering::Relaxed),
+            "delivered": h.delivered.load(Ordering::Relaxed),
+            "dropped": h.dropped.load(Ordering::Relaxed),
+        });
+    }
     if json {
         println!("{summary}");
     } else {
@@ -289,7 +337,10 @@ fn run_firmware(
             serde_json::to_string_pretty(&summary).unwrap_or_default()
         );
     }
-    result.map_err(|e| anyhow!("{e}"))
+    let bus_name = port.describe();
+    drop(port);
+    drop(served);
+    result.map_err(|e| anyhow!("the bus ({bus_name}) failed, the monitor stopped: {e}"))
 }
 
 fn main() {
@@ -330,6 +381,7 @@ fn main() {
             max_steps,
             idle_exit_ms,
             json,
+            server,
         } => {
             let config = FirmwareConfig {
                 status_period: Duration::from_millis(status_period_ms),
@@ -339,7 +391,15 @@ fn main() {
                 max_steps,
                 idle_exit: idle_exit_ms.map(Duration::from_millis),
             };
-            run_firmware(&blob, &bus, config, threshold, limits, json)
+            run_firmware(
+                &blob,
+                &bus,
+                config,
+                threshold,
+                limits,
+                json,
+                server.config(),
+            )
         }
     };
     if let Err(e) = result {

@@ -2,8 +2,12 @@
 //! CAN interrupt would fill it. The lock stands for the interrupt-masking critical section;
 //! it is held only to push or pop one frame. Producers never wait for space: a full queue
 //! drops the frame and counts it, so a flood cannot stall a sender or grow memory.
+//!
+//! A producer that dies (a socket read failed, the peer hung up) [`RxQueue::close`]s the queue
+//! with its reason: the consumer gets the frames still queued, then that reason, instead of
+//! waiting forever on a receive path that no longer exists.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
@@ -27,6 +31,9 @@ pub struct RxQueue<const N: usize = RX_CAPACITY> {
     ready: Condvar,
     enqueued: AtomicU64,
     overflow: AtomicU64,
+    closed: AtomicBool,
+    /// Why the producer stopped; set once, host-side only (the MCU's receive path never dies).
+    reason: Mutex<Option<String>>,
 }
 
 impl<const N: usize> Default for RxQueue<N> {
@@ -43,6 +50,8 @@ impl<const N: usize> RxQueue<N> {
             ready: Condvar::new(),
             enqueued: AtomicU64::new(0),
             overflow: AtomicU64::new(0),
+            closed: AtomicBool::new(false),
+            reason: Mutex::new(None),
         }
     }
 
@@ -58,20 +67,62 @@ impl<const N: usize> RxQueue<N> {
         ok
     }
 
-    /// Consumer side: the next frame, waiting up to `timeout`.
+    /// Consumer side: the next frame, waiting up to `timeout` (not at all once closed).
     pub fn pop(&self, timeout: Duration) -> Option<Received> {
-        let deadline = Instant::now() + timeout;
+        let deadline = Instant::now().checked_add(timeout);
         let mut q = self.queue.lock().ok()?;
         loop {
             if let Some(r) = q.pop_front() {
                 return Some(r);
             }
-            let now = Instant::now();
-            if now >= deadline {
+            if self.closed.load(Ordering::Acquire) {
                 return None;
             }
-            q = self.ready.wait_timeout(q, deadline - now).ok()?.0;
+            let now = Instant::now();
+            // An unrepresentable deadline (a huge timeout) waits in bounded slices.
+            let wait = match deadline {
+                Some(d) if now >= d => return None,
+                Some(d) => d - now,
+                None => Duration::from_secs(3600),
+            };
+            q = self.ready.wait_timeout(q, wait).ok()?.0;
         }
+    }
+
+    /// Consumer side: like [`RxQueue::pop`], but once the queue is closed and drained, the
+    /// producer's reason as the error.
+    pub fn pop_or_closed(&self, timeout: Duration) -> Result<Option<Received>, String> {
+        match self.pop(timeout) {
+            Some(r) => Ok(Some(r)),
+            None => match self.closed_reason() {
+                Some(reason) => Err(reason),
+                None => Ok(None),
+            },
+        }
+    }
+
+    /// Producer side, once: no more frames will come, because of `reason`. Wakes the consumer;
+    /// frames already queued are still delivered. A second close keeps the first reason.
+    pub fn close(&self, reason: impl Into<String>) {
+        if let Ok(mut r) = self.reason.lock() {
+            if r.is_none() {
+                *r = Some(reason.into());
+            }
+        }
+        // Set under the queue lock, so a consumer between its check and its wait cannot miss
+        // the wake-up.
+        let _q = self.queue.lock();
+        self.closed.store(true, Ordering::Release);
+        self.ready.notify_all();
+    }
+
+    /// Why the producer stopped, once it has.
+    pub fn closed_reason(&self) -> Option<String> {
+        if !self.closed.load(Ordering::Acquire) {
+            return None;
+        }
+        let reason = self.reason.lock().ok().and_then(|r| r.clone());
+        Some(reason.unwrap_or_else(|| "receive path stopped".to_string()))
     }
 
     /// Frames accepted since creation.
@@ -127,5 +178,40 @@ mod tests {
         let got = q.pop(Duration::from_secs(5)).unwrap();
         assert_eq!(got.timestamp_us, 7);
         t.join().unwrap();
+    }
+
+    #[test]
+    fn close_wakes_the_consumer_and_keeps_queued_frames() {
+        let q: Arc<RxQueue> = Arc::new(RxQueue::new());
+        q.push(frame(1));
+        let p = Arc::clone(&q);
+        let t = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            p.close("read failed: EIO");
+            p.close("second reason is ignored");
+        });
+        assert_eq!(
+            q.pop_or_closed(Duration::ZERO)
+                .unwrap()
+                .unwrap()
+                .timestamp_us,
+            1
+        );
+        // Blocks until the close, not for the whole timeout.
+        let start = Instant::now();
+        assert_eq!(
+            q.pop_or_closed(Duration::from_secs(30)).unwrap_err(),
+            "read failed: EIO"
+        );
+        assert!(start.elapsed() < Duration::from_secs(10));
+        t.join().unwrap();
+        assert!(
+            q.pop(Duration::from_secs(30)).is_none(),
+            "no wait once closed"
+        );
+        assert!(
+            q.pop(Duration::MAX).is_none(),
+            "a huge timeout does not overflow"
+        );
     }
 }
