@@ -1,11 +1,12 @@
-//! Bakes a real 19→64→64→2 int8 blob into the binary, so the proof links the whole load and
-//! inference path, not a stub.
-use detector_core::blob::{Activation, OutputHead};
+//! Bakes a real 38→64→64→2 int8 blob that reads [o_t, o_t − o_{t−1}] into the binary, so the
+//! proof links the whole load, motion-state and inference path, not a stub.
+use detector_core::blob::{Activation, InputKind, OutputHead};
 use detector_core::owned::{random_inputs, FloatMlp, OwnedModel};
 
 fn main() {
-    let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, 7);
-    let model = OwnedModel::quantize_int8(&mlp, 7, OutputHead::Beta, &random_inputs(19, 128, 8));
+    let mlp = FloatMlp::random(38, &[64, 64], Activation::Elu, 7);
+    let model = OwnedModel::quantize_int8(&mlp, 7, OutputHead::Beta, &random_inputs(38, 128, 8))
+        .with_input_kind(InputKind::ObservationDelta);
     let bytes = match model.with_alarm(3, 0.3).to_bytes() {
         Ok(b) => b,
         Err(e) => panic!("cannot build the proof's blob: {e}"),

@@ -61,10 +61,12 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let inputs = random_inputs(19, 64, 13);
+    // States of the blob's input length (19, or 38 for an observation+delta blob).
+    let dim = encoder.input_dim();
+    let inputs = random_inputs(dim, 64, 13);
     let mut acc = 0.0f32;
     for i in 0..n {
-        let obs = &inputs[(i % 64) * 19..(i % 64) * 19 + 19];
+        let obs = &inputs[(i % 64) * dim..(i % 64) * dim + dim];
         acc += encoder
             .infer(std::hint::black_box(obs))
             .map(|p| p.reward)

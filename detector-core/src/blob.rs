@@ -3,7 +3,7 @@
 //! ```text
 //! offset  size  field
 //!      0     4  magic "AVRD"
-//!      4     2  format version (u16 LE), currently 2
+//!      4     2  format version (u16 LE), currently 3
 //!      6     2  reserved, must be 0
 //!      8     4  payload length in bytes (u32 LE)
 //!     12     4  CRC-32/ISO-HDLC of the payload (u32 LE)
@@ -19,6 +19,12 @@
 //! further checks failing. Writing ([`ModelBlob::emit`]) needs no heap either.
 //!
 //! All multi-byte numbers inside byte fields are little-endian.
+//!
+//! The payload's first byte is the [`InputKind`] code: what the encoder reads, the observation
+//! alone or the observation and its difference to the previous step's (a Markov state). An
+//! unknown code is refused by name ([`LoadError::UnknownInputKind`]) before anything else is
+//! read, and `input_dim` must be that kind's state length. Version 2 had no input kind (its
+//! encoders read the observation) and is refused by version.
 //!
 //! In an integer blob the last layer is not requantized: its int32 accumulators times
 //! [`ModelMeta::output_scale`] are the network's outputs. A fault drives the outputs beyond
@@ -37,11 +43,12 @@ use core::fmt;
 use serde::{Deserialize, Serialize};
 
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYERS, MAX_LAYER_WIDTH, MAX_WINDOW, OUTPUT_DIM};
+use crate::observation::OBS_DIM;
 
 /// The four bytes every blob starts with.
 pub const MAGIC: [u8; 4] = *b"AVRD";
 /// The payload layout this build reads and writes.
-pub const FORMAT_VERSION: u16 = 2;
+pub const FORMAT_VERSION: u16 = 3;
 /// Size of the fixed header.
 pub const HEADER_LEN: usize = 16;
 /// Smallest normalisation std a blob may hold. A std is a divisor: one below this (a
@@ -152,6 +159,94 @@ pub enum Numeric {
     Int16x8,
 }
 
+/// What the reward encoder reads: the state built from the step's observation.
+///
+/// One observation is not a Markov state: it says where the arm is, not where it is going.
+/// [`InputKind::ObservationDelta`] adds the motion since the previous control step. Stored as
+/// one byte, the payload's first (codes below); [`crate::encoder::EncoderInput`] builds the
+/// state, and [`crate::Detector`] keeps the previous observation for it.
+///
+/// | kind               | code | state                                   | values |
+/// |--------------------|------|-----------------------------------------|--------|
+/// | `Observation`      | 0    | o_t                                     | 19     |
+/// | `ObservationDelta` | 1    | [o_t, o_t − o_{t−1}] (element-wise, f32) | 38     |
+///
+/// The difference is taken on the raw (un-normalised) observation as the device receives it;
+/// the blob's normalisation then covers the whole state. With no previous observation (the
+/// first step of an episode, or the first complete step after a degraded one) the difference
+/// is zero: o_{t−1} := o_t.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum InputKind {
+    /// The observation o_t alone (every blob before format 3).
+    Observation = 0,
+    /// The observation and its difference to the previous step's, [o_t, o_t − o_{t−1}].
+    ObservationDelta = 1,
+}
+
+impl InputKind {
+    /// The kind's code in the blob.
+    pub const fn code(self) -> u8 {
+        self as u8
+    }
+
+    /// The kind of a code; `None` for a code this build does not know.
+    pub const fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Self::Observation),
+            1 => Some(Self::ObservationDelta),
+            _ => None,
+        }
+    }
+
+    /// Length of the state the encoder reads (the blob's `input_dim`).
+    pub const fn state_len(self) -> usize {
+        match self {
+            Self::Observation => OBS_DIM,
+            Self::ObservationDelta => 2 * OBS_DIM,
+        }
+    }
+
+    /// Whether the state needs the previous observation.
+    pub const fn uses_previous(self) -> bool {
+        matches!(self, Self::ObservationDelta)
+    }
+
+    /// A short name: `observation`, `observation+delta`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Observation => "observation",
+            Self::ObservationDelta => "observation+delta",
+        }
+    }
+}
+
+impl fmt::Display for InputKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+// One raw byte on the wire (postcard's u8), so `ModelBlob::parse` can read the code before the
+// rest and name an unknown one.
+impl Serialize for InputKind {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_u8(self.code())
+    }
+}
+
+impl<'de> Deserialize<'de> for InputKind {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let code = u8::deserialize(deserializer)?;
+        Self::from_code(code).ok_or_else(|| {
+            serde::de::Error::invalid_value(
+                serde::de::Unexpected::Unsigned(u64::from(code)),
+                &"an input kind code (0 or 1)",
+            )
+        })
+    }
+}
+
 /// The activation after a layer.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Activation {
@@ -193,9 +288,11 @@ pub struct QuantParams {
 /// Everything in the payload but the layers.
 #[derive(Serialize, Deserialize, Debug, Clone, Copy, PartialEq)]
 pub struct ModelMeta<'a> {
+    /// What the encoder reads (the payload's first byte).
+    pub input_kind: InputKind,
     /// Identifies the trained model (reported in the status frame).
     pub model_id: u32,
-    /// Length of the observation the encoder takes.
+    /// Length of the state the encoder takes: `input_kind.state_len()`.
     pub input_dim: u16,
     /// f32 or int8.
     pub numeric: Numeric,
@@ -205,7 +302,7 @@ pub struct ModelMeta<'a> {
     pub window_len: u8,
     /// Alarm when the window average falls below this.
     pub alarm_threshold: f32,
-    /// Per-input mean subtracted before the network (f32 LE × input_dim).
+    /// Per-input mean subtracted before the network (f32 LE × input_dim, over the whole state).
     #[serde(borrow, with = "serde_bytes")]
     pub norm_mean: &'a [u8],
     /// Per-input standard deviation divided out (f32 LE × input_dim, each ≥ [`NORM_STD_FLOOR`]).
@@ -282,6 +379,8 @@ pub enum LoadError {
     BadMagic { found: [u8; 4] },
     /// A format version this build does not read.
     UnsupportedVersion { found: u16, supported: u16 },
+    /// An [`InputKind`] code this build does not know.
+    UnknownInputKind { code: u8 },
     /// The payload's CRC-32 differs from the header's.
     CrcMismatch { expected: u32, computed: u32 },
     /// The payload is not a valid postcard encoding of the model (CRC matched: a writer bug).
@@ -377,6 +476,11 @@ impl fmt::Display for LoadError {
                     "blob corrupt: CRC-32 {computed:#010x} does not match header {expected:#010x}"
                 )
             }
+            LoadError::UnknownInputKind { code } => write!(
+                f,
+                "blob input kind code {code} is unknown (this build reads 0 = observation, \
+                 1 = observation+delta)"
+            ),
             LoadError::Malformed { what } => write!(f, "blob payload malformed: {what}"),
             LoadError::TrailingBytes { count } => {
                 write!(f, "blob payload has {count} unexpected trailing bytes")
@@ -483,6 +587,12 @@ impl<'a> ModelBlob<'a> {
                 computed,
             });
         }
+        // The input kind is the payload's first byte: name an unknown one before parsing on.
+        if let Some(&code) = payload.first() {
+            if InputKind::from_code(code).is_none() {
+                return Err(LoadError::UnknownInputKind { code });
+            }
+        }
         let (meta, mut rest): (ModelMeta<'a>, &'a [u8]) = postcard::take_from_bytes(payload)
             .map_err(|_| LoadError::Malformed {
                 what: "model header",
@@ -525,7 +635,8 @@ impl<'a> ModelBlob<'a> {
     /// normalisers, threshold, scales), a normalisation std at least [`NORM_STD_FLOOR`], and in
     /// an integer blob every scale a positive normal f32, every requantization multiplier
     /// positive with its shift in `[-31, 30]`, and the zero points chained from the input
-    /// through every layer ([`LoadError::ZeroPointMismatch`]). A blob that breaks one would
+    /// through every layer ([`LoadError::ZeroPointMismatch`]). `input_dim` must be the state
+    /// length of the blob's [`InputKind`]. A blob that breaks one would
     /// not crash the kernels, it would score wrongly: NaN rewards, flipped signs, shifted
     /// activations.
     pub fn validate(&self) -> Result<(), LoadError> {
@@ -543,6 +654,15 @@ impl<'a> ModelBlob<'a> {
                 max: MAX_INPUT_DIM,
             });
         }
+        check_len(
+            match m.input_kind {
+                InputKind::Observation => "input dimension (input kind observation)",
+                InputKind::ObservationDelta => "input dimension (input kind observation+delta)",
+            },
+            None,
+            m.input_kind.state_len(),
+            input_dim,
+        )?;
         if usize::from(m.window_len) > MAX_WINDOW {
             return Err(LoadError::CapacityExceeded {
                 what: "window length",
@@ -905,6 +1025,26 @@ mod tests {
         .with_alarm(3, 0.42)
     }
 
+    /// The same shape reading [o_t, o_t − o_{t−1}]: 38 inputs, calibrated on episode states.
+    fn delta_model(numeric: Numeric) -> OwnedModel {
+        let mlp = FloatMlp::random(38, &[64, 64], Activation::Elu, 42);
+        let calib = random_inputs(38, 64, 1);
+        match numeric {
+            Numeric::F32 => OwnedModel::from_f32(&mlp, 0xA11CE, OutputHead::Beta),
+            Numeric::Int8 => OwnedModel::quantize_int8(&mlp, 0xA11CE, OutputHead::Beta, &calib),
+            Numeric::Int16x8 => OwnedModel::quantize_int16x8(
+                &mlp,
+                0xA11CE,
+                OutputHead::Beta,
+                &calib,
+                crate::owned::WeightScales::PerChannel,
+                1.0,
+            ),
+        }
+        .with_input_kind(InputKind::ObservationDelta)
+        .with_alarm(3, 0.42)
+    }
+
     /// Serialises a possibly invalid model, with a correct header and CRC.
     fn craft(m: &OwnedModel) -> Vec<u8> {
         let view = m.view();
@@ -1023,7 +1163,17 @@ mod tests {
         let bytes = model(Numeric::F32).to_bytes().unwrap();
         assert_eq!(
             &bytes[0..8],
-            &[b'A', b'V', b'R', b'D', 0x02, 0x00, 0x00, 0x00]
+            &[b'A', b'V', b'R', b'D', 0x03, 0x00, 0x00, 0x00]
+        );
+        // The payload opens with the input kind code, then the model id (varint 0xA11CE).
+        assert_eq!(
+            &bytes[HEADER_LEN..HEADER_LEN + 4],
+            &[0x00, 0xCE, 0xA3, 0x28]
+        );
+        let delta = delta_model(Numeric::F32).to_bytes().unwrap();
+        assert_eq!(
+            &delta[HEADER_LEN..HEADER_LEN + 4],
+            &[0x01, 0xCE, 0xA3, 0x28]
         );
         let h = BlobHeader::new_checked(&bytes[..]).unwrap();
         assert_eq!(h.payload_len() as usize, bytes.len() - HEADER_LEN);
@@ -1068,9 +1218,122 @@ mod tests {
             ModelBlob::parse(&bytes),
             Err(LoadError::UnsupportedVersion {
                 found: 1,
-                supported: 2
+                supported: 3
             })
         );
+    }
+
+    #[test]
+    fn format_2_blob_is_refused_by_version() {
+        // A format-2 blob: the same payload without the input kind byte, version 2.
+        let v3 = model(Numeric::Int8).to_bytes().unwrap();
+        let payload = &v3[HEADER_LEN + 1..];
+        let mut v2 = std::vec![b'A', b'V', b'R', b'D', 0x02, 0x00, 0x00, 0x00];
+        v2.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        v2.extend_from_slice(&crc32(payload).to_le_bytes());
+        v2.extend_from_slice(payload);
+        let err = ModelBlob::parse(&v2).unwrap_err();
+        assert_eq!(
+            err,
+            LoadError::UnsupportedVersion {
+                found: 2,
+                supported: 3
+            }
+        );
+        assert_eq!(
+            std::format!("{err}"),
+            "blob format version 2 is not supported (this build reads 3)"
+        );
+        // Even the smallest format-2 header is refused by version, before the payload.
+        let header = [b'A', b'V', b'R', b'D', 2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
+        assert!(matches!(
+            ModelBlob::parse(&header),
+            Err(LoadError::UnsupportedVersion { found: 2, .. })
+        ));
+    }
+
+    #[test]
+    fn unknown_input_kind_is_refused_naming_it() {
+        let bytes = model(Numeric::F32).to_bytes().unwrap();
+        for code in [2u8, 0x7F, 0x80, 0xFF] {
+            let mut payload = bytes[HEADER_LEN..].to_vec();
+            payload[0] = code;
+            let err = ModelBlob::parse(&reseal(&payload)).unwrap_err();
+            assert_eq!(err, LoadError::UnknownInputKind { code });
+            assert!(
+                std::format!("{err}").starts_with(&std::format!("blob input kind code {code} ")),
+                "{err}"
+            );
+        }
+        // The serde path refuses it too (for callers that deserialise the meta themselves).
+        let mut payload = bytes[HEADER_LEN..].to_vec();
+        payload[0] = 2;
+        assert!(postcard::take_from_bytes::<ModelMeta<'_>>(&payload).is_err());
+        for kind in [InputKind::Observation, InputKind::ObservationDelta] {
+            assert_eq!(InputKind::from_code(kind.code()), Some(kind));
+        }
+        assert_eq!(InputKind::from_code(2), None);
+    }
+
+    #[test]
+    fn input_dim_must_be_the_kinds_state_length() {
+        for numeric in [Numeric::F32, Numeric::Int8, Numeric::Int16x8] {
+            let delta = delta_model(numeric);
+            let bytes = delta.to_bytes().unwrap();
+            let blob = ModelBlob::parse(&bytes).unwrap();
+            assert_eq!(
+                (blob.meta.input_kind, blob.meta.input_dim),
+                (InputKind::ObservationDelta, 38)
+            );
+            assert_eq!(blob.mac_count(), 38 * 64 + 64 * 64 + 64 * 2);
+            // A 38-input model that says it reads the observation alone…
+            let wrong = delta.clone().with_input_kind(InputKind::Observation);
+            let err = ModelBlob::parse(&craft(&wrong)).unwrap_err();
+            assert_eq!(
+                err,
+                LoadError::DimensionMismatch {
+                    what: "input dimension (input kind observation)",
+                    layer: None,
+                    expected: 19,
+                    found: 38
+                }
+            );
+            assert!(matches!(wrong.to_bytes(), Err(EmitError::Invalid(e)) if e == err));
+            // … and a 19-input one that says it reads the difference too.
+            let wrong = model(numeric).with_input_kind(InputKind::ObservationDelta);
+            assert_eq!(
+                ModelBlob::parse(&craft(&wrong)),
+                Err(LoadError::DimensionMismatch {
+                    what: "input dimension (input kind observation+delta)",
+                    layer: None,
+                    expected: 38,
+                    found: 19
+                })
+            );
+        }
+    }
+
+    #[test]
+    fn delta_blob_sizes() {
+        let (f, q8, q16) = (
+            delta_model(Numeric::F32).to_bytes().unwrap(),
+            delta_model(Numeric::Int8).to_bytes().unwrap(),
+            delta_model(Numeric::Int16x8).to_bytes().unwrap(),
+        );
+        std::println!(
+            "38-64-64-2 blobs: f32 {}, int8 {}, int16x8 {} bytes",
+            f.len(),
+            q8.len(),
+            q16.len()
+        );
+        // 19 more inputs: 19 × 64 weights (4 bytes each in f32) and 19 × 2 normalisers.
+        let (q8_19, f_19) = (
+            model(Numeric::Int8).to_bytes().unwrap().len(),
+            model(Numeric::F32).to_bytes().unwrap().len(),
+        );
+        assert!(q8.len() <= q8_19 + 19 * 64 + 19 * 8 + 8, "{}", q8.len());
+        assert!(f.len() <= f_19 + 19 * 64 * 4 + 19 * 8 + 8, "{}", f.len());
+        assert!(q8.len() <= 9 * 1024, "{}", q8.len());
     }
 
     #[test]
@@ -1087,7 +1350,13 @@ mod tests {
     #[test]
     fn malformed_and_trailing() {
         assert_eq!(
-            ModelBlob::parse(&reseal(&[0xFF; 3])),
+            ModelBlob::parse(&reseal(&[0x00, 0xFF, 0xFF])),
+            Err(LoadError::Malformed {
+                what: "model header"
+            })
+        );
+        assert_eq!(
+            ModelBlob::parse(&reseal(&[])),
             Err(LoadError::Malformed {
                 what: "model header"
             })
@@ -1149,15 +1418,16 @@ mod tests {
             })
         );
         let big_in = OwnedModel::from_f32(
-            &FloatMlp::random(33, &[8], Activation::Relu, 1),
+            &FloatMlp::random(MAX_INPUT_DIM + 1, &[8], Activation::Relu, 1),
             1,
             OutputHead::Beta,
-        );
+        )
+        .with_input_kind(InputKind::ObservationDelta);
         assert_eq!(
             ModelBlob::parse(&craft(&big_in)),
             Err(LoadError::CapacityExceeded {
                 what: "input dimension",
-                value: 33,
+                value: MAX_INPUT_DIM + 1,
                 max: MAX_INPUT_DIM
             })
         );

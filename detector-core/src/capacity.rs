@@ -3,8 +3,11 @@
 //! A blob asking for more is refused at load time with
 //! [`LoadError::CapacityExceeded`](crate::blob::LoadError::CapacityExceeded), never truncated.
 
-/// Longest observation the encoder accepts.
-pub const MAX_INPUT_DIM: usize = 32;
+use crate::observation::OBS_DIM;
+
+/// Longest encoder input (the state of [`InputKind`](crate::blob::InputKind)): the
+/// observation and its difference to the previous one, 2 × [`OBS_DIM`] = 38 values.
+pub const MAX_INPUT_DIM: usize = 2 * OBS_DIM;
 /// Widest layer (hidden or output).
 pub const MAX_LAYER_WIDTH: usize = 128;
 /// Most layers in one encoder.
@@ -13,3 +16,6 @@ pub const MAX_LAYERS: usize = 4;
 pub const MAX_WINDOW: usize = 8;
 /// The encoder's output: the two parameters of the reward posterior.
 pub const OUTPUT_DIM: usize = 2;
+
+// The encoder quantizes its input into a layer-width activation buffer.
+const _: () = assert!(MAX_INPUT_DIM <= MAX_LAYER_WIDTH);

@@ -16,6 +16,16 @@
 //!   would raise alarms on them. Kept out, it costs one step, like a lost frame. A window mean
 //!   that is not finite although every reward in it is (their sum overflowed) is **Degraded**
 //!   too ([`DegradedReason::NonFiniteWindow`]); those rewards are real outputs and stay;
+//! - the encoder's state comes from the step's observation ([`crate::blob::InputKind`]); for
+//!   [`InputKind::ObservationDelta`](crate::blob::InputKind::ObservationDelta) the detector
+//!   keeps the previous complete step's observation and the state is [o_t, o_t − o_{t−1}].
+//!   The first step after [`Detector::reset`] (an episode start) has no previous observation:
+//!   its difference is zero (o_{t−1} := o_t), and it is scored as usual (the trainer scores
+//!   step 0 the same way). A degraded step (`None`, or not [`OBS_DIM`](crate::OBS_DIM) finite
+//!   values) leaves the previous observation unknown, so the next complete step is a warm-up
+//!   step too (zero difference): a difference across a lost step would span two control
+//!   periods and read as a jump twice the normal motion. An observation whose reward is not
+//!   finite was still received whole and is kept as the next step's previous one;
 //! - the alarm latches ([`StepReport::alarm_latched`]) until [`Detector::reset`] (a new episode or
 //!   an operator acknowledging it), while the per-step state keeps following r_a.
 //!
@@ -35,6 +45,7 @@
 use core::fmt;
 
 use crate::encoder::{InferenceError, RewardEncoder};
+use crate::observation::Observation;
 use crate::window::RewardWindow;
 
 /// What the monitor concludes about one control step.
@@ -120,6 +131,8 @@ pub struct DetectorCounters {
 pub struct Detector<'a> {
     encoder: RewardEncoder<'a>,
     window: RewardWindow,
+    /// The last step's observation, when that step was complete and finite (the motion state).
+    previous: Option<Observation>,
     threshold: f32,
     degraded_run: usize,
     latched: bool,
@@ -133,6 +146,7 @@ impl<'a> Detector<'a> {
         Self {
             window: RewardWindow::new(usize::from(meta.window_len)),
             threshold: meta.alarm_threshold,
+            previous: None,
             encoder,
             degraded_run: 0,
             latched: false,
@@ -162,16 +176,33 @@ impl<'a> Detector<'a> {
         self.counters
     }
 
-    /// Starts a new episode: empties the window and clears the latched alarm.
+    /// Starts a new episode: empties the window, forgets the previous observation (the next
+    /// step's difference is zero) and clears the latched alarm.
     pub fn reset(&mut self) {
         self.window.clear();
+        self.previous = None;
         self.degraded_run = 0;
         self.latched = false;
     }
 
-    /// Processes one control step: `Some(observation)` when complete, `None` when degraded.
+    /// Whether the next step has a previous observation to take its difference from (false
+    /// after a reset or a degraded step: that step is a motion warm-up, zero difference).
+    pub fn has_previous_observation(&self) -> bool {
+        self.previous.is_some()
+    }
+
+    /// Processes one control step: `Some(observation)` (the [`OBS_DIM`](crate::OBS_DIM) raw
+    /// values decoded from CAN) when complete, `None` when degraded.
     pub fn step(&mut self, observation: Option<&[f32]>) -> StepReport {
-        let reward = match observation.map(|o| self.encoder.infer(o)) {
+        let previous = self.previous.take();
+        let inferred = observation.map(|o| {
+            // The next step's previous observation: this one, if whole and finite.
+            self.previous = Observation::try_from(o)
+                .ok()
+                .filter(|o| o.iter().all(|v| v.is_finite()));
+            self.encoder.infer_observation(o, previous.as_ref())
+        });
+        let reward = match inferred {
             Some(Ok(p)) if p.reward.is_finite() => p.reward,
             Some(Ok(_)) => return self.degraded(DegradedReason::NonFiniteReward),
             Some(Err(e)) => return self.degraded(DegradedReason::Refused(e)),
@@ -229,8 +260,8 @@ impl<'a> Detector<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::blob::{Activation, OutputHead};
-    use crate::owned::{FloatMlp, OwnedModel};
+    use crate::blob::{Activation, InputKind, Numeric, OutputHead};
+    use crate::owned::{episode_states, random_inputs, FloatMlp, OwnedModel, WeightScales};
 
     /// An encoder whose reward is a known function of one input: a 1-layer identity network
     /// with the Normal head, so reward = obs[0] exactly.
@@ -402,6 +433,212 @@ mod tests {
             std::format!("{}", DegradedReason::NonFiniteReward),
             "reward is not finite"
         );
+    }
+
+    /// A 38-input f32 model reading only the difference part: reward = (d₀ − 0.25) / 2 with
+    /// d₀ = o_t[0] − o_{t−1}[0] (Normal head; every value exact in binary).
+    fn delta_only_model(threshold: f32) -> Vec<u8> {
+        let mut mlp = FloatMlp::random(38, &[], Activation::Identity, 0);
+        mlp.norm_mean = vec![0.0; 38];
+        mlp.norm_std = vec![1.0; 38];
+        (mlp.norm_mean[19], mlp.norm_std[19]) = (0.25, 2.0);
+        let l = &mut mlp.layers[0];
+        l.weights = vec![0.0; 76];
+        l.weights[19] = 1.0; // output 0 reads the difference of input 0 only
+        l.bias = vec![0.0; 2];
+        OwnedModel::from_f32(&mlp, 9, OutputHead::Normal)
+            .with_input_kind(InputKind::ObservationDelta)
+            .with_alarm(3, threshold)
+            .to_bytes()
+            .unwrap()
+    }
+
+    #[test]
+    fn delta_state_warms_up_at_reset_and_after_a_degraded_step() {
+        let bytes = delta_only_model(-10.0);
+        let enc = RewardEncoder::from_bytes(&bytes).unwrap();
+        assert_eq!(enc.input_kind(), InputKind::ObservationDelta);
+        assert_eq!(enc.input_dim(), 38);
+        let mut d = Detector::new(enc);
+        assert!(!d.has_previous_observation());
+        let mut reward = |o: Option<f32>| d.step(o.map(obs).as_ref().map(|o| &o[..])).reward;
+        // Step 0: no previous observation, difference 0: (0 − 0.25) / 2, whatever o_0 is.
+        assert_eq!(reward(Some(5.0)), Some(-0.125));
+        // Step 1: d₀ = 5.5 − 5 = 0.5: (0.5 − 0.25) / 2.
+        assert_eq!(reward(Some(5.5)), Some(0.125));
+        // d₀ = −1.
+        assert_eq!(reward(Some(4.5)), Some(-0.625));
+        // A degraded step: the previous observation is unknown, so the next complete step
+        // warms up again (not (2 − 4.5 − 0.25) / 2 across the gap).
+        assert_eq!(reward(None), None);
+        assert_eq!(reward(Some(2.0)), Some(-0.125));
+        assert_eq!(reward(Some(2.5)), Some(0.125));
+        // A refused observation (NaN) is no previous observation either.
+        let mut nan = obs(1.0);
+        nan[3] = f32::NAN;
+        let s = d.step(Some(&nan));
+        assert_eq!(
+            s.degraded,
+            Some(DegradedReason::Refused(InferenceError::NonFiniteInput {
+                index: 3
+            }))
+        );
+        assert!(!d.has_previous_observation());
+        assert_eq!(d.step(Some(&obs(7.0))).reward, Some(-0.125));
+        assert_eq!(d.step(Some(&obs(7.5))).reward, Some(0.125));
+        // Reset (an episode start) forgets it too.
+        assert!(d.has_previous_observation());
+        d.reset();
+        assert!(!d.has_previous_observation());
+        assert_eq!(d.step(Some(&obs(-3.0))).reward, Some(-0.125));
+        // The observation still has OBS_DIM values, not the state's 38.
+        let s = d.step(Some(&[0.0; 38]));
+        assert_eq!(
+            s.degraded,
+            Some(DegradedReason::Refused(InferenceError::WrongInputLength {
+                expected: 19,
+                found: 38
+            }))
+        );
+        assert!(!d.has_previous_observation());
+    }
+
+    #[test]
+    fn delta_difference_that_overflows_is_refused_and_the_observation_kept() {
+        let bytes = delta_only_model(-10.0);
+        let mut d = Detector::new(RewardEncoder::from_bytes(&bytes).unwrap());
+        d.step(Some(&obs(-f32::MAX)));
+        // Finite observations, infinite difference: refused at the difference's index.
+        let s = d.step(Some(&obs(f32::MAX)));
+        assert_eq!(
+            s.degraded,
+            Some(DegradedReason::Refused(InferenceError::NonFiniteInput {
+                index: 19
+            }))
+        );
+        // The observation itself was whole: it is the next step's previous one.
+        assert_eq!(d.step(Some(&obs(f32::MAX))).reward, Some(-0.125));
+    }
+
+    /// A random 38-64-64-2 model in each scheme, calibrated on episode states as the trainer
+    /// exports it.
+    fn delta_models() -> Vec<(Numeric, Vec<u8>, Vec<Observation>)> {
+        let mlp = FloatMlp::random(38, &[64, 64], Activation::Elu, 5);
+        let episode = |seed: u64| -> Vec<Observation> {
+            let flat = random_inputs(19, 40, seed);
+            let mut out: Vec<Observation> = Vec::new();
+            for o in flat.chunks_exact(19) {
+                let mut x: Observation = o.try_into().unwrap();
+                // A smooth walk: small steps, so the difference has a range of its own.
+                if let Some(p) = out.last() {
+                    for (v, pv) in x.iter_mut().zip(p) {
+                        *v = pv + 0.05 * *v;
+                    }
+                }
+                out.push(x);
+            }
+            out
+        };
+        let kind = InputKind::ObservationDelta;
+        let calib: Vec<f32> = (0..4)
+            .flat_map(|s| episode_states(kind, &episode(s)))
+            .collect();
+        let ep = episode(99);
+        [
+            OwnedModel::from_f32(&mlp, 3, OutputHead::Beta),
+            OwnedModel::quantize_int8(&mlp, 3, OutputHead::Beta, &calib),
+            OwnedModel::quantize_int16x8(
+                &mlp,
+                3,
+                OutputHead::Beta,
+                &calib,
+                WeightScales::PerChannel,
+                4.0,
+            ),
+        ]
+        .into_iter()
+        .map(|m| {
+            let m = m.with_input_kind(kind).with_alarm(3, 0.0);
+            (m.numeric, m.to_bytes().unwrap(), ep.clone())
+        })
+        .collect()
+    }
+
+    #[test]
+    fn every_scheme_scores_the_delta_state_the_trainer_builds() {
+        let mut f32_rewards = Vec::new();
+        for (numeric, bytes, ep) in delta_models() {
+            let enc = RewardEncoder::from_bytes(&bytes).unwrap();
+            assert_eq!(enc.blob().meta.numeric, numeric);
+            let states = episode_states(InputKind::ObservationDelta, &ep);
+            let mut d = Detector::new(enc.clone());
+            let got: Vec<f32> = ep
+                .iter()
+                .map(|o| d.step(Some(&o[..])).reward.unwrap())
+                .collect();
+            // Bit for bit what the encoder gives on the host-built states…
+            let want: Vec<f32> = states
+                .chunks_exact(38)
+                .map(|s| enc.infer(s).unwrap().reward)
+                .collect();
+            assert_eq!(got, want, "{numeric:?}");
+            // … whose difference part is zero at step 0 and o_t − o_{t−1} after.
+            assert!(states[19..38].iter().all(|v| *v == 0.0));
+            assert_eq!(states[38 + 19 + 4], ep[1][4] - ep[0][4]);
+            // and through `infer_observation` with an explicit previous observation.
+            let r1 = enc.infer_observation(&ep[1], Some(&ep[0])).unwrap().reward;
+            assert_eq!(r1, got[1]);
+            let r0 = enc.infer_observation(&ep[0], None).unwrap().reward;
+            assert_eq!(r0, got[0]);
+            match numeric {
+                Numeric::F32 => f32_rewards = got,
+                _ => {
+                    let err = got
+                        .iter()
+                        .zip(&f32_rewards)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0f32, f32::max);
+                    std::println!("{numeric:?} delta model vs f32: max reward error {err}");
+                    assert!(err < 0.05, "{numeric:?}: {err}");
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2_000))]
+
+        /// Any sequence of observations (NaN, ±∞, huge, missing) through a delta model in
+        /// every scheme: no panic, and a reward is either absent or finite.
+        #[test]
+        fn delta_detector_never_panics(
+            steps in proptest::collection::vec(
+                proptest::option::of(proptest::collection::vec(
+                    proptest::prop_oneof![
+                        -2.0f32..2.0,
+                        proptest::prelude::Just(f32::NAN),
+                        proptest::prelude::Just(f32::INFINITY),
+                        proptest::prelude::Just(f32::MAX),
+                        proptest::prelude::Just(-f32::MAX),
+                    ],
+                    17..21,
+                )),
+                1..12,
+            ),
+            resets in proptest::prelude::any::<u16>(),
+        ) {
+            for (_, bytes, _) in delta_models() {
+                let mut d = Detector::new(RewardEncoder::from_bytes(&bytes).unwrap());
+                for (k, o) in steps.iter().enumerate() {
+                    if resets & (1 << (k % 16)) != 0 {
+                        d.reset();
+                    }
+                    let s = d.step(o.as_deref());
+                    proptest::prop_assert!(s.reward.is_none_or(f32::is_finite));
+                    proptest::prop_assert_eq!(s.reward.is_none(), s.degraded.is_some());
+                }
+            }
+        }
     }
 
     #[test]

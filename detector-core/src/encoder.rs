@@ -12,18 +12,24 @@
 //!   interpolated tables: for encoders whose decisions ride on reward differences finer than
 //!   int8 activations resolve.
 //!
+//! The encoder reads a state built from the observation, as the blob's [`InputKind`] says:
+//! [`EncoderInput`] builds it ([`RewardEncoder::infer_observation`] does both), and
+//! [`RewardEncoder::infer`] takes a state that is already built.
+//!
 //! Scratch activations live on the stack (`MAX_LAYER_WIDTH` × 4 bytes × 2 at most), never in the
 //! encoder, so the encoder itself is a few pointers into the blob.
 
 use core::fmt;
 
 use crate::blob::{
-    Activation, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT16_LEN, LUT_LEN,
+    Activation, InputKind, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT16_LEN,
+    LUT_LEN,
 };
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
 use crate::kernels::{
     accumulate, f32_at, fully_connected_f32, fully_connected_i16x8, fully_connected_i8, Requant,
 };
+use crate::observation::{Observation, OBS_DIM};
 use crate::quant::{lut16_lookup, quantize_i16, quantize_i8, I16_MAX};
 
 /// Added to each Beta concentration so α/(α+β) stays defined when both softplus outputs vanish.
@@ -44,9 +50,9 @@ pub struct Posterior {
 /// Why one inference was refused (the encoder's state is untouched).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum InferenceError {
-    /// The observation's length differs from the model's input dimension.
+    /// The observation's (or state's) length differs from what the model takes.
     WrongInputLength { expected: usize, found: usize },
-    /// A NaN or infinite input (a sensor fault, not a robot fault).
+    /// A NaN or infinite input (a sensor fault, not a robot fault); the index is in the state.
     NonFiniteInput { index: usize },
 }
 
@@ -63,6 +69,62 @@ impl fmt::Display for InferenceError {
                 write!(f, "observation value {index} is not finite")
             }
         }
+    }
+}
+
+/// The state an encoder reads, built from one observation ([`InputKind`]); a fixed buffer of
+/// [`MAX_INPUT_DIM`] values, `kind.state_len()` of them used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EncoderInput {
+    values: [f32; MAX_INPUT_DIM],
+    len: usize,
+}
+
+impl EncoderInput {
+    /// The state of `kind` for observation `o_t` after `previous` (o_{t−1}); `None` (an
+    /// episode's first step, or the first complete step after a degraded one) gives a zero
+    /// difference, o_{t−1} := o_t. The difference is `o_t[i] − o_{t−1}[i]` in f32 on the raw
+    /// observation, exactly what the trainer computes.
+    pub fn from_observation(
+        kind: InputKind,
+        observation: &Observation,
+        previous: Option<&Observation>,
+    ) -> Self {
+        let mut values = [0.0f32; MAX_INPUT_DIM];
+        let (head, tail) = values.split_at_mut(OBS_DIM);
+        head.copy_from_slice(observation);
+        if kind == InputKind::ObservationDelta {
+            let previous = previous.unwrap_or(observation);
+            for ((d, o), p) in tail.iter_mut().zip(observation).zip(previous) {
+                *d = o - p;
+            }
+        }
+        Self {
+            values,
+            len: kind.state_len(),
+        }
+    }
+
+    /// [`EncoderInput::from_observation`] for an observation as a slice; refused unless it
+    /// holds [`OBS_DIM`] values.
+    pub fn new(
+        kind: InputKind,
+        observation: &[f32],
+        previous: Option<&Observation>,
+    ) -> Result<Self, InferenceError> {
+        let observation: &Observation =
+            observation
+                .try_into()
+                .map_err(|_| InferenceError::WrongInputLength {
+                    expected: OBS_DIM,
+                    found: observation.len(),
+                })?;
+        Ok(Self::from_observation(kind, observation, previous))
+    }
+
+    /// The state's values.
+    pub fn as_slice(&self) -> &[f32] {
+        self.values.get(..self.len).unwrap_or(&self.values)
     }
 }
 
@@ -88,12 +150,35 @@ impl<'a> RewardEncoder<'a> {
         &self.blob
     }
 
-    /// Length of the observation the encoder takes.
+    /// Length of the state the encoder takes (`input_kind().state_len()`).
     pub fn input_dim(&self) -> usize {
         usize::from(self.blob.meta.input_dim)
     }
 
-    /// Runs one inference.
+    /// What the encoder reads.
+    pub fn input_kind(&self) -> InputKind {
+        self.blob.meta.input_kind
+    }
+
+    /// Builds the state of one observation ([`EncoderInput`]) and runs one inference:
+    /// `previous` is the step before's observation, `None` at an episode's first step (zero
+    /// difference). An [`InputKind::Observation`] encoder ignores `previous`. A non-finite
+    /// value is refused with its index in the state: ≥ [`OBS_DIM`] for the difference (two
+    /// finite observations can still differ by more than `f32::MAX`).
+    pub fn infer_observation(
+        &self,
+        observation: &[f32],
+        previous: Option<&Observation>,
+    ) -> Result<Posterior, InferenceError> {
+        match self.input_kind() {
+            // The state is the observation: no copy.
+            InputKind::Observation => self.infer(observation),
+            kind => self.infer(EncoderInput::new(kind, observation, previous)?.as_slice()),
+        }
+    }
+
+    /// Runs one inference on a state already built ([`EncoderInput`]; for an
+    /// [`InputKind::Observation`] encoder, the observation itself).
     pub fn infer(&self, observation: &[f32]) -> Result<Posterior, InferenceError> {
         let n = self.input_dim();
         if observation.len() != n {
@@ -420,6 +505,33 @@ mod tests {
         assert!(
             e16 < 0.5 * e8 && max16 < 0.05,
             "int8 {e8}, int16x8 {e16}, max {max16}"
+        );
+    }
+
+    #[test]
+    fn encoder_input_is_the_observation_and_its_difference() {
+        let o: Observation = core::array::from_fn(|i| i as f32 * 0.5);
+        let p: Observation = core::array::from_fn(|i| i as f32 * 0.25 + 1.0);
+        let s = EncoderInput::from_observation(InputKind::ObservationDelta, &o, Some(&p));
+        let s = s.as_slice();
+        assert_eq!(s.len(), 38);
+        assert_eq!(&s[..19], &o[..]);
+        assert_eq!(&s[19..23], &[-1.0, -0.75, -0.5, -0.25]);
+        assert_eq!(s[19 + 4], 0.0);
+        assert_eq!(s[19 + 18], 9.0 - 5.5);
+        // No previous observation: o_{t−1} := o_t, a zero difference.
+        let warm = EncoderInput::from_observation(InputKind::ObservationDelta, &o, None);
+        assert_eq!(&warm.as_slice()[..19], &o[..]);
+        assert!(warm.as_slice()[19..].iter().all(|d| *d == 0.0));
+        // The observation kind is the observation; the previous one is ignored.
+        let plain = EncoderInput::from_observation(InputKind::Observation, &o, Some(&p));
+        assert_eq!(plain.as_slice(), &o[..]);
+        assert_eq!(
+            EncoderInput::new(InputKind::ObservationDelta, &o[..18], None),
+            Err(InferenceError::WrongInputLength {
+                expected: 19,
+                found: 18
+            })
         );
     }
 

@@ -2,7 +2,9 @@
 //!
 //! `#![no_std]`, no heap, no panics on any input. It holds:
 //! - [`blob`]: the versioned, CRC-checked model blob (postcard payload, weights borrowed in place);
-//! - [`encoder`]: the reward encoder's forward pass in f32 and int8 ([`kernels`], [`quant`]);
+//! - [`encoder`]: the reward encoder's forward pass in f32, int8 and int16x8 ([`kernels`],
+//!   [`quant`]) over the state the blob's [`InputKind`] names (the observation, or the
+//!   observation and its difference to the previous one);
 //! - [`window`] and [`detector`]: R_AVRIL, the 3-step window of Eq. 6, the alarm state machine;
 //! - [`can`]: the CAN frames of the sensor link and the per-step [`can::StepAssembler`];
 //! - [`observation`]: the layout of the exogenous observation they carry.
@@ -24,7 +26,7 @@ pub mod owned;
 pub mod quant;
 pub mod window;
 
-pub use blob::{LoadError, ModelBlob};
+pub use blob::{InputKind, LoadError, ModelBlob};
 pub use detector::{DegradedReason, Detector, DetectorState, StepReport};
-pub use encoder::{Posterior, RewardEncoder};
+pub use encoder::{EncoderInput, Posterior, RewardEncoder};
 pub use observation::{Observation, OBS_DIM};

@@ -14,11 +14,12 @@ use std::vec;
 use std::vec::Vec;
 
 use crate::blob::{
-    Activation, EmitError, LayerRecord, ModelBlob, ModelMeta, Numeric, OutputHead, QuantParams,
-    LUT16_LEN, LUT_LEN,
+    Activation, EmitError, InputKind, LayerRecord, ModelBlob, ModelMeta, Numeric, OutputHead,
+    QuantParams, LUT16_LEN, LUT_LEN,
 };
 use crate::capacity::OUTPUT_DIM;
-use crate::encoder::activate_f32;
+use crate::encoder::{activate_f32, EncoderInput};
+use crate::observation::Observation;
 use crate::quant::{quantize_i16, quantize_i8, quantize_multiplier, I16_MAX};
 
 /// One f32 fully connected layer, weights row-major by output.
@@ -62,6 +63,20 @@ impl SplitMix {
     fn uniform(&mut self) -> f32 {
         ((self.next_u64() >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     }
+}
+
+/// The encoder states of one episode's observations, flattened (`kind.state_len()` values per
+/// step), exactly as [`crate::Detector`] builds them: step 0's difference is zero. For
+/// calibration sets and host-side cross-checks of an [`InputKind::ObservationDelta`] model;
+/// call it once per episode (the difference never spans two episodes).
+pub fn episode_states(kind: InputKind, episode: &[Observation]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(episode.len() * kind.state_len());
+    let mut previous = None;
+    for o in episode {
+        out.extend_from_slice(EncoderInput::from_observation(kind, o, previous).as_slice());
+        previous = Some(o);
+    }
+    out
 }
 
 /// `count` synthetic observations of length `dim` (flattened), roughly unit scale.
@@ -130,6 +145,9 @@ pub enum WeightScales {
 /// A blob's contents held on the heap; [`OwnedModel::view`] borrows it as a [`ModelBlob`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct OwnedModel {
+    /// What the encoder reads ([`InputKind::Observation`] unless set by
+    /// [`OwnedModel::with_input_kind`]); the MLP's input dimension must be its state length.
+    pub input_kind: InputKind,
     /// Model id.
     pub model_id: u32,
     /// f32 or int8.
@@ -199,6 +217,7 @@ impl OwnedModel {
             zero_point: 0,
         };
         Self {
+            input_kind: InputKind::Observation,
             model_id,
             numeric,
             head,
@@ -234,8 +253,9 @@ impl OwnedModel {
     }
 
     /// Quantizes an MLP to int8 with per-output-channel weight scales (TFLite's default),
-    /// calibrating activation ranges on `calibration` (flattened raw observations, normal
-    /// operation only).
+    /// calibrating activation ranges on `calibration` (flattened raw encoder inputs of
+    /// `mlp.input_dim()` values each, normal operation only: observations, or the states of
+    /// [`episode_states`] for a delta model).
     pub fn quantize_int8(
         mlp: &FloatMlp,
         model_id: u32,
@@ -307,6 +327,14 @@ impl OwnedModel {
         m
     }
 
+    /// Sets what the encoder reads (the default is [`InputKind::Observation`]). The MLP and
+    /// its normalisation must take `kind.state_len()` inputs, and an integer model's
+    /// calibration set must be states ([`episode_states`]), not bare observations.
+    pub fn with_input_kind(mut self, kind: InputKind) -> Self {
+        self.input_kind = kind;
+        self
+    }
+
     /// Sets the alarm window and threshold.
     pub fn with_alarm(mut self, window_len: u8, threshold: f32) -> Self {
         self.window_len = window_len;
@@ -317,6 +345,7 @@ impl OwnedModel {
     /// Borrows the model as a blob view.
     pub fn view(&self) -> ModelBlob<'_> {
         let meta = ModelMeta {
+            input_kind: self.input_kind,
             model_id: self.model_id,
             input_dim: self.norm_mean.len() as u16,
             numeric: self.numeric,

@@ -162,7 +162,8 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
     if json {
         let v = serde_json::json!({
             "file": path.display().to_string(), "bytes": bytes.len(), "model_id": m.model_id,
-            "numeric": numeric, "head": format!("{:?}", m.head), "dims": dims, "activations": activations,
+            "numeric": numeric, "input_kind": m.input_kind.name(), "head": format!("{:?}", m.head),
+            "dims": dims, "activations": activations,
             "window_len": m.window_len, "alarm_threshold": m.alarm_threshold, "macs": blob.mac_count(),
         });
         println!("{v}");
@@ -174,8 +175,8 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
             m.model_id
         );
         println!(
-            "  {numeric} MLP {dims:?}, activations {activations:?}, head {:?}",
-            m.head
+            "  input {} ({} values), {numeric} MLP {dims:?}, activations {activations:?}, head {:?}",
+            m.input_kind, m.input_dim, m.head
         );
         println!(
             "  window {} steps, alarm below {}, {} MACs per inference",
