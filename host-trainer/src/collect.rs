@@ -109,8 +109,58 @@ pub struct CollectConfig {
     pub fault_start: (usize, usize),
     /// Give up on the normal set after this many attempts per requested episode.
     pub max_attempts_per_episode: usize,
+    /// The exogenous sensor: exact, or IMU-like noise with a per-episode bias.
+    pub sensor: SensorProfile,
     /// Show progress bars.
     pub progress: bool,
+}
+
+/// What the external sensor delivers to the detector.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorProfile {
+    /// Exact observations (the paper's simulation).
+    #[default]
+    Clean,
+    /// IMU-like white noise (2 mm positions, 0.01 rad/s rates, 2 mm target) plus a per-episode
+    /// bias (σ 2 mm or 0.002 rad/s on every channel), and the CAN frames' quantization applied
+    /// when the episodes are read (what the monitor actually receives).
+    Realistic,
+}
+
+impl SensorProfile {
+    /// Name in configs and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            SensorProfile::Clean => "clean",
+            SensorProfile::Realistic => "realistic",
+        }
+    }
+
+    /// The episodes as the detector receives them: CAN-quantized for `Realistic`.
+    pub fn received(
+        self,
+        mut episodes: Vec<crate::dataset::Episode>,
+    ) -> Vec<crate::dataset::Episode> {
+        if self == SensorProfile::Realistic {
+            for ep in &mut episodes {
+                for o in &mut ep.exo {
+                    *o = detector_core::can::quantize_observation(o);
+                }
+            }
+        }
+        episodes
+    }
 }
 
 impl CollectConfig {
@@ -126,6 +176,7 @@ impl CollectConfig {
             horizon: None,
             fault_start: (1, 5),
             max_attempts_per_episode: 4,
+            sensor: SensorProfile::Clean,
             progress: true,
         }
     }
@@ -135,6 +186,12 @@ impl CollectConfig {
         let mut cfg = EnvConfig::new(self.task);
         if let Some(h) = self.horizon {
             cfg.horizon = h;
+        }
+        if self.sensor == SensorProfile::Realistic {
+            cfg.sensor.noise = Some(sim_host::sensor::NoiseConfig {
+                bias_std: 0.002,
+                ..sim_host::sensor::NoiseConfig::default()
+            });
         }
         cfg
     }

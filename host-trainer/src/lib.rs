@@ -11,8 +11,11 @@
 //! - [`metrics`]: the Mann–Whitney AUC, the 3-step window score r_a (Eq. 6) and AUC_a (Eq. 7);
 //! - [`alarm`]: the alarm threshold calibrated on normal windows at a false-alarm rate, and the
 //!   detection delay at that threshold;
+//! - [`method`]: every detection method behind one interface (fit on normal episodes, score
+//!   each step): AVRIL, OC-SVM (polynomial, both readings of Eq. 8; RBF), k-NN distance,
+//!   Mahalanobis (Ledoit–Wolf), LSTM-AE; the detector's input state;
 //! - [`lstm_ae`]: the LSTM autoencoder baseline on candle (Eq. 9);
-//! - [`ocsvm`]: the One-class SVM baseline (libsvm-style SMO, polynomial kernel, Eq. 8);
+//! - [`ocsvm`]: the One-class SVM solver (libsvm-style SMO, polynomial or RBF kernel, Eq. 8);
 //! - [`plot`]: dependency-free SVG line plots (loss curves, reward traces);
 //! - [`controller`]: the controller that drives episodes (SAC or scripted);
 //! - [`collect`]: the paper's data collection (normal episodes until N succeed, N faulty
@@ -34,6 +37,7 @@ pub mod experiment;
 pub mod export;
 pub mod lstm_ae;
 pub mod maths;
+pub mod method;
 pub mod metrics;
 pub mod ocsvm;
 pub mod pendulum;

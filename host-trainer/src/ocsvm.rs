@@ -4,8 +4,10 @@
 //! The decision function is f(x) = Σᵢ αᵢ K(xᵢ, x) − ρ, scikit-learn's `decision_function`
 //! (checked against it in `tests/ocsvm_sklearn.rs`).
 //!
-//! Kernel: polynomial K(x, y) = (γ·xᵀy + c₀)^d, degree 5 in the paper. γ = "scale" is
-//! scikit-learn's 1 / (n_features · Var(X)); the paper states neither γ nor c₀.
+//! Kernels: polynomial K(x, y) = (γ·xᵀy + c₀)^d, degree 5 in the paper, or RBF
+//! K(x, y) = exp(−γ‖x − y‖²), scikit-learn's default. γ = "scale" is scikit-learn's
+//! 1 / (n_features · Var(X)); the paper states neither γ nor c₀. The episode-level detector
+//! (standardised states, subsampling, the two readings of Eq. 8) is `method::ocsvm`.
 //!
 //! Scores (Eq. 8): the signed distance to the hyperplane is f(x) / ‖W‖ with ‖W‖² = αᵀKα; it is
 //! positive inside the normal region. [`OneClassSvm::score`] = sigmoid(f(x) / ‖W‖) is the
@@ -26,12 +28,27 @@ pub enum Gamma {
     Scale,
     /// A fixed value.
     Value(f64),
+    /// A multiple of "scale" (for a grid around the library default).
+    ScaleTimes(f64),
+}
+
+/// The kernel family.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KernelKind {
+    /// K(x, y) = (γ·xᵀy + c₀)^d, the paper's (degree 5).
+    #[default]
+    Poly,
+    /// K(x, y) = exp(−γ‖x − y‖²), scikit-learn's default.
+    Rbf,
 }
 
 /// One-class SVM hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OcSvmConfig {
+    /// Kernel family (`degree` and `coef0` apply to `poly` only).
+    pub kernel: KernelKind,
     /// ν ∈ (0, 1]: upper bound on the fraction of outliers, lower bound on support vectors.
     pub nu: f64,
     /// Polynomial degree (the paper: 5).
@@ -51,6 +68,7 @@ pub struct OcSvmConfig {
 impl Default for OcSvmConfig {
     fn default() -> Self {
         Self {
+            kernel: KernelKind::Poly,
             nu: 0.5,
             degree: 5,
             gamma: Gamma::Scale,
@@ -89,6 +107,9 @@ pub enum OcSvmError {
 /// A fitted one-class SVM: its support vectors, their coefficients and ρ.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OneClassSvm {
+    /// Kernel family.
+    #[serde(default)]
+    pub kernel: KernelKind,
     /// Support vectors (αᵢ > 0).
     pub support: Vec<Vec<f64>>,
     /// Their dual coefficients αᵢ.
@@ -113,8 +134,27 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
+/// K(a, b) of a kernel family.
+fn kernel_value(
+    kind: KernelKind,
+    gamma: f64,
+    coef0: f64,
+    degree: i32,
+    a: &[f64],
+    b: &[f64],
+) -> f64 {
+    match kind {
+        KernelKind::Poly => (gamma * dot(a, b) + coef0).powi(degree),
+        KernelKind::Rbf => {
+            let d2: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+            (-gamma * d2).exp()
+        }
+    }
+}
+
 struct Kernel<'a> {
     x: &'a [Vec<f64>],
+    kind: KernelKind,
     gamma: f64,
     coef0: f64,
     degree: i32,
@@ -125,7 +165,7 @@ struct Kernel<'a> {
 
 impl<'a> Kernel<'a> {
     fn eval(&self, a: &[f64], b: &[f64]) -> f64 {
-        (self.gamma * dot(a, b) + self.coef0).powi(self.degree)
+        kernel_value(self.kind, self.gamma, self.coef0, self.degree, a, b)
     }
 
     fn row(&mut self, i: usize) -> &[f64] {
@@ -178,20 +218,30 @@ impl OneClassSvm {
             Gamma::Value(g) => {
                 return Err(OcSvmError::Config(format!("gamma must be > 0, got {g}")))
             }
-            Gamma::Scale => {
+            Gamma::Scale | Gamma::ScaleTimes(_) => {
                 let n = (l * dim).max(1) as f64;
                 let mean = x.iter().flatten().sum::<f64>() / n;
                 let var = x.iter().flatten().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-                if var > 0.0 {
+                let scale = if var > 0.0 {
                     1.0 / (dim.max(1) as f64 * var)
                 } else {
                     1.0
+                };
+                match cfg.gamma {
+                    Gamma::ScaleTimes(f) if f.is_finite() && f > 0.0 => f * scale,
+                    Gamma::ScaleTimes(f) => {
+                        return Err(OcSvmError::Config(format!(
+                            "gamma factor must be > 0, got {f}"
+                        )))
+                    }
+                    _ => scale,
                 }
             }
         };
         let capacity = (cfg.cache_mib * (1 << 20) / (8 * l).max(1)).max(2);
         let mut k = Kernel {
             x,
+            kind: cfg.kernel,
             gamma,
             coef0: cfg.coef0,
             degree: cfg.degree,
@@ -324,6 +374,7 @@ impl OneClassSvm {
             .map(|(xi, a)| (xi.clone(), *a))
             .unzip();
         Ok(Self {
+            kernel: cfg.kernel,
             support,
             alpha,
             rho,
@@ -341,7 +392,7 @@ impl OneClassSvm {
         self.support
             .iter()
             .zip(&self.alpha)
-            .map(|(s, a)| a * (self.gamma * dot(s, x) + self.coef0).powi(self.degree))
+            .map(|(s, a)| a * kernel_value(self.kernel, self.gamma, self.coef0, self.degree, s, x))
             .sum::<f64>()
             - self.rho
     }
@@ -359,75 +410,6 @@ impl OneClassSvm {
     /// Eq. 8 as printed: sigmoid(|f(x)| / ‖W‖) (not a normality score; see the module docs).
     pub fn paper_score(&self, x: &[f64]) -> f64 {
         sigmoid(self.signed_distance(x).abs())
-    }
-}
-
-/// The paper's baseline on episodes: observations standardised with the training data's
-/// mean and std, then a one-class SVM on single observations (at most `max_points` of them,
-/// drawn without replacement with `seed`, to bound the O(l²) kernel work).
-#[derive(Debug, Clone, PartialEq)]
-pub struct OcSvmDetector {
-    /// Feature means and standard deviations of the training observations.
-    pub normaliser: crate::avril::Normaliser,
-    /// The fitted SVM (on standardised observations).
-    pub svm: OneClassSvm,
-}
-
-impl OcSvmDetector {
-    /// Fits on every observation of the normal `episodes` (or a seeded subsample).
-    pub fn fit(
-        cfg: &OcSvmConfig,
-        episodes: &[crate::dataset::Episode],
-        max_points: usize,
-        seed: u64,
-    ) -> Result<Self, OcSvmError> {
-        use rand::seq::SliceRandom;
-        use rand::SeedableRng;
-        if episodes.iter().any(|e| !e.is_normal()) {
-            return Err(OcSvmError::Config(
-                "training episodes must be normal operation only".into(),
-            ));
-        }
-        let all: Vec<&[f32; crate::dataset::OBS_DIM]> =
-            episodes.iter().flat_map(|e| e.exo.iter()).collect();
-        let normaliser = crate::avril::Normaliser::fit(all.iter().copied());
-        let mut idx: Vec<usize> = (0..all.len()).collect();
-        if idx.len() > max_points {
-            idx.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
-            idx.truncate(max_points);
-            idx.sort_unstable();
-        }
-        let x: Vec<Vec<f64>> = idx
-            .iter()
-            .map(|&i| {
-                normaliser
-                    .apply(all[i])
-                    .iter()
-                    .map(|&v| f64::from(v))
-                    .collect()
-            })
-            .collect();
-        Ok(Self {
-            svm: OneClassSvm::fit(cfg, &x)?,
-            normaliser,
-        })
-    }
-
-    /// The normality score (sigmoid of the signed distance) of every step of an episode.
-    pub fn episode_scores(&self, episode: &crate::dataset::Episode) -> Vec<f64> {
-        episode
-            .exo
-            .iter()
-            .map(|o| {
-                let x: Vec<f64> = self
-                    .normaliser
-                    .apply(o)
-                    .iter()
-                    .map(|&v| f64::from(v))
-                    .collect();
-                self.svm.score(&x)
-            })
-            .collect()
     }
 }
 
@@ -512,56 +494,6 @@ mod tests {
             OneClassSvm::fit(&bad, &[vec![1.0]]),
             Err(OcSvmError::Config(_))
         ));
-    }
-
-    #[test]
-    fn detector_on_synthetic_episodes_is_above_chance() {
-        use crate::metrics::{auc_a, faulty_scores, LATEST_INJECTION, WINDOW};
-        let task = crate::synthetic::SyntheticTask::default();
-        let cfg = OcSvmConfig {
-            coef0: 1.0,
-            ..OcSvmConfig::default()
-        };
-        let det = OcSvmDetector::fit(&cfg, &task.normal(20, 0), 300, 1).unwrap();
-        assert_eq!(det.svm.alpha.iter().sum::<f64>().round(), 150.0);
-        let normal: Vec<Vec<f64>> = task
-            .normal(20, 100)
-            .iter()
-            .map(|e| det.episode_scores(e))
-            .collect();
-        let faulty = task.faulty(4, 1..=LATEST_INJECTION, 500);
-        let traces = faulty.iter().map(|e| det.episode_scores(e)).collect();
-        let r = auc_a(
-            &normal,
-            &faulty_scores(&faulty, traces),
-            1..=LATEST_INJECTION,
-            WINDOW,
-        )
-        .unwrap();
-        eprintln!("OC-SVM synthetic AUC_a {:.3}", r.mean);
-        assert!(r.mean > 0.5, "{r:?}");
-        let bad = task.faulty(1, 1..=1, 0);
-        assert!(OcSvmDetector::fit(&cfg, &bad, 10, 0).is_err());
-    }
-
-    /// Fit time at a realistic size (`--ignored --nocapture`).
-    #[test]
-    #[ignore]
-    fn fit_time_at_5000_points() {
-        let task = crate::synthetic::SyntheticTask {
-            len: 100,
-            ..Default::default()
-        };
-        let start = std::time::Instant::now();
-        let det =
-            OcSvmDetector::fit(&OcSvmConfig::default(), &task.normal(50, 0), 5000, 0).unwrap();
-        println!(
-            "OC-SVM: 5000 points, {} SVs, {} iterations, {:.1} s",
-            det.svm.support.len(),
-            det.svm.iterations,
-            start.elapsed().as_secs_f64()
-        );
-        assert!(det.svm.converged);
     }
 
     #[test]

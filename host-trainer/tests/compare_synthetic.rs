@@ -5,8 +5,10 @@ use host_trainer::alarm::{calibrate_threshold, detection_rate, detections};
 use host_trainer::avril::{split_train_val, train_avril, AvrilConfig, Prior};
 use host_trainer::dataset::Episode;
 use host_trainer::lstm_ae::{LstmAe, LstmAeConfig};
+use host_trainer::method::ocsvm::OcSvmSection;
+use host_trainer::method::{DetectionMethod, NormalEpisodes};
 use host_trainer::metrics::{auc_a, faulty_scores, window_scores, LATEST_INJECTION, WINDOW};
-use host_trainer::ocsvm::{OcSvmConfig, OcSvmDetector};
+use host_trainer::ocsvm::OcSvmConfig;
 use host_trainer::synthetic::SyntheticTask;
 
 fn report(
@@ -59,18 +61,20 @@ fn compare_methods_on_synthetic() {
             };
             report(label, &s(&val), &s(eval), &faulty, s(&faulty));
         }
-        let svm = OcSvmDetector::fit(
-            &OcSvmConfig {
+        let normal_train = NormalEpisodes::new(train.clone()).unwrap();
+        let normal_val = NormalEpisodes::new(val.clone()).unwrap();
+        let svm = OcSvmSection {
+            svm: OcSvmConfig {
                 coef0: 1.0,
                 ..OcSvmConfig::default()
             },
-            &train,
-            2000,
-            0,
-        )
+            max_points: 2000,
+            ..OcSvmSection::default()
+        }
+        .fit(&normal_train, &normal_val)
         .unwrap();
         let s = |eps: &[Episode]| -> Vec<Vec<f64>> {
-            eps.iter().map(|e| svm.episode_scores(e)).collect()
+            eps.iter().map(|e| svm.score(e).unwrap()).collect()
         };
         report("OC-SVM", &s(&val), &s(eval), &faulty, s(&faulty));
         let ae = LstmAe::train(

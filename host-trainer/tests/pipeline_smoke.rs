@@ -25,6 +25,9 @@ fn tiny_config() -> PipelineConfig {
     c.lstm_ae.max_epochs = 2;
     c.lstm_ae.hidden = 16;
     c.ocsvm.max_points = 150;
+    c.ocsvm_rbf.max_points = 150;
+    c.selection.holdout_episodes = 4;
+    c.selection.lstm_hidden = vec![16];
     c
 }
 
@@ -102,6 +105,18 @@ fn check_run_folder(dir: &Path, o: &host_trainer::experiment::run::Outcome, task
         }
     }
     assert!(o.auc.iter().all(|e| (0.0..=1.0).contains(&e.auc_a)));
+    // The selection stage judged every method on every task, and the run folder records it.
+    assert_eq!(o.selection.len(), tasks.len() * Method::ALL.len());
+    assert!(o.selection.iter().all(|r| r.chosen < r.candidates.len()));
+    let sel = std::fs::read_to_string(dir.join("selection.csv")).unwrap();
+    assert_eq!(sel.matches(",true,").count(), o.selection.len());
+    // Per-episode operating points: 2 rates × methods × kinds per task and round.
+    assert!(dir.join("episode_alarm.csv").is_file());
+    assert!(o
+        .episode_alarm
+        .iter()
+        .all(|e| (0.0..=1.0).contains(&e.realised_episode_far)
+            && (0.0..=1.0).contains(&e.detected_within_horizon)));
     // Every method × 2 kinds × 4 joint groups per task.
     assert_eq!(o.summary.len(), tasks.len() * Method::ALL.len() * 2 * 4);
     assert!(o
@@ -138,6 +153,7 @@ fn pipeline_sim_tiny() {
     cfg.protocol.train_episodes = 6;
     cfg.protocol.val_episodes = 2;
     cfg.protocol.eval_episodes = 6;
+    cfg.selection.holdout_episodes = 2;
     cfg.collect.controller = Some(host_trainer::collect::ControllerKind::Scripted);
     let dir = tmp("ht-pipeline-sim");
     let t0 = std::time::Instant::now();

@@ -2,7 +2,8 @@
 //! safetensors file.
 //!
 //! Format version 1: F32 tensors `reward.{i}.weight` `[out, in]`, `reward.{i}.bias` `[out]`,
-//! `q.{i}.weight`, `q.{i}.bias` (layer i from the input), `norm.mean` and `norm.std` `[19]`;
+//! `q.{i}.weight`, `q.{i}.bias` (layer i from the input), `norm.mean` and `norm.std` `[d]`
+//! (d = 19 for the observation, 38 for the Markov state; the config's `state` says which);
 //! metadata `format` = `"host-trainer/avril"`, `version` = `"1"`, `config` = the
 //! [`AvrilConfig`] as TOML (the seed included). Loading rebuilds the model from the config and
 //! refuses any missing tensor or shape mismatch.
@@ -15,7 +16,6 @@ use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 use super::config::AvrilConfig;
 use super::model::{AvrilModel, Normaliser};
-use crate::dataset::OBS_DIM;
 
 const FORMAT: &str = "host-trainer/avril";
 const VERSION: &str = "1";
@@ -75,9 +75,9 @@ pub fn to_bytes(model: &AvrilModel, cfg: &AvrilConfig) -> Result<Vec<u8>, Checkp
         ));
     }
     let norm = model.normaliser();
-    let le = |a: &[f32; OBS_DIM]| a.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>();
-    data.push(("norm.mean".into(), vec![OBS_DIM], le(&norm.mean)));
-    data.push(("norm.std".into(), vec![OBS_DIM], le(&norm.std)));
+    let le = |a: &[f32]| a.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>();
+    data.push(("norm.mean".into(), vec![norm.dim()], le(&norm.mean)));
+    data.push(("norm.std".into(), vec![norm.dim()], le(&norm.std)));
     let views = data
         .iter()
         .map(|(n, shape, bytes)| {
@@ -132,10 +132,10 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(AvrilModel, AvrilConfig), CheckpointE
             .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             .collect())
     };
-    let to_arr = |v: Vec<f32>| -> [f32; OBS_DIM] { std::array::from_fn(|i| v[i]) };
+    let d = cfg.state.dim();
     let norm = Normaliser {
-        mean: to_arr(read("norm.mean", &[OBS_DIM])?),
-        std: to_arr(read("norm.std", &[OBS_DIM])?),
+        mean: read("norm.mean", &[d])?,
+        std: read("norm.std", &[d])?,
     };
     if norm.std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
         return Err(CheckpointError::Format(
@@ -174,6 +174,8 @@ mod tests {
     use super::*;
     use crate::avril::Prior;
 
+    use crate::dataset::OBS_DIM;
+
     fn obs(n: usize) -> Vec<[f32; OBS_DIM]> {
         (0..n)
             .map(|k| std::array::from_fn(|i| ((k * 13 + i * 7) % 17) as f32 * 0.2 - 1.0))
@@ -188,7 +190,7 @@ mod tests {
             hidden: vec![32, 16],
             ..AvrilConfig::default()
         };
-        let model = AvrilModel::new(&cfg, Normaliser::fit(&obs(50))).unwrap();
+        let model = AvrilModel::new(&cfg, Normaliser::fit(obs(50))).unwrap();
         let bytes = to_bytes(&model, &cfg).unwrap();
         let (back, back_cfg) = from_bytes(&bytes).unwrap();
         assert_eq!(back_cfg, cfg);
@@ -213,7 +215,7 @@ mod tests {
     #[test]
     fn refuses_foreign_or_damaged_files() {
         let cfg = AvrilConfig::default();
-        let model = AvrilModel::new(&cfg, Normaliser::fit(&obs(5))).unwrap();
+        let model = AvrilModel::new(&cfg, Normaliser::fit(obs(5))).unwrap();
         let bytes = to_bytes(&model, &cfg).unwrap();
         assert!(from_bytes(&bytes[..bytes.len() / 2]).is_err());
         // An episode file is not a checkpoint.

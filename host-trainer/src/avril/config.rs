@@ -89,6 +89,9 @@ pub struct AvrilConfig {
     pub contrast_weight: f64,
     /// Standard deviation of the contrast term's Gaussian perturbation, in normalised units.
     pub contrast_noise: f64,
+    /// The encoders' input: the observation (the paper) or the Markov state
+    /// (o_t, o_t − o_{t−1}) (`method::state`).
+    pub state: crate::method::StateKind,
     /// Hidden widths of both encoders (AVRIL: two layers of 64, ELU).
     pub hidden: Vec<usize>,
     /// Adam learning rate (AVRIL reference: 1e-4).
@@ -122,6 +125,7 @@ impl Default for AvrilConfig {
             td_mapping: TdMapping::LogitBeta,
             contrast_weight: 0.0,
             contrast_noise: 1.0,
+            state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
             learning_rate: 1e-4,
             weight_decay: 0.0,

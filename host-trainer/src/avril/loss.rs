@@ -276,7 +276,7 @@ mod tests {
                 contrast_weight,
                 ..AvrilConfig::default()
             };
-            let model = AvrilModel::new(&cfg, Normaliser::fit(&[[0.0; OBS_DIM]])).unwrap();
+            let model = AvrilModel::new(&cfg, Normaliser::fit([[0.0; OBS_DIM]])).unwrap();
             let terms = avril_loss(&model, &batch(&model, 16), &cfg).unwrap();
             let v = terms.values;
             let sum = v.behaviour
@@ -310,7 +310,7 @@ mod tests {
             contrast_weight: 1.0,
             ..AvrilConfig::default()
         };
-        let model = AvrilModel::new(&cfg, Normaliser::fit(&[[0.0; OBS_DIM]])).unwrap();
+        let model = AvrilModel::new(&cfg, Normaliser::fit([[0.0; OBS_DIM]])).unwrap();
         let bt = batch(&model, 8);
         let got = avril_loss(&model, &bt, &cfg).unwrap().values.contrast;
         let mean = |x: &Tensor| -> Vec<f64> {
@@ -355,7 +355,7 @@ mod tests {
             psi: 2.0,
             ..AvrilConfig::default()
         };
-        let model = AvrilModel::new(&cfg, Normaliser::fit(&[[0.0; OBS_DIM]])).unwrap();
+        let model = AvrilModel::new(&cfg, Normaliser::fit([[0.0; OBS_DIM]])).unwrap();
         let bt = batch(&model, 4);
         let got = avril_loss(&model, &bt, &cfg).unwrap().values.behaviour;
         // Recompute by hand from the Q values.

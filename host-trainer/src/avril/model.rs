@@ -18,8 +18,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{AvrilConfig, Prior};
-use crate::dataset::{N_DIRECTIONS, N_JOINTS, OBS_DIM};
+use crate::dataset::{N_DIRECTIONS, N_JOINTS};
 use crate::maths::softplus_t;
+use crate::method::StateKind;
 
 /// One fully connected layer with its activation.
 #[derive(Debug, Clone)]
@@ -102,32 +103,38 @@ impl Mlp {
     }
 }
 
-/// Per-feature standardisation fitted on training observations, stored with the model.
+/// Per-feature standardisation fitted on training inputs (observations or states), stored
+/// with the model and in the device blob.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Normaliser {
     /// Feature means.
-    pub mean: [f32; OBS_DIM],
+    pub mean: Vec<f32>,
     /// Feature standard deviations (1 where a feature is constant).
-    pub std: [f32; OBS_DIM],
+    pub std: Vec<f32>,
 }
 
 impl Normaliser {
-    /// Mean and (population) std of each feature; a std below 1e-6 becomes 1.
-    pub fn fit<'a>(observations: impl IntoIterator<Item = &'a [f32; OBS_DIM]>) -> Self {
+    /// Mean and (population) std of each feature of rows of equal length (the first row sets
+    /// it); a std below 1e-6 becomes 1.
+    pub fn fit<R: AsRef<[f32]>>(rows: impl IntoIterator<Item = R>) -> Self {
         let mut n = 0usize;
-        let mut sum = [0f64; OBS_DIM];
-        let mut sq = [0f64; OBS_DIM];
-        for o in observations {
+        let (mut sum, mut sq) = (Vec::<f64>::new(), Vec::<f64>::new());
+        for r in rows {
+            let o = r.as_ref();
+            if n == 0 {
+                sum = vec![0.0; o.len()];
+                sq = vec![0.0; o.len()];
+            }
             n += 1;
-            for i in 0..OBS_DIM {
-                sum[i] += f64::from(o[i]);
-                sq[i] += f64::from(o[i]).powi(2);
+            for (i, &v) in o.iter().enumerate().take(sum.len()) {
+                sum[i] += f64::from(v);
+                sq[i] += f64::from(v).powi(2);
             }
         }
         let n = n.max(1) as f64;
-        let mut mean = [0f32; OBS_DIM];
-        let mut std = [1f32; OBS_DIM];
-        for i in 0..OBS_DIM {
+        let mut mean = vec![0f32; sum.len()];
+        let mut std = vec![1f32; sum.len()];
+        for i in 0..sum.len() {
             let m = sum[i] / n;
             let var = (sq[i] / n - m * m).max(0.0);
             mean[i] = m as f32;
@@ -138,9 +145,17 @@ impl Normaliser {
         Self { mean, std }
     }
 
+    /// Values per input.
+    pub fn dim(&self) -> usize {
+        self.mean.len()
+    }
+
     /// (o − mean) / std, computed as the device computes it.
-    pub fn apply(&self, o: &[f32; OBS_DIM]) -> [f32; OBS_DIM] {
-        std::array::from_fn(|i| (o[i] - self.mean[i]) / self.std[i])
+    pub fn apply(&self, o: &[f32]) -> Vec<f32> {
+        o.iter()
+            .zip(self.mean.iter().zip(&self.std))
+            .map(|(v, (m, s))| (v - m) / s)
+            .collect()
     }
 }
 
@@ -173,6 +188,7 @@ pub struct AvrilModel {
     q: Mlp,
     normaliser: Normaliser,
     prior: Prior,
+    state: StateKind,
     device: Device,
 }
 
@@ -180,9 +196,17 @@ impl AvrilModel {
     /// Fresh encoders with the widths of `cfg.hidden`, seeded by `cfg.seed`, on the CPU.
     pub fn new(cfg: &AvrilConfig, normaliser: Normaliser) -> Result<Self> {
         let device = Device::Cpu;
+        if normaliser.dim() != cfg.state.dim() {
+            candle_core::bail!(
+                "the normaliser has {} values, the {} state {}",
+                normaliser.dim(),
+                cfg.state.name(),
+                cfg.state.dim()
+            );
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let dims = |out: usize| {
-            let mut d = vec![OBS_DIM];
+            let mut d = vec![cfg.state.dim()];
             d.extend_from_slice(&cfg.hidden);
             d.push(out);
             d
@@ -194,8 +218,14 @@ impl AvrilModel {
             q,
             normaliser,
             prior: cfg.prior,
+            state: cfg.state,
             device,
         })
+    }
+
+    /// The encoders' input.
+    pub fn state(&self) -> StateKind {
+        self.state
     }
 
     /// The device tensors live on (the CPU).
@@ -226,10 +256,21 @@ impl AvrilModel {
         v
     }
 
-    /// Normalised observations as a `[B, 19]` tensor.
-    pub fn observations_tensor(&self, obs: &[[f32; OBS_DIM]]) -> Result<Tensor> {
-        let flat: Vec<f32> = obs.iter().flat_map(|o| self.normaliser.apply(o)).collect();
-        Tensor::from_vec(flat, (obs.len(), OBS_DIM), &self.device)
+    /// Normalised inputs (observations or states, `state().dim()` values each) as a `[B, d]`
+    /// tensor.
+    pub fn observations_tensor<R: AsRef<[f32]>>(&self, obs: &[R]) -> Result<Tensor> {
+        let d = self.normaliser.dim();
+        if let Some(i) = obs.iter().position(|o| o.as_ref().len() != d) {
+            candle_core::bail!(
+                "input {i} has {} values, the model reads {d}",
+                obs[i].as_ref().len()
+            );
+        }
+        let flat: Vec<f32> = obs
+            .iter()
+            .flat_map(|o| self.normaliser.apply(o.as_ref()))
+            .collect();
+        Tensor::from_vec(flat, (obs.len(), d), &self.device)
     }
 
     /// The reward posterior of normalised observations `[B, 19]`.
@@ -262,8 +303,8 @@ impl AvrilModel {
         self.q.forward(x)?.reshape((b, N_JOINTS, N_DIRECTIONS))
     }
 
-    /// R_AVRIL (the posterior mean) of raw observations.
-    pub fn rewards(&self, obs: &[[f32; OBS_DIM]]) -> Result<Vec<f32>> {
+    /// R_AVRIL (the posterior mean) of raw inputs (observations or states, as `state()`).
+    pub fn rewards<R: AsRef<[f32]>>(&self, obs: &[R]) -> Result<Vec<f32>> {
         if obs.is_empty() {
             return Ok(Vec::new());
         }
@@ -274,7 +315,7 @@ impl AvrilModel {
     /// R_AVRIL at every step of an episode, as f64 (the per-step score of `metrics`).
     pub fn reward_trace(&self, episode: &crate::dataset::Episode) -> Result<Vec<f64>> {
         Ok(self
-            .rewards(&episode.exo)?
+            .rewards(&self.state.states(episode))?
             .into_iter()
             .map(f64::from)
             .collect())
@@ -292,11 +333,10 @@ impl AvrilModel {
 
     /// The f32 device blob of the reward encoder (threshold and window left at their defaults).
     pub fn export_f32_blob(&self, model_id: u32) -> Result<OwnedModel> {
-        Ok(OwnedModel::from_f32(
-            &self.export_float_mlp()?,
-            model_id,
-            self.prior.head(),
-        ))
+        Ok(
+            OwnedModel::from_f32(&self.export_float_mlp()?, model_id, self.prior.head())
+                .with_input_kind(self.state.input_kind()),
+        )
     }
 
     /// The int8 device blob of the reward encoder, activation ranges calibrated on
@@ -304,15 +344,19 @@ impl AvrilModel {
     pub fn export_int8_blob(
         &self,
         model_id: u32,
-        calibration: &[[f32; OBS_DIM]],
+        calibration: &[impl AsRef<[f32]>],
     ) -> Result<OwnedModel> {
-        let flat: Vec<f32> = calibration.iter().flatten().copied().collect();
+        let flat: Vec<f32> = calibration
+            .iter()
+            .flat_map(|r| r.as_ref().iter().copied())
+            .collect();
         Ok(OwnedModel::quantize_int8(
             &self.export_float_mlp()?,
             model_id,
             self.prior.head(),
             &flat,
-        ))
+        )
+        .with_input_kind(self.state.input_kind()))
     }
 
     /// Copies of every variable's current value, for [`AvrilModel::restore`].
@@ -333,6 +377,8 @@ impl AvrilModel {
 mod tests {
     use super::*;
     use detector_core::RewardEncoder;
+
+    use crate::dataset::OBS_DIM;
 
     fn random_obs(n: usize, seed: u64) -> Vec<[f32; OBS_DIM]> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -13,7 +13,8 @@ use serde::{Deserialize, Serialize};
 use super::config::AvrilConfig;
 use super::loss::{avril_loss, Batch, LossValues};
 use super::model::{AvrilModel, Normaliser};
-use crate::dataset::{transitions, Episode, Transition, N_JOINTS, OBS_DIM};
+use crate::dataset::{transitions, Episode, N_JOINTS};
+use crate::method::StateKind;
 
 /// Why training could not run or finish.
 #[derive(Debug, thiserror::Error)]
@@ -129,8 +130,10 @@ pub struct TrainOutcome {
     pub seed: u64,
 }
 
-/// Transitions flattened into host arrays, observations already normalised.
+/// Transitions (s_t, a_t, s_{t+1}, a_{t+1}) flattened into host arrays, states already
+/// normalised (s = the observation or the Markov state of `method::state`).
 struct Flat {
+    dim: usize,
     obs: Vec<f32>,
     next_obs: Vec<f32>,
     actions: Vec<u32>,
@@ -138,19 +141,25 @@ struct Flat {
 }
 
 impl Flat {
-    fn new(ts: &[Transition], norm: &Normaliser) -> Self {
+    fn new(episodes: &[Episode], kind: StateKind, norm: &Normaliser) -> Self {
         let mut f = Flat {
-            obs: Vec::with_capacity(ts.len() * OBS_DIM),
-            next_obs: Vec::with_capacity(ts.len() * OBS_DIM),
-            actions: Vec::with_capacity(ts.len() * N_JOINTS),
-            next_actions: Vec::with_capacity(ts.len() * N_JOINTS),
+            dim: kind.dim(),
+            obs: Vec::new(),
+            next_obs: Vec::new(),
+            actions: Vec::new(),
+            next_actions: Vec::new(),
         };
-        for t in ts {
-            f.obs.extend(norm.apply(&t.obs));
-            f.next_obs.extend(norm.apply(&t.next_obs));
-            f.actions.extend(t.action.iter().map(|&a| u32::from(a)));
-            f.next_actions
-                .extend(t.next_action.iter().map(|&a| u32::from(a)));
+        for ep in episodes {
+            let states: Vec<Vec<f32>> = kind.states(ep).iter().map(|s| norm.apply(s)).collect();
+            let n = states.len().min(ep.actions.len());
+            for t in 0..n.saturating_sub(1) {
+                f.obs.extend_from_slice(&states[t]);
+                f.next_obs.extend_from_slice(&states[t + 1]);
+                f.actions
+                    .extend(ep.actions[t].iter().map(|&a| u32::from(a)));
+                f.next_actions
+                    .extend(ep.actions[t + 1].iter().map(|&a| u32::from(a)));
+            }
         }
         f
     }
@@ -180,18 +189,19 @@ impl Flat {
                 .collect()
         };
         let n = idx.len();
-        let obs = rows(&self.obs, OBS_DIM);
+        let d = self.dim;
+        let obs = rows(&self.obs, d);
         let perturbed = match noise {
             Some((rng, sd)) => {
                 let normal = Normal::new(0.0f32, sd).map_err(candle_core::Error::wrap)?;
                 let p: Vec<f32> = obs.iter().map(|&x| x + normal.sample(&mut *rng)).collect();
-                Some(Tensor::from_vec(p, (n, OBS_DIM), device)?)
+                Some(Tensor::from_vec(p, (n, d), device)?)
             }
             None => None,
         };
         Ok(Batch {
-            obs: Tensor::from_vec(obs, (n, OBS_DIM), device)?,
-            next_obs: Tensor::from_vec(rows(&self.next_obs, OBS_DIM), (n, OBS_DIM), device)?,
+            obs: Tensor::from_vec(obs, (n, d), device)?,
+            next_obs: Tensor::from_vec(rows(&self.next_obs, d), (n, d), device)?,
             actions: Tensor::from_vec(rows_u(&self.actions, N_JOINTS), (n, N_JOINTS), device)?,
             next_actions: Tensor::from_vec(
                 rows_u(&self.next_actions, N_JOINTS),
@@ -277,9 +287,12 @@ pub fn train_avril(
     if val_t.len() < 2 {
         return Err(TrainError::TooFewTransitions("validation"));
     }
-    let norm = Normaliser::fit(train.iter().flat_map(|e| e.exo.iter()));
+    let norm = Normaliser::fit(train.iter().flat_map(|e| cfg.state.states(e)));
     let model = AvrilModel::new(cfg, norm.clone())?;
-    let (train_f, val_f) = (Flat::new(&train_t, &norm), Flat::new(&val_t, &norm));
+    let (train_f, val_f) = (
+        Flat::new(train, cfg.state, &norm),
+        Flat::new(val, cfg.state, &norm),
+    );
 
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5348_5546_464c_4553);
     // One fixed shuffle of the validation set, so its batches' variances are comparable.

@@ -3,7 +3,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Context, Result};
 use clap::Args;
-use detector_core::OBS_DIM;
 use host_trainer::avril::checkpoint;
 use host_trainer::dataset::{read_episodes, Episode};
 use host_trainer::export::{quantize, report, Scheme};
@@ -89,15 +88,11 @@ fn normal_episodes(path: &Path) -> Result<Vec<Episode>> {
     Ok(eps)
 }
 
-fn observations(eps: &[Episode]) -> Vec<[f32; OBS_DIM]> {
-    eps.iter().flat_map(|e| e.exo.iter().copied()).collect()
-}
-
 /// Runs `export`.
 pub fn run(a: ExportArgs) -> Result<()> {
     let (model, cfg) = checkpoint::load(&a.checkpoint).map_err(|e| anyhow!("{e}"))?;
     let normal = normal_episodes(&a.normal)?;
-    let calib = observations(&normal);
+    let calib = &normal;
     // The firmware's alarm latches for the rest of the episode, so the rate that matters to an
     // operator is per episode: calibrate on each normal episode's lowest window mean, so that at
     // most `far` of the normal episodes ever alarm. The f32 model's rewards set it for every scheme.
@@ -113,7 +108,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut files = serde_json::Map::new();
     for scheme in Scheme::ALL {
-        let bytes = quantize(&model, scheme, a.model_id, &calib, a.window, threshold)?
+        let bytes = quantize(&model, scheme, a.model_id, calib, a.window, threshold)?
             .to_bytes()
             .map_err(|e| anyhow!("{scheme}: {e}"))?;
         let name = format!("{}_{}.blob", a.prefix, scheme.name().replace('-', "_"));
@@ -129,7 +124,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
         "checkpoint": a.checkpoint.file_name().map(|f| f.to_string_lossy().into_owned()),
         "normal": a.normal.file_name().map(|f| f.to_string_lossy().into_owned()),
         "prior": format!("{:?}", cfg.prior),
-        "calibration_episodes": normal.len(), "calibration_observations": calib.len(),
+        "calibration_episodes": normal.len(), "calibration_observations": calib.iter().map(|e| e.exo.len()).sum::<usize>(),
         "window": a.window, "false_alarm_rate": a.far, "threshold": threshold, "model_id": a.model_id,
         "blobs": files,
     });
@@ -189,7 +184,7 @@ fn count_instructions(blob: &Path) -> Result<u64> {
 fn report_task(
     task: &str,
     checkpoint_path: &Path,
-    calib: &[[f32; OBS_DIM]],
+    calib: &[Episode],
     normal: &[Episode],
     faulty: &[(String, Vec<Episode>)],
     a: &QuantReportArgs,
@@ -243,7 +238,7 @@ fn report_run(run: &Path, a: &QuantReportArgs) -> Result<Vec<report::ReportRow>>
         let pick = |idx: &[usize]| -> Vec<Episode> {
             idx.iter().map(|&i| data.normal[i].clone()).collect()
         };
-        let calib = observations(&pick(&sp.train));
+        let calib = pick(&sp.train);
         let faulty: Vec<(String, Vec<Episode>)> = data
             .faulty
             .iter()
@@ -276,7 +271,7 @@ fn report_files(a: &QuantReportArgs) -> Result<Vec<report::ReportRow>> {
         .task
         .clone()
         .ok_or_else(|| anyhow!("--task is required without --run"))?;
-    let calib = observations(&normal_episodes(&need(&a.calibration, "--calibration")?)?);
+    let calib = normal_episodes(&need(&a.calibration, "--calibration")?)?;
     let normal = normal_episodes(&need(&a.normal, "--normal")?)?;
     let mut faulty = Vec::new();
     for spec in &a.faulty {

@@ -5,9 +5,10 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use clap::Args;
-use host_trainer::collect::ControllerKind;
+use host_trainer::collect::{ControllerKind, SensorProfile};
 use host_trainer::experiment::run::run_pipeline;
 use host_trainer::experiment::{PipelineConfig, Profile};
+use host_trainer::method::StateKind;
 use sim_host::Task;
 
 use super::collect::TaskArg;
@@ -44,6 +45,13 @@ pub struct PipelineArgs {
     /// Override the worker threads.
     #[arg(long)]
     threads: Option<usize>,
+    /// The exogenous sensor for training and evaluation alike (default: the config's, clean).
+    #[arg(long, value_enum)]
+    sensor: Option<SensorProfile>,
+    /// Set the input of AVRIL and every per-step baseline (k-NN, Mahalanobis, both OC-SVMs):
+    /// the observation, or the Markov state (o_t, o_t − o_{t−1}).
+    #[arg(long, value_enum)]
+    state: Option<StateKind>,
     /// Also print the results as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -93,6 +101,12 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
     }
     if args.controller.is_some() {
         cfg.collect.controller = args.controller;
+    }
+    if let Some(s) = args.sensor {
+        cfg.collect.sensor = s;
+    }
+    if let Some(s) = args.state {
+        cfg.set_state(s);
     }
     cfg.validate().map_err(anyhow::Error::msg)?;
     if args.print_config {

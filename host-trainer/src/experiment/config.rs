@@ -9,7 +9,11 @@ use serde::{Deserialize, Serialize};
 use crate::avril::{AvrilConfig, Prior};
 use crate::collect::ControllerKind;
 use crate::lstm_ae::LstmAeConfig;
-use crate::ocsvm::OcSvmConfig;
+use crate::method::knn::KnnConfig;
+use crate::method::mahalanobis::MahalanobisConfig;
+pub use crate::method::ocsvm::OcSvmSection;
+use crate::method::Method;
+use crate::ocsvm::{KernelKind, OcSvmConfig};
 
 /// A built-in profile.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -37,6 +41,9 @@ pub struct CollectSection {
     pub models_dir: String,
     /// Reuse episode files found in the run folder's `data/` instead of simulating again.
     pub reuse: bool,
+    /// The exogenous sensor for training and evaluation alike: `clean` or `realistic` (noise,
+    /// per-episode bias, CAN quantization).
+    pub sensor: crate::collect::SensorProfile,
 }
 
 impl Default for CollectSection {
@@ -48,6 +55,7 @@ impl Default for CollectSection {
             horizon: None,
             models_dir: "models".into(),
             reuse: true,
+            sensor: crate::collect::SensorProfile::Clean,
         }
     }
 }
@@ -78,6 +86,8 @@ pub struct ProtocolSection {
     pub threads: usize,
     /// Per-window scores saved for windows starting at t < this (0: all windows).
     pub save_windows: usize,
+    /// The methods evaluated, in table order (keys of `Method`).
+    pub methods: Vec<Method>,
 }
 
 impl Default for ProtocolSection {
@@ -93,6 +103,7 @@ impl Default for ProtocolSection {
             latest_injection: crate::metrics::LATEST_INJECTION,
             threads: crate::collect::default_threads(),
             save_windows: 16,
+            methods: Method::ALL.to_vec(),
         }
     }
 }
@@ -129,31 +140,6 @@ impl Default for AvrilSection {
     }
 }
 
-/// The One-class SVM baseline.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct OcSvmSection {
-    /// SVM hyper-parameters.
-    pub svm: OcSvmConfig,
-    /// Observations subsampled from the training episodes (the SMO is O(l²)).
-    pub max_points: usize,
-}
-
-impl Default for OcSvmSection {
-    fn default() -> Self {
-        Self {
-            // ν = 0.1 and c₀ = 1 are chosen a priori (not tuned on faults): a tenth of normal
-            // training points allowed outside, and an inhomogeneous kernel (see `ocsvm`).
-            svm: OcSvmConfig {
-                nu: 0.1,
-                coef0: 1.0,
-                ..OcSvmConfig::default()
-            },
-            max_points: 4000,
-        }
-    }
-}
-
 /// The alarm study (beyond the paper).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -185,10 +171,18 @@ pub struct PipelineConfig {
     pub protocol: ProtocolSection,
     /// AVRIL.
     pub avril: AvrilSection,
-    /// OC-SVM.
+    /// OC-SVM, polynomial kernel (the paper's baseline; both readings of Eq. 8).
     pub ocsvm: OcSvmSection,
+    /// OC-SVM, RBF kernel.
+    pub ocsvm_rbf: OcSvmSection,
+    /// k-NN distance.
+    pub knn: KnnConfig,
+    /// Mahalanobis distance, Ledoit–Wolf covariance.
+    pub mahalanobis: MahalanobisConfig,
     /// LSTM-AE.
     pub lstm_ae: LstmAeConfig,
+    /// Model selection on normal episodes only (`experiment::selection`).
+    pub selection: super::selection::SelectionSection,
     /// Alarm study.
     pub alarm: AlarmSection,
 }
@@ -208,7 +202,19 @@ impl PipelineConfig {
             protocol: ProtocolSection::default(),
             avril: AvrilSection::default(),
             ocsvm: OcSvmSection::default(),
+            ocsvm_rbf: OcSvmSection {
+                // scikit-learn's `OneClassSVM()` as its users start: RBF, γ "scale", ν 0.5.
+                svm: OcSvmConfig {
+                    kernel: KernelKind::Rbf,
+                    nu: 0.5,
+                    ..OcSvmConfig::default()
+                },
+                ..OcSvmSection::default()
+            },
+            knn: KnnConfig::default(),
+            mahalanobis: MahalanobisConfig::default(),
             lstm_ae: LstmAeConfig::default(),
+            selection: super::selection::SelectionSection::default(),
             alarm: AlarmSection::default(),
         }
     }
@@ -230,8 +236,10 @@ impl PipelineConfig {
         c.avril.train.batch_size = 128;
         c.avril.train.learning_rate = 1e-3;
         c.ocsvm.max_points = 1500;
+        c.ocsvm_rbf.max_points = 1500;
         c.lstm_ae.max_epochs = 30;
         c.lstm_ae.patience = 5;
+        c.selection.holdout_episodes = 10;
         c
     }
 
@@ -241,6 +249,15 @@ impl PipelineConfig {
             Profile::Quick => Self::quick(),
             Profile::Paper => Self::paper(),
         }
+    }
+
+    /// The input of AVRIL and every per-step baseline (the LSTM-AE reads sequences already).
+    pub fn set_state(&mut self, state: crate::method::StateKind) {
+        self.avril.train.state = state;
+        self.ocsvm.state = state;
+        self.ocsvm_rbf.state = state;
+        self.knn.state = state;
+        self.mahalanobis.state = state;
     }
 
     /// `base` with the keys of the TOML `text` merged over it (tables merge key by key).
@@ -290,8 +307,24 @@ impl PipelineConfig {
         if self.alarm.horizon == 0 {
             return Err("alarm.horizon must be at least 1".into());
         }
-        if self.ocsvm.max_points < 2 {
-            return Err("ocsvm.max_points must be at least 2".into());
+        if self.ocsvm.max_points < 2 || self.ocsvm_rbf.max_points < 2 {
+            return Err("ocsvm.max_points and ocsvm_rbf.max_points must be at least 2".into());
+        }
+        if self.knn.k == 0 {
+            return Err("knn.k must be at least 1".into());
+        }
+        self.selection.validate()?;
+        if self.selection.enabled
+            && self.selection.holdout_episodes + 2 > p.train_episodes - p.val_episodes
+        {
+            return Err(format!(
+                "selection.holdout_episodes ({}) must leave at least 2 of the {} training episodes",
+                self.selection.holdout_episodes,
+                p.train_episodes - p.val_episodes
+            ));
+        }
+        if p.methods.is_empty() {
+            return Err("protocol.methods must name at least one method".into());
         }
         for prior in [
             self.avril.door_prior,

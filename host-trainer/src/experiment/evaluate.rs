@@ -30,61 +30,16 @@ use sim_host::{FaultKind, Task};
 
 use super::config::PipelineConfig;
 use crate::alarm::{calibrate_threshold, Detection};
-use crate::avril::{checkpoint, train_avril, AvrilConfig};
+use crate::avril::{checkpoint, AvrilConfig};
 use crate::dataset::Episode;
 use crate::export::{quantize, Scheme};
-use crate::lstm_ae::{LstmAe, LstmAeConfig};
+use crate::lstm_ae::LstmAeConfig;
+use crate::method::knn::KnnConfig;
+use crate::method::ocsvm::{OcSvmSection, Reading};
+use crate::method::{DetectionMethod, NormalEpisodes};
 use crate::metrics::{auc_a, window_scores, AucAtStep, FaultyScores};
-use crate::ocsvm::OcSvmDetector;
 
-/// The four detectors compared.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    /// AVRIL with the task's Beta prior (the paper's method).
-    AvrilBeta,
-    /// AVRIL with the N(0, 1) prior (the ablation).
-    AvrilNormal,
-    /// One-class SVM, degree-5 polynomial kernel (Eq. 8).
-    OcSvm,
-    /// LSTM autoencoder (Eq. 9).
-    LstmAe,
-    /// AVRIL with the task's Beta prior and the paper's loss exactly (no state-contrast term).
-    AvrilBetaPaper,
-}
-
-impl Method {
-    /// All methods, in table order.
-    pub const ALL: [Method; 5] = [
-        Method::AvrilBeta,
-        Method::OcSvm,
-        Method::LstmAe,
-        Method::AvrilNormal,
-        Method::AvrilBetaPaper,
-    ];
-
-    /// File and table key.
-    pub fn key(self) -> &'static str {
-        match self {
-            Method::AvrilBeta => "avril_beta",
-            Method::AvrilNormal => "avril_normal",
-            Method::OcSvm => "ocsvm",
-            Method::LstmAe => "lstm_ae",
-            Method::AvrilBetaPaper => "avril_beta_paper",
-        }
-    }
-
-    /// Human label.
-    pub fn label(self) -> &'static str {
-        match self {
-            Method::AvrilBeta => "AVRIL Beta",
-            Method::AvrilNormal => "AVRIL N(0,1)",
-            Method::OcSvm => "O.-c. SVM",
-            Method::LstmAe => "LSTM-AE",
-            Method::AvrilBetaPaper => "AVRIL paper",
-        }
-    }
-}
+pub use crate::method::Method;
 
 /// A task's episodes in the detector's view.
 #[derive(Debug, Clone)]
@@ -192,7 +147,7 @@ pub struct RewardTrace {
     pub faulty: Vec<f64>,
 }
 
-fn pick(eps: &[Episode], idx: &[usize]) -> Vec<Episode> {
+pub(crate) fn pick(eps: &[Episode], idx: &[usize]) -> Vec<Episode> {
     idx.iter().map(|&i| eps[i].clone()).collect()
 }
 
@@ -242,8 +197,42 @@ pub fn avril_config(cfg: &PipelineConfig, task: Task, method: Method, seed: u64)
     }
 }
 
-/// Trains `method` on the round's normal training data and scores every evaluation episode.
-/// With `keep_artifacts`, AVRIL-Beta also returns its checkpoint, blob and Fig. 3 trace.
+/// The configured method of a task and round: the one place a `Method` meets its config.
+pub fn detection_method(
+    cfg: &PipelineConfig,
+    task: Task,
+    method: Method,
+    seed: u64,
+) -> Box<dyn DetectionMethod> {
+    let svm = |section: &OcSvmSection, reading| {
+        Box::new(OcSvmSection {
+            reading,
+            seed,
+            ..section.clone()
+        })
+    };
+    match method {
+        Method::AvrilBeta | Method::AvrilNormal | Method::AvrilBetaPaper => {
+            Box::new(avril_config(cfg, task, method, seed))
+        }
+        Method::OcSvm => svm(&cfg.ocsvm, Reading::Signed),
+        Method::OcSvmAbs => svm(&cfg.ocsvm, Reading::Absolute),
+        Method::OcSvmRbf => svm(&cfg.ocsvm_rbf, Reading::Signed),
+        Method::Knn => Box::new(KnnConfig {
+            seed,
+            ..cfg.knn.clone()
+        }),
+        Method::Mahalanobis => Box::new(cfg.mahalanobis.clone()),
+        Method::LstmAe => Box::new(LstmAeConfig {
+            seed,
+            ..cfg.lstm_ae.clone()
+        }),
+    }
+}
+
+/// Fits `method` on the round's normal training episodes (validation episodes for early
+/// stopping) and scores every evaluation episode. With `keep_artifacts`, AVRIL-Beta also
+/// returns its checkpoint, blobs and Fig. 3 trace.
 pub fn run_method(
     cfg: &PipelineConfig,
     data: &TaskData,
@@ -255,151 +244,103 @@ pub fn run_method(
     let seed = round_seed(cfg, round)
         .wrapping_mul(0x9e37_79b9_7f4a_7c15)
         .wrapping_add(method as u64 * 7919 + data.task as u64 * 104_729);
-    let train = pick(&data.normal, &sp.train);
-    let val = pick(&data.normal, &sp.val);
-    let t0 = Instant::now();
     let err = |e: &dyn std::fmt::Display| format!("{} {}: {e}", data.task.name(), method.key());
-    match method {
-        Method::AvrilBeta | Method::AvrilNormal | Method::AvrilBetaPaper => {
+    let train = NormalEpisodes::new(pick(&data.normal, &sp.train)).map_err(|e| err(&e))?;
+    let val = NormalEpisodes::new(pick(&data.normal, &sp.val)).map_err(|e| err(&e))?;
+    let t0 = Instant::now();
+    let scorer = detection_method(cfg, data.task, method, seed)
+        .fit(&train, &val)
+        .map_err(|e| err(&e))?;
+    let train_seconds = t0.elapsed().as_secs_f64();
+    let t1 = Instant::now();
+    let (v, e, f) = score_all(data, sp, &|ep| scorer.score(ep))?;
+    let scores = MethodScores {
+        val: v,
+        eval: e,
+        faulty: f,
+        train_seconds,
+        score_seconds: t1.elapsed().as_secs_f64(),
+        note: scorer.note(),
+    };
+    let artifacts = match scorer.avril() {
+        Some(out) if keep_artifacts && method == Method::AvrilBeta => {
             let acfg = avril_config(cfg, data.task, method, seed);
-            let out = train_avril(&acfg, &train, &val).map_err(|e| err(&e))?;
-            let train_seconds = t0.elapsed().as_secs_f64();
-            let t1 = Instant::now();
-            let model = &out.model;
-            let (v, e, f) = score_all(data, sp, &|ep| {
-                model.reward_trace(ep).map_err(|e| e.to_string())
-            })?;
-            let note = format!(
-                "best epoch {} of {}{}",
-                out.best_epoch,
-                out.history.val.len(),
-                if out.stopped_early {
-                    ", early stop"
-                } else {
-                    ""
-                }
-            );
-            let scores = MethodScores {
-                val: v,
-                eval: e,
-                faulty: f,
-                train_seconds,
-                score_seconds: t1.elapsed().as_secs_f64(),
-                note,
-            };
-            let artifacts = if keep_artifacts && method == Method::AvrilBeta {
-                let windows: Vec<f64> = scores
-                    .val
-                    .iter()
-                    .flat_map(|s| window_scores(s, cfg.protocol.window))
-                    .collect();
-                let thr = calibrate_threshold(&windows, cfg.alarm.false_alarm_rate)
-                    .map_err(|e| err(&e))?;
-                let blob = model
-                    .export_f32_blob(data.task as u32 + 1)
-                    .map_err(|e| err(&e))?
-                    .with_alarm(cfg.protocol.window.min(255) as u8, thr as f32)
-                    .to_bytes()
-                    .map_err(|e| err(&format!("{e:?}")))?;
-                let calib: Vec<[f32; crate::dataset::OBS_DIM]> =
-                    train.iter().flat_map(|e| e.exo.iter().copied()).collect();
-                let mut quantized = Vec::new();
-                for scheme in [Scheme::Int8, Scheme::Int16x8] {
-                    let q = quantize(
-                        model,
-                        scheme,
-                        data.task as u32 + 1,
-                        &calib,
-                        cfg.protocol.window.min(255) as u8,
-                        thr as f32,
-                    )
-                    .map_err(|e| err(&e))?
-                    .to_bytes()
-                    .map_err(|e| err(&format!("{e:?}")))?;
-                    quantized.push((scheme.name().to_string(), q));
-                }
-                let trace = match &data.trace_pair {
-                    Some((n, f)) => {
-                        let fi = f.fault.clone().ok_or("trace pair without a fault")?;
-                        Some(RewardTrace {
-                            seed: f.seed,
-                            kind: fi.kind,
-                            joints: fi.joints,
-                            injection_step: fi.injection_step,
-                            normal: model.reward_trace(n).map_err(|e| err(&e))?,
-                            faulty: model.reward_trace(f).map_err(|e| err(&e))?,
-                        })
-                    }
-                    None => None,
-                };
-                Some(AvrilArtifacts {
-                    checkpoint: checkpoint::to_bytes(model, &acfg).map_err(|e| err(&e))?,
-                    blob,
-                    blob_threshold: thr,
-                    quantized,
-                    loss_csv: out.history.to_csv(),
-                    loss_svg: out
-                        .history
-                        .to_svg(&format!("AVRIL {} loss, round {round}", data.task.name())),
-                    trace,
-                })
-            } else {
-                None
-            };
-            Ok((scores, artifacts))
+            Some(
+                avril_artifacts(cfg, data, &train, &scores, out, &acfg, round)
+                    .map_err(|e| err(&e))?,
+            )
         }
-        Method::OcSvm => {
-            let all: Vec<Episode> = train.iter().chain(&val).cloned().collect();
-            let det = OcSvmDetector::fit(&cfg.ocsvm.svm, &all, cfg.ocsvm.max_points, seed)
-                .map_err(|e| err(&e))?;
-            let train_seconds = t0.elapsed().as_secs_f64();
-            let t1 = Instant::now();
-            let (v, e, f) = score_all(data, sp, &|ep| Ok(det.episode_scores(ep)))?;
-            Ok((
-                MethodScores {
-                    val: v,
-                    eval: e,
-                    faulty: f,
-                    train_seconds,
-                    score_seconds: t1.elapsed().as_secs_f64(),
-                    note: format!(
-                        "{} support vectors, {} SMO iterations{}",
-                        det.svm.support.len(),
-                        det.svm.iterations,
-                        if det.svm.converged {
-                            ""
-                        } else {
-                            " (not converged)"
-                        }
-                    ),
-                },
-                None,
-            ))
-        }
-        Method::LstmAe => {
-            let lcfg = LstmAeConfig {
-                seed,
-                ..cfg.lstm_ae.clone()
-            };
-            let ae = LstmAe::train(&lcfg, &train, &val).map_err(|e| err(&e))?;
-            let train_seconds = t0.elapsed().as_secs_f64();
-            let t1 = Instant::now();
-            let (v, e, f) = score_all(data, sp, &|ep| {
-                ae.episode_scores(ep).map_err(|e| e.to_string())
-            })?;
-            Ok((
-                MethodScores {
-                    val: v,
-                    eval: e,
-                    faulty: f,
-                    train_seconds,
-                    score_seconds: t1.elapsed().as_secs_f64(),
-                    note: format!("{} epochs", ae.val_loss.len()),
-                },
-                None,
-            ))
-        }
+        _ => None,
+    };
+    Ok((scores, artifacts))
+}
+
+/// Round 0's AVRIL-Beta detector: checkpoint, device blobs with the pooled-window threshold,
+/// loss curves and the Fig. 3 trace.
+fn avril_artifacts(
+    cfg: &PipelineConfig,
+    data: &TaskData,
+    train: &[Episode],
+    scores: &MethodScores,
+    out: &crate::avril::TrainOutcome,
+    acfg: &AvrilConfig,
+    round: usize,
+) -> Result<AvrilArtifacts, String> {
+    let model = &out.model;
+    let windows: Vec<f64> = scores
+        .val
+        .iter()
+        .flat_map(|s| window_scores(s, cfg.protocol.window))
+        .collect();
+    let thr =
+        calibrate_threshold(&windows, cfg.alarm.false_alarm_rate).map_err(|e| e.to_string())?;
+    let window = cfg.protocol.window.min(255) as u8;
+    let blob = model
+        .export_f32_blob(data.task as u32 + 1)
+        .map_err(|e| e.to_string())?
+        .with_alarm(window, thr as f32)
+        .to_bytes()
+        .map_err(|e| format!("{e:?}"))?;
+    let mut quantized = Vec::new();
+    for scheme in [Scheme::Int8, Scheme::Int16x8] {
+        let q = quantize(
+            model,
+            scheme,
+            data.task as u32 + 1,
+            train,
+            window,
+            thr as f32,
+        )
+        .map_err(|e| e.to_string())?
+        .to_bytes()
+        .map_err(|e| format!("{e:?}"))?;
+        quantized.push((scheme.name().to_string(), q));
     }
+    let trace = match &data.trace_pair {
+        Some((n, f)) => {
+            let fi = f.fault.clone().ok_or("trace pair without a fault")?;
+            Some(RewardTrace {
+                seed: f.seed,
+                kind: fi.kind,
+                joints: fi.joints,
+                injection_step: fi.injection_step,
+                normal: model.reward_trace(n).map_err(|e| e.to_string())?,
+                faulty: model.reward_trace(f).map_err(|e| e.to_string())?,
+            })
+        }
+        None => None,
+    };
+    Ok(AvrilArtifacts {
+        checkpoint: checkpoint::to_bytes(model, acfg).map_err(|e| e.to_string())?,
+        blob,
+        blob_threshold: thr,
+        quantized,
+        loss_csv: out.history.to_csv(),
+        loss_svg: out
+            .history
+            .to_svg(&format!("AVRIL {} loss, round {round}", data.task.name())),
+        trace,
+    })
 }
 
 /// Which faulty episodes an entry covers: a number of faulty joints, or all.
@@ -459,6 +400,41 @@ pub struct AlarmEntry {
     pub n: usize,
 }
 
+/// The deployable operating point of one round × task × method × fault kind (all faulty
+/// joints): one threshold θ for every step, calibrated on the validation normal episodes so
+/// that at most `target_episode_far` of them alarm at all (an episode alarms when any of its
+/// windows is below θ; the device's alarm latches).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EpisodeAlarmEntry {
+    /// Round.
+    pub round: usize,
+    /// Task.
+    pub task: String,
+    /// Method key.
+    pub method: Method,
+    /// Fault kind.
+    pub fault: FaultKind,
+    /// Target per-episode false-alarm rate.
+    pub target_episode_far: f64,
+    /// θ.
+    pub threshold: f64,
+    /// Share of held-out normal episodes that alarm.
+    pub realised_episode_far: f64,
+    /// Share of faulty episodes with no alarm before injection and a first alarm < horizon
+    /// steps after it.
+    pub detected_within_horizon: f64,
+    /// Share of faulty episodes alarming before injection (a false alarm: the fault is not
+    /// detected, the alarm was already up).
+    pub early_alarm: f64,
+    /// Median delay (steps) over the faulty episodes detected after injection.
+    pub median_delay: Option<f64>,
+    /// Faulty episodes.
+    pub n: usize,
+}
+
+/// The per-episode false-alarm rates the operating points are calibrated for.
+pub const EPISODE_FAR: [f64; 2] = [0.01, 0.05];
+
 /// Everything a round produced for one task.
 #[derive(Debug, Clone, Default)]
 pub struct TaskRound {
@@ -466,6 +442,75 @@ pub struct TaskRound {
     pub auc: Vec<AucEntry>,
     /// Alarm entries.
     pub alarm: Vec<AlarmEntry>,
+    /// Per-episode operating points.
+    pub episode_alarm: Vec<EpisodeAlarmEntry>,
+}
+
+/// The lowest window score of an episode (+∞ when it has no full window).
+fn min_window(scores: &[f64], window: usize) -> f64 {
+    window_scores(scores, window)
+        .into_iter()
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The per-episode operating points of one method's scores on one task.
+fn episode_operating_points(
+    cfg: &PipelineConfig,
+    data: &TaskData,
+    round: usize,
+    method: Method,
+    s: &MethodScores,
+) -> Result<Vec<EpisodeAlarmEntry>, String> {
+    let w = cfg.protocol.window;
+    let h = cfg.alarm.horizon;
+    let val_min: Vec<f64> = s.val.iter().map(|e| min_window(e, w)).collect();
+    let mut out = Vec::new();
+    for far in EPISODE_FAR {
+        let thr = calibrate_threshold(&val_min, far).map_err(|e| e.to_string())?;
+        let alarmed = s.eval.iter().filter(|e| min_window(e, w) < thr).count();
+        let realised = alarmed as f64 / s.eval.len().max(1) as f64;
+        for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {
+            let dets: Vec<Detection> = eps
+                .iter()
+                .zip(scores)
+                .filter_map(|(ep, sc)| {
+                    let f = ep.fault.as_ref()?;
+                    Some(detect(sc, f.injection_step, &vec![thr; sc.len()], w))
+                })
+                .collect();
+            let n = dets.len();
+            let detected: Vec<usize> = dets
+                .iter()
+                .filter(|d| !d.early_alarm)
+                .filter_map(|d| d.delay)
+                .collect();
+            let mut delays: Vec<f64> = detected.iter().map(|&d| d as f64).collect();
+            delays.sort_by(f64::total_cmp);
+            let median = (!delays.is_empty()).then(|| {
+                let m = delays.len() / 2;
+                if delays.len() % 2 == 1 {
+                    delays[m]
+                } else {
+                    (delays[m - 1] + delays[m]) / 2.0
+                }
+            });
+            out.push(EpisodeAlarmEntry {
+                round,
+                task: data.task.name().into(),
+                method,
+                fault: *kind,
+                target_episode_far: far,
+                threshold: thr,
+                realised_episode_far: realised,
+                detected_within_horizon: detected.iter().filter(|&&d| d < h).count() as f64
+                    / n.max(1) as f64,
+                early_alarm: dets.iter().filter(|d| d.early_alarm).count() as f64 / n.max(1) as f64,
+                median_delay: median,
+                n,
+            });
+        }
+    }
+    Ok(out)
 }
 
 /// Per-step thresholds θ_e (index e = window end step), from validation normal scores.
@@ -519,7 +564,10 @@ pub fn assess(
         nw += a.len().saturating_sub(w - 1);
     }
     let realised_far = fa as f64 / nw.max(1) as f64;
-    let mut out = TaskRound::default();
+    let mut out = TaskRound {
+        episode_alarm: episode_operating_points(cfg, data, round, method, s)?,
+        ..TaskRound::default()
+    };
     for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {
         for g in JOINT_GROUPS {
             let chosen: Vec<FaultyScores> = eps
@@ -615,6 +663,48 @@ mod tests {
         assert_eq!(a, split(&cfg, 120, 0).unwrap());
         assert_ne!(a, split(&cfg, 120, 1).unwrap());
         assert!(split(&cfg, used - 1, 0).is_err());
+    }
+
+    #[test]
+    fn episode_operating_point_by_hand() {
+        let cfg = super::super::PipelineConfig::quick();
+        let task = crate::synthetic::SyntheticTask::default();
+        let mut faulty = task.faulty(2, 3..=3, 0);
+        for ep in &mut faulty {
+            ep.fault.as_mut().unwrap().injection_step = 3;
+        }
+        let data = TaskData {
+            task: Task::Door,
+            normal: Vec::new(),
+            faulty: vec![(FaultKind::StuckAtZero, faulty)],
+            trace_pair: None,
+        };
+        // 20 validation episodes: 19 constant 1.0 and one low → θ = 1.0 at 5 %, 0.0 at 1 %.
+        let mut val = vec![vec![1.0; 10]; 19];
+        val.push(vec![0.0; 10]);
+        let mut drop = vec![1.0; 10];
+        drop.iter_mut().skip(4).for_each(|v| *v = 0.5);
+        let s = MethodScores {
+            val,
+            eval: vec![vec![1.0; 10], vec![0.9; 10]],
+            faulty: vec![vec![drop, vec![1.0; 10]]],
+            ..MethodScores::default()
+        };
+        let e = episode_operating_points(&cfg, &data, 0, Method::Knn, &s).unwrap();
+        assert_eq!(e.len(), 2);
+        let (one, five) = (&e[0], &e[1]);
+        assert_eq!((one.target_episode_far, one.threshold), (0.01, 0.0));
+        assert_eq!(
+            (one.realised_episode_far, one.detected_within_horizon),
+            (0.0, 0.0)
+        );
+        assert_eq!((five.threshold, five.realised_episode_far), (1.0, 0.5));
+        // The first faulty episode's window (2, 3, 4) dips at step 4: delay 1; the second never.
+        assert_eq!(
+            (five.detected_within_horizon, five.median_delay),
+            (0.5, Some(1.0))
+        );
+        assert_eq!((five.early_alarm, five.n), (0.0, 2));
     }
 
     #[test]

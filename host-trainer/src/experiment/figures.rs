@@ -235,6 +235,10 @@ fn tasks(v: &Values) -> Vec<String> {
 fn fig5<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &Values) -> Result<(), String> {
     let y = y_range(v.values().flatten().copied());
     let names = tasks(v);
+    let methods: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| v.keys().any(|k| k.2 == *m))
+        .collect();
     let panels = root.split_evenly((names.len().max(1), 2));
     for (i, area) in panels.iter().enumerate() {
         let Some(task) = names.get(i / 2).map(String::as_str) else {
@@ -257,7 +261,7 @@ fn fig5<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &Values) -> Result<
         boxes_panel(
             area,
             &format!("{task}, {}", kind.name().replace('_', "-")),
-            &Method::ALL,
+            &methods,
             &groups,
             y,
             i == 0,
@@ -394,7 +398,7 @@ fn fig3<DB: DrawingBackend>(
 pub fn write_fig5(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, String> {
     both(
         &dir.join("fig5_auc_boxplot"),
-        (1200, 450 * tasks(v).len().max(1) as u32),
+        (2000, 450 * tasks(v).len().max(1) as u32),
         &|r| fig5(r, v),
         &|r| fig5(r, v),
     )

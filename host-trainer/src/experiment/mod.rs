@@ -16,6 +16,7 @@ pub mod config;
 pub mod evaluate;
 pub mod figures;
 pub mod run;
+pub mod selection;
 pub mod tables;
 
 pub use config::{PipelineConfig, Profile};

@@ -13,6 +13,8 @@
 //! <run>/detector/<task>_avril_beta_loss.{csv,svg}     its loss curves
 //! <run>/auc_a.csv, alarm.csv, delays.csv, summary.csv every round / the summary over rounds
 //! <run>/results.json                                  all of it, with seeds, timings, goals
+//! <run>/selection.csv                                 every candidate's criterion, the choices
+//! <run>/episode_alarm.csv                             per-episode operating points (1 %, 5 %)
 //! <run>/summary.txt                                   the printed table
 //! <run>/fig5_auc_boxplot.{svg,png}, fig6_prior_ablation.{svg,png}, fig3_reward_trace.{svg,png}
 //! ```
@@ -26,15 +28,17 @@ use sim_host::{Env, Task};
 
 use super::config::PipelineConfig;
 use super::evaluate::{
-    assess, round_seed, run_method, split, AlarmEntry, AucEntry, AvrilArtifacts, Method,
-    MethodScores, RewardTrace, Split, TaskData,
+    assess, pick, round_seed, run_method, split, AlarmEntry, AucEntry, AvrilArtifacts,
+    EpisodeAlarmEntry, Method, MethodScores, RewardTrace, Split, TaskData,
 };
+use super::selection::{self, SelectionRecord};
 use super::{figures, tables};
 use crate::collect::{
     collect_task, make_controller, resolve_controller, run_one, set_name_of, set_path, write_task,
     CollectConfig, CollectSummary, FAULT_KINDS,
 };
 use crate::dataset::{read_episodes, Episode};
+use crate::method::NormalEpisodes;
 
 /// How the episodes of a task were obtained.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -63,6 +67,7 @@ fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
         seed: cfg.collect.seed,
         threads: cfg.protocol.threads,
         horizon: cfg.collect.horizon,
+        sensor: cfg.collect.sensor,
         ..CollectConfig::new(task, cfg.collect.episodes)
     }
 }
@@ -186,11 +191,12 @@ fn task_data(
             (sets, Some(summary))
         }
     };
-    let normal = sets[0].episodes();
+    let received = |s: &crate::dataset::EpisodeSet| cfg.collect.sensor.received(s.episodes());
+    let normal = received(&sets[0]);
     let faulty: Vec<_> = FAULT_KINDS
         .iter()
         .zip(&sets[1..])
-        .map(|(&k, s)| (k, s.episodes()))
+        .map(|(&k, s)| (k, received(s)))
         .collect();
     // The Fig. 3 pair re-simulates one episode: the pipeline's business, not a reader's.
     let trace_pair = if collect {
@@ -233,7 +239,8 @@ fn trace_pair(
     let mut env = Env::new(ccfg.env_config())?;
     let mut ctl = make_controller(ccfg.controller, ccfg.task, &ccfg.models_dir)?;
     let rec = run_one(&mut env, ctl.as_mut(), f.seed, None)?;
-    Ok(Some((Episode::from_record(&rec), f.clone())))
+    let normal = ccfg.sensor.received(vec![Episode::from_record(&rec)]);
+    Ok(normal.into_iter().next().map(|n| (n, f.clone())))
 }
 
 /// Wall time and notes of one training.
@@ -266,6 +273,12 @@ pub struct Outcome {
     pub auc: Vec<AucEntry>,
     /// Every alarm entry.
     pub alarm: Vec<AlarmEntry>,
+    /// Every per-episode operating point (absent in runs before it existed).
+    #[serde(default)]
+    pub episode_alarm: Vec<EpisodeAlarmEntry>,
+    /// The selection stage's records: every candidate's criterion and the choice.
+    #[serde(default)]
+    pub selection: Vec<SelectionRecord>,
     /// Summary over rounds.
     pub summary: Vec<tables::SummaryRow>,
     /// The issue's goals on this run.
@@ -284,6 +297,36 @@ fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), String> {
     std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// The selection stage: per task, every configured method's candidates judged on round 0's
+/// normal training and validation episodes only (`selection`), before any round.
+fn select_all(
+    cfg: &PipelineConfig,
+    data: &[TaskData],
+    progress: bool,
+) -> Result<Vec<SelectionRecord>, String> {
+    if !cfg.selection.enabled {
+        return Ok(Vec::new());
+    }
+    let mut out = Vec::new();
+    for d in data {
+        let t0 = Instant::now();
+        let sp = split(cfg, d.normal.len(), 0)?;
+        let train = NormalEpisodes::new(pick(&d.normal, &sp.train))?;
+        let val = NormalEpisodes::new(pick(&d.normal, &sp.val))?;
+        let recs = selection::select_task(cfg, d.task, &cfg.protocol.methods, &train, &val)?;
+        if progress {
+            let n: usize = recs.iter().map(|r| r.candidates.len()).sum();
+            eprintln!(
+                "select {}: {n} candidates in {:.0} s",
+                d.task.name(),
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        out.extend(recs);
+    }
+    Ok(out)
+}
+
 /// Runs the rounds on prepared data and writes everything into `run_dir`.
 pub fn run_experiment(
     cfg: &PipelineConfig,
@@ -298,8 +341,23 @@ pub fn run_experiment(
         std::fs::create_dir_all(run_dir.join(sub)).map_err(err)?;
     }
     let jobs: Vec<(usize, Method)> = (0..data.len())
-        .flat_map(|t| Method::ALL.iter().map(move |&m| (t, m)))
+        .flat_map(|t| cfg.protocol.methods.iter().map(move |&m| (t, m)))
         .collect();
+    let selection = select_all(cfg, data, progress)?;
+    write(
+        &run_dir.join("selection.csv"),
+        selection::selection_csv(&selection),
+    )?;
+    // Each (task, method) runs with its selected configuration; the protocol is shared.
+    let configs: Vec<PipelineConfig> = jobs
+        .iter()
+        .map(|&(t, m)| selection::configured(cfg, data[t].task, m, &selection))
+        .collect();
+    let config_of = |t: usize, m: Method| -> &PipelineConfig {
+        jobs.iter()
+            .position(|&j| j == (t, m))
+            .map_or(cfg, |i| &configs[i])
+    };
     let bar = if progress {
         let b = ProgressBar::new((cfg.protocol.rounds * jobs.len()) as u64);
         if let Ok(s) = ProgressStyle::with_template(
@@ -314,6 +372,7 @@ pub fn run_experiment(
     };
     let mut auc = Vec::new();
     let mut alarm = Vec::new();
+    let mut episode_alarm = Vec::new();
     let mut timings = Vec::new();
     let mut thresholds = Vec::new();
     let mut traces: Vec<(String, RewardTrace)> = Vec::new();
@@ -330,15 +389,23 @@ pub fn run_experiment(
             cfg.protocol.threads,
             &|| (),
             &|_: &mut (), &(t, m): &(usize, Method)| {
-                run_method(cfg, &data[t], &splits[t], m, round, round == first)
+                run_method(
+                    config_of(t, m),
+                    &data[t],
+                    &splits[t],
+                    m,
+                    round,
+                    round == first,
+                )
             },
             &|| bar.inc(1),
         )?;
         let mut per_task: Vec<Vec<(Method, MethodScores)>> = vec![Vec::new(); data.len()];
         for (&(t, m), (scores, art)) in jobs.iter().zip(results) {
-            let r = assess(cfg, &data[t], round, m, &scores)?;
+            let r = assess(config_of(t, m), &data[t], round, m, &scores)?;
             auc.extend(r.auc);
             alarm.extend(r.alarm);
+            episode_alarm.extend(r.episode_alarm);
             timings.push(Timing {
                 round,
                 task: data[t].task.name().into(),
@@ -410,7 +477,8 @@ pub fn run_experiment(
     }
     bar.finish_and_clear();
 
-    let (summary, goals, figs) = write_results(cfg, run_dir, &auc, &alarm, &traces)?;
+    let (summary, goals, figs) =
+        write_results(cfg, run_dir, &auc, &alarm, &episode_alarm, &traces)?;
     let eval_s = start.elapsed().as_secs_f64();
     let collect_s: f64 = sources
         .iter()
@@ -422,6 +490,8 @@ pub fn run_experiment(
         data: sources,
         auc,
         alarm,
+        episode_alarm,
+        selection,
         summary,
         goals,
         timings,
@@ -442,6 +512,7 @@ fn write_results(
     run_dir: &Path,
     auc: &[AucEntry],
     alarm: &[AlarmEntry],
+    episode_alarm: &[EpisodeAlarmEntry],
     traces: &[(String, RewardTrace)],
 ) -> Result<Written, String> {
     let summary = tables::summarise(auc, alarm);
@@ -452,6 +523,10 @@ fn write_results(
     )?;
     write(&run_dir.join("alarm.csv"), tables::alarm_csv(alarm))?;
     write(&run_dir.join("delays.csv"), tables::delays_csv(alarm))?;
+    write(
+        &run_dir.join("episode_alarm.csv"),
+        tables::episode_alarm_csv(episode_alarm),
+    )?;
     write(&run_dir.join("summary.csv"), tables::summary_csv(&summary))?;
     let values = tables::auc_values(auc);
     let mut figs = Vec::new();
@@ -534,6 +609,10 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
     write(&out.join("config.toml"), cfg.to_toml_string())?;
     let auc: Vec<AucEntry> = parts.iter().flat_map(|(_, o)| o.auc.clone()).collect();
     let alarm: Vec<AlarmEntry> = parts.iter().flat_map(|(_, o)| o.alarm.clone()).collect();
+    let episode_alarm: Vec<EpisodeAlarmEntry> = parts
+        .iter()
+        .flat_map(|(_, o)| o.episode_alarm.clone())
+        .collect();
     let timings: Vec<Timing> = parts.iter().flat_map(|(_, o)| o.timings.clone()).collect();
     let round_seeds: Vec<u64> = parts
         .iter()
@@ -548,7 +627,8 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
         copy_files(&dir.join("windows"), &out.join("windows"))?;
     }
     copy_files(&first_dir.join("detector"), &out.join("detector"))?;
-    let (summary, goals, figures) = write_results(&cfg, out, &auc, &alarm, &traces)?;
+    let (summary, goals, figures) =
+        write_results(&cfg, out, &auc, &alarm, &episode_alarm, &traces)?;
     let eval_s: f64 = parts.iter().map(|(_, o)| o.seconds.1).sum();
     let outcome = Outcome {
         config: cfg,
@@ -556,6 +636,8 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
         data: first.data.clone(),
         auc,
         alarm,
+        episode_alarm,
+        selection: first.selection.clone(),
         summary,
         goals,
         timings,
@@ -570,6 +652,27 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
 /// The printed report: the summary table, the goals and the timings.
 pub fn report(o: &Outcome) -> String {
     let mut s = tables::summary_table(&o.summary, o.config.alarm.horizon);
+    s.push_str(&tables::episode_alarm_table(
+        &o.episode_alarm,
+        o.config.alarm.horizon,
+    ));
+    if !o.selection.is_empty() {
+        s.push_str(
+            "\nselected on normal episodes only (criterion: AUC_a against edited normals):\n",
+        );
+        for r in &o.selection {
+            let c = &r.candidates[r.chosen.min(r.candidates.len().saturating_sub(1))];
+            s.push_str(&format!(
+                "  {:<5} {:<13} {} ({} of {}, criterion {})\n",
+                r.task,
+                r.method.label(),
+                c.label,
+                r.chosen + 1,
+                r.candidates.len(),
+                c.criterion.map_or("-".into(), |v| format!("{v:.3}"))
+            ));
+        }
+    }
     s.push_str("\ngoals (mean AUC_a over rounds, all faulty joints):\n");
     for g in &o.goals {
         s.push_str(&format!(

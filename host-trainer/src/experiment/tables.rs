@@ -7,7 +7,9 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 use sim_host::FaultKind;
 
-use super::evaluate::{AlarmEntry, AucEntry, Method, MethodScores, Split, TaskData};
+use super::evaluate::{
+    AlarmEntry, AucEntry, EpisodeAlarmEntry, Method, MethodScores, Split, TaskData, EPISODE_FAR,
+};
 use crate::collect::FAULT_KINDS;
 use crate::metrics::window_scores;
 
@@ -244,10 +246,104 @@ pub fn summary_csv(rows: &[SummaryRow]) -> String {
     s
 }
 
+/// Every round's per-episode operating points as CSV.
+pub fn episode_alarm_csv(entries: &[EpisodeAlarmEntry]) -> String {
+    let mut s = String::from(
+        "round,task,fault,method,n,target_episode_far,threshold,realised_episode_far,detected_within_horizon,early_alarm,median_delay\n",
+    );
+    for e in entries {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{:?},{},{},{},{}",
+            e.round,
+            e.task,
+            e.fault.name(),
+            e.method.key(),
+            e.n,
+            e.target_episode_far,
+            e.threshold,
+            e.realised_episode_far,
+            e.detected_within_horizon,
+            e.early_alarm,
+            e.median_delay.map_or(String::new(), |d| d.to_string())
+        );
+    }
+    s
+}
+
+/// The deployable operating points, mean over rounds: per task × fault, one column per method,
+/// "detected within the horizon (realised per-episode false-alarm rate) median delay".
+pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> String {
+    let methods: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| entries.iter().any(|e| e.method == *m))
+        .collect();
+    let mut s = String::new();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    for far in EPISODE_FAR {
+        let _ = writeln!(
+            s,
+            "\ndetected within {horizon} steps at a per-episode false-alarm rate of {:.0} % \
+             (realised on held-out normal episodes) median delay, mean over rounds",
+            far * 100.0
+        );
+        let _ = write!(s, "{:<6} {:<18}", "task", "fault");
+        for &m in &methods {
+            let _ = write!(s, " {:>19}", m.label());
+        }
+        s.push('\n');
+        let mut tasks: Vec<&str> = entries.iter().map(|e| e.task.as_str()).collect();
+        tasks.dedup();
+        tasks.sort_unstable();
+        tasks.dedup();
+        for t in tasks {
+            for f in FAULT_KINDS {
+                let _ = write!(s, "{t:<6} {:<18}", f.name());
+                for &m in &methods {
+                    let sel: Vec<&EpisodeAlarmEntry> = entries
+                        .iter()
+                        .filter(|e| {
+                            e.task == t
+                                && e.fault == f
+                                && e.method == m
+                                && e.target_episode_far == far
+                        })
+                        .collect();
+                    if sel.is_empty() {
+                        let _ = write!(s, " {:>19}", "-");
+                        continue;
+                    }
+                    let d = mean(
+                        &sel.iter()
+                            .map(|e| e.detected_within_horizon)
+                            .collect::<Vec<_>>(),
+                    );
+                    let r = mean(
+                        &sel.iter()
+                            .map(|e| e.realised_episode_far)
+                            .collect::<Vec<_>>(),
+                    );
+                    let delays: Vec<f64> = sel.iter().filter_map(|e| e.median_delay).collect();
+                    let md = if delays.is_empty() {
+                        "-".to_string()
+                    } else {
+                        format!("{:.1}", mean(&delays))
+                    };
+                    let _ = write!(s, " {d:>6.3} ({r:.3}) {md:>4}");
+                }
+                s.push('\n');
+            }
+        }
+    }
+    s
+}
+
 /// The per-window scores of one round and task, as CSV:
 /// `round,task,method,set,episode_seed,n_joints,injection_step,t,r_a` with `set` = `val`,
 /// `eval` (held-out normal) or the fault kind, `t` the window's first step (r_a(o_t), Eq. 6).
-/// Windows with t ≥ `max_t` are left out when it is given.
+/// Windows with t ≥ `max_t` are left out when it is given. `r_a` is written at full precision
+/// (the shortest text that parses back to the same f64), so AUC_a recomputed from the file
+/// equals the run's, ties included.
 pub fn windows_csv(
     round: usize,
     data: &TaskData,
@@ -263,7 +359,7 @@ pub fn windows_csv(
         for (t, r) in window_scores(sc, window).iter().enumerate().take(limit) {
             let _ = writeln!(
                 s,
-                "{round},{task},{},{set},{seed},{nj},{inj},{t},{r:.7}",
+                "{round},{task},{},{set},{seed},{nj},{inj},{t},{r:?}",
                 m.key()
             );
         }
@@ -308,9 +404,13 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
         rows.iter()
             .find(|r| r.task == t && r.fault == f && r.method == m && r.joints == "all")
     };
+    let methods: Vec<Method> = Method::ALL
+        .into_iter()
+        .filter(|m| rows.iter().any(|r| r.method == *m))
+        .collect();
     let mut s = String::new();
     let _ = write!(s, "{:<6} {:<18}", "task", "fault");
-    for m in Method::ALL {
+    for &m in &methods {
         let _ = write!(s, " {:>15}", m.label());
     }
     s.push_str("   AUC_a, mean ± std over rounds\n");
@@ -318,7 +418,7 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
     for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
         for f in FAULT_KINDS {
             let _ = write!(s, "{t:<6} {:<18}", f.name());
-            for m in Method::ALL {
+            for &m in &methods {
                 match get(t, f, m) {
                     Some(r) => {
                         let _ = write!(s, " {:>8.3} ± {:.3}", r.auc_a.mean, r.auc_a.std);
@@ -338,7 +438,7 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
     for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
         for f in FAULT_KINDS {
             let _ = write!(s, "{t:<6} {:<18}", f.name());
-            for m in Method::ALL {
+            for &m in &methods {
                 match get(t, f, m).and_then(|r| Some((r.detected_within_horizon?, r.realised_far?)))
                 {
                     Some((d, far)) => {
@@ -366,8 +466,9 @@ pub struct Goal {
     pub detail: String,
 }
 
-/// The issue's goals: AVRIL-Beta beats both baselines in every task × fault (checked for the
-/// pipeline's AVRIL and for the paper's loss), and beats the N(0,1) prior on both tasks.
+/// The goals: AVRIL-Beta beats every baseline in every task × fault (checked for the
+/// pipeline's AVRIL and for the paper's loss; the best baseline is named), and beats the
+/// N(0,1) prior on both tasks.
 pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
     let mean = |t: &str, f: FaultKind, m: Method| {
         rows.iter()
@@ -377,15 +478,22 @@ pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
     let mut out = Vec::new();
     for t in ["door", "lift"] {
         for f in FAULT_KINDS {
+            let best = Method::BASELINES
+                .into_iter()
+                .filter_map(|b| Some((b, mean(t, f, b)?)))
+                .max_by(|x, y| x.1.total_cmp(&y.1));
             for m in [Method::AvrilBeta, Method::AvrilBetaPaper] {
-                for b in [Method::OcSvm, Method::LstmAe] {
-                    if let (Some(a), Some(c)) = (mean(t, f, m), mean(t, f, b)) {
-                        out.push(Goal {
-                            goal: format!("{t} {}: {} > {}", f.name(), m.label(), b.label()),
-                            holds: a > c,
-                            detail: format!("{a:.3} vs {c:.3}"),
-                        });
-                    }
+                if let (Some(a), Some((b, c))) = (mean(t, f, m), best) {
+                    out.push(Goal {
+                        goal: format!(
+                            "{t} {}: {} ≥ the best baseline ({})",
+                            f.name(),
+                            m.label(),
+                            b.label()
+                        ),
+                        holds: a >= c,
+                        detail: format!("{a:.3} vs {c:.3} ({:+.3})", a - c),
+                    });
                 }
             }
         }

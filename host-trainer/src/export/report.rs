@@ -45,12 +45,15 @@ pub fn device_rewards(blob: &[u8], episodes: &[Episode]) -> anyhow::Result<Vec<V
     let mut out = Vec::with_capacity(episodes.len());
     for ep in episodes {
         let mut r = Vec::with_capacity(ep.exo.len());
+        // The device's difference is taken between CAN-quantized observations.
+        let mut prev: Option<[f32; OBS_DIM]> = None;
         for o in &ep.exo {
             let q: [f32; OBS_DIM] = quantize_observation(o);
             let p = enc
-                .infer(&q)
+                .infer_observation(&q, prev.as_ref())
                 .map_err(|e| anyhow::anyhow!("inference: {e}"))?;
             r.push(f64::from(p.reward));
+            prev = Some(q);
         }
         out.push(r);
     }
@@ -62,6 +65,7 @@ pub fn state_bytes() -> usize {
     use detector_core::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
     std::mem::size_of::<Detector<'static>>()
         + std::mem::size_of::<detector_core::can::StepAssembler>()
+        + std::mem::size_of::<detector_core::EncoderInput>()
         + 2 * MAX_LAYER_WIDTH * 4
         + MAX_INPUT_DIM * 4
         + MAX_LAYER_WIDTH * 2

@@ -1,0 +1,716 @@
+//! Model selection without faults: every choice a method has — AVRIL's prior (a, b), contrast
+//! weight κ and input state; k; ν and γ; the LSTM width; every per-step method's input state —
+//! is made by one criterion that reads normal episodes only.
+//!
+//! **The criterion.** Each candidate is fitted on normal training episodes (early-stopped on
+//! the validation episodes) and scored on held-out normal episodes and on *synthetic
+//! anomalies* made from those same held-out episodes by editing their observations from a step
+//! t₀ ∈ 1..=T on ([`Edit`]): a splice into another episode's trajectory, a time warp (the
+//! rest played at double speed), a blend with another episode's observation at the same step.
+//! None is a simulated fault kind (no torque is touched, no sensor fault of the fault library
+//! is imitated), and none is the Gaussian perturbation AVRIL's contrast term trains against.
+//! The criterion value is AUC_a (Eq. 7, the evaluation's own metric and windows) of held-out
+//! normal windows against edited windows, averaged over the edits. The highest value wins;
+//! ties go to the earlier candidate, and each grid lists the configured value first.
+//!
+//! **Normal data only, by type.** [`select_task`] receives [`NormalEpisodes`] and nothing else
+//! of a task: it cannot see a faulty episode. The pipeline runs it once per task, before any
+//! round, on round 0's split (so slices of one protocol select alike), and records every
+//! candidate's value in the run folder. The held-out episodes are the last
+//! `holdout_episodes` of round 0's training episodes; the rounds' held-out normal sets may
+//! overlap them (normal data only; the same for every method).
+
+use serde::{Deserialize, Serialize};
+use sim_host::Task;
+
+use super::config::PipelineConfig;
+use super::evaluate::{avril_config, detection_method, Method};
+use crate::avril::Prior;
+use crate::dataset::Episode;
+use crate::method::{NormalEpisodes, StateKind};
+use crate::metrics::{auc_a, FaultyScores};
+use crate::ocsvm::Gamma;
+
+/// The selection stage's configuration: on/off, the held-out size and the grids.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SelectionSection {
+    /// Select (`false`: every method runs with its configured values).
+    pub enabled: bool,
+    /// Normal training episodes held out to compute the criterion.
+    pub holdout_episodes: usize,
+    /// Input states tried by AVRIL and every per-step baseline.
+    pub states: Vec<StateKind>,
+    /// Beta priors (a, b) tried by AVRIL Beta, after the task's configured prior.
+    pub avril_beta_priors: Vec<(f64, f64)>,
+    /// Contrast weights κ tried by AVRIL Beta and AVRIL N(0, 1).
+    pub avril_contrast_weights: Vec<f64>,
+    /// k tried by the k-NN distance.
+    pub knn_k: Vec<usize>,
+    /// ν tried by every One-class SVM.
+    pub ocsvm_nu: Vec<f64>,
+    /// Multiples of γ "scale" tried by the RBF One-class SVM.
+    pub ocsvm_rbf_gamma_factor: Vec<f64>,
+    /// LSTM hidden widths tried by the LSTM-AE.
+    pub lstm_hidden: Vec<usize>,
+}
+
+impl Default for SelectionSection {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            holdout_episodes: 100,
+            states: vec![StateKind::Observation, StateKind::ObservationDelta],
+            avril_beta_priors: vec![(5.0, 1.5), (15.0, 1.5), (1.0, 1.0)],
+            avril_contrast_weights: vec![1.0, 10.0],
+            knn_k: vec![1, 5, 20],
+            ocsvm_nu: vec![0.01, 0.1, 0.5],
+            ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
+            lstm_hidden: vec![32, 64],
+        }
+    }
+}
+
+impl SelectionSection {
+    /// Checks the grids are usable.
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.enabled {
+            return Ok(());
+        }
+        if self.holdout_episodes < 2 {
+            return Err("selection.holdout_episodes must be at least 2".into());
+        }
+        if self
+            .avril_beta_priors
+            .iter()
+            .any(|&(a, b)| !(a > 0.0 && b > 0.0))
+        {
+            return Err("selection.avril_beta_priors: a and b must be > 0".into());
+        }
+        if self.knn_k.contains(&0) || self.lstm_hidden.contains(&0) {
+            return Err("selection.knn_k and lstm_hidden must be ≥ 1".into());
+        }
+        if self.ocsvm_nu.iter().any(|&n| !(n > 0.0 && n <= 1.0)) {
+            return Err("selection.ocsvm_nu must be in (0, 1]".into());
+        }
+        if self
+            .ocsvm_rbf_gamma_factor
+            .iter()
+            .chain(&self.avril_contrast_weights)
+            .any(|&g| !(g.is_finite() && g > 0.0))
+        {
+            return Err("selection: γ factors and contrast weights must be finite and > 0".into());
+        }
+        Ok(())
+    }
+}
+
+/// One candidate: the values it sets (`None`: the configured value stays).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Choice {
+    /// Input state.
+    pub state: Option<StateKind>,
+    /// AVRIL prior.
+    pub prior: Option<Prior>,
+    /// AVRIL contrast weight κ.
+    pub contrast_weight: Option<f64>,
+    /// k-NN k.
+    pub k: Option<usize>,
+    /// OC-SVM ν.
+    pub nu: Option<f64>,
+    /// RBF γ as a multiple of "scale".
+    pub gamma_factor: Option<f64>,
+    /// LSTM hidden width.
+    pub lstm_hidden: Option<usize>,
+}
+
+impl Choice {
+    /// `cfg` with this choice applied to `method` on `task`.
+    pub fn apply(&self, cfg: &PipelineConfig, task: Task, method: Method) -> PipelineConfig {
+        let mut c = cfg.clone();
+        match method {
+            Method::AvrilBeta | Method::AvrilNormal | Method::AvrilBetaPaper => {
+                if let Some(s) = self.state {
+                    c.avril.train.state = s;
+                }
+                if let Some(k) = self.contrast_weight {
+                    c.avril.train.contrast_weight = k;
+                }
+                if let Some(p) = self.prior {
+                    match (method, task) {
+                        (Method::AvrilNormal, _) => c.avril.ablation_prior = p,
+                        (_, Task::Door) => c.avril.door_prior = p,
+                        (_, Task::Lift) => c.avril.lift_prior = p,
+                    }
+                }
+            }
+            Method::OcSvm | Method::OcSvmAbs | Method::OcSvmRbf => {
+                let sec = if method == Method::OcSvmRbf {
+                    &mut c.ocsvm_rbf
+                } else {
+                    &mut c.ocsvm
+                };
+                if let Some(s) = self.state {
+                    sec.state = s;
+                }
+                if let Some(n) = self.nu {
+                    sec.svm.nu = n;
+                }
+                if let Some(g) = self.gamma_factor {
+                    sec.svm.gamma = if g == 1.0 {
+                        Gamma::Scale
+                    } else {
+                        Gamma::ScaleTimes(g)
+                    };
+                }
+            }
+            Method::Knn => {
+                if let Some(s) = self.state {
+                    c.knn.state = s;
+                }
+                if let Some(k) = self.k {
+                    c.knn.k = k;
+                }
+            }
+            Method::Mahalanobis => {
+                if let Some(s) = self.state {
+                    c.mahalanobis.state = s;
+                }
+            }
+            Method::LstmAe => {
+                if let Some(h) = self.lstm_hidden {
+                    c.lstm_ae.hidden = h;
+                }
+            }
+        }
+        c
+    }
+
+    /// A short label, e.g. `state=observation_delta k=5`.
+    pub fn label(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(s) = self.state {
+            parts.push(format!("state={}", s.name()));
+        }
+        match self.prior {
+            Some(Prior::Beta { a, b }) => parts.push(format!("prior=Beta({a}, {b})")),
+            Some(Prior::Normal { mean, sd }) => parts.push(format!("prior=N({mean}, {sd}²)")),
+            None => {}
+        }
+        if let Some(k) = self.contrast_weight {
+            parts.push(format!("κ={k}"));
+        }
+        if let Some(k) = self.k {
+            parts.push(format!("k={k}"));
+        }
+        if let Some(n) = self.nu {
+            parts.push(format!("ν={n}"));
+        }
+        if let Some(g) = self.gamma_factor {
+            parts.push(format!("γ={g}×scale"));
+        }
+        if let Some(h) = self.lstm_hidden {
+            parts.push(format!("hidden={h}"));
+        }
+        if parts.is_empty() {
+            "configured".into()
+        } else {
+            parts.join(" ")
+        }
+    }
+}
+
+/// `first` then the values of `grid` that differ from it.
+fn first_then<T: PartialEq + Copy>(first: T, grid: &[T]) -> Vec<T> {
+    let mut v = vec![first];
+    for &g in grid {
+        if !v.contains(&g) {
+            v.push(g);
+        }
+    }
+    v
+}
+
+/// Every candidate of `method` on `task`, the configured values first. AVRIL with the paper's
+/// loss is the paper's method as printed: it has one candidate.
+pub fn candidates(cfg: &PipelineConfig, task: Task, method: Method) -> Vec<Choice> {
+    let g = &cfg.selection;
+    let mut out = Vec::new();
+    let states = |configured: StateKind| first_then(configured, &g.states);
+    match method {
+        Method::AvrilBetaPaper => out.push(Choice::default()),
+        Method::AvrilBeta | Method::AvrilNormal => {
+            let a = &cfg.avril;
+            let priors: Vec<Prior> = if method == Method::AvrilNormal {
+                vec![a.ablation_prior]
+            } else {
+                let own = if task == Task::Door {
+                    a.door_prior
+                } else {
+                    a.lift_prior
+                };
+                let grid: Vec<Prior> = g
+                    .avril_beta_priors
+                    .iter()
+                    .map(|&(a, b)| Prior::Beta { a, b })
+                    .collect();
+                first_then(own, &grid)
+            };
+            for s in states(a.train.state) {
+                for &p in &priors {
+                    for k in first_then(a.train.contrast_weight, &g.avril_contrast_weights) {
+                        out.push(Choice {
+                            state: Some(s),
+                            prior: (method == Method::AvrilBeta).then_some(p),
+                            contrast_weight: Some(k),
+                            ..Choice::default()
+                        });
+                    }
+                }
+            }
+        }
+        Method::OcSvm | Method::OcSvmAbs | Method::OcSvmRbf => {
+            let sec = if method == Method::OcSvmRbf {
+                &cfg.ocsvm_rbf
+            } else {
+                &cfg.ocsvm
+            };
+            let gammas: Vec<Option<f64>> = if method == Method::OcSvmRbf {
+                let configured = match sec.svm.gamma {
+                    Gamma::ScaleTimes(f) => f,
+                    _ => 1.0,
+                };
+                first_then(configured, &g.ocsvm_rbf_gamma_factor)
+                    .into_iter()
+                    .map(Some)
+                    .collect()
+            } else {
+                vec![None]
+            };
+            for s in states(sec.state) {
+                for n in first_then(sec.svm.nu, &g.ocsvm_nu) {
+                    for &gf in &gammas {
+                        out.push(Choice {
+                            state: Some(s),
+                            nu: Some(n),
+                            gamma_factor: gf,
+                            ..Choice::default()
+                        });
+                    }
+                }
+            }
+        }
+        Method::Knn => {
+            for s in states(cfg.knn.state) {
+                for k in first_then(cfg.knn.k, &g.knn_k) {
+                    out.push(Choice {
+                        state: Some(s),
+                        k: Some(k),
+                        ..Choice::default()
+                    });
+                }
+            }
+        }
+        Method::Mahalanobis => {
+            for s in states(cfg.mahalanobis.state) {
+                out.push(Choice {
+                    state: Some(s),
+                    ..Choice::default()
+                });
+            }
+        }
+        Method::LstmAe => {
+            for h in first_then(cfg.lstm_ae.hidden, &g.lstm_hidden) {
+                out.push(Choice {
+                    lstm_hidden: Some(h),
+                    ..Choice::default()
+                });
+            }
+        }
+    }
+    out
+}
+
+/// A synthetic anomaly made from a normal episode from step t₀ on (no torque, no sensor fault
+/// of the fault library).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Edit {
+    /// o_t := the donor episode's o_t: a jump onto another normal trajectory.
+    Splice,
+    /// o_t := o_{t₀ + 2(t − t₀)} (the last one held): the maneuver at double speed.
+    TimeWarp,
+    /// o_t := (o_t + donor o_t) / 2: the midpoint of two normal states, off the arm's manifold.
+    Blend,
+}
+
+impl Edit {
+    /// Every edit.
+    pub const ALL: [Edit; 3] = [Edit::Splice, Edit::TimeWarp, Edit::Blend];
+
+    /// Name in records.
+    pub fn name(self) -> &'static str {
+        match self {
+            Edit::Splice => "splice",
+            Edit::TimeWarp => "time_warp",
+            Edit::Blend => "blend",
+        }
+    }
+
+    /// `ep` edited from step `t0` on, with `donor` another normal episode.
+    pub fn apply(self, ep: &Episode, donor: &Episode, t0: usize) -> Episode {
+        let mut out = ep.clone();
+        let n = ep.exo.len();
+        let donor_at = |t: usize| donor.exo.get(t).or(donor.exo.last()).copied();
+        for t in t0..n {
+            let edited = match self {
+                Edit::Splice => donor_at(t),
+                Edit::TimeWarp => ep.exo.get((t0 + 2 * (t - t0)).min(n - 1)).copied(),
+                Edit::Blend => donor_at(t).map(|d| {
+                    let mut o = ep.exo[t];
+                    o.iter_mut().zip(d).for_each(|(a, b)| *a = 0.5 * (*a + b));
+                    o
+                }),
+            };
+            if let Some(o) = edited {
+                out.exo[t] = o;
+            }
+        }
+        out
+    }
+}
+
+/// One candidate's criterion.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CandidateResult {
+    /// What it sets.
+    pub choice: Choice,
+    /// Its label.
+    pub label: String,
+    /// Mean AUC_a over the edits (`None`: the fit or the scoring failed, with the reason).
+    pub criterion: Option<f64>,
+    /// AUC_a per edit.
+    pub per_edit: Vec<(Edit, f64)>,
+    /// Why it could not be assessed.
+    pub error: Option<String>,
+}
+
+/// The selection of one task × method: every candidate and the chosen one.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SelectionRecord {
+    /// Task.
+    pub task: String,
+    /// Method.
+    pub method: Method,
+    /// Candidates in grid order.
+    pub candidates: Vec<CandidateResult>,
+    /// Index of the chosen candidate.
+    pub chosen: usize,
+}
+
+impl SelectionRecord {
+    /// The chosen candidate.
+    pub fn choice(&self) -> Choice {
+        self.candidates
+            .get(self.chosen)
+            .map(|c| c.choice.clone())
+            .unwrap_or_default()
+    }
+}
+
+/// The criterion of one candidate: fit on `fit` (early stop on `val`), AUC_a of `holdout`
+/// against its edits.
+pub fn assess_candidate(
+    cfg: &PipelineConfig,
+    task: Task,
+    method: Method,
+    choice: &Choice,
+    fit: &NormalEpisodes,
+    val: &NormalEpisodes,
+    holdout: &NormalEpisodes,
+) -> CandidateResult {
+    let run = || -> Result<Vec<(Edit, f64)>, String> {
+        let c = choice.apply(cfg, task, method);
+        // The selection seed is the pipeline's, not a round's: every round uses this choice.
+        let seed = c.protocol.seed ^ 0x5345_4c45_4354;
+        let scorer = detection_method(&c, task, method, seed).fit(fit, val)?;
+        let normal: Vec<Vec<f64>> = holdout
+            .iter()
+            .map(|e| scorer.score(e))
+            .collect::<Result<_, _>>()?;
+        let t_max = cfg.protocol.latest_injection;
+        let mut per_edit = Vec::new();
+        for edit in Edit::ALL {
+            let mut edited = Vec::new();
+            for (i, ep) in holdout.iter().enumerate() {
+                let donor = &holdout[(i + 1) % holdout.len()];
+                for t0 in 1..=t_max {
+                    let e = edit.apply(ep, donor, t0 as usize);
+                    edited.push(FaultyScores {
+                        injection_step: t0,
+                        scores: scorer.score(&e)?,
+                    });
+                }
+            }
+            let a = auc_a(&normal, &edited, 1..=t_max, cfg.protocol.window)
+                .map_err(|e| e.to_string())?;
+            per_edit.push((edit, a.mean));
+        }
+        Ok(per_edit)
+    };
+    let label = choice.label();
+    match run() {
+        Ok(per_edit) => CandidateResult {
+            criterion: Some(per_edit.iter().map(|p| p.1).sum::<f64>() / per_edit.len() as f64),
+            choice: choice.clone(),
+            label,
+            per_edit,
+            error: None,
+        },
+        Err(e) => CandidateResult {
+            choice: choice.clone(),
+            label,
+            criterion: None,
+            per_edit: Vec::new(),
+            error: Some(e),
+        },
+    }
+}
+
+/// The index of the best candidate (highest criterion, the earliest on ties; 0 when none
+/// could be assessed).
+pub fn best(results: &[CandidateResult]) -> usize {
+    let mut best: Option<(usize, f64)> = None;
+    for (i, r) in results.iter().enumerate() {
+        if let Some(v) = r.criterion {
+            if best.is_none_or(|(_, b)| v > b) {
+                best = Some((i, v));
+            }
+        }
+    }
+    best.map_or(0, |b| b.0)
+}
+
+/// Selects every method of `methods` on one task from its normal episodes: fitted on `train`
+/// minus its last `holdout_episodes`, early-stopped on `val`, judged on those held out.
+pub fn select_task(
+    cfg: &PipelineConfig,
+    task: Task,
+    methods: &[Method],
+    train: &NormalEpisodes,
+    val: &NormalEpisodes,
+) -> Result<Vec<SelectionRecord>, String> {
+    let h = cfg.selection.holdout_episodes;
+    if train.len() < h + 2 {
+        return Err(format!(
+            "selection needs more than {h} + 2 training episodes, the split has {}",
+            train.len()
+        ));
+    }
+    let (fit, hold) = train.split_at(train.len() - h);
+    let fit = NormalEpisodes::new(fit.to_vec())?;
+    let hold = NormalEpisodes::new(hold.to_vec())?;
+    let jobs: Vec<(Method, Choice)> = methods
+        .iter()
+        .flat_map(|&m| candidates(cfg, task, m).into_iter().map(move |c| (m, c)))
+        .collect();
+    let results = sim_host::check::par_map(
+        &jobs,
+        cfg.protocol.threads,
+        &|| (),
+        &|_: &mut (), (m, c): &(Method, Choice)| {
+            Ok::<_, String>(assess_candidate(cfg, task, *m, c, &fit, val, &hold))
+        },
+        &|| {},
+    )?;
+    let mut out = Vec::new();
+    for &m in methods {
+        let candidates: Vec<CandidateResult> = jobs
+            .iter()
+            .zip(&results)
+            .filter(|((jm, _), _)| *jm == m)
+            .map(|(_, r)| r.clone())
+            .collect();
+        out.push(SelectionRecord {
+            task: task.name().into(),
+            method: m,
+            chosen: best(&candidates),
+            candidates,
+        });
+    }
+    Ok(out)
+}
+
+/// The configuration each (task, method) runs with: `cfg` with the record's choice applied.
+pub fn configured(
+    cfg: &PipelineConfig,
+    task: Task,
+    method: Method,
+    records: &[SelectionRecord],
+) -> PipelineConfig {
+    records
+        .iter()
+        .find(|r| r.task == task.name() && r.method == method)
+        .map_or_else(|| cfg.clone(), |r| r.choice().apply(cfg, task, method))
+}
+
+/// The AVRIL configuration a record leads to (for the README's Fig. 6 comparison).
+pub fn avril_of(cfg: &PipelineConfig, task: Task, method: Method) -> crate::avril::AvrilConfig {
+    avril_config(cfg, task, method, 0)
+}
+
+/// Every record as CSV: `task,method,candidate,criterion,<edit>…,chosen`.
+pub fn selection_csv(records: &[SelectionRecord]) -> String {
+    use std::fmt::Write;
+    let mut s = String::from("task,method,candidate,criterion");
+    for e in Edit::ALL {
+        let _ = write!(s, ",{}", e.name());
+    }
+    s.push_str(",chosen,error\n");
+    for r in records {
+        for (i, c) in r.candidates.iter().enumerate() {
+            let _ = write!(
+                s,
+                "{},{},\"{}\",{}",
+                r.task,
+                r.method.key(),
+                c.label,
+                c.criterion.map_or(String::new(), |v| format!("{v:?}"))
+            );
+            for e in Edit::ALL {
+                let v = c.per_edit.iter().find(|p| p.0 == e).map(|p| p.1);
+                let _ = write!(s, ",{}", v.map_or(String::new(), |v| format!("{v:?}")));
+            }
+            let _ = writeln!(
+                s,
+                ",{},\"{}\"",
+                i == r.chosen,
+                c.error.as_deref().unwrap_or("").replace('"', "'")
+            );
+        }
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn edits_change_only_steps_from_t0() {
+        let task = crate::synthetic::SyntheticTask::default();
+        let eps = task.normal(2, 0);
+        let (a, b) = (&eps[0], &eps[1]);
+        for edit in Edit::ALL {
+            let e = edit.apply(a, b, 3);
+            assert_eq!(&e.exo[..3], &a.exo[..3], "{edit:?}");
+            assert_ne!(&e.exo[3..], &a.exo[3..], "{edit:?}");
+            assert!(e.is_normal() && e.actions == a.actions);
+        }
+        let s = Edit::Splice.apply(a, b, 3);
+        assert_eq!(&s.exo[3..], &b.exo[3..]);
+        let w = Edit::TimeWarp.apply(a, b, 3);
+        assert_eq!((w.exo[4], w.exo[5]), (a.exo[5], a.exo[7]));
+        let m = Edit::Blend.apply(a, b, 3);
+        assert_eq!(m.exo[3][0], 0.5 * (a.exo[3][0] + b.exo[3][0]));
+    }
+
+    #[test]
+    fn grids_list_the_configured_value_first_and_choices_apply() {
+        let cfg = PipelineConfig::quick();
+        for m in Method::ALL {
+            let c = candidates(&cfg, Task::Door, m);
+            assert!(!c.is_empty(), "{m:?}");
+            // The first candidate is the configuration as given.
+            let first = c[0].apply(&cfg, Task::Door, m);
+            assert_eq!(
+                detection_label(&first, m),
+                detection_label(&cfg, m),
+                "{m:?}: {}",
+                c[0].label()
+            );
+        }
+        assert_eq!(
+            candidates(&cfg, Task::Door, Method::AvrilBetaPaper).len(),
+            1
+        );
+        assert_eq!(candidates(&cfg, Task::Door, Method::Knn).len(), 2 * 3);
+        let k1 = Choice {
+            k: Some(1),
+            state: Some(StateKind::ObservationDelta),
+            ..Choice::default()
+        };
+        let c = k1.apply(&cfg, Task::Door, Method::Knn);
+        assert_eq!((c.knn.k, c.knn.state), (1, StateKind::ObservationDelta));
+        assert_eq!(k1.label(), "state=observation_delta k=1");
+        let p = Choice {
+            prior: Some(Prior::Beta { a: 1.0, b: 1.0 }),
+            ..Choice::default()
+        };
+        assert_eq!(
+            p.apply(&cfg, Task::Lift, Method::AvrilBeta)
+                .avril
+                .lift_prior,
+            Prior::Beta { a: 1.0, b: 1.0 }
+        );
+    }
+
+    /// The settings a method reads, as text (to compare configurations per method).
+    fn detection_label(cfg: &PipelineConfig, m: Method) -> String {
+        match m {
+            Method::AvrilBeta | Method::AvrilNormal | Method::AvrilBetaPaper => {
+                format!("{:?}", avril_config(cfg, Task::Door, m, 0))
+            }
+            Method::OcSvm | Method::OcSvmAbs => format!("{:?}", cfg.ocsvm),
+            Method::OcSvmRbf => format!("{:?}", cfg.ocsvm_rbf),
+            Method::Knn => format!("{:?}", cfg.knn),
+            Method::Mahalanobis => format!("{:?}", cfg.mahalanobis),
+            Method::LstmAe => format!("{:?}", cfg.lstm_ae),
+        }
+    }
+
+    #[test]
+    fn best_takes_the_highest_and_the_first_on_ties() {
+        let r = |v: Option<f64>| CandidateResult {
+            choice: Choice::default(),
+            label: String::new(),
+            criterion: v,
+            per_edit: Vec::new(),
+            error: None,
+        };
+        assert_eq!(best(&[r(Some(0.6)), r(Some(0.8)), r(Some(0.8))]), 1);
+        assert_eq!(best(&[r(None), r(Some(0.5))]), 1);
+        assert_eq!(best(&[r(None)]), 0);
+    }
+
+    #[test]
+    fn selection_on_synthetic_normal_episodes_records_every_candidate() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.protocol.threads = 1;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(12, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let rec = select_task(
+            &cfg,
+            Task::Door,
+            &[Method::Knn, Method::Mahalanobis],
+            &train,
+            &val,
+        )
+        .unwrap();
+        assert_eq!(rec.len(), 2);
+        for r in &rec {
+            assert_eq!(
+                r.candidates.len(),
+                candidates(&cfg, Task::Door, r.method).len()
+            );
+            assert!(r.candidates.iter().all(|c| c.criterion.is_some()), "{r:?}");
+            let v = r.candidates[r.chosen].criterion.unwrap();
+            assert!(r.candidates.iter().all(|c| c.criterion.unwrap() <= v));
+        }
+        let csv = selection_csv(&rec);
+        assert_eq!(csv.lines().count(), 1 + 6 + 2);
+        assert_eq!(csv.matches(",true,").count(), 2);
+    }
+}

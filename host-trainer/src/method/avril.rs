@@ -1,0 +1,42 @@
+//! AVRIL behind the method interface: the reward posterior mean R_AVRIL(o) is the normality
+//! score (Eq. 6 windows it), and the training outcome stays available for the device export.
+
+use super::{DetectionMethod, NormalEpisodes, Scorer};
+use crate::avril::{train_avril, AvrilConfig, TrainOutcome};
+use crate::dataset::Episode;
+
+/// A trained AVRIL reward encoder.
+pub struct AvrilScorer(TrainOutcome);
+
+impl DetectionMethod for AvrilConfig {
+    fn fit(&self, train: &NormalEpisodes, val: &NormalEpisodes) -> Result<Box<dyn Scorer>, String> {
+        let out = train_avril(self, train, val).map_err(|e| e.to_string())?;
+        Ok(Box::new(AvrilScorer(out)))
+    }
+}
+
+impl Scorer for AvrilScorer {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+        self.0
+            .model
+            .reward_trace(episode)
+            .map_err(|e| e.to_string())
+    }
+
+    fn note(&self) -> String {
+        format!(
+            "best epoch {} of {}{}",
+            self.0.best_epoch,
+            self.0.history.val.len(),
+            if self.0.stopped_early {
+                ", early stop"
+            } else {
+                ""
+            }
+        )
+    }
+
+    fn avril(&self) -> Option<&TrainOutcome> {
+        Some(&self.0)
+    }
+}

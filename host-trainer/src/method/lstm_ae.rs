@@ -1,0 +1,29 @@
+//! The LSTM autoencoder behind the method interface: the negated reconstruction error of each
+//! step is its normality score (Eq. 9 without the sigmoid, which saturates into ties).
+
+use super::{DetectionMethod, NormalEpisodes, Scorer};
+use crate::dataset::Episode;
+use crate::lstm_ae::{LstmAe, LstmAeConfig};
+
+/// A trained LSTM autoencoder.
+pub struct LstmAeScorer(LstmAe);
+
+impl DetectionMethod for LstmAeConfig {
+    fn fit(&self, train: &NormalEpisodes, val: &NormalEpisodes) -> Result<Box<dyn Scorer>, String> {
+        let ae = LstmAe::train(self, train, val).map_err(|e| e.to_string())?;
+        Ok(Box::new(LstmAeScorer(ae)))
+    }
+}
+
+impl Scorer for LstmAeScorer {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+        let e = self.0.episode_errors(episode).map_err(|e| e.to_string())?;
+        Ok(e.into_iter()
+            .map(|v| if v.is_nan() { f64::NEG_INFINITY } else { -v })
+            .collect())
+    }
+
+    fn note(&self) -> String {
+        format!("{} epochs", self.0.val_loss.len())
+    }
+}

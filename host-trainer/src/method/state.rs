@@ -1,0 +1,165 @@
+//! What a per-step detector reads at step t: the observation o_t alone, or a Markov state that
+//! adds its motion, (o_t, o_t − o_{t−1}).
+//!
+//! One observation is not a state: a joint that has stopped and one that moves through the
+//! same pose look alike. The difference to the previous observation carries the velocity the
+//! IRL model assumes a state has. At an episode's first step there is no previous observation;
+//! its difference is zero (o_{−1} := o_0), which is what the device does while it warms up.
+
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{Episode, OBS_DIM};
+
+/// The input of a per-step detector.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Hash, Serialize, Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum StateKind {
+    /// o_t (the paper's input).
+    #[default]
+    Observation,
+    /// (o_t, o_t − o_{t−1}), the difference zero at step 0.
+    ObservationDelta,
+}
+
+impl StateKind {
+    /// Values per state.
+    pub fn dim(self) -> usize {
+        match self {
+            StateKind::Observation => OBS_DIM,
+            StateKind::ObservationDelta => 2 * OBS_DIM,
+        }
+    }
+
+    /// The device blob's name for this input.
+    pub fn input_kind(self) -> detector_core::InputKind {
+        match self {
+            StateKind::Observation => detector_core::InputKind::Observation,
+            StateKind::ObservationDelta => detector_core::InputKind::ObservationDelta,
+        }
+    }
+
+    /// Config and file name.
+    pub fn name(self) -> &'static str {
+        match self {
+            StateKind::Observation => "observation",
+            StateKind::ObservationDelta => "observation_delta",
+        }
+    }
+
+    /// The state of step t of `obs` (t < obs.len()), written into `out` (`dim()` values).
+    pub fn state_at(self, obs: &[[f32; OBS_DIM]], t: usize, out: &mut Vec<f32>) {
+        out.clear();
+        let Some(o) = obs.get(t) else {
+            return;
+        };
+        out.extend_from_slice(o);
+        if self == StateKind::ObservationDelta {
+            let prev = t.checked_sub(1).and_then(|p| obs.get(p)).unwrap_or(o);
+            out.extend(o.iter().zip(prev).map(|(a, b)| a - b));
+        }
+    }
+
+    /// The state of every step of an episode.
+    pub fn states(self, episode: &Episode) -> Vec<Vec<f32>> {
+        (0..episode.exo.len())
+            .map(|t| {
+                let mut s = Vec::with_capacity(self.dim());
+                self.state_at(&episode.exo, t, &mut s);
+                s
+            })
+            .collect()
+    }
+}
+
+/// Per-value standardisation z = (x − mean) / std fitted on training states, as
+/// scikit-learn's `StandardScaler` (population std; a constant value keeps std 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Standardiser {
+    /// Means.
+    pub mean: Vec<f64>,
+    /// Standard deviations (1 where a value is constant).
+    pub std: Vec<f64>,
+}
+
+impl Standardiser {
+    /// Fits on rows of equal length (none: an empty standardiser).
+    pub fn fit<'a>(rows: impl IntoIterator<Item = &'a [f32]>) -> Self {
+        let (mut sum, mut sq, mut n) = (Vec::<f64>::new(), Vec::<f64>::new(), 0usize);
+        for r in rows {
+            if sum.is_empty() {
+                sum = vec![0.0; r.len()];
+                sq = vec![0.0; r.len()];
+            }
+            for (i, &v) in r.iter().enumerate().take(sum.len()) {
+                sum[i] += f64::from(v);
+                sq[i] += f64::from(v) * f64::from(v);
+            }
+            n += 1;
+        }
+        let n = n.max(1) as f64;
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let std = sq
+            .iter()
+            .zip(&mean)
+            .map(|(q, m)| {
+                let var = (q / n - m * m).max(0.0);
+                if var > 1e-24 {
+                    var.sqrt()
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Self { mean, std }
+    }
+
+    /// The standardised row.
+    pub fn apply(&self, row: &[f32]) -> Vec<f64> {
+        row.iter()
+            .zip(self.mean.iter().zip(&self.std))
+            .map(|(&v, (m, s))| (f64::from(v) - m) / s)
+            .collect()
+    }
+}
+
+/// The standardised states of every step of `episodes`, with the standardiser fitted on them.
+pub fn standardised_states(kind: StateKind, episodes: &[Episode]) -> (Standardiser, Vec<Vec<f64>>) {
+    let raw: Vec<Vec<f32>> = episodes.iter().flat_map(|e| kind.states(e)).collect();
+    let st = Standardiser::fit(raw.iter().map(Vec::as_slice));
+    let rows = raw.iter().map(|r| st.apply(r)).collect();
+    (st, rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delta_state_is_zero_at_step_0_then_the_difference() {
+        let mut o = [[0f32; OBS_DIM]; 3];
+        o[0][0] = 1.0;
+        o[1][0] = 1.5;
+        o[2][0] = 0.5;
+        let mut s = Vec::new();
+        StateKind::ObservationDelta.state_at(&o, 0, &mut s);
+        assert_eq!(s.len(), 2 * OBS_DIM);
+        assert_eq!((s[0], s[OBS_DIM]), (1.0, 0.0));
+        StateKind::ObservationDelta.state_at(&o, 2, &mut s);
+        assert_eq!((s[0], s[OBS_DIM]), (0.5, -1.0));
+        StateKind::Observation.state_at(&o, 1, &mut s);
+        assert_eq!(s.as_slice(), &o[1][..]);
+        StateKind::Observation.state_at(&o, 7, &mut s);
+        assert!(s.is_empty());
+    }
+
+    #[test]
+    fn standardiser_matches_population_moments() {
+        let rows = [vec![1.0f32, 5.0], vec![3.0, 5.0]];
+        let st = Standardiser::fit(rows.iter().map(Vec::as_slice));
+        assert_eq!(st.mean, vec![2.0, 5.0]);
+        assert_eq!(st.std, vec![1.0, 1.0]);
+        assert_eq!(st.apply(&[3.0, 6.0]), vec![1.0, 1.0]);
+    }
+}
