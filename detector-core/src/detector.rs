@@ -28,6 +28,9 @@
 //!   finite was still received whole and is kept as the next step's previous one;
 //! - the alarm latches ([`StepReport::alarm_latched`]) until [`Detector::reset`] (a new episode or
 //!   an operator acknowledging it), while the per-step state keeps following r_a.
+//!   [`Detector::reset_episode`] starts a new episode and keeps the latch: the monitor's
+//!   [`AlarmReset::Latched`](crate::can::monitor::AlarmReset::Latched) policy, where only a
+//!   restart clears an alarm.
 //!
 //! ```
 //! # use detector_core::owned::{FloatMlp, OwnedModel};
@@ -185,6 +188,25 @@ impl<'a> Detector<'a> {
         self.latched = false;
     }
 
+    /// Starts a new episode but keeps a latched alarm: empties the window and forgets the
+    /// previous observation, as [`Detector::reset`] does, and nothing else.
+    pub fn reset_episode(&mut self) {
+        self.window.clear();
+        self.previous = None;
+        self.degraded_run = 0;
+    }
+
+    /// Clears a latched alarm (an operator's acknowledgement); the window and the previous
+    /// observation are kept.
+    pub fn clear_alarm(&mut self) {
+        self.latched = false;
+    }
+
+    /// Whether an alarm has been raised since the last [`Detector::reset`].
+    pub fn alarm_latched(&self) -> bool {
+        self.latched
+    }
+
     /// Whether the next step has a previous observation to take its difference from (false
     /// after a reset or a degraded step: that step is a motion warm-up, zero difference).
     pub fn has_previous_observation(&self) -> bool {
@@ -332,6 +354,24 @@ mod tests {
         d.reset();
         let s = d.step(Some(&obs(0.9)));
         assert_eq!((s.state, s.alarm_latched), (WarmingUp, false));
+    }
+
+    #[test]
+    fn reset_episode_empties_the_window_and_keeps_the_latch() {
+        use DetectorState::*;
+        let bytes = identity_model(0.5);
+        let mut d = Detector::new(RewardEncoder::from_bytes(&bytes).unwrap());
+        for r in [0.1, 0.1, 0.1] {
+            d.step(Some(&obs(r)));
+        }
+        assert!(d.alarm_latched());
+        d.reset_episode();
+        assert!(d.alarm_latched());
+        let s = d.step(Some(&obs(0.9)));
+        assert_eq!((s.state, s.alarm_latched), (WarmingUp, true));
+        d.reset();
+        assert!(!d.alarm_latched());
+        assert!(!d.step(Some(&obs(0.9))).alarm_latched);
     }
 
     #[test]

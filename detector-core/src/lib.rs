@@ -6,7 +6,8 @@
 //!   [`quant`]) over the state the blob's [`InputKind`] names (the observation, or the
 //!   observation and its difference to the previous one);
 //! - [`window`] and [`detector`]: R_AVRIL, the 3-step window of Eq. 6, the alarm state machine;
-//! - [`can`]: the CAN frames of the sensor link and the per-step [`can::StepAssembler`];
+//! - [`can`]: the CAN frames of the sensor link, the per-step [`can::StepAssembler`] and the
+//!   [`Monitor`] (assembler + detector + timers + alarm-reset policy, frames in, frames out);
 //! - [`observation`]: the layout of the exogenous observation they carry.
 //!
 //! Memory is bounded by the constants of [`capacity`]. The `std` feature adds [`owned`]: host-side
@@ -27,6 +28,7 @@ pub mod quant;
 pub mod window;
 
 pub use blob::{InputKind, LoadError, ModelBlob};
+pub use can::monitor::{AlarmReset, Monitor, MonitorConfig};
 pub use detector::{DegradedReason, Detector, DetectorState, StepReport};
 pub use encoder::{EncoderInput, Posterior, RewardEncoder};
 pub use observation::{Observation, OBS_DIM};

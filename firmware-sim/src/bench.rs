@@ -7,6 +7,10 @@
 //!   received every one of them (zero loss is checked, not assumed);
 //! - **latency**: from the moment a step's last frame is written by the sensor to the moment its
 //!   detector frame reaches the listener, p50 and p99, at a paced 20 Hz-like rate and flat out.
+//!
+//! Its inputs are checked before anything is allocated ([`BenchError::Invalid`]): every rate
+//! finite, above 0 and at most [`MAX_RATE_FPS`]; a trial of at least 1 ms whose planned frames
+//! (rate × length) stay within [`MAX_TRIAL_FRAMES`]; 1 to [`MAX_LATENCY_STEPS`] latency steps.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -21,6 +25,75 @@ use crate::firmware::{run, Firmware, FirmwareConfig, RunLimits};
 use crate::hub::Hub;
 use crate::socketcand::client::SocketcandClient;
 use crate::socketcand::server::SocketcandServer;
+
+/// The highest offered rate, frames/s (a 1 Mbit/s CAN bus carries at most ~9k).
+pub const MAX_RATE_FPS: f64 = 10_000_000.0;
+/// The most sensor frames one trial plans (they are built before it starts).
+pub const MAX_TRIAL_FRAMES: f64 = 20_000_000.0;
+/// The most latency steps.
+pub const MAX_LATENCY_STEPS: usize = 1_000_000;
+
+/// Why the bench did not run.
+#[derive(Debug)]
+pub enum BenchError {
+    /// An input is out of range (the text says which and why).
+    Invalid(String),
+    /// The bus failed.
+    Bus(BusError),
+}
+
+impl std::fmt::Display for BenchError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BenchError::Invalid(why) => write!(f, "bench: {why}"),
+            BenchError::Bus(e) => write!(f, "bench: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for BenchError {}
+
+impl From<BusError> for BenchError {
+    fn from(e: BusError) -> Self {
+        BenchError::Bus(e)
+    }
+}
+
+/// Checks the bench's inputs (see the module docs).
+pub fn validate(
+    rates: &[f64],
+    trial_time: Duration,
+    latency_steps: usize,
+) -> Result<(), BenchError> {
+    let invalid = |s: String| Err(BenchError::Invalid(s));
+    if rates.is_empty() {
+        return invalid("no rate to try".into());
+    }
+    if trial_time < Duration::from_millis(1) {
+        return invalid(format!(
+            "a trial of {trial_time:?} is too short (at least 1 ms)"
+        ));
+    }
+    for &fps in rates {
+        if !fps.is_finite() || fps <= 0.0 || fps > MAX_RATE_FPS {
+            return invalid(format!(
+                "rate {fps} frames/s is not a finite rate in (0, {MAX_RATE_FPS}]"
+            ));
+        }
+        let frames = fps * trial_time.as_secs_f64();
+        if frames > MAX_TRIAL_FRAMES {
+            return invalid(format!(
+                "{fps} frames/s for {trial_time:?} plans {frames:.0} frames, more than {MAX_TRIAL_FRAMES}"
+            ));
+        }
+    }
+    if latency_steps == 0 || latency_steps > MAX_LATENCY_STEPS {
+        return invalid(format!(
+            "{latency_steps} latency steps is not in 1..={MAX_LATENCY_STEPS}"
+        ));
+    }
+    Ok(())
+}
 
 /// One paced throughput trial.
 #[derive(Debug, Serialize)]
@@ -101,9 +174,11 @@ fn with_rig<T>(
     let mut fw_port = hub.port();
     std::thread::scope(|s| {
         let fw = s.spawn(|| {
-            // A step timeout longer than any pause here: this measures the path, not the timer.
+            // Step and silence timeouts longer than any pause here: this measures the path,
+            // not the timers.
             let config = FirmwareConfig {
                 step_timeout: Duration::from_secs(5),
+                silence_timeout: Duration::from_secs(5),
                 ..FirmwareConfig::default()
             };
             let mut fw = Firmware::new(encoder, config);
@@ -199,7 +274,8 @@ pub fn run_bench(
     trial_time: Duration,
     latency_steps: usize,
     pace: Duration,
-) -> Result<BenchReport, BusError> {
+) -> Result<BenchReport, BenchError> {
+    validate(rates, trial_time, latency_steps)?;
     let mut trials = Vec::new();
     for &fps in rates {
         trials.push(trial(blob, fps, trial_time)?);

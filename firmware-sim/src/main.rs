@@ -1,4 +1,10 @@
 //! `firmware-sim`: run the fault monitor firmware on a host CAN bus.
+//!
+//! Every numeric flag is checked by clap before anything runs: a threshold must be finite, a
+//! period, timeout or count that would be meaningless at zero must be at least 1, rates must
+//! be finite and positive, and every value has an upper bound that keeps the program's memory
+//! and timers sane (`firmware-sim run --threshold NaN` or `bench --rates inf` is a usage
+//! error, exit code 2, naming the flag).
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -7,7 +13,7 @@ use std::time::Duration;
 use anyhow::{anyhow, Context, Result};
 use clap::{Parser, Subcommand};
 use detector_core::blob::{ModelBlob, Numeric};
-use detector_core::RewardEncoder;
+use detector_core::{AlarmReset, RewardEncoder};
 use firmware_sim::bus::{Bus, BusSpec};
 use firmware_sim::firmware::{run, Firmware, FirmwareConfig, RunLimits};
 use firmware_sim::hub::Hub;
@@ -37,19 +43,29 @@ enum Command {
         #[arg(long, default_value = "socketcand://127.0.0.1:29536")]
         bus: String,
         /// Period of the status frame, ms.
-        #[arg(long, default_value_t = 1000)]
+        #[arg(long, default_value_t = 1000, value_parser = millis(), allow_negative_numbers = true)]
         status_period_ms: u64,
         /// A step still incomplete after this long is reported degraded, ms.
-        #[arg(long, default_value_t = 75)]
+        #[arg(long, default_value_t = 75, value_parser = millis(), allow_negative_numbers = true)]
         step_timeout_ms: u64,
-        /// Override the blob's alarm threshold.
-        #[arg(long)]
+        /// With an episode open, no step for this long is reported as a degraded frame (and
+        /// again every this long), ms.
+        #[arg(long, default_value_t = 250, value_parser = millis(), allow_negative_numbers = true)]
+        silence_timeout_ms: u64,
+        /// What an episode start does to a latched alarm: `latched` keeps it until restart (a
+        /// deployed monitor); `per-episode` clears it (replays of several episodes).
+        #[arg(long, value_enum, default_value_t = ResetPolicy::Latched)]
+        alarm_reset: ResetPolicy,
+        #[command(flatten)]
+        policy: PolicyArgs,
+        /// Override the blob's alarm threshold (a finite number).
+        #[arg(long, value_parser = finite_f32, allow_hyphen_values = true)]
         threshold: Option<f32>,
         /// Stop after this many detector frames.
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..), allow_negative_numbers = true)]
         max_steps: Option<u64>,
         /// Stop once no frame has arrived for this long (after the first), ms.
-        #[arg(long)]
+        #[arg(long, value_parser = millis(), allow_negative_numbers = true)]
         idle_exit_ms: Option<u64>,
         /// Print events and the final counters as JSON lines.
         #[arg(long)]
@@ -62,21 +78,23 @@ enum Command {
         /// Detector blob to run (any valid blob).
         #[arg(long)]
         blob: PathBuf,
-        /// Offered sensor rates to try, frames/s.
+        /// Offered sensor rates to try, frames/s (each finite, > 0, at most 10,000,000).
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "8000,40000,80000,120000,160000"
+            default_value = "8000,40000,80000,120000,160000",
+            value_parser = rate,
+            allow_negative_numbers = true
         )]
         rates: Vec<f64>,
-        /// Length of each rate trial, ms.
-        #[arg(long, default_value_t = 2000)]
+        /// Length of each rate trial, ms (1 to 600,000).
+        #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=600_000), allow_negative_numbers = true)]
         trial_ms: u64,
-        /// Paced steps timed for latency.
-        #[arg(long, default_value_t = 1000)]
-        latency_steps: usize,
-        /// Pause between latency steps, µs.
-        #[arg(long, default_value_t = 2000)]
+        /// Paced steps timed for latency (1 to 1,000,000).
+        #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(1..=1_000_000), allow_negative_numbers = true)]
+        latency_steps: u32,
+        /// Pause between latency steps, µs (0: flat out; at most 10 s).
+        #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(0..=10_000_000), allow_negative_numbers = true)]
         pace_us: u64,
     },
     /// Run the firmware logic offline over a candump log (no bus, no timers): the detector
@@ -88,9 +106,15 @@ enum Command {
         /// candump `.log` of sensor frames (e.g. `sim-host run --candump`).
         #[arg(long)]
         log: PathBuf,
-        /// Override the blob's alarm threshold.
-        #[arg(long)]
+        /// Override the blob's alarm threshold (a finite number).
+        #[arg(long, value_parser = finite_f32, allow_hyphen_values = true)]
         threshold: Option<f32>,
+        /// What an episode start does to a latched alarm: `per-episode` clears it (each
+        /// episode of the log judged on its own); `latched` keeps it, as a deployed monitor.
+        #[arg(long, value_enum, default_value_t = ResetPolicy::PerEpisode)]
+        alarm_reset: ResetPolicy,
+        #[command(flatten)]
+        policy: PolicyArgs,
         /// One JSON object per detector frame (decoded) instead of candump lines.
         #[arg(long)]
         json: bool,
@@ -105,33 +129,105 @@ enum Command {
     },
 }
 
+/// The alarm-reset policy on the command line.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ResetPolicy {
+    /// An episode start clears a latched alarm (replays).
+    PerEpisode,
+    /// The alarm stays latched until restart (a deployed monitor).
+    Latched,
+}
+
+impl From<ResetPolicy> for AlarmReset {
+    fn from(p: ResetPolicy) -> Self {
+        match p {
+            ResetPolicy::PerEpisode => AlarmReset::PerEpisode,
+            ResetPolicy::Latched => AlarmReset::Latched,
+        }
+    }
+}
+
+/// How episode starts and counter restarts are followed (`run` and `offline`).
+#[derive(clap::Args)]
+struct PolicyArgs {
+    /// At most one episode reset per this many steps; an episode start sooner is refused and
+    /// counted (1: no limit).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u16).range(1..), allow_negative_numbers = true)]
+    min_steps_between_resets: u16,
+    /// Consecutive late frames after which the monitor follows their stream (a sensor that
+    /// restarted its counter); 0: only on an episode-start marker.
+    #[arg(long, default_value_t = 8, allow_negative_numbers = true)]
+    resync_after_late: u8,
+}
+
 /// The socketcand server's limits (`--bus socketcand://…` only).
 #[derive(clap::Args)]
 struct ServerArgs {
-    /// socketcand clients served at once; one more gets `< error … >` and is closed.
-    #[arg(long, default_value_t = 16)]
-    max_clients: usize,
+    /// socketcand clients served at once (1 to 4096); one more gets `< error … >` and is
+    /// closed.
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u16).range(1..=4096), allow_negative_numbers = true)]
+    max_clients: u16,
     /// A socketcand client must reach raw mode within this long, ms.
-    #[arg(long, default_value_t = 10_000)]
+    #[arg(long, default_value_t = 10_000, value_parser = millis(), allow_negative_numbers = true)]
     handshake_timeout_ms: u64,
     /// A raw client with no traffic either way for this long is closed, ms (0: never).
-    #[arg(long, default_value_t = 300_000)]
+    #[arg(long, default_value_t = 300_000, value_parser = clap::value_parser!(u64).range(0..=MAX_MS), allow_negative_numbers = true)]
     idle_timeout_ms: u64,
     /// A client whose socket accepts nothing for this long is evicted, ms.
-    #[arg(long, default_value_t = 5_000)]
+    #[arg(long, default_value_t = 5_000, value_parser = millis(), allow_negative_numbers = true)]
     write_timeout_ms: u64,
 }
 
 impl ServerArgs {
     fn config(&self) -> ServerConfig {
         ServerConfig {
-            max_clients: self.max_clients,
+            max_clients: usize::from(self.max_clients),
             handshake_timeout: Duration::from_millis(self.handshake_timeout_ms),
             idle_timeout: (self.idle_timeout_ms > 0)
                 .then(|| Duration::from_millis(self.idle_timeout_ms)),
-            write_timeout: Duration::from_millis(self.write_timeout_ms.max(1)),
+            write_timeout: Duration::from_millis(self.write_timeout_ms),
         }
     }
+}
+
+/// The longest period or timeout a flag takes, ms: one day (the monitor's millisecond tick
+/// needs intervals below 2³¹ ms).
+const MAX_MS: u64 = 86_400_000;
+
+/// A period or timeout in ms: 1 to [`MAX_MS`].
+fn millis() -> clap::builder::RangedU64ValueParser<u64> {
+    clap::value_parser!(u64).range(1..=MAX_MS)
+}
+
+/// A finite f32 (an alarm threshold): NaN and ±∞ are refused.
+fn finite_f32(s: &str) -> Result<f32, String> {
+    let v: f32 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("{s} is not a finite number"))
+    }
+}
+
+/// A sensor rate in frames/s: finite, > 0, at most 10,000,000.
+fn rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number"))?;
+    if !v.is_finite() || v <= 0.0 {
+        return Err(format!("{s} is not a finite rate above 0 frames/s"));
+    }
+    if v > firmware_sim::bench::MAX_RATE_FPS {
+        return Err(format!(
+            "{s} frames/s is above the bench's limit of {} frames/s",
+            firmware_sim::bench::MAX_RATE_FPS
+        ));
+    }
+    Ok(v)
 }
 
 fn read_blob(path: &Path) -> Result<Vec<u8>> {
@@ -188,12 +284,18 @@ fn inspect(path: &Path, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn offline(blob_path: &Path, log: &Path, threshold: Option<f32>, json: bool) -> Result<()> {
+fn offline(
+    blob_path: &Path,
+    log: &Path,
+    threshold: Option<f32>,
+    config: FirmwareConfig,
+    json: bool,
+) -> Result<()> {
     use detector_core::can::candump::{parse_line, write_line};
     use detector_core::can::{ids, Message};
     let bytes = read_blob(blob_path)?;
     let encoder = RewardEncoder::from_bytes(&bytes).map_err(|e| anyhow!("{e}"))?;
-    let mut fw = Firmware::new(encoder, FirmwareConfig::default());
+    let mut fw = Firmware::new(encoder, config);
     if let Some(t) = threshold {
         fw.detector_mut().set_threshold(t);
     }
@@ -244,6 +346,18 @@ fn offline(blob_path: &Path, log: &Path, threshold: Option<f32>, json: bool) -> 
     if bad_lines > 0 {
         eprintln!("firmware-sim: skipped {bad_lines} lines that are not classic candump frames");
     }
+    let m = fw.monitor_counters();
+    let l = fw.link_counters();
+    if m.resets_refused > 0 || l.resyncs > 0 || m.alarms_cleared > 0 {
+        eprintln!(
+            "firmware-sim: {} episode resets ({} refused, {} alarms cleared, policy {}), {} resyncs",
+            m.resets,
+            m.resets_refused,
+            m.alarms_cleared,
+            fw.config().alarm_reset.name(),
+            l.resyncs
+        );
+    }
     Ok(())
 }
 
@@ -264,6 +378,7 @@ fn run_firmware(
     if let Some(t) = threshold {
         firmware.detector_mut().set_threshold(t);
     }
+    let policy = firmware.config().alarm_reset.name();
     let spec: BusSpec = bus.parse().map_err(|e| anyhow!("{e}"))?;
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -279,19 +394,13 @@ fn run_firmware(
             if json {
                 println!(
                     "{}",
-                    serde_json::json!({"event": "listening", "bus": iface, "model_id": model_id})
+                    serde_json::json!({"event": "listening", "bus": iface, "model_id": model_id, "alarm_reset": policy})
                 );
             }
             Box::new(bus)
         }
         BusSpec::Socketcand(addr) => {
             let hub = Hub::new();
-            if server_config.max_clients == 0 {
-                return Err(anyhow!("--max-clients must be at least 1"));
-            }
-            if server_config.handshake_timeout.is_zero() {
-                return Err(anyhow!("--handshake-timeout-ms must be at least 1"));
-            }
             let server = SocketcandServer::start_with(addr, Arc::clone(&hub), server_config)
                 .with_context(|| format!("cannot serve socketcand on {addr}"))?;
             let local = server.local_addr();
@@ -299,7 +408,7 @@ fn run_firmware(
             if json {
                 println!(
                     "{}",
-                    serde_json::json!({"event": "listening", "addr": local.to_string(), "model_id": model_id})
+                    serde_json::json!({"event": "listening", "addr": local.to_string(), "model_id": model_id, "alarm_reset": policy})
                 );
             }
             let port = hub.port();
@@ -308,7 +417,7 @@ fn run_firmware(
         }
     };
     eprintln!(
-        "firmware-sim: model {model_id:#010x} on {}; Ctrl-C to stop",
+        "firmware-sim: model {model_id:#010x} on {}, alarm reset {policy}; Ctrl-C to stop",
         port.describe()
     );
     let result = run(&mut firmware, port.as_mut(), &stop, limits);
@@ -318,9 +427,17 @@ fn run_firmware(
         "accepted": l.accepted, "duplicate": l.duplicate, "late": l.late, "unknown_id": l.unknown_id,
         "malformed": l.malformed, "ignored": l.ignored, "early": l.early, "steps_complete": l.steps_complete,
         "steps_degraded": l.steps_degraded, "steps_lost": l.steps_lost, "frames_missing": l.frames_missing,
-        "target_lost": l.target_lost,
+        "target_lost": l.target_lost, "resyncs": l.resyncs,
     });
-    let mut summary = serde_json::json!({"event": "stopped", "firmware": c, "link": link});
+    let m = firmware.monitor_counters();
+    let monitor = serde_json::json!({
+        "alarm_reset": firmware.config().alarm_reset.name(), "steps": m.steps,
+        "steps_timed_out": m.steps_timed_out, "silent_steps": m.silent_steps, "resets": m.resets,
+        "resets_refused": m.resets_refused, "alarms_raised": m.alarms_raised,
+        "alarms_cleared": m.alarms_cleared,
+    });
+    let mut summary =
+        serde_json::json!({"event": "stopped", "firmware": c, "link": link, "monitor": monitor});
     if let Some((server, hub)) = &served {
         let h = hub.counters();
         summary["server"] = serde_json::json!(server.counters().snapshot());
@@ -352,8 +469,18 @@ fn main() {
             blob,
             log,
             threshold,
+            alarm_reset,
+            policy,
             json,
-        } => offline(&blob, &log, threshold, json),
+        } => {
+            let config = FirmwareConfig {
+                alarm_reset: alarm_reset.into(),
+                min_steps_between_resets: policy.min_steps_between_resets,
+                resync_after_late: policy.resync_after_late,
+                ..FirmwareConfig::default()
+            };
+            offline(&blob, &log, threshold, config, json)
+        }
         Command::Bench {
             blob,
             rates,
@@ -366,7 +493,7 @@ fn main() {
                 &bytes,
                 &rates,
                 trial,
-                latency_steps,
+                latency_steps as usize,
                 Duration::from_micros(pace_us),
             )
             .map_err(|e| anyhow!("{e}"))?;
@@ -378,6 +505,9 @@ fn main() {
             bus,
             status_period_ms,
             step_timeout_ms,
+            silence_timeout_ms,
+            alarm_reset,
+            policy,
             threshold,
             max_steps,
             idle_exit_ms,
@@ -387,6 +517,10 @@ fn main() {
             let config = FirmwareConfig {
                 status_period: Duration::from_millis(status_period_ms),
                 step_timeout: Duration::from_millis(step_timeout_ms),
+                silence_timeout: Duration::from_millis(silence_timeout_ms),
+                alarm_reset: alarm_reset.into(),
+                min_steps_between_resets: policy.min_steps_between_resets,
+                resync_after_late: policy.resync_after_late,
             };
             let limits = RunLimits {
                 max_steps,

@@ -53,7 +53,8 @@ def collect(bus, want, timeout, out):
 
 def test_replay_through_python_can_matches_offline(fixture_dir, dbc_path):
     expected = [bytes.fromhex(l) for l in (fixture_dir / "expected.txt").read_text().split()]
-    proc, host, port = start_firmware(fixture_dir / "model.blob")
+    # A replay stalled between two steps (python-can, a loaded machine) must not read as silence.
+    proc, host, port = start_firmware(fixture_dir / "model.blob", "--silence-timeout-ms", "2000")
     try:
         listener = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port)
         got = []
@@ -118,3 +119,47 @@ def test_monitor_tool_decodes_detector_frames(fixture_dir):
     assert len(lines) == 10
     assert [l["Counter"] for l in lines] == list(range(10))
     assert all(0.0 <= l["Reward"] <= 1.0 for l in lines)
+
+
+def test_silent_sensor_reads_degraded_on_the_bus(fixture_dir, dbc_path):
+    """One step, then nothing: the monitor keeps sending detector frames, decoded by cantools as
+    Degraded with every frame missing, for the step it waits for; the run summary counts them."""
+    db = cantools.database.load_file(str(dbc_path))
+    proc, host, port = start_firmware(fixture_dir / "model.blob", "--silence-timeout-ms", "200")
+    try:
+        listener = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port)
+        sensor = can.Bus(interface="socketcand", channel="vcan0", host=host, port=port)
+        with can.CanutilsLogReader(str(fixture_dir / "episode.log")) as reader:
+            first_step = [m for _, m in zip(range(6), reader)]
+        for m in first_step:
+            sensor.send(m)
+        got = []
+        deadline = time.time() + 1.2
+        while time.time() < deadline:
+            msg = listener.recv(0.1)
+            if msg is not None and msg.arbitration_id == DETECTOR_OUTPUT:
+                got.append(db.decode_message(DETECTOR_OUTPUT, msg.data, decode_choices=False))
+        sensor.shutdown()
+        listener.shutdown()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert len(got) >= 4, got
+    assert got[0]["Counter"] == 0 and got[0]["State"] != 3
+    for frame in got[1:]:
+        assert (frame["Counter"], frame["State"], frame["MissingFrames"]) == (1, 3, 63), frame
+    stopped = json.loads(out.strip().splitlines()[-1])
+    assert stopped["monitor"]["silent_steps"] == stopped["firmware"]["steps_silent"] >= len(got) - 1
+    assert stopped["monitor"]["alarm_reset"] == "latched"
+
+
+def test_numeric_flags_are_checked(fixture_dir):
+    """`--threshold NaN` used to be ignored silently, `bench --rates inf` to abort."""
+    blob = str(fixture_dir / "model.blob")
+    for args in (["run", "--blob", blob, "--threshold", "NaN"],
+                 ["offline", "--blob", blob, "--log", str(fixture_dir / "episode.log"), "--threshold", "inf"],
+                 ["bench", "--blob", blob, "--rates", "inf"],
+                 ["run", "--blob", blob, "--status-period-ms", "0"]):
+        res = subprocess.run([str(rust_binary("firmware-sim")), *args], capture_output=True, text=True, timeout=10)
+        assert res.returncode == 2 and "invalid value" in res.stderr, (args, res.stderr)

@@ -48,8 +48,10 @@ def online(log, steps, transport):
     bus = "socketcand://127.0.0.1:0" if transport == "socketcand" else "vcan0"
     proc = subprocess.Popen([str(rust_binary("firmware-sim")), "run", "--blob", str(BLOB), "--bus", bus, "--json",
                              # python-can writes frame by frame with Nagle on: a step can stall for a
-                             # delayed ACK (40 ms), so the step timer gets room here.
-                             "--step-timeout-ms", "2000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             # delayed ACK (40 ms), so the step and silence timers get room here;
+                             # the policy is `offline`'s, so the frames compare one to one.
+                             "--step-timeout-ms", "2000", "--silence-timeout-ms", "2000",
+                             "--alarm-reset", "per-episode"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     ready = json.loads(proc.stdout.readline())
     if transport == "socketcand":

@@ -11,6 +11,21 @@
 //! silently. Counters wrap modulo 256 like the CAN counter itself: a frame whose counter is up
 //! to 127 steps ahead opens a new step, one up to 128 behind is late.
 //!
+//! **Resynchronisation.** A sensor that restarts (a new episode, a reboot) may restart its
+//! counter anywhere; its frames would then all be "late" for up to 128 steps (≈ 6 s at 20 Hz)
+//! and the monitor would go quiet. The assembler re-anchors to the new stream instead
+//! ([`LinkCounters::resyncs`]):
+//! - on a step marker flagged `episode_start` whose counter is behind (late), unless it is the
+//!   counter of the step that just closed (a duplicated or straggling marker of that step);
+//! - on the next frame that would be late after [`AssemblerConfig::resync_after_late`]
+//!   consecutive late frames (default 8: more than the 6 frames of one delayed step, so one
+//!   straggling step never triggers it; any accepted frame restarts the run).
+//!
+//! The frame that triggers a resync is accepted: an open step is closed (degraded) and a new
+//! step opens at the frame's counter. The late frames before it stay counted as late (a
+//! restarted stream without an `episode_start` marker costs its first 8 frames, so its first
+//! one or two steps are degraded).
+//!
 //! ```
 //! use detector_core::can::{Message, StepAssembler, StepMarkerRepr, ImuRepr, TargetRepr};
 //! let mut asm = StepAssembler::new();
@@ -69,6 +84,9 @@ pub struct LinkCounters {
     pub frames_missing: u32,
     /// Target frames reporting the target lost.
     pub target_lost: u32,
+    /// Times the assembler re-anchored its counter to a new stream (an `episode_start` marker
+    /// behind the last step, or [`AssemblerConfig::resync_after_late`] late frames in a row).
+    pub resyncs: u32,
 }
 
 impl LinkCounters {
@@ -183,12 +201,42 @@ pub fn quantize_observation(observation: &Observation) -> Observation {
     out
 }
 
+/// How the assembler follows the step counter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AssemblerConfig {
+    /// Consecutive late frames after which the assembler re-anchors to their stream; 0 never
+    /// (only an `episode_start` marker resynchronises then). Default 8.
+    pub resync_after_late: u8,
+}
+
+impl AssemblerConfig {
+    /// The default: resynchronise after 8 consecutive late frames.
+    pub const DEFAULT: Self = Self {
+        resync_after_late: 8,
+    };
+}
+
+impl Default for AssemblerConfig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 /// Assembles control steps from a stream of frames; bounded state, never panics.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct StepAssembler {
     open: Option<OpenStep>,
     last_closed: Option<u8>,
     counters: LinkCounters,
+    config: AssemblerConfig,
+    /// Late frames since the last accepted one.
+    late_run: u8,
+}
+
+impl Default for StepAssembler {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 /// The signed distance from `from` to `to` on the wrapping 8-bit counter.
@@ -197,9 +245,16 @@ fn counter_delta(from: u8, to: u8) -> i8 {
 }
 
 impl StepAssembler {
-    /// An assembler with no step open.
+    /// An assembler with no step open and the default [`AssemblerConfig`].
     pub const fn new() -> Self {
+        Self::with_config(AssemblerConfig::DEFAULT)
+    }
+
+    /// An assembler with no step open.
+    pub const fn with_config(config: AssemblerConfig) -> Self {
         Self {
+            config,
+            late_run: 0,
             open: None,
             last_closed: None,
             counters: LinkCounters {
@@ -215,8 +270,19 @@ impl StepAssembler {
                 steps_lost: 0,
                 frames_missing: 0,
                 target_lost: 0,
+                resyncs: 0,
             },
         }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> AssemblerConfig {
+        self.config
+    }
+
+    /// The counter of the last step handed out (None before the first).
+    pub fn last_closed(&self) -> Option<u8> {
+        self.last_closed
     }
 
     /// Counters since creation.
@@ -261,10 +327,10 @@ impl StepAssembler {
 
     /// Pushes a parsed frame. Returns the step this frame completed or forced closed.
     pub fn push_message(&mut self, message: Message) -> Option<AssembledStep> {
-        let (counter, bit) = match &message {
-            Message::StepMarker(m) => (m.counter, slot::MARKER),
-            Message::Imu { node, repr } => (repr.counter, 1u8 << (*node).min(3)),
-            Message::Target(t) => (t.counter, slot::TARGET),
+        let (counter, bit, episode_start) = match &message {
+            Message::StepMarker(m) => (m.counter, slot::MARKER, m.episode_start),
+            Message::Imu { node, repr } => (repr.counter, 1u8 << (*node).min(3), false),
+            Message::Target(t) => (t.counter, slot::TARGET, false),
             Message::DetectorOutput(_) | Message::Status(_) => {
                 self.counters.ignored = self.counters.ignored.saturating_add(1);
                 return None;
@@ -278,9 +344,20 @@ impl StepAssembler {
                 self.count_lost(open.counter, counter);
                 self.open = Some(OpenStep::new(counter));
             }
-            Some(_) => return self.late(),
+            Some(_) => {
+                // Behind the open step: late, unless the stream restarted.
+                if !self.resync_due(episode_start, counter) {
+                    return self.late();
+                }
+                closed = self.resync(counter);
+            }
             None => match self.last_closed {
-                Some(last) if counter_delta(last, counter) <= 0 => return self.late(),
+                Some(last) if counter_delta(last, counter) <= 0 => {
+                    if !self.resync_due(episode_start, counter) {
+                        return self.late();
+                    }
+                    closed = self.resync(counter);
+                }
                 Some(last) => {
                     self.count_lost(last, counter);
                     self.open = Some(OpenStep::new(counter));
@@ -288,6 +365,7 @@ impl StepAssembler {
                 None => self.open = Some(OpenStep::new(counter)),
             },
         }
+        self.late_run = 0;
         let Some(step) = self.open.as_mut() else {
             return closed;
         };
@@ -339,7 +417,24 @@ impl StepAssembler {
 
     fn late(&mut self) -> Option<AssembledStep> {
         self.counters.late = self.counters.late.saturating_add(1);
+        self.late_run = self.late_run.saturating_add(1);
         None
+    }
+
+    /// Whether a frame that would be late re-anchors the counter instead: an episode-start
+    /// marker (not the one of the step that just closed: a duplicate or a straggler), or any
+    /// frame after `resync_after_late` late ones in a row.
+    fn resync_due(&self, episode_start_marker: bool, counter: u8) -> bool {
+        let k = self.config.resync_after_late;
+        (episode_start_marker && self.last_closed != Some(counter)) || (k > 0 && self.late_run >= k)
+    }
+
+    /// Re-anchors to `counter`: the open step (if any) closes degraded, a new one opens.
+    fn resync(&mut self, counter: u8) -> Option<AssembledStep> {
+        self.counters.resyncs = self.counters.resyncs.saturating_add(1);
+        let closed = self.close();
+        self.open = Some(OpenStep::new(counter));
+        closed
     }
 
     fn count_lost(&mut self, from: u8, to: u8) {
@@ -520,6 +615,74 @@ mod tests {
         assert_eq!(asm.counters().ignored, 1);
     }
 
+    #[test]
+    fn restarted_counter_resyncs_after_eight_late_frames() {
+        let mut asm = StepAssembler::new();
+        for c in 100..=102 {
+            assert_eq!(push_all(&mut asm, &step_frames(c, false)).len(), 1);
+        }
+        // The sensor restarts at 0 without an episode-start flag: behind 102, so late. Before
+        // resynchronisation every frame stayed late for 128 steps.
+        let out: Vec<_> = (0..4)
+            .flat_map(|c| push_all(&mut asm, &step_frames(c, false)))
+            .collect();
+        let got: Vec<_> = out.iter().map(|s| (s.counter, s.missing)).collect();
+        // Step 0 and step 1's marker and node 0 late (8 frames); node 1 re-anchors.
+        assert_eq!(got, vec![(1, slot::MARKER | 0b1), (2, 0), (3, 0)]);
+        let c = asm.counters();
+        assert_eq!((c.late, c.resyncs, c.accepted), (8, 1, 18 + 16));
+        assert_eq!(c.accounted(), 18 + 24);
+    }
+
+    #[test]
+    fn episode_start_marker_behind_resyncs_at_once() {
+        let mut asm = StepAssembler::new();
+        push_all(&mut asm, &step_frames(200, false));
+        // A partly received step 201 is open when the sensor restarts an episode at 150.
+        push_all(&mut asm, &step_frames(201, false)[..3]);
+        let out = push_all(&mut asm, &step_frames(150, true));
+        assert_eq!(out.len(), 2);
+        assert_eq!((out[0].counter, out[0].missing), (201, 0b1_1100));
+        assert!(out[1].observation.is_some() && out[1].episode_start);
+        assert_eq!((asm.counters().late, asm.counters().resyncs), (0, 1));
+        // The same with no step open.
+        let out = push_all(&mut asm, &step_frames(120, true));
+        assert_eq!(out.len(), 1);
+        assert_eq!(asm.counters().resyncs, 2);
+    }
+
+    #[test]
+    fn straggling_step_or_duplicate_marker_does_not_resync() {
+        let mut asm = StepAssembler::new();
+        push_all(&mut asm, &step_frames(9, true));
+        // The episode-start marker of the step just closed, duplicated: late, not a restart.
+        push_all(&mut asm, &step_frames(9, true)[..1]);
+        assert!(!asm.has_open_step());
+        push_all(&mut asm, &step_frames(10, false));
+        // All six frames of step 8 after step 10 closed: late, no resync (6 < 8).
+        assert!(push_all(&mut asm, &step_frames(8, false)).is_empty());
+        // A run of late frames is broken by any accepted one.
+        push_all(&mut asm, &step_frames(11, false)[..1]);
+        assert!(push_all(&mut asm, &step_frames(8, false)[..4]).is_empty());
+        let c = asm.counters();
+        assert_eq!((c.late, c.resyncs), (11, 0));
+        assert_eq!(push_all(&mut asm, &step_frames(11, false)[1..]).len(), 1);
+    }
+
+    #[test]
+    fn resync_can_be_turned_off() {
+        let mut asm = StepAssembler::with_config(AssemblerConfig {
+            resync_after_late: 0,
+        });
+        assert_eq!(asm.config().resync_after_late, 0);
+        push_all(&mut asm, &step_frames(100, false));
+        for c in 0..20 {
+            assert!(push_all(&mut asm, &step_frames(c, false)).is_empty());
+        }
+        assert_eq!(asm.counters().late, 120);
+        assert_eq!(asm.last_closed(), Some(100));
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(10_000))]
 
@@ -536,6 +699,23 @@ mod tests {
             }
             let _ = asm.flush();
             prop_assert_eq!(asm.counters().accounted(), frames.len() as u64);
+        }
+
+        /// Wherever a sensor restarts its counter, with or without an episode-start flag, its
+        /// third step is complete at the latest.
+        #[test]
+        fn a_restarted_stream_is_followed_within_three_steps(
+            last in any::<u8>(), restart in any::<u8>(), flagged in any::<bool>(),
+        ) {
+            let mut asm = StepAssembler::new();
+            push_all(&mut asm, &step_frames(last.wrapping_sub(1), false));
+            push_all(&mut asm, &step_frames(last, false));
+            let complete: Vec<u8> = (0..3u8)
+                .flat_map(|k| push_all(&mut asm, &step_frames(restart.wrapping_add(k), flagged && k == 0)))
+                .filter(|s| s.observation.is_some())
+                .map(|s| s.counter)
+                .collect();
+            prop_assert!(complete.contains(&restart.wrapping_add(2)), "{:?}", complete);
         }
     }
 }

@@ -14,12 +14,14 @@
 //! Each frame module follows smoltcp: a byte view (`…Frame<T: AsRef<[u8]>>`) whose accessors
 //! cannot panic once `new_checked` accepted the buffer, and a parsed representation (`…Repr`)
 //! with `parse` and `emit`. [`Message`] dispatches on the id; [`StepAssembler`] gathers the six
-//! frames of a step.
+//! frames of a step; [`Monitor`] runs the assembler, the detector, the step and silence timers
+//! and the alarm-reset policy as one unit (frames in, detector frames out).
 
 pub mod assembler;
 pub mod candump;
 pub mod detector_output;
 pub mod imu;
+pub mod monitor;
 pub mod raw;
 pub mod status;
 pub mod step_marker;
@@ -28,10 +30,14 @@ pub mod target;
 use core::fmt;
 
 pub use assembler::{
-    quantize_observation, step_messages, AssembledStep, LinkCounters, StepAssembler,
+    quantize_observation, step_messages, AssembledStep, AssemblerConfig, LinkCounters,
+    StepAssembler,
 };
 pub use detector_output::DetectorOutputRepr;
 pub use imu::ImuRepr;
+pub use monitor::{
+    AlarmReset, Monitor, MonitorConfig, MonitorCounters, MonitorOutput, ResetOutcome, StepSource,
+};
 pub use raw::RawFrame;
 pub use status::StatusRepr;
 pub use step_marker::StepMarkerRepr;

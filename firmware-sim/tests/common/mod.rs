@@ -89,3 +89,38 @@ impl Rng {
         (self.next() >> 11) as f64 / (1u64 << 53) as f64 > 1.0 - p
     }
 }
+
+/// An f32 blob whose reward is exactly the first observation value (IMU node 4's x position,
+/// as CAN quantizes it): a 19→2 identity layer with the Normal head; window 3, alarm below 0.5.
+pub fn identity_blob() -> Vec<u8> {
+    let mut mlp = FloatMlp::random(OBS_DIM, &[], Activation::Identity, 0);
+    mlp.norm_mean = vec![0.0; OBS_DIM];
+    mlp.norm_std = vec![1.0; OBS_DIM];
+    let l = &mut mlp.layers[0];
+    l.weights = vec![0.0; 2 * OBS_DIM];
+    l.weights[0] = 1.0;
+    l.bias = vec![0.0; 2];
+    OwnedModel::from_f32(&mlp, 0x1D, OutputHead::Normal)
+        .with_alarm(3, 0.5)
+        .to_bytes()
+        .expect("valid identity blob")
+}
+
+/// The six frames of one step whose identity-blob reward is `reward`.
+pub fn reward_step(counter: u8, episode_start: bool, reward: f32) -> Vec<RawFrame> {
+    let mut o = [0.0f32; OBS_DIM];
+    o[0] = reward;
+    step_messages(counter, episode_start, &o)
+        .iter()
+        .map(|m| m.to_raw())
+        .collect()
+}
+
+/// Decodes a detector frame.
+pub fn decode(frame: &RawFrame) -> DetectorOutputRepr {
+    use embedded_can::Frame;
+    match Message::parse(detector_core::can::ids::DETECTOR_OUTPUT, frame.data()) {
+        Ok(Message::DetectorOutput(o)) => o,
+        other => panic!("not a detector frame: {other:?}"),
+    }
+}
