@@ -280,7 +280,7 @@ pub fn episodes_from_bytes(bytes: &[u8]) -> Result<EpisodeSet, DatasetError> {
 /// Writes a set of episodes to a safetensors file (sim-host's format).
 pub fn write_episodes(path: &Path, set: &EpisodeSet) -> Result<(), DatasetError> {
     let bytes = episodes_to_bytes(set)?;
-    std::fs::write(path, bytes).map_err(|e| io_err(path, e))
+    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| io_err(path, e))
 }
 
 /// Reads a set of episodes from a safetensors file (sim-host's format).

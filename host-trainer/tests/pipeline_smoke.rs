@@ -157,19 +157,19 @@ fn pipeline_sim_tiny() {
     cfg.collect.controller = Some(host_trainer::collect::ControllerKind::Scripted);
     let dir = tmp("ht-pipeline-sim");
     let t0 = std::time::Instant::now();
-    let o = run_pipeline(&cfg, &[Task::Door], &dir, None, false).unwrap();
+    let o = run_pipeline(&cfg, &[Task::Door], &dir, None, false, false).unwrap();
     eprintln!("{}", host_trainer::experiment::run::report(&o));
     eprintln!("{:.1} s", t0.elapsed().as_secs_f64());
     check_run_folder(&dir, &o, &["door"]);
     assert!(dir.join("data/door_normal.safetensors").is_file());
     // A second run reuses the collected files.
-    let o2 = run_pipeline(&cfg, &[Task::Door], &dir, None, false).unwrap();
+    let o2 = run_pipeline(&cfg, &[Task::Door], &dir, None, false, false).unwrap();
     assert!(!o2.data[0].collected);
     // Another configuration never overwrites them: the run stops, naming the file and the reason.
     let normal = std::fs::read(dir.join("data/door_normal.safetensors")).unwrap();
     let mut other = cfg.clone();
     other.collect.seed = 7;
-    let err = run_pipeline(&other, &[Task::Door], &dir, None, false).unwrap_err();
+    let err = run_pipeline(&other, &[Task::Door], &dir, None, false, false).unwrap_err();
     assert!(
         err.contains("refusing to overwrite")
             && err.contains("door_normal.safetensors")

@@ -365,7 +365,7 @@ pub fn write_episodes(
     eps: &[EpisodeRecord],
 ) -> Result<(), DatasetError> {
     let bytes = episodes_to_bytes(cfg, eps)?;
-    std::fs::write(path, bytes)?;
+    crate::atomic_file::write_atomic(path, bytes)?;
     Ok(())
 }
 

@@ -2,6 +2,7 @@
 //! Door and Lift scenes, robosuite-like OSC_POSE control, torque fault injection and the
 //! external (exogenous) sensor. See the crate README for defaults and figures.
 
+pub mod atomic_file;
 pub mod bench;
 pub mod can_log;
 pub mod check;

@@ -345,7 +345,7 @@ impl EpisodeSink for CandumpSink {
         let start_us = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_micros() as u64);
-        std::fs::write(
+        sim_host::atomic_file::write_atomic(
             &self.path,
             sim_host::can_log::candump_text(&frames, "vcan0", start_us),
         )
@@ -450,7 +450,8 @@ fn cmd_check(a: CheckArgs) -> Result<()> {
     pb.finish_and_clear();
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(p) = &a.out {
-        std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
+        sim_host::atomic_file::write_atomic(p, &json)
+            .with_context(|| format!("writing {}", p.display()))?;
     }
     if a.json {
         println!("{json}");

@@ -154,7 +154,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(AvrilModel, AvrilConfig), CheckpointE
 /// Writes a checkpoint file.
 pub fn save(path: &Path, model: &AvrilModel, cfg: &AvrilConfig) -> Result<(), CheckpointError> {
     let bytes = to_bytes(model, cfg)?;
-    std::fs::write(path, bytes).map_err(|source| CheckpointError::Io {
+    sim_host::atomic_file::write_atomic(path, bytes).map_err(|source| CheckpointError::Io {
         path: path.display().to_string(),
         source,
     })

@@ -120,7 +120,8 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
     });
     let write = |name: &str, text: &str| {
         let p = args.out.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+        sim_host::atomic_file::write_atomic(&p, text)
+            .with_context(|| format!("writing {}", p.display()))
     };
     write("ablation.json", &serde_json::to_string_pretty(&record)?)?;
     write("ablation.csv", &ablation::csv(&entries))?;

@@ -110,7 +110,8 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
     }
     let json = serde_json::to_string_pretty(&summaries)?;
     let manifest = args.out.join("collect.json");
-    std::fs::write(&manifest, &json).with_context(|| format!("writing {}", manifest.display()))?;
+    sim_host::atomic_file::write_atomic(&manifest, &json)
+        .with_context(|| format!("writing {}", manifest.display()))?;
     if args.json {
         println!("{json}");
     }

@@ -113,7 +113,8 @@ pub fn run(a: ExportArgs) -> Result<()> {
             .map_err(|e| anyhow!("{scheme}: {e}"))?;
         let name = format!("{}_{}.blob", a.prefix, scheme.name().replace('-', "_"));
         let path = a.out.join(&name);
-        std::fs::write(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        sim_host::atomic_file::write_atomic(&path, &bytes)
+            .with_context(|| format!("writing {}", path.display()))?;
         // File names only: the record stays valid wherever the folder is moved.
         files.insert(
             scheme.name().into(),
@@ -128,7 +129,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
         "window": a.window, "false_alarm_rate": a.far, "threshold": threshold, "model_id": a.model_id,
         "blobs": files,
     });
-    std::fs::write(
+    sim_host::atomic_file::write_atomic(
         a.out.join(format!("{}_export.json", a.prefix)),
         serde_json::to_string_pretty(&summary)?,
     )?;
@@ -198,7 +199,8 @@ fn report_task(
         let path = a
             .out
             .join(format!("{task}_{}.blob", scheme.name().replace('-', "_")));
-        std::fs::write(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        sim_host::atomic_file::write_atomic(&path, &bytes)
+            .with_context(|| format!("writing {}", path.display()))?;
         let instr = if a.instructions {
             Some(count_instructions(&path)?)
         } else {
@@ -310,8 +312,8 @@ pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
         _ => "quant_report".to_string(),
     };
     let table = report::markdown(&rows);
-    std::fs::write(a.out.join(format!("{stem}.md")), &table)?;
-    std::fs::write(
+    sim_host::atomic_file::write_atomic(a.out.join(format!("{stem}.md")), &table)?;
+    sim_host::atomic_file::write_atomic(
         a.out.join(format!("{stem}.json")),
         serde_json::to_string_pretty(&rows)?,
     )?;

@@ -52,6 +52,11 @@ pub struct PipelineArgs {
     /// the observation, or the Markov state (o_t, o_t − o_{t−1}).
     #[arg(long, value_enum)]
     state: Option<StateKind>,
+    /// Continue an interrupted run in `--run-dir`: rounds it finished (`rounds/round<r>.json`)
+    /// are reloaded, the rest computed; the results equal an uninterrupted run's. The
+    /// configuration must be the same.
+    #[arg(long, requires = "run_dir")]
+    resume: bool,
     /// Also print the results as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -138,8 +143,15 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         cfg.collect.episodes,
         run_dir.display()
     );
-    let outcome = run_pipeline(&cfg, &tasks, &run_dir, args.data.as_deref(), true)
-        .map_err(anyhow::Error::msg)?;
+    let outcome = run_pipeline(
+        &cfg,
+        &tasks,
+        &run_dir,
+        args.data.as_deref(),
+        true,
+        args.resume,
+    )
+    .map_err(anyhow::Error::msg)?;
     let text = host_trainer::experiment::run::report(&outcome);
     println!("{text}");
     println!(

@@ -307,7 +307,7 @@ fn train(a: TrainArgs) -> Result<()> {
         max_seconds: a.max_minutes.map(|m| m * 60.0),
     };
     let (_, report) = sac::train(&cfg, &mut env, &mut eval_env, demos, &opts)?;
-    std::fs::write(
+    sim_host::atomic_file::write_atomic(
         run_dir.join("report.json"),
         serde_json::to_string_pretty(&report)?,
     )?;
@@ -377,7 +377,7 @@ fn eval(a: EvalArgs) -> Result<()> {
         "training_seed": meta.get("seed"),
     });
     if let Some(p) = &a.out {
-        std::fs::write(p, serde_json::to_string_pretty(&out)?)
+        sim_host::atomic_file::write_atomic(p, serde_json::to_string_pretty(&out)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
     if a.json {

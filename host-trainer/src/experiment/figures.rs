@@ -44,18 +44,24 @@ fn both(
     font()?;
     let s = stem.with_extension("svg");
     let p = stem.with_extension("png");
+    let mut text = String::new();
     {
-        let root = SVGBackend::new(&s, size).into_drawing_area();
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
         root.fill(&WHITE).map_err(e2s)?;
         svg(root.clone())?;
         root.present().map_err(e2s)?;
     }
+    sim_host::atomic_file::write_atomic(&s, text).map_err(|e| format!("{}: {e}", s.display()))?;
+    // plotters encodes the PNG itself, into a path: draw beside the target, then rename, so a
+    // reader never sees half a picture.
+    let tmp = stem.with_extension(format!("tmp-{}.png", std::process::id()));
     {
-        let root = BitMapBackend::new(&p, size).into_drawing_area();
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(e2s)?;
         png(root.clone())?;
         root.present().map_err(e2s)?;
     }
+    std::fs::rename(&tmp, &p).map_err(|e| format!("{}: {e}", p.display()))?;
     Ok(vec![s, p])
 }
 

@@ -294,7 +294,7 @@ pub struct Outcome {
 }
 
 fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), String> {
-    std::fs::write(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// The selection stage: per task, every configured method's candidates judged on round 0's
@@ -335,15 +335,103 @@ pub fn run_experiment(
     run_dir: &Path,
     progress: bool,
 ) -> Result<Outcome, String> {
+    run_experiment_resuming(cfg, data, sources, run_dir, progress, false)
+}
+
+/// One finished round as `rounds/round<r>.json` records it: what `--resume` reloads instead
+/// of recomputing. Written atomically once the round's files are all on disk.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RoundRecord {
+    /// The run's configuration (TOML, threads left out): a resumed run must match it.
+    config: String,
+    round: usize,
+    seed: u64,
+    auc: Vec<AucEntry>,
+    alarm: Vec<AlarmEntry>,
+    episode_alarm: Vec<EpisodeAlarmEntry>,
+    timings: Vec<Timing>,
+    thresholds: Vec<(String, f64)>,
+    traces: Vec<(String, RewardTrace)>,
+}
+
+/// The selection stage's records with the configuration they were made for.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SelectionFile {
+    config: String,
+    records: Vec<SelectionRecord>,
+}
+
+/// The configuration as a resumed run must find it (the thread count may differ).
+fn resume_key(cfg: &PipelineConfig) -> String {
+    let mut c = cfg.clone();
+    c.protocol.threads = 1;
+    c.to_toml_string()
+}
+
+/// A record file of an earlier, interrupted run of the same configuration, if there is one.
+fn load_record<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    key: &str,
+    config_of: impl Fn(&T) -> &str,
+) -> Result<Option<T>, String> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(None);
+    };
+    let rec: T = serde_json::from_str(&text).map_err(|e| {
+        format!(
+            "{}: unreadable, cannot resume from it ({e})",
+            path.display()
+        )
+    })?;
+    if config_of(&rec) != key {
+        return Err(format!(
+            "{}: written by a run of another configuration; resume with the same config, or \
+             start a new run folder",
+            path.display()
+        ));
+    }
+    Ok(Some(rec))
+}
+
+/// [`run_experiment`], and with `resume` the rounds (and the selection) an interrupted run of
+/// the same configuration finished in `run_dir` are reloaded instead of recomputed: the result
+/// is the one an uninterrupted run gives (every round and the selection are seeded).
+pub fn run_experiment_resuming(
+    cfg: &PipelineConfig,
+    data: &[TaskData],
+    sources: Vec<DataSource>,
+    run_dir: &Path,
+    progress: bool,
+    resume: bool,
+) -> Result<Outcome, String> {
     cfg.validate()?;
     let start = Instant::now();
+    let key = resume_key(cfg);
+    std::fs::create_dir_all(run_dir.join("rounds")).map_err(err)?;
     for sub in ["windows", "detector"] {
         std::fs::create_dir_all(run_dir.join(sub)).map_err(err)?;
     }
     let jobs: Vec<(usize, Method)> = (0..data.len())
         .flat_map(|t| cfg.protocol.methods.iter().map(move |&m| (t, m)))
         .collect();
-    let selection = select_all(cfg, data, progress)?;
+    let sel_path = run_dir.join("rounds").join("selection.json");
+    let earlier = if resume {
+        load_record(&sel_path, &key, |f: &SelectionFile| &f.config)?
+    } else {
+        None
+    };
+    let selection = match earlier {
+        Some(f) => f.records,
+        None => {
+            let records = select_all(cfg, data, progress)?;
+            let file = SelectionFile {
+                config: key.clone(),
+                records,
+            };
+            write(&sel_path, serde_json::to_string(&file).map_err(err)?)?;
+            file.records
+        }
+    };
     write(
         &run_dir.join("selection.csv"),
         selection::selection_csv(&selection),
@@ -380,6 +468,27 @@ pub fn run_experiment(
     let first = cfg.protocol.first_round;
     for round in first..first + cfg.protocol.rounds {
         round_seeds.push(round_seed(cfg, round));
+        let record_path = run_dir.join("rounds").join(format!("round{round:02}.json"));
+        if resume {
+            if let Some(r) = load_record(&record_path, &key, |r: &RoundRecord| &r.config)? {
+                auc.extend(r.auc);
+                alarm.extend(r.alarm);
+                episode_alarm.extend(r.episode_alarm);
+                timings.extend(r.timings);
+                thresholds.extend(r.thresholds);
+                traces.extend(r.traces);
+                bar.inc(jobs.len() as u64);
+                continue;
+            }
+        }
+        let at = (
+            auc.len(),
+            alarm.len(),
+            episode_alarm.len(),
+            timings.len(),
+            thresholds.len(),
+            traces.len(),
+        );
         let splits: Vec<Split> = data
             .iter()
             .map(|d| split(cfg, d.normal.len(), round))
@@ -464,6 +573,18 @@ pub fn run_experiment(
                 csv,
             )?;
         }
+        let record = RoundRecord {
+            config: key.clone(),
+            round,
+            seed: round_seed(cfg, round),
+            auc: auc[at.0..].to_vec(),
+            alarm: alarm[at.1..].to_vec(),
+            episode_alarm: episode_alarm[at.2..].to_vec(),
+            timings: timings[at.3..].to_vec(),
+            thresholds: thresholds[at.4..].to_vec(),
+            traces: traces[at.5..].to_vec(),
+        };
+        write(&record_path, serde_json::to_string(&record).map_err(err)?)?;
         let partial = tables::summarise(&auc, &[]);
         let beta: Vec<String> = partial
             .iter()
@@ -711,6 +832,7 @@ pub fn run_pipeline(
     run_dir: &Path,
     data_dir: Option<&Path>,
     progress: bool,
+    resume: bool,
 ) -> Result<Outcome, String> {
     cfg.validate()?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
@@ -731,7 +853,7 @@ pub fn run_pipeline(
             serde_json::to_string_pretty(&summaries).map_err(err)?,
         )?;
     }
-    let o = run_experiment(cfg, &datas, sources, run_dir, progress)?;
+    let o = run_experiment_resuming(cfg, &datas, sources, run_dir, progress, resume)?;
     write_outcome(&o, run_dir)?;
     Ok(o)
 }

@@ -224,7 +224,7 @@ fn save_checkpoint(dir: &Path, sac: &Sac, buf: &ReplayBuffer, st: &TrainState) -
         io::le_bytes(&buf.terminal),
     ));
     io::save_raw(&checkpoint_path(dir), &raw, meta)?;
-    std::fs::write(
+    sim_host::atomic_file::write_atomic(
         dir.join("curve.json"),
         serde_json::to_string_pretty(&(&st.curve, &st.evals))?,
     )?;
@@ -456,7 +456,7 @@ pub fn train(
                 dir.display()
             );
         }
-        std::fs::write(dir.join("config.toml"), cfg.to_toml_string())?;
+        sim_host::atomic_file::write_atomic(dir.join("config.toml"), cfg.to_toml_string())?;
     }
     // Behaviour-cloning pre-training on the demonstrations (fresh runs only).
     if st.step == 0 && cfg.bc_pretrain_steps > 0 {

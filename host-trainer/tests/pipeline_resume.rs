@@ -1,0 +1,151 @@
+//! A pipeline killed mid-run resumes to the results an uninterrupted run gives: the real
+//! binary is started, killed (SIGKILL) as soon as its first round is on disk, and continued
+//! with `--resume`; AUC_a, the alarm studies and the selection equal the uninterrupted run's.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const CONFIG: &str = r#"
+[collect]
+episodes = 12
+controller = "scripted"
+[protocol]
+rounds = 3
+train_episodes = 6
+val_episodes = 2
+eval_episodes = 6
+threads = 1
+[avril.train]
+max_epochs = 4
+[lstm_ae]
+max_epochs = 2
+hidden = 16
+[ocsvm]
+max_points = 150
+[ocsvm_rbf]
+max_points = 150
+[selection]
+holdout_episodes = 2
+lstm_hidden = [16]
+"#;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn pipeline(cfg: &Path, run: &Path, data: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_host-trainer"));
+    c.args([
+        "pipeline",
+        "--profile",
+        "quick",
+        "--task",
+        "door",
+        "--config",
+    ])
+    .arg(cfg)
+    .arg("--run-dir")
+    .arg(run)
+    .arg("--data")
+    .arg(data)
+    .env("RAYON_NUM_THREADS", "1");
+    c
+}
+
+fn results(run: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(run.join("results.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+#[test]
+fn a_killed_pipeline_resumes_to_identical_results() {
+    let root = tmp("ht-resume");
+    let cfg = root.join("tiny.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+    let data = root.join("data");
+    let whole = root.join("whole");
+    let st = pipeline(&cfg, &whole, &data).output().unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+
+    let cut = root.join("cut");
+    let mut child = pipeline(&cfg, &cut, &data)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let first = cut.join("rounds/round00.json");
+    let t0 = Instant::now();
+    while !first.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "round 0 never finished"
+        );
+        if let Ok(Some(s)) = child.try_wait() {
+            panic!("the run ended ({s}) before it could be killed");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !cut.join("results.json").exists(),
+        "killed too late: the run had finished"
+    );
+    assert!(!cut.join("rounds/round02.json").exists());
+
+    let kept: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&first).unwrap()).unwrap();
+    let st = pipeline(&cfg, &cut, &data)
+        .arg("--resume")
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    // Round 0 was reloaded, not recomputed: its wall times are the killed run's.
+    let resumed = results(&cut);
+    let round0: Vec<&serde_json::Value> = resumed["timings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["round"] == 0)
+        .collect();
+    let kept0: Vec<&serde_json::Value> = kept["timings"].as_array().unwrap().iter().collect();
+    assert_eq!(round0, kept0);
+    let (a, b) = (results(&whole), results(&cut));
+    for key in [
+        "auc",
+        "alarm",
+        "episode_alarm",
+        "selection",
+        "round_seeds",
+        "blob_thresholds",
+    ] {
+        assert_eq!(a[key], b[key], "{key} differs after resuming");
+    }
+    assert_eq!(
+        a["auc"].as_array().map(Vec::len),
+        b["auc"].as_array().map(Vec::len)
+    );
+    // A different configuration never resumes from these rounds.
+    let other = root.join("other.toml");
+    std::fs::write(&other, CONFIG.replace("max_epochs = 4", "max_epochs = 5")).unwrap();
+    let st = pipeline(&other, &cut, &data)
+        .arg("--resume")
+        .output()
+        .unwrap();
+    assert!(!st.status.success());
+    let err = String::from_utf8_lossy(&st.stderr);
+    assert!(err.contains("another configuration"), "{err}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
