@@ -83,6 +83,17 @@ pub fn make_controller(
                     ));
                 }
             }
+            // A policy of another observation length would act on every step with the zero
+            // action (its fallback): refuse it before it records a single episode.
+            let want = Env::new(sim_host::EnvConfig::new(task))?.obs_dim();
+            if c.obs_dim() != want {
+                return Err(format!(
+                    "{}: the policy reads {} observation values, the {} environment gives {want}",
+                    path.display(),
+                    c.obs_dim(),
+                    task.name()
+                ));
+            }
             Ok(Box::new(c))
         }
     }
@@ -535,6 +546,39 @@ pub fn set_name_of(kind: ControllerKind) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_policy_of_another_observation_length_is_refused() {
+        use crate::sac::{Sac, SacConfig};
+        let dir = std::env::temp_dir().join(format!("ht-policy-dim-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let want = Env::new(sim_host::EnvConfig::new(Task::Door))
+            .unwrap()
+            .obs_dim();
+        let cfg = SacConfig {
+            hidden: vec![8],
+            ..SacConfig::default()
+        };
+        let meta = || std::collections::HashMap::from([("task".to_string(), "door".to_string())]);
+        let path = policy_path(&dir, Task::Door);
+        Sac::new(&cfg, want + 3, sim_host::ACTION_DIM)
+            .unwrap()
+            .save_policy(&path, meta())
+            .unwrap();
+        let e = make_controller(ControllerKind::Sac, Task::Door, &dir)
+            .err()
+            .unwrap();
+        assert!(
+            e.contains("observation values") && e.contains(&want.to_string()),
+            "{e}"
+        );
+        Sac::new(&cfg, want, sim_host::ACTION_DIM)
+            .unwrap()
+            .save_policy(&path, meta())
+            .unwrap();
+        assert!(make_controller(ControllerKind::Sac, Task::Door, &dir).is_ok());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     fn tiny(task: Task) -> CollectConfig {
         CollectConfig {
