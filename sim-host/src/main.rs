@@ -50,7 +50,7 @@ struct StreamArgs {
     #[arg(long, value_enum, default_value_t = TaskArg::Door)]
     task: TaskArg,
     /// Live episodes to simulate.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, value_parser = at_least_one, default_value_t = 1)]
     count: usize,
     /// First seed of the live episodes.
     #[arg(long, default_value_t = 0)]
@@ -189,7 +189,7 @@ struct RunArgs {
     #[arg(long, value_enum)]
     task: TaskArg,
     /// Number of episodes.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, value_parser = at_least_one, default_value_t = 10)]
     episodes: usize,
     /// First seed (episode i uses seed + i).
     #[arg(long, default_value_t = 0)]
@@ -205,7 +205,7 @@ struct RunArgs {
     #[arg(long)]
     only_success: bool,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     threads: Option<usize>,
     /// Output safetensors file.
     #[arg(long)]
@@ -218,10 +218,10 @@ struct RunArgs {
 #[derive(Args, Debug)]
 struct CheckArgs {
     /// Fault-free episodes per task.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, value_parser = at_least_one, default_value_t = 100)]
     episodes: usize,
     /// Episodes per (task, fault kind, joint) cell; 0 skips the fault table.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, value_parser = at_least_one, default_value_t = 20)]
     fault_episodes: usize,
     /// First seed.
     #[arg(long, default_value_t = 0)]
@@ -230,7 +230,7 @@ struct CheckArgs {
     #[arg(long)]
     horizon: Option<usize>,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one)]
     threads: Option<usize>,
     /// Print the report as JSON on stdout.
     #[arg(long)]
@@ -250,7 +250,7 @@ enum PolicyArg {
 #[derive(Args, Debug)]
 struct BenchArgs {
     /// Minimum control steps per task (whole episodes are run).
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, value_parser = at_least_one, default_value_t = 3000)]
     steps: usize,
     /// Action source.
     #[arg(long, value_enum, default_value_t = PolicyArg::Both)]
@@ -672,5 +672,14 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// A count that must be at least 1 (episodes, steps, threads): 0 is refused by the parser.
+fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
     }
 }

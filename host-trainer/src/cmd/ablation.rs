@@ -35,13 +35,13 @@ pub struct AblationArgs {
     #[arg(long, value_enum, num_args = 1..)]
     task: Vec<TaskArg>,
     /// Override the number of rounds.
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     rounds: Option<usize>,
     /// Only the variants whose names contain one of these strings.
     #[arg(long, num_args = 1..)]
     only: Vec<String>,
     /// Worker threads (default: the profile's).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     threads: Option<usize>,
     /// Print the per-round entries as JSON on stdout.
     #[arg(long)]

@@ -36,7 +36,7 @@ pub struct CollectArgs {
     #[arg(long, value_enum, num_args = 1..)]
     task: Vec<TaskArg>,
     /// Episodes per set: normal (successful only) and each fault kind (the paper: 1000).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     episodes: Option<usize>,
     /// Quick profile: 100 episodes per set unless --episodes is given.
     #[arg(long)]
@@ -54,7 +54,7 @@ pub struct CollectArgs {
     #[arg(long)]
     horizon: Option<usize>,
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     threads: Option<usize>,
     /// Output folder (created); files `<task>_<set>.safetensors` and `collect.json`.
     #[arg(long, default_value = "data/episodes")]

@@ -19,10 +19,10 @@ pub struct ExportArgs {
     #[arg(long)]
     pub normal: PathBuf,
     /// Target false-alarm rate per normal episode (the alarm latches).
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, value_parser = super::rate)]
     pub far: f64,
     /// Alarm window, control steps (the paper: 3).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = super::window)]
     pub window: u8,
     /// Model id written into the blobs (reported in the status frame).
     #[arg(long, default_value_t = 1)]

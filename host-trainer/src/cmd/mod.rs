@@ -4,3 +4,49 @@ pub mod collect;
 pub mod export;
 pub mod pipeline;
 pub mod sac;
+
+/// A count that must be at least 1 (rounds, episodes, threads).
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A rate strictly between 0 and 1 (NaN and infinities refused).
+pub fn rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if v > 0.0 && v < 1.0 {
+        Ok(v)
+    } else {
+        Err(format!("{s} is not a rate in (0, 1)"))
+    }
+}
+
+/// An alarm window the device holds: 1 ..= `detector_core::capacity::MAX_WINDOW` steps.
+pub fn window(s: &str) -> Result<u8, String> {
+    let max = detector_core::capacity::MAX_WINDOW;
+    match s.parse::<usize>() {
+        Ok(w) if (1..=max).contains(&w) => Ok(w as u8),
+        Ok(w) => Err(format!("{w} steps: the device holds windows of 1 to {max}")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_on_the_command_line_are_checked() {
+        assert_eq!(at_least_one("3"), Ok(3));
+        assert!(at_least_one("0").is_err() && at_least_one("-1").is_err());
+        assert_eq!(rate("0.05"), Ok(0.05));
+        for bad in ["NaN", "inf", "0", "1", "-0.1", "x"] {
+            assert!(rate(bad).is_err(), "{bad}");
+        }
+        assert_eq!(window("3"), Ok(3));
+        assert!(window("0").is_err() && window("99").is_err());
+    }
+}

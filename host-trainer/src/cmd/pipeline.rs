@@ -33,7 +33,7 @@ pub struct PipelineArgs {
     #[arg(long, value_enum, num_args = 1..)]
     task: Vec<TaskArg>,
     /// Override the number of rounds.
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     rounds: Option<usize>,
     /// Evaluate rounds `first-round .. first-round + rounds` only (one slice of the protocol;
     /// `host-trainer merge` joins slices).
@@ -43,7 +43,7 @@ pub struct PipelineArgs {
     #[arg(long, value_enum)]
     controller: Option<ControllerKind>,
     /// Override the worker threads.
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     threads: Option<usize>,
     /// The exogenous sensor for training and evaluation alike (default: the config's, clean).
     #[arg(long, value_enum)]
