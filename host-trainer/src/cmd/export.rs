@@ -5,8 +5,7 @@ use anyhow::{anyhow, Context, Result};
 use clap::Args;
 use host_trainer::avril::checkpoint;
 use host_trainer::dataset::{read_episodes, Episode};
-use host_trainer::export::{quantize, report, Scheme};
-use host_trainer::metrics::window_scores;
+use host_trainer::export::{quantize, report, Scheme, ThresholdPolicy};
 
 /// Arguments of `export`.
 #[derive(Args)]
@@ -96,14 +95,12 @@ pub fn run(a: ExportArgs) -> Result<()> {
     // The firmware's alarm latches for the rest of the episode, so the rate that matters to an
     // operator is per episode: calibrate on each normal episode's lowest window mean, so that at
     // most `far` of the normal episodes ever alarm. The f32 model's rewards set it for every scheme.
-    let mut windows = Vec::new();
-    for ep in &normal {
-        let w = window_scores(&model.reward_trace(ep)?, usize::from(a.window));
-        if let Some(min) = w.into_iter().reduce(f64::min) {
-            windows.push(min);
-        }
-    }
-    let threshold = host_trainer::alarm::calibrate_threshold(&windows, a.far)
+    let traces = normal
+        .iter()
+        .map(|ep| model.reward_trace(ep))
+        .collect::<candle_core::Result<Vec<_>>>()?;
+    let threshold = ThresholdPolicy::EpisodeMinimum
+        .calibrate(&traces, usize::from(a.window), a.far)
         .map_err(|e| anyhow!("{e}"))? as f32;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut files = serde_json::Map::new();
@@ -140,7 +137,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
             "wrote {} (threshold {threshold:.4}: at most {:.1}% of {} normal episodes alarm)",
             a.out.display(),
             100.0 * a.far,
-            windows.len()
+            traces.len()
         );
     }
     Ok(())

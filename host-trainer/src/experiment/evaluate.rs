@@ -32,7 +32,7 @@ use super::config::PipelineConfig;
 use crate::alarm::{calibrate_threshold, Detection};
 use crate::avril::{checkpoint, AvrilConfig};
 use crate::dataset::Episode;
-use crate::export::{quantize, Scheme};
+use crate::export::{quantize, Scheme, ThresholdPolicy};
 use crate::lstm_ae::LstmAeConfig;
 use crate::method::knn::KnnConfig;
 use crate::method::ocsvm::{OcSvmSection, Reading};
@@ -287,13 +287,9 @@ fn avril_artifacts(
     round: usize,
 ) -> Result<AvrilArtifacts, String> {
     let model = &out.model;
-    let windows: Vec<f64> = scores
-        .val
-        .iter()
-        .flat_map(|s| window_scores(s, cfg.protocol.window))
-        .collect();
-    let thr =
-        calibrate_threshold(&windows, cfg.alarm.false_alarm_rate).map_err(|e| e.to_string())?;
+    let thr = ThresholdPolicy::PooledWindows
+        .calibrate(&scores.val, cfg.protocol.window, cfg.alarm.false_alarm_rate)
+        .map_err(|e| e.to_string())?;
     let window = cfg.protocol.window.min(255) as u8;
     let blob = model
         .export_f32_blob(data.task as u32 + 1)
@@ -463,10 +459,11 @@ fn episode_operating_points(
 ) -> Result<Vec<EpisodeAlarmEntry>, String> {
     let w = cfg.protocol.window;
     let h = cfg.alarm.horizon;
-    let val_min: Vec<f64> = s.val.iter().map(|e| min_window(e, w)).collect();
     let mut out = Vec::new();
     for far in EPISODE_FAR {
-        let thr = calibrate_threshold(&val_min, far).map_err(|e| e.to_string())?;
+        let thr = ThresholdPolicy::EpisodeMinimum
+            .calibrate(&s.val, w, far)
+            .map_err(|e| e.to_string())?;
         let alarmed = s.eval.iter().filter(|e| min_window(e, w) < thr).count();
         let realised = alarmed as f64 / s.eval.len().max(1) as f64;
         for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {

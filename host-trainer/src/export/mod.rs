@@ -9,6 +9,9 @@
 
 pub mod reference;
 pub mod report;
+pub mod threshold;
+
+pub use threshold::ThresholdPolicy;
 
 use std::fmt;
 
