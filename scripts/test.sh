@@ -18,6 +18,10 @@ step "Rust tests (workspace)"
 cargo build --workspace --all-targets --quiet
 cargo test --workspace --quiet
 
+step "fuzz campaign, short (FUZZ_CASES per target, default 20000; README: Fuzz campaign)"
+# The dev build above already holds it (overflow checks on); a finding exits non-zero.
+FUZZ_CASES="${FUZZ_CASES:-20000}" cargo run --quiet -p fuzz-campaign -- run --target all --seed "${FUZZ_SEED:-1}"
+
 step "no_std proof: detector-core in a #![no_std] #![no_main] binary"
 (cd nostd-check && CARGO_TARGET_DIR=target cargo rustc --quiet --release --bin nostd-check -- -C link-arg=-nostartfiles -C link-arg=-lc)
 # Whatever the binary still needs from outside must be what a bare-metal runtime provides.
