@@ -9,7 +9,7 @@ use kdtree::distance::squared_euclidean;
 use kdtree::KdTree;
 use serde::{Deserialize, Serialize};
 
-use super::state::{standardised_states, Standardiser, StateKind};
+use super::state::{score_steps, standardised_states, Standardiser, StateKind};
 use super::{subsample, DetectionMethod, NormalEpisodes, Scorer};
 use crate::dataset::Episode;
 
@@ -105,22 +105,12 @@ impl DetectionMethod for KnnConfig {
 
 impl Scorer for KnnScorer {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
-        Ok(self
-            .cfg
-            .state
-            .states(episode)
-            .iter()
-            .map(|s| {
-                let x = self.standardiser.apply(s);
-                if x.iter().all(|v| v.is_finite()) {
-                    self.index
-                        .kth_distance(&x)
-                        .map_or(f64::NEG_INFINITY, |d| -d)
-                } else {
-                    f64::NEG_INFINITY
-                }
-            })
-            .collect())
+        Ok(score_steps(
+            self.cfg.state,
+            &self.standardiser,
+            episode,
+            |x| self.index.kth_distance(x).ok(),
+        ))
     }
 
     fn note(&self) -> String {

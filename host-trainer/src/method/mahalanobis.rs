@@ -6,7 +6,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::state::{standardised_states, Standardiser, StateKind};
+use super::state::{score_steps, standardised_states, Standardiser, StateKind};
 use super::{DetectionMethod, NormalEpisodes, Scorer};
 use crate::dataset::Episode;
 
@@ -106,19 +106,9 @@ impl DetectionMethod for MahalanobisConfig {
 
 impl Scorer for MahalanobisScorer {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
-        Ok(self
-            .state
-            .states(episode)
-            .iter()
-            .map(|s| {
-                let d2 = self.gaussian.squared_distance(&self.standardiser.apply(s));
-                if d2.is_finite() {
-                    -d2
-                } else {
-                    f64::NEG_INFINITY
-                }
-            })
-            .collect())
+        Ok(score_steps(self.state, &self.standardiser, episode, |x| {
+            Some(self.gaussian.squared_distance(x))
+        }))
     }
 
     fn note(&self) -> String {

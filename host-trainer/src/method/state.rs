@@ -124,6 +124,28 @@ impl Standardiser {
     }
 }
 
+/// The normality score of every step of `episode`: `anomaly` of its standardised state,
+/// negated; −∞ (most anomalous) where the state is not finite or `anomaly` gives no finite value.
+pub fn score_steps(
+    kind: StateKind,
+    standardiser: &Standardiser,
+    episode: &Episode,
+    anomaly: impl Fn(&[f64]) -> Option<f64>,
+) -> Vec<f64> {
+    kind.states(episode)
+        .iter()
+        .map(|s| {
+            let x = standardiser.apply(s);
+            x.iter()
+                .all(|v| v.is_finite())
+                .then(|| anomaly(&x))
+                .flatten()
+                .filter(|a| a.is_finite())
+                .map_or(f64::NEG_INFINITY, |a| -a)
+        })
+        .collect()
+}
+
 /// The standardised states of every step of `episodes`, with the standardiser fitted on them.
 pub fn standardised_states(kind: StateKind, episodes: &[Episode]) -> (Standardiser, Vec<Vec<f64>>) {
     let raw: Vec<Vec<f32>> = episodes.iter().flat_map(|e| kind.states(e)).collect();
