@@ -35,3 +35,6 @@ step "Python tooling (python-can, cantools) in .venv"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tools/requirements.txt
 .venv/bin/python -m pytest -q -rs tools/tests
+
+step "SocketCAN for real: vcan in a QEMU guest (scripts/vcan-vm.sh; SKIPPED with the reason where it cannot provision)"
+bash scripts/vcan-vm.sh
