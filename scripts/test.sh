@@ -31,6 +31,9 @@ for sym in $undefined; do
 done
 echo "nostd-check links; external symbols: ${undefined:-none}"
 
+step "the monitor on a Cortex-M4F in QEMU, and detector-core for a Cortex-M0 (scripts/mcu.sh; SKIPPED with the reason where it cannot provision)"
+bash scripts/mcu.sh
+
 step "Python tooling (python-can, cantools) in .venv"
 if [ ! -x .venv/bin/python ]; then python3 -m venv .venv; fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tools/requirements.txt
