@@ -63,6 +63,14 @@ pub struct QuantReportArgs {
     /// Faulty episode files, one per fault kind, as `NAME=PATH` (e.g. `stuck-at-zero=sz.safetensors`).
     #[arg(long, value_delimiter = ',', required_unless_present = "run")]
     pub faulty: Vec<String>,
+    /// Alarm window written into the report's blobs and used for AUC_a (without `--run`; with
+    /// it, the run's f32 blob says).
+    #[arg(long, default_value_t = 3, value_parser = super::window, conflicts_with = "run")]
+    pub window: u8,
+    /// Alarm threshold written into the report's blobs (without `--run`; AUC_a does not use
+    /// it).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true, value_parser = super::finite_f32, conflicts_with = "run")]
+    pub threshold: f32,
     /// Count instructions per inference of each blob with callgrind (needs valgrind).
     #[arg(long)]
     pub instructions: bool,
@@ -185,12 +193,13 @@ fn report_task(
     calib: &[Episode],
     normal: &[Episode],
     faulty: &[(String, Vec<Episode>)],
+    alarm: (u8, f32),
     a: &QuantReportArgs,
 ) -> Result<Vec<report::ReportRow>> {
     let (model, _cfg) = checkpoint::load(checkpoint_path).map_err(|e| anyhow!("{e}"))?;
     let mut blobs = Vec::new();
     for scheme in Scheme::ALL {
-        let bytes = quantize(&model, scheme, 1, calib, 3, 0.0)?
+        let bytes = quantize(&model, scheme, 1, calib, alarm.0, alarm.1)?
             .to_bytes()
             .map_err(|e| anyhow!("{scheme}: {e}"))?;
         let path = a
@@ -243,12 +252,22 @@ fn report_run(run: &Path, a: &QuantReportArgs) -> Result<Vec<report::ReportRow>>
             .iter()
             .map(|(k, eps)| (k.name().to_string(), eps.clone()))
             .collect();
+        // Window and threshold as the run's own device blob carries them.
+        let blob_path = run
+            .join("detector")
+            .join(format!("{}_avril_beta_f32.blob", task.name()));
+        let blob = std::fs::read(&blob_path)
+            .with_context(|| format!("reading {}", blob_path.display()))?;
+        let meta = detector_core::blob::ModelBlob::parse(&blob)
+            .map_err(|e| anyhow!("{}: {e}", blob_path.display()))?
+            .meta;
         rows.extend(report_task(
             task.name(),
             &ckpt,
             &calib,
             &pick(&sp.eval),
             &faulty,
+            (meta.window_len, meta.alarm_threshold),
             a,
         )?);
     }
@@ -293,6 +312,7 @@ fn report_files(a: &QuantReportArgs) -> Result<Vec<report::ReportRow>> {
         &calib,
         &normal,
         &faulty,
+        (a.window, a.threshold),
         a,
     )
 }

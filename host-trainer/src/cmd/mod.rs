@@ -34,6 +34,15 @@ pub fn window(s: &str) -> Result<u8, String> {
     }
 }
 
+/// A finite number (NaN and infinities refused).
+pub fn finite_f32(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(format!("{s} is not a finite number")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,5 +57,7 @@ mod tests {
         }
         assert_eq!(window("3"), Ok(3));
         assert!(window("0").is_err() && window("99").is_err());
+        assert_eq!(finite_f32("-0.5"), Ok(-0.5));
+        assert!(finite_f32("NaN").is_err() && finite_f32("inf").is_err());
     }
 }

@@ -20,7 +20,7 @@ pub struct ReportRow {
     pub fault: String,
     /// Scheme name.
     pub scheme: String,
-    /// AUC_a (Eq. 7, T = 5, 3-step window) of the device's rewards.
+    /// AUC_a (Eq. 7, T = 5, the blob's alarm window) of the device's rewards.
     pub auc_a: f64,
     /// AUC_a minus the f32 blob's.
     pub delta_auc_a: f64,
@@ -84,13 +84,20 @@ pub fn task_rows(
     let Some((_, f32_blob, _)) = blobs.first() else {
         anyhow::bail!("no blob to report")
     };
+    // The window the device averages over is the blob's, not a constant of the report.
+    let window = usize::from(
+        detector_core::blob::ModelBlob::parse(f32_blob)
+            .map_err(|e| anyhow::anyhow!("f32 blob: {e}"))?
+            .meta
+            .window_len,
+    );
     let f32_normal = device_rewards(f32_blob, normal)?;
     for (fault, eps) in faulty {
         let f32_faulty = device_rewards(f32_blob, eps)?;
         for (scheme, blob, instructions) in blobs {
             let n = device_rewards(blob, normal)?;
             let f = device_rewards(blob, eps)?;
-            let auc = auc_a(&n, &faulty_scores(eps, f.clone()), 1..=5, 3)
+            let auc = auc_a(&n, &faulty_scores(eps, f.clone()), 1..=5, window)
                 .map_err(|e| anyhow::anyhow!("{fault}: {e}"))?
                 .mean;
             let base = *reference.entry(fault.clone()).or_insert(auc);
