@@ -172,6 +172,22 @@ pub fn load(path: &Path) -> Result<(AvrilModel, AvrilConfig), CheckpointError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Crafted sizes: a header length of 2⁶⁴ − 1, and a tensor whose shape claims 2⁴⁰ values
+    /// over 4 bytes of data, are refused with an error, never an abort or a huge allocation.
+    #[test]
+    fn crafted_sizes_are_refused() {
+        let mut huge_header = u64::MAX.to_le_bytes().to_vec();
+        huge_header.extend_from_slice(b"{}");
+        assert!(from_bytes(&huge_header).is_err());
+        let header = br#"{"__metadata__":{"format":"host-trainer/avril","version":"1"},"norm.mean":{"dtype":"F32","shape":[1099511627776],"data_offsets":[0,4]}}"#;
+        let mut crafted = (header.len() as u64).to_le_bytes().to_vec();
+        crafted.extend_from_slice(header);
+        crafted.extend_from_slice(&[0u8; 4]);
+        assert!(from_bytes(&crafted).is_err());
+        assert!(crate::dataset::episodes_from_bytes(&crafted).is_err());
+        assert!(crate::dataset::episodes_from_bytes(&huge_header).is_err());
+    }
     use crate::avril::Prior;
 
     use crate::dataset::OBS_DIM;

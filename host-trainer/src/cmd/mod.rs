@@ -34,6 +34,15 @@ pub fn window(s: &str) -> Result<u8, String> {
     }
 }
 
+/// A finite number > 0 (a duration, a budget).
+pub fn positive_f64(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(_) => Err(format!("{s} is not a finite number > 0")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
 /// A finite number (NaN and infinities refused).
 pub fn finite_f32(s: &str) -> Result<f32, String> {
     match s.parse::<f32>() {
@@ -59,5 +68,7 @@ mod tests {
         assert!(window("0").is_err() && window("99").is_err());
         assert_eq!(finite_f32("-0.5"), Ok(-0.5));
         assert!(finite_f32("NaN").is_err() && finite_f32("inf").is_err());
+        assert_eq!(positive_f64("1.5"), Ok(1.5));
+        assert!(positive_f64("0").is_err() && positive_f64("inf").is_err());
     }
 }

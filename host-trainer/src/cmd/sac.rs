@@ -39,13 +39,13 @@ pub struct TrainArgs {
     #[arg(long)]
     pub resume: bool,
     /// Override `total_steps` (e.g. to extend a resumed run).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     pub total_steps: Option<usize>,
     /// Override the seed.
     #[arg(long)]
     pub seed: Option<u64>,
     /// Stop this session after this many minutes (checkpointing first; resume later).
-    #[arg(long)]
+    #[arg(long, value_parser = super::positive_f64)]
     pub max_minutes: Option<f64>,
     /// No progress bar.
     #[arg(long)]
@@ -65,13 +65,13 @@ pub struct EvalArgs {
     #[arg(long)]
     pub policy: PathBuf,
     /// Episodes.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 100)]
     pub episodes: usize,
     /// First episode seed (default: the fresh-seed range, never used in training).
     #[arg(long, default_value_t = FRESH_EVAL_SEED_BASE)]
     pub seed_base: u64,
     /// Episode length (default: the policy's training horizon).
-    #[arg(long)]
+    #[arg(long, value_parser = super::at_least_one)]
     pub horizon: Option<usize>,
     /// Print JSON.
     #[arg(long)]
@@ -88,16 +88,16 @@ pub struct BenchArgs {
     #[arg(long, default_value = "256,256", value_delimiter = ',')]
     pub hidden: Vec<usize>,
     /// Observation dimension (47 = Door).
-    #[arg(long, default_value_t = 47)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 47)]
     pub obs_dim: usize,
     /// Action dimension.
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 7)]
     pub act_dim: usize,
     /// Batch size.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 256)]
     pub batch_size: usize,
     /// Updates to time (after 10 warm-up updates).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 200)]
     pub updates: usize,
 }
 
@@ -108,13 +108,13 @@ pub struct PendulumArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Environment steps.
-    #[arg(long, default_value_t = 20_000)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 20_000)]
     pub steps: usize,
     /// Seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Final deterministic evaluation episodes.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, value_parser = super::at_least_one, default_value_t = 20)]
     pub eval_episodes: usize,
     /// Run folder for the curve and checkpoint (optional).
     #[arg(long)]
