@@ -285,18 +285,9 @@ mod tests {
     use crate::blob::{Activation, InputKind, Numeric, OutputHead};
     use crate::owned::{episode_states, random_inputs, FloatMlp, OwnedModel, WeightScales};
 
-    /// An encoder whose reward is a known function of one input: a 1-layer identity network
-    /// with the Normal head, so reward = obs[0] exactly.
+    /// An encoder whose reward is obs[0] exactly (`owned::identity_reward_model`).
     fn identity_model(threshold: f32) -> Vec<u8> {
-        let mut mlp = FloatMlp::random(19, &[], Activation::Identity, 0);
-        mlp.norm_mean = vec![0.0; 19];
-        mlp.norm_std = vec![1.0; 19];
-        let l = &mut mlp.layers[0];
-        l.weights = vec![0.0; 38];
-        l.weights[0] = 1.0;
-        l.bias = vec![0.0; 2];
-        OwnedModel::from_f32(&mlp, 9, OutputHead::Normal)
-            .with_alarm(3, threshold)
+        crate::owned::identity_reward_model(9, threshold)
             .to_bytes()
             .unwrap()
     }

@@ -596,3 +596,18 @@ fn linear(layer: &FloatLayer, x: &[f32]) -> Vec<f32> {
 fn min_max(values: impl Iterator<Item = f32>) -> (f32, f32) {
     values.fold((0.0f32, 0.0f32), |(lo, hi), v| (lo.min(v), hi.max(v)))
 }
+
+/// A test model whose reward is `obs[0]` exactly: one identity f32 layer, the Normal head,
+/// window 3 and alarm below `threshold` (the detector's and the monitor's tests share it).
+#[cfg(test)]
+pub(crate) fn identity_reward_model(model_id: u32, threshold: f32) -> OwnedModel {
+    use crate::blob::{Activation, OutputHead};
+    let mut mlp = FloatMlp::random(19, &[], Activation::Identity, 0);
+    mlp.norm_mean = vec![0.0; 19];
+    mlp.norm_std = vec![1.0; 19];
+    let l = &mut mlp.layers[0];
+    l.weights = vec![0.0; 38];
+    l.weights[0] = 1.0;
+    l.bias = vec![0.0; 2];
+    OwnedModel::from_f32(&mlp, model_id, OutputHead::Normal).with_alarm(3, threshold)
+}

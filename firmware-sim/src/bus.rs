@@ -118,6 +118,17 @@ impl FromStr for BusSpec {
     }
 }
 
+/// A read error that only means "nothing yet" (a timeout, a signal): the receive path
+/// keeps reading; any other error ends it.
+pub fn is_transient(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -106,13 +106,7 @@ fn receive_loop(interface: &str, mut source: impl FrameSource, queue: &RxQueue) 
                 });
             }
             Ok(None) => {}
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::WouldBlock
-                        | io::ErrorKind::TimedOut
-                        | io::ErrorKind::Interrupted
-                ) => {}
+            Err(e) if crate::bus::is_transient(&e) => {}
             Err(e) => {
                 let why = format!("SocketCAN {interface}: read failed, receive path stopped: {e}");
                 eprintln!("socketcan: {why}");

@@ -375,6 +375,22 @@ pub fn word_edit(rng: &mut ChaCha8Rng, line: &mut String) {
     *line = words.join(" ");
 }
 
+/// One of `lines`, word-edited 0–5 times, sometimes byte-edited against another of them, at
+/// most `max_len` bytes, appended to `out` (the socketcand message parsers' inputs).
+pub fn mutated_line(rng: &mut ChaCha8Rng, lines: &[String], max_len: usize, out: &mut Vec<u8>) {
+    let mut line = lines.choose(rng).cloned().unwrap_or_default();
+    for _ in 0..rng.random_range(0..=5) {
+        word_edit(rng, &mut line);
+    }
+    let mut bytes = line.into_bytes();
+    if rng.random_bool(0.1) {
+        let donor = lines.choose(rng).cloned().unwrap_or_default();
+        byte_edits(rng, &mut bytes, donor.as_bytes(), 4, max_len);
+    }
+    bytes.truncate(max_len);
+    out.extend_from_slice(&bytes);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -426,23 +426,13 @@ impl<'a> Monitor<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::blob::{Activation, OutputHead};
     use crate::can::{step_messages, RawFrame, StepMarkerRepr};
     use crate::detector::DetectorState;
-    use crate::owned::{FloatMlp, OwnedModel};
     use proptest::prelude::*;
 
     /// reward = obs[0] (identity f32 layer, Normal head), window 3, alarm below 0.5.
     fn identity_blob() -> Vec<u8> {
-        let mut mlp = FloatMlp::random(19, &[], Activation::Identity, 0);
-        mlp.norm_mean = vec![0.0; 19];
-        mlp.norm_std = vec![1.0; 19];
-        let l = &mut mlp.layers[0];
-        l.weights = vec![0.0; 38];
-        l.weights[0] = 1.0;
-        l.bias = vec![0.0; 2];
-        OwnedModel::from_f32(&mlp, 0xA1A2, OutputHead::Normal)
-            .with_alarm(3, 0.5)
+        crate::owned::identity_reward_model(0xA1A2, 0.5)
             .to_bytes()
             .unwrap()
     }

@@ -169,13 +169,7 @@ fn read_frames(mut stream: TcpStream, mut tokens: Tokenizer, shared: &Shared) ->
         match stream.read(&mut buf) {
             Ok(0) => return "the server closed the connection".to_string(),
             Ok(n) => tokens.push(&buf[..n]),
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::WouldBlock
-                        | io::ErrorKind::TimedOut
-                        | io::ErrorKind::Interrupted
-                ) => {}
+            Err(e) if crate::bus::is_transient(&e) => {}
             Err(e) => return format!("read failed, the reader thread stopped: {e}"),
         }
     }

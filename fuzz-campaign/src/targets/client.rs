@@ -17,13 +17,11 @@
 use detector_core::can::RawFrame;
 use embedded_can::Frame;
 use firmware_sim::socketcand::protocol::{format_send, parse_client_message, ClientMessage};
-use rand::seq::IndexedRandom;
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::Target;
 use crate::corpus::client_lines;
-use crate::mutate::{byte_edits, word_edit};
+use crate::mutate::mutated_line;
 
 /// Longest line generated.
 pub const MAX_LINE: usize = 1024;
@@ -69,17 +67,7 @@ impl Target for ClientTarget {
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {
         let lines = client_lines(rng);
-        let mut line = lines.choose(rng).cloned().unwrap_or_default();
-        for _ in 0..rng.random_range(0..=5) {
-            word_edit(rng, &mut line);
-        }
-        let mut bytes = line.into_bytes();
-        if rng.random_bool(0.1) {
-            let donor = lines.choose(rng).cloned().unwrap_or_default();
-            byte_edits(rng, &mut bytes, donor.as_bytes(), 4, MAX_LINE);
-        }
-        bytes.truncate(MAX_LINE);
-        out.extend_from_slice(&bytes);
+        mutated_line(rng, &lines, MAX_LINE, out);
     }
 
     fn check(&self, input: &[u8]) -> Result<usize, String> {
