@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
 use super::config::PipelineConfig;
-use super::evaluate::{avril_config, detection_method, Method};
+use super::evaluate::{detection_method, Method};
 use crate::avril::Prior;
 use crate::dataset::Episode;
 use crate::method::{NormalEpisodes, StateKind};
@@ -554,11 +554,6 @@ pub fn configured(
         .map_or_else(|| cfg.clone(), |r| r.choice().apply(cfg, task, method))
 }
 
-/// The AVRIL configuration a record leads to (for the README's Fig. 6 comparison).
-pub fn avril_of(cfg: &PipelineConfig, task: Task, method: Method) -> crate::avril::AvrilConfig {
-    avril_config(cfg, task, method, 0)
-}
-
 /// Every record as CSV: `task,method,candidate,criterion,<edit>…,chosen`.
 pub fn selection_csv(records: &[SelectionRecord]) -> String {
     use std::fmt::Write;
@@ -594,6 +589,7 @@ pub fn selection_csv(records: &[SelectionRecord]) -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::super::evaluate::avril_config;
     use super::*;
 
     #[test]
