@@ -2,7 +2,7 @@
 """scripts/mcu.sh's checker: compares the firmware's frames (QEMU) with firmware-sim offline's,
 and turns the firmware's raw measurements into the figures of `scripts/mcu.sh --json`.
 
-Usage: report.py WORKDIR IMAGE... [--json] [--meta=JSON_OBJECT]
+Usage: report.py WORKDIR IMAGE... [--json] [--meta=JSON_OBJECT] [--kernel-check=NAME]
 For each IMAGE (e.g. door_int8, or m0_door_int8) WORKDIR holds IMAGE.elf (the image),
 IMAGE.out (what it printed in QEMU), IMAGE.rc (QEMU's exit status), IMAGE.per_tick (the
 board's instructions per SysTick tick) and IMAGE.<log>.host (firmware-sim offline's frames for
@@ -16,6 +16,10 @@ length (2 instructions per iteration, two lengths, the difference taken so the t
 own cost cancels) and the run fails unless it is the board's within 0.01 %; counts are then
 ticks × that factor (one tick of quantisation per reading: ±40 instructions over the 64 timed
 inferences).
+
+--kernel-check=NAME: WORKDIR holds NAME.out and NAME.rc of firmware-m4f's kernel-check binary
+(the DSP int8 kernel against the portable kernel and the i64 reference, on the emulated M4); the
+run fails unless it exited 0, ran the DSP kernel and found no mismatch.
 """
 import json
 import struct
@@ -106,12 +110,39 @@ def image_report(work, image):
     return report, problems
 
 
+def kernel_check_report(work, name):
+    """The `dsp_kernel_*` fields from kernel-check's output, and the problems found."""
+    try:
+        out = open(f"{work}/{name}.out").read().splitlines()
+        rc = int(open(f"{work}/{name}.rc").read().strip() or 1)
+    except (OSError, ValueError) as e:
+        return {"dsp_kernel_bit_exact": False}, [f"kernel-check: cannot read its results: {e}"]
+    line = next((fields(l) for l in out if l.startswith("#kernel-check ")), None)
+    problems = [] if rc == 0 else [f"kernel-check: QEMU exit status {rc}"]
+    problems += [f"kernel-check: {l}" for l in out if l.startswith(("#mismatch", "#panic", "#error"))][:5]
+    if line is None:
+        return {"dsp_kernel_bit_exact": False}, problems + ["kernel-check: no summary printed"]
+    in_use = line.get("dsp") == "1"
+    if not in_use:
+        problems.append("kernel-check: the M4F build does not run the DSP kernel")
+    mismatches = int(line["mismatches"])
+    report = {
+        "dsp_kernel_in_use": in_use,
+        "dsp_kernel_bit_exact": rc == 0 and mismatches == 0 and in_use,
+        "dsp_kernel_cases": int(line["cases"]),
+        "dsp_kernel_outputs_checked": int(line["outputs"]),
+        "dsp_kernel_mismatches": mismatches,
+    }
+    return report, problems
+
+
 def main():
     meta = {}
     for a in sys.argv[1:]:
         if a.startswith("--meta="):
             meta.update(json.loads(a[len("--meta="):]))
-    args = [a for a in sys.argv[1:] if a != "--json" and not a.startswith("--meta=")]
+    kernel_check = next((a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("--kernel-check=")), None)
+    args = [a for a in sys.argv[1:] if a != "--json" and not a.startswith(("--meta=", "--kernel-check="))]
     as_json = "--json" in sys.argv
     work, images = args[0], args[1:]
     result, failed = {}, []
@@ -121,8 +152,12 @@ def main():
         except (OSError, ValueError, KeyError, IndexError) as e:
             result[image], problems = {"matches_host": False}, [f"cannot read its results: {e}"]
         failed += [f"{image}: {p}" for p in problems]
+    kc = {}
+    if kernel_check:
+        kc, problems = kernel_check_report(work, kernel_check)
+        failed += problems
     if as_json:
-        print(json.dumps({**meta, "schemes": result, "ok": not failed}, separators=(", ", ": ")))
+        print(json.dumps({**meta, **kc, "schemes": result, "ok": not failed}, separators=(", ", ": ")))
     else:
         print(f"{'image':<22} {'host':>5} {'flash B':>8} {'RAM B':>6} {'stack B':>7} {'insn/inference':>14} {'insn/MAC':>8} {'insn/step':>9}")
         for image, r in result.items():
@@ -132,6 +167,10 @@ def main():
             print(f"{image:<22} {'yes' if r['matches_host'] else 'NO':>5} {r['flash_bytes']:>8} {r['ram_bytes']:>6} "
                   f"{r['stack_peak_bytes']:>7} {r['instructions_per_inference']:>14} {r['instructions_per_mac']:>8} "
                   f"{r['instructions_per_step']:>9}")
+        if kc:
+            print(f"DSP int8 kernel (kernel-check on the M4): bit-exact {'yes' if kc.get('dsp_kernel_bit_exact') else 'NO'}, "
+                  f"{kc.get('dsp_kernel_cases', 0)} layers, {kc.get('dsp_kernel_outputs_checked', 0)} outputs, "
+                  f"{kc.get('dsp_kernel_mismatches', '?')} mismatches")
     for f in failed:
         print(f"mcu: {f}", file=sys.stderr)
     return 1 if failed else 0

@@ -6,6 +6,10 @@
 # RAM, stack peak and instructions per inference / per MAC counted in the emulator. It also
 # builds detector-core for thumbv6m-none-eabi (Cortex-M0: no FPU, no DSP) and runs the int8
 # door image built for it on QEMU's microbit (Cortex-M0), checked the same way (`m0_door_int8`).
+# The M4F images run the int8 layers on the DSP extension (SXTB16/SMLAD, detector-core's
+# kernels::dsp); firmware-m4f's second binary, kernel-check, holds that kernel to the portable
+# one and the i64 reference on the emulated M4 (random shapes, edge requantizations, the shipped
+# int8 blobs' layers) and fails the run on any difference (`dsp_kernel_*` in the JSON).
 #
 #   scripts/mcu.sh                 table on stdout
 #   scripts/mcu.sh --json          one JSON line on stdout (progress on stderr)
@@ -27,7 +31,7 @@ for a in "$@"; do
   case "$a" in
     --json) json=1 ;;
     --trace-check) trace=1 ;;
-    -h | --help) sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "mcu.sh: unknown argument $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -115,6 +119,13 @@ for task in door lift; do
   done
 done
 
+# The DSP kernel's bit-exactness on the emulated M4 (kernel-check: built with the images above).
+say "thumbv7em-none-eabihf: kernel-check (DSP int8 kernel vs portable kernel vs i64 reference)"
+cp firmware-m4f/target/thumbv7em-none-eabihf/release/kernel-check "$work/kernel-check.elf"
+kc_rc=0
+qemu "$work/kernel-check.elf" "${m4[1]}" >"$work/kernel-check.out" 2>"$work/kernel-check.err" || kc_rc=$?
+echo "$kc_rc" >"$work/kernel-check.rc"
+
 # Cortex-M0: detector-core alone (the main workspace's lock file), then the int8 door image,
 # run on QEMU's microbit (nRF51822; memory-microbit.x).
 say "thumbv6m-none-eabi: detector-core, then the door_int8 image on a Cortex-M0"
@@ -149,6 +160,6 @@ fi
 
 meta=$(printf '{"target": "thumbv7em-none-eabihf, m0_*: thumbv6m-none-eabi", "machine": "qemu -icount shift=0, mps2-an386 cortex-m4; m0_*: microbit cortex-m0", "qemu": "%s", "thumbv6m_detector_core_builds": true, "trace_check": %s, "seconds": %d}' \
   "$qemu_version" "$trace_json" $((SECONDS - started)))
-args=("$work" "${images[@]}" "--meta=$meta")
+args=("$work" "${images[@]}" "--meta=$meta" "--kernel-check=kernel-check")
 [ "$json" = 1 ] && args+=(--json)
 python3 firmware-m4f/report.py "${args[@]}"

@@ -27,7 +27,8 @@ use crate::blob::{
 };
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
 use crate::kernels::{
-    accumulate, f32_at, fully_connected_f32, fully_connected_i16x8, fully_connected_i8, Requant,
+    accumulate, accumulate_on_target, f32_at, fully_connected_f32, fully_connected_i16x8,
+    fully_connected_i8_on_target, Requant,
 };
 use crate::observation::{Observation, OBS_DIM};
 use crate::quant::{lut16_lookup, quantize_i16, quantize_i8, I16_MAX};
@@ -292,25 +293,23 @@ impl<'a> RewardEncoder<'a> {
         let meta = &self.blob.meta;
         let mut a = [0i8; MAX_LAYER_WIDTH];
         let mut b = [0i8; MAX_LAYER_WIDTH];
-        let mut x_off = [0i16; MAX_LAYER_WIDTH];
+        // Ping-pong by reference: swapping the arrays themselves cost 128 B of copying per layer.
+        let (mut a, mut b) = (&mut a, &mut b);
         let mut width = input.len();
         for (q, v) in a.iter_mut().zip(input) {
             *q = quantize_i8(*v, meta.input_quant.scale, meta.input_quant.zero_point);
         }
-        let offset = |x_off: &mut [i16], a: &[i8], zero_point: i32| {
-            for (o, q) in x_off.iter_mut().zip(a) {
-                *o = (i32::from(*q) - zero_point) as i16;
-            }
-        };
         let Some((last, hidden)) = self.blob.layers.split_last() else {
             return ([0; 2], [0.0; 2]);
         };
         for layer in hidden {
             let out = usize::from(layer.out_dim);
-            offset(&mut x_off, &a[..width], layer.input_zero_point);
-            fully_connected_i8(
+            // The kernel takes the int8 input and its zero point (the portable path offsets it
+            // to 16 bits; the DSP path offsets and packs it in one pass).
+            fully_connected_i8_on_target(
                 layer.weights,
-                &x_off[..width],
+                &a[..width],
+                layer.input_zero_point,
                 &requant_of(layer),
                 &mut b[..out],
             );
@@ -325,9 +324,14 @@ impl<'a> RewardEncoder<'a> {
             core::mem::swap(&mut a, &mut b);
             width = out;
         }
-        offset(&mut x_off, &a[..width], last.input_zero_point);
         let mut acc = [0i32; 2];
-        accumulate(last.weights, last.bias, &x_off[..width], &mut acc);
+        accumulate_on_target(
+            last.weights,
+            last.bias,
+            &a[..width],
+            last.input_zero_point,
+            &mut acc,
+        );
         self.dequantized(acc)
     }
 }

@@ -4,8 +4,102 @@
 //! blob bytes (little-endian), so a model in flash is never copied to RAM. Each kernel has a
 //! plainly written reference twin (`*_reference`) that tests hold the fast one to: exactly for
 //! int8, within float rounding for f32.
+//!
+//! On a Cortex-M with the DSP extension, the int8 encoder runs [`fully_connected_i8_on_target`] and
+//! [`accumulate_on_target`]: the `dsp` module's SXTB16/SMLAD kernels, bit-identical to the
+//! portable ones here, which stay the reference (and are what those two run everywhere else).
 
+use crate::capacity::MAX_LAYER_WIDTH;
 use crate::quant::{multiply_by_quantized_multiplier, I16_MAX};
+
+// Stable rustc hides Arm target features from `cfg` (they are unstable), so on stable the
+// `cortex-m-dsp` feature stands in for `target_feature = "dsp"`; either selects the DSP kernels.
+#[cfg(all(
+    target_arch = "arm",
+    any(target_feature = "dsp", feature = "cortex-m-dsp")
+))]
+#[allow(unsafe_code)] // inline assembly; the module's header states what it reads
+pub mod dsp;
+
+/// Whether this build's int8 encoder runs the Cortex-M DSP kernels (module `dsp`).
+pub const DSP_KERNELS: bool = cfg!(all(
+    target_arch = "arm",
+    any(target_feature = "dsp", feature = "cortex-m-dsp")
+));
+
+/// The int8 layer the encoder runs, on the int8 input `x` and its zero point:
+/// `dsp::fully_connected_i8` where [`DSP_KERNELS`], else [`fully_connected_i8_offset`]; the same
+/// bits either way.
+#[inline(always)]
+pub fn fully_connected_i8_on_target(
+    weights: &[u8],
+    x: &[i8],
+    input_zero_point: i32,
+    rq: &Requant<'_>,
+    out: &mut [i8],
+) {
+    #[cfg(all(
+        target_arch = "arm",
+        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    ))]
+    return dsp::fully_connected_i8(weights, x, input_zero_point, rq, out);
+    #[allow(unreachable_code)]
+    fully_connected_i8_offset(weights, x, input_zero_point, rq, out)
+}
+
+/// The int8 encoder's last layer: `dsp::accumulate` where [`DSP_KERNELS`], else
+/// [`accumulate_offset`]; the same bits either way.
+#[inline(always)]
+pub fn accumulate_on_target(
+    weights: &[u8],
+    bias: &[u8],
+    x: &[i8],
+    input_zero_point: i32,
+    out: &mut [i32],
+) {
+    #[cfg(all(
+        target_arch = "arm",
+        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    ))]
+    return dsp::accumulate(weights, bias, x, input_zero_point, out);
+    #[allow(unreachable_code)]
+    accumulate_offset(weights, bias, x, input_zero_point, out)
+}
+
+/// `x − zero_point` as the 16-bit inputs of the portable int8 kernels, for at most
+/// `MAX_LAYER_WIDTH` values (an encoder layer's width; further values are dropped).
+#[inline(always)]
+fn offset<'a>(x: &[i8], zero_point: i32, x_off: &'a mut [i16; MAX_LAYER_WIDTH]) -> &'a [i16] {
+    for (o, q) in x_off.iter_mut().zip(x) {
+        *o = i32::from(*q).wrapping_sub(zero_point) as i16;
+    }
+    &x_off[..x.len().min(MAX_LAYER_WIDTH)]
+}
+
+/// [`fully_connected_i8`] of `x − input_zero_point` (see `offset`): the portable path of
+/// [`fully_connected_i8_on_target`].
+pub fn fully_connected_i8_offset(
+    weights: &[u8],
+    x: &[i8],
+    input_zero_point: i32,
+    rq: &Requant<'_>,
+    out: &mut [i8],
+) {
+    let mut x_off = [0i16; MAX_LAYER_WIDTH];
+    fully_connected_i8(weights, offset(x, input_zero_point, &mut x_off), rq, out);
+}
+
+/// [`accumulate`] of `x − input_zero_point`: the portable path of [`accumulate_on_target`].
+pub fn accumulate_offset(
+    weights: &[u8],
+    bias: &[u8],
+    x: &[i8],
+    input_zero_point: i32,
+    out: &mut [i32],
+) {
+    let mut x_off = [0i16; MAX_LAYER_WIDTH];
+    accumulate(weights, bias, offset(x, input_zero_point, &mut x_off), out);
+}
 
 /// A little-endian `f32` at element `i` of a byte slice (length checked by the blob loader).
 #[inline(always)]
@@ -265,6 +359,93 @@ mod tests {
         assert_eq!(out, [90, 3]);
     }
 
+    /// The DSP path's requantization (`dsp::requantize`, 21 instructions) modelled with the Arm
+    /// semantics it relies on: `qadd` saturates, a register shift reads the amount's low byte
+    /// and an arithmetic shift by 32 or more fills with the sign. The emulator runs the real
+    /// instructions (firmware-m4f's kernel-check); this pins down the arithmetic on the host.
+    fn dsp_requantize_model(acc: i32, m: i32, s: i8, zp: i32, min: i32) -> i8 {
+        let s = i32::from(s);
+        let left = (s & !(s >> 31)) & 31; // bic, and
+        let a = acc.wrapping_shl(left as u32); // lsl
+        let p = i64::from(a) * i64::from(m) + (1 << 30); // smull, adds, adc
+        let (hi, lo) = ((p >> 32) as i32, p as u32);
+        let x = hi.saturating_add(hi) | (lo >> 31) as i32; // qadd, orr
+        let e = (-s).clamp(0, 31); // rsb, usat #5
+        let y = x.wrapping_add(x >> 31); // add ..., asr #31
+        let amount = ((e - 1) as u32) & 0xFF; // sub; the shifter reads the low byte
+        let bit = (if amount >= 32 { y >> 31 } else { y >> amount }) & 1; // asr, and
+        let v = (y >> e) + bit; // asr, add
+        v.saturating_add(zp).clamp(-128, 127).max(min) as i8 // qadd, ssat #8, cmp/movlt
+    }
+
+    fn requantize_reference(acc: i32, m: i32, s: i8, zp: i32, min: i32) -> i8 {
+        multiply_by_quantized_multiplier(acc, m, i32::from(s))
+            .saturating_add(zp)
+            .clamp(min, 127) as i8
+    }
+
+    #[test]
+    fn dsp_requantization_model_matches_on_edges() {
+        let accs = [
+            i32::MIN,
+            i32::MIN + 1,
+            -(1 << 30) - 1,
+            -(1 << 30),
+            -12345,
+            -1,
+            0,
+            1,
+            12345,
+            1 << 30,
+            i32::MAX,
+        ];
+        let mults = [
+            i32::MIN,
+            i32::MIN + 1,
+            -1,
+            0,
+            1,
+            1 << 30,
+            1_690_499_128,
+            i32::MAX,
+        ];
+        for acc in accs {
+            for m in mults {
+                for s in [-128i8, -32, -31, -30, -8, -1, 0, 1, 8, 30, 31, 32, 127] {
+                    for (zp, min) in [(0, -128), (-128, -128), (127, -128), (5, 5), (-7, 127)] {
+                        assert_eq!(
+                            dsp_requantize_model(acc, m, s, zp, min),
+                            requantize_reference(acc, m, s, zp, min),
+                            "acc {acc} m {m} s {s} zp {zp} min {min}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn on_target_kernels_equal_reference() {
+        // [[2, -3], [1, 1]] · ([5, 7] − 1) + [100, -7] = [90, 3]
+        let w = [2u8, (-3i8) as u8, 1, 1];
+        let bias = le_i32(&[100, -7]);
+        let mut acc = [0i32; 2];
+        accumulate_on_target(&w, &bias, &[5, 7], 1, &mut acc);
+        assert_eq!(acc, [90, 3]);
+        let mult = le_i32(&[1073741824, 1073741824]);
+        let shift = [0u8, 0];
+        let rq = Requant {
+            bias: &bias,
+            multiplier: &mult,
+            shift: &shift,
+            output_zero_point: 3,
+            output_min: -128,
+        };
+        let mut out = [0i8; 2];
+        fully_connected_i8_on_target(&w, &[5, 7], 1, &rq, &mut out);
+        assert_eq!(out, [48, 5]);
+    }
+
     prop_compose! {
         fn int8_layer()(n_in in 1usize..48, n_out in 1usize..48)
             (w in proptest::collection::vec(-127i8..=127, n_in * n_out),
@@ -298,6 +479,34 @@ mod tests {
             fully_connected_i8(&wb, &x_off, &rq, &mut fast);
             fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
             prop_assert_eq!(fast, slow);
+        }
+
+        #[test]
+        fn dsp_requantization_model_matches(acc in any::<i32>(), m in any::<i32>(), s in any::<i8>(),
+                                            zp in -128i32..=127, min in -128i32..=127) {
+            prop_assert_eq!(dsp_requantize_model(acc, m, s, zp, min), requantize_reference(acc, m, s, zp, min));
+        }
+
+        #[test]
+        fn offset_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
+            let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
+            let (mult_b, shifts) = multipliers(&d);
+            let bias_b = le_i32(&bias);
+            let rq = Requant {
+                bias: &bias_b, multiplier: &mult_b, shift: &shifts,
+                output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
+            };
+            let mut fast = std::vec![0i8; n_out];
+            let mut slow = std::vec![0i8; n_out];
+            fully_connected_i8_on_target(&wb, &x, zp_in, &rq, &mut fast);
+            fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
+            prop_assert_eq!(fast, slow);
+            let x_off: std::vec::Vec<i16> = x.iter().map(|v| (i32::from(*v) - zp_in) as i16).collect();
+            let mut acc_fast = std::vec![0i32; n_out];
+            let mut acc_slow = std::vec![0i32; n_out];
+            accumulate_on_target(&wb, &bias_b, &x, zp_in, &mut acc_fast);
+            accumulate_reference(&wb, &bias_b, &x_off, &mut acc_slow);
+            prop_assert_eq!(acc_fast, acc_slow);
         }
 
         #[test]

@@ -13,7 +13,21 @@
 //! Memory is bounded by the constants of [`capacity`]. The `std` feature adds [`owned`]: host-side
 //! model construction and int8 quantization for the trainer and the tests.
 #![cfg_attr(not(test), no_std)]
-#![forbid(unsafe_code)]
+// `unsafe` is forbidden except in the Cortex-M DSP kernels' inline assembly (`kernels::dsp`).
+#![cfg_attr(
+    not(all(
+        target_arch = "arm",
+        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    )),
+    forbid(unsafe_code)
+)]
+#![cfg_attr(
+    all(
+        target_arch = "arm",
+        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    ),
+    deny(unsafe_code)
+)]
 
 pub mod blob;
 pub mod can;
