@@ -1,6 +1,7 @@
 //! A pipeline killed mid-run resumes to the results an uninterrupted run gives: the real
 //! binary is started, killed (SIGKILL) as soon as its first round is on disk, and continued
 //! with `--resume`; AUC_a, the alarm studies and the selection equal the uninterrupted run's.
+//! A run staged as `--select-only`, then `--resume`, equals it as well.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -147,5 +148,36 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     assert!(!st.status.success());
     let err = String::from_utf8_lossy(&st.stderr);
     assert!(err.contains("another configuration"), "{err}");
+
+    // Selecting first (`--select-only`: normal episodes only, no round, no fault scored) and
+    // evaluating later with `--resume` gives the uninterrupted run's results too.
+    let staged = root.join("staged");
+    let st = pipeline(&cfg, &staged, &data)
+        .arg("--select-only")
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    assert!(staged.join("selection.csv").exists());
+    assert!(staged.join("rounds/selection.json").exists());
+    assert!(!staged.join("rounds/round00.json").exists());
+    assert!(!staged.join("results.json").exists());
+    assert!(!staged.join("auc_a.csv").exists());
+    let st = pipeline(&cfg, &staged, &data)
+        .arg("--resume")
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let c = results(&staged);
+    for key in ["auc", "episode_alarm", "selection", "blob_thresholds"] {
+        assert_eq!(a[key], c[key], "{key} differs after select-only + resume");
+    }
     std::fs::remove_dir_all(&root).unwrap();
 }

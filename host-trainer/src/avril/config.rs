@@ -89,6 +89,11 @@ pub struct AvrilConfig {
     pub contrast_weight: f64,
     /// Standard deviation of the contrast term's Gaussian perturbation, in normalised units.
     pub contrast_noise: f64,
+    /// With a value σ_min < σ: every perturbed observation draws its own σ log-uniformly from
+    /// [σ_min, σ] (several scales, so the reward falls off both next to and far from the
+    /// expert's states); unset, every perturbation uses σ.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contrast_noise_min: Option<f64>,
     /// The encoders' input: the observation (the paper) or the Markov state
     /// (o_t, o_t − o_{t−1}) (`method::state`).
     pub state: crate::method::StateKind,
@@ -125,6 +130,7 @@ impl Default for AvrilConfig {
             td_mapping: TdMapping::LogitBeta,
             contrast_weight: 0.0,
             contrast_noise: 1.0,
+            contrast_noise_min: None,
             state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
             learning_rate: 1e-4,
@@ -212,6 +218,14 @@ impl AvrilConfig {
         non_negative("variance_weight", self.variance_weight)?;
         non_negative("contrast_weight", self.contrast_weight)?;
         positive("contrast_noise", self.contrast_noise)?;
+        if let Some(m) = self.contrast_noise_min {
+            if !(m > 0.0 && m < self.contrast_noise) {
+                return Err(format!(
+                    "AVRIL config: contrast_noise_min must be in (0, contrast_noise = {}), got {m}",
+                    self.contrast_noise
+                ));
+            }
+        }
         positive("learning_rate", self.learning_rate)?;
         non_negative("weight_decay", self.weight_decay)?;
         non_negative("min_delta", self.min_delta)?;

@@ -5,9 +5,10 @@ use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand::seq::SliceRandom;
+use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+use rand_distr::{Distribution, Normal, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use super::config::AvrilConfig;
@@ -168,13 +169,13 @@ impl Flat {
         self.actions.len() / N_JOINTS
     }
 
-    /// The transitions `idx` as a batch; with `noise` = (rng, σ) also their observations
+    /// The transitions `idx` as a batch; with `noise` = (rng, scales) also their observations
     /// perturbed by N(0, σ²) per component, for the state-contrast term.
     fn batch(
         &self,
         idx: &[usize],
         device: &Device,
-        noise: Option<(&mut ChaCha8Rng, f32)>,
+        noise: Option<(&mut ChaCha8Rng, NoiseScales)>,
     ) -> candle_core::Result<Batch> {
         let rows = |src: &[f32], w: usize| -> Vec<f32> {
             idx.iter()
@@ -192,9 +193,30 @@ impl Flat {
         let d = self.dim;
         let obs = rows(&self.obs, d);
         let perturbed = match noise {
-            Some((rng, sd)) => {
-                let normal = Normal::new(0.0f32, sd).map_err(candle_core::Error::wrap)?;
+            Some((rng, NoiseScales { max, min: None })) => {
+                let normal = Normal::new(0.0f32, max).map_err(candle_core::Error::wrap)?;
                 let p: Vec<f32> = obs.iter().map(|&x| x + normal.sample(&mut *rng)).collect();
+                Some(Tensor::from_vec(p, (n, d), device)?)
+            }
+            Some((
+                rng,
+                NoiseScales {
+                    max,
+                    min: Some(min),
+                },
+            )) => {
+                // One σ per observation, log-uniform on [min, max]: each row is a sample at
+                // one scale, so every scale pushes the reward down around the expert's states.
+                let ratio = max / min;
+                let mut p = Vec::with_capacity(obs.len());
+                for row in obs.chunks(d) {
+                    let u: f32 = rng.random();
+                    let sd = min * ratio.powf(u);
+                    p.extend(row.iter().map(|&x| {
+                        let e: f32 = StandardNormal.sample(&mut *rng);
+                        x + sd * e
+                    }));
+                }
                 Some(Tensor::from_vec(p, (n, d), device)?)
             }
             None => None,
@@ -210,6 +232,22 @@ impl Flat {
             )?,
             perturbed,
         })
+    }
+}
+
+/// The contrast perturbation's standard deviation: `max`, or log-uniform on [`min`, `max`].
+#[derive(Debug, Clone, Copy)]
+struct NoiseScales {
+    max: f32,
+    min: Option<f32>,
+}
+
+impl NoiseScales {
+    fn of(cfg: &AvrilConfig) -> Self {
+        Self {
+            max: cfg.contrast_noise as f32,
+            min: cfg.contrast_noise_min.map(|m| m as f32),
+        }
     }
 }
 
@@ -241,7 +279,7 @@ fn evaluate(
     // The same perturbations at every evaluation, so validation losses compare across epochs.
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x7661_6c5f_6e6f_6973);
     for idx in chunks(order, cfg.batch_size) {
-        let noise = (cfg.contrast_weight > 0.0).then_some((&mut rng, cfg.contrast_noise as f32));
+        let noise = (cfg.contrast_weight > 0.0).then_some((&mut rng, NoiseScales::of(cfg)));
         let terms = avril_loss(model, &data.batch(idx, model.device(), noise)?, cfg)?;
         acc = acc.add_scaled(&terms.values, idx.len() as f64);
         n += idx.len();
@@ -332,7 +370,7 @@ pub fn train_avril(
         let mut n = 0usize;
         for idx in chunks(&order, cfg.batch_size) {
             let noise =
-                (cfg.contrast_weight > 0.0).then_some((&mut noise_rng, cfg.contrast_noise as f32));
+                (cfg.contrast_weight > 0.0).then_some((&mut noise_rng, NoiseScales::of(cfg)));
             let terms = avril_loss(&model, &train_f.batch(idx, model.device(), noise)?, cfg)?;
             if !terms.values.total.is_finite() {
                 return Err(TrainError::Diverged { epoch });

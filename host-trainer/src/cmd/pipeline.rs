@@ -57,6 +57,11 @@ pub struct PipelineArgs {
     /// configuration must be the same.
     #[arg(long, requires = "run_dir")]
     resume: bool,
+    /// Run the selection stage only (normal episodes, no faulty episode scored), write
+    /// `selection.csv` and `rounds/selection.json`, print the choices and stop; `--resume` in
+    /// the same folder later evaluates with this selection.
+    #[arg(long, conflicts_with_all = ["resume", "first_round"])]
+    select_only: bool,
     /// Also print the results as JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -143,6 +148,29 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         cfg.collect.episodes,
         run_dir.display()
     );
+    if args.select_only {
+        let selection = host_trainer::experiment::run::select_pipeline(
+            &cfg,
+            &tasks,
+            &run_dir,
+            args.data.as_deref(),
+            true,
+        )
+        .map_err(anyhow::Error::msg)?;
+        println!(
+            "{}",
+            host_trainer::experiment::run::selection_report(&selection)
+        );
+        println!(
+            "wall time {:.0} s; selection in {}",
+            start.elapsed().as_secs_f64(),
+            run_dir.join("selection.csv").display()
+        );
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&selection)?);
+        }
+        return Ok(());
+    }
     let outcome = run_pipeline(
         &cfg,
         &tasks,

@@ -275,8 +275,10 @@ pub fn run_method(
     Ok((scores, artifacts))
 }
 
-/// Round 0's AVRIL-Beta detector: checkpoint, device blobs with the pooled-window threshold,
-/// loss curves and the Fig. 3 trace.
+/// Round 0's AVRIL-Beta detector: checkpoint, device blobs, loss curves and the Fig. 3 trace.
+/// The blobs' threshold is a deployable operating point: at most [`EPISODE_FAR`]`[0]` of the
+/// validation episodes raise the (latching) alarm, as `export` calibrates it. A pooled-window
+/// threshold at 5 % would alarm on most normal episodes of 100 windows.
 fn avril_artifacts(
     cfg: &PipelineConfig,
     data: &TaskData,
@@ -287,8 +289,8 @@ fn avril_artifacts(
     round: usize,
 ) -> Result<AvrilArtifacts, String> {
     let model = &out.model;
-    let thr = ThresholdPolicy::PooledWindows
-        .calibrate(&scores.val, cfg.protocol.window, cfg.alarm.false_alarm_rate)
+    let thr = ThresholdPolicy::EpisodeMinimum
+        .calibrate(&scores.val, cfg.protocol.window, EPISODE_FAR[0])
         .map_err(|e| e.to_string())?;
     let window = cfg.protocol.window.min(255) as u8;
     let blob = model

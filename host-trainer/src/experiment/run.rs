@@ -327,6 +327,42 @@ fn select_all(
     Ok(out)
 }
 
+/// The selection stage with its records written (`rounds/selection.json`, `selection.csv`);
+/// with `resume` the records of an earlier run of the same configuration are reloaded.
+fn selection_stage(
+    cfg: &PipelineConfig,
+    data: &[TaskData],
+    run_dir: &Path,
+    progress: bool,
+    resume: bool,
+) -> Result<Vec<SelectionRecord>, String> {
+    let key = resume_key(cfg);
+    std::fs::create_dir_all(run_dir.join("rounds")).map_err(err)?;
+    let sel_path = run_dir.join("rounds").join("selection.json");
+    let earlier = if resume {
+        load_record(&sel_path, &key, |f: &SelectionFile| &f.config)?
+    } else {
+        None
+    };
+    let selection = match earlier {
+        Some(f) => f.records,
+        None => {
+            let records = select_all(cfg, data, progress)?;
+            let file = SelectionFile {
+                config: key,
+                records,
+            };
+            write(&sel_path, serde_json::to_string(&file).map_err(err)?)?;
+            file.records
+        }
+    };
+    write(
+        &run_dir.join("selection.csv"),
+        selection::selection_csv(&selection),
+    )?;
+    Ok(selection)
+}
+
 /// Runs the rounds on prepared data and writes everything into `run_dir`.
 pub fn run_experiment(
     cfg: &PipelineConfig,
@@ -414,28 +450,7 @@ pub fn run_experiment_resuming(
     let jobs: Vec<(usize, Method)> = (0..data.len())
         .flat_map(|t| cfg.protocol.methods.iter().map(move |&m| (t, m)))
         .collect();
-    let sel_path = run_dir.join("rounds").join("selection.json");
-    let earlier = if resume {
-        load_record(&sel_path, &key, |f: &SelectionFile| &f.config)?
-    } else {
-        None
-    };
-    let selection = match earlier {
-        Some(f) => f.records,
-        None => {
-            let records = select_all(cfg, data, progress)?;
-            let file = SelectionFile {
-                config: key.clone(),
-                records,
-            };
-            write(&sel_path, serde_json::to_string(&file).map_err(err)?)?;
-            file.records
-        }
-    };
-    write(
-        &run_dir.join("selection.csv"),
-        selection::selection_csv(&selection),
-    )?;
+    let selection = selection_stage(cfg, data, run_dir, progress, resume)?;
     // Each (task, method) runs with its selected configuration; the protocol is shared.
     let configs: Vec<PipelineConfig> = jobs
         .iter()
@@ -770,6 +785,30 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
     Ok(outcome)
 }
 
+/// The selection records as printed: each task × method's choice and its criterion.
+pub fn selection_report(selection: &[SelectionRecord]) -> String {
+    let mut s = String::new();
+    if selection.is_empty() {
+        return s;
+    }
+    s.push_str("\nselected on normal episodes only (criterion: AUC_a against edited normals):\n");
+    for r in selection {
+        let Some(c) = r.candidates.get(r.chosen) else {
+            continue;
+        };
+        s.push_str(&format!(
+            "  {:<5} {:<13} {} ({} of {}, criterion {})\n",
+            r.task,
+            r.method.label(),
+            c.label,
+            r.chosen + 1,
+            r.candidates.len(),
+            c.criterion.map_or("-".into(), |v| format!("{v:.3}"))
+        ));
+    }
+    s
+}
+
 /// The printed report: the summary table, the goals and the timings.
 pub fn report(o: &Outcome) -> String {
     let mut s = tables::summary_table(&o.summary, o.config.alarm.horizon);
@@ -777,23 +816,7 @@ pub fn report(o: &Outcome) -> String {
         &o.episode_alarm,
         o.config.alarm.horizon,
     ));
-    if !o.selection.is_empty() {
-        s.push_str(
-            "\nselected on normal episodes only (criterion: AUC_a against edited normals):\n",
-        );
-        for r in &o.selection {
-            let c = &r.candidates[r.chosen.min(r.candidates.len().saturating_sub(1))];
-            s.push_str(&format!(
-                "  {:<5} {:<13} {} ({} of {}, criterion {})\n",
-                r.task,
-                r.method.label(),
-                c.label,
-                r.chosen + 1,
-                r.candidates.len(),
-                c.criterion.map_or("-".into(), |v| format!("{v:.3}"))
-            ));
-        }
-    }
+    s.push_str(&selection_report(&o.selection));
     s.push_str("\ngoals (mean AUC_a over rounds, all faulty joints):\n");
     for g in &o.goals {
         s.push_str(&format!(
@@ -834,6 +857,34 @@ pub fn run_pipeline(
     progress: bool,
     resume: bool,
 ) -> Result<Outcome, String> {
+    let (datas, sources) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
+    let o = run_experiment_resuming(cfg, &datas, sources, run_dir, progress, resume)?;
+    write_outcome(&o, run_dir)?;
+    Ok(o)
+}
+
+/// The selection stage of [`run_pipeline`] alone: collects (or reuses) the episodes, selects
+/// every method's configuration on normal episodes and writes the records; no faulty episode
+/// is scored. A later `run_pipeline` with `resume` in the same folder reuses this selection.
+pub fn select_pipeline(
+    cfg: &PipelineConfig,
+    tasks: &[Task],
+    run_dir: &Path,
+    data_dir: Option<&Path>,
+    progress: bool,
+) -> Result<Vec<SelectionRecord>, String> {
+    let (datas, _) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
+    selection_stage(cfg, &datas, run_dir, progress, false)
+}
+
+/// The run folder's configuration written and every task's episodes collected or reused.
+fn prepare_run(
+    cfg: &PipelineConfig,
+    tasks: &[Task],
+    run_dir: &Path,
+    data_dir: Option<&Path>,
+    progress: bool,
+) -> Result<(Vec<TaskData>, Vec<DataSource>), String> {
     cfg.validate()?;
     std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
     write(&run_dir.join("config.toml"), cfg.to_toml_string())?;
@@ -853,7 +904,5 @@ pub fn run_pipeline(
             serde_json::to_string_pretty(&summaries).map_err(err)?,
         )?;
     }
-    let o = run_experiment_resuming(cfg, &datas, sources, run_dir, progress, resume)?;
-    write_outcome(&o, run_dir)?;
-    Ok(o)
+    Ok((datas, sources))
 }

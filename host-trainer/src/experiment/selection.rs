@@ -45,6 +45,9 @@ pub struct SelectionSection {
     pub avril_beta_priors: Vec<(f64, f64)>,
     /// Contrast weights κ tried by AVRIL Beta and AVRIL N(0, 1).
     pub avril_contrast_weights: Vec<f64>,
+    /// Smallest σ of a multi-scale contrast (σ log-uniform on [this, `contrast_noise`]) tried
+    /// by AVRIL Beta and AVRIL N(0, 1), after the configured scale(s).
+    pub avril_contrast_noise_min: Vec<f64>,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -63,6 +66,7 @@ impl Default for SelectionSection {
             states: vec![StateKind::Observation, StateKind::ObservationDelta],
             avril_beta_priors: vec![(5.0, 1.5), (15.0, 1.5), (1.0, 1.0)],
             avril_contrast_weights: vec![1.0, 10.0],
+            avril_contrast_noise_min: vec![0.1],
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
@@ -97,9 +101,13 @@ impl SelectionSection {
             .ocsvm_rbf_gamma_factor
             .iter()
             .chain(&self.avril_contrast_weights)
+            .chain(&self.avril_contrast_noise_min)
             .any(|&g| !(g.is_finite() && g > 0.0))
         {
-            return Err("selection: γ factors and contrast weights must be finite and > 0".into());
+            return Err(
+                "selection: γ factors, contrast weights and noise scales must be finite and > 0"
+                    .into(),
+            );
         }
         Ok(())
     }
@@ -114,6 +122,9 @@ pub struct Choice {
     pub prior: Option<Prior>,
     /// AVRIL contrast weight κ.
     pub contrast_weight: Option<f64>,
+    /// AVRIL's smallest contrast scale (`Some(None)`: one scale, σ).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contrast_noise_min: Option<Option<f64>>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -135,6 +146,9 @@ impl Choice {
                 }
                 if let Some(k) = self.contrast_weight {
                     c.avril.train.contrast_weight = k;
+                }
+                if let Some(m) = self.contrast_noise_min {
+                    c.avril.train.contrast_noise_min = m;
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -200,6 +214,9 @@ impl Choice {
         if let Some(k) = self.contrast_weight {
             parts.push(format!("κ={k}"));
         }
+        if let Some(Some(m)) = self.contrast_noise_min {
+            parts.push(format!("σ∈[{m}, max]"));
+        }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));
         }
@@ -256,15 +273,27 @@ pub fn candidates(cfg: &PipelineConfig, task: Task, method: Method) -> Vec<Choic
                     .collect();
                 first_then(own, &grid)
             };
+            // The configured scale(s) first; grid values at or above σ are not multi-scale.
+            let grid: Vec<Option<f64>> = g
+                .avril_contrast_noise_min
+                .iter()
+                .filter(|&&m| m < a.train.contrast_noise)
+                .map(|&m| Some(m))
+                .collect();
+            let scales = first_then(a.train.contrast_noise_min, &grid);
             for s in states(a.train.state) {
                 for &p in &priors {
                     for k in first_then(a.train.contrast_weight, &g.avril_contrast_weights) {
-                        out.push(Choice {
-                            state: Some(s),
-                            prior: (method == Method::AvrilBeta).then_some(p),
-                            contrast_weight: Some(k),
-                            ..Choice::default()
-                        });
+                        for m in &scales {
+                            out.push(Choice {
+                                state: Some(s),
+                                prior: (method == Method::AvrilBeta).then_some(p),
+                                contrast_weight: Some(k),
+                                contrast_noise_min: (*m != a.train.contrast_noise_min)
+                                    .then_some(*m),
+                                ..Choice::default()
+                            });
+                        }
                     }
                 }
             }

@@ -9,15 +9,14 @@ use serde::{Deserialize, Serialize};
 use crate::alarm::calibrate_threshold;
 use crate::metrics::{window_scores, MetricError};
 
-/// A rule from normal scores to θ at a target false-alarm rate.
+/// The rule from normal scores to θ at a target false-alarm rate (one, used by the pipeline's
+/// blobs, `export` and `quant-report`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ThresholdPolicy {
-    /// At most the rate of all normal windows are below θ (the pipeline's round-0 blob).
-    PooledWindows,
     /// At most the rate of normal episodes have any window below θ: the device's alarm
-    /// latches, so this is the false-alarm rate an operator sees (`export`, and the pipeline's
-    /// per-episode operating points).
+    /// latches, so this is the false-alarm rate an operator sees (`export`, the pipeline's
+    /// blobs and its per-episode operating points).
     EpisodeMinimum,
 }
 
@@ -31,10 +30,6 @@ impl ThresholdPolicy {
         far: f64,
     ) -> Result<f64, MetricError> {
         let values: Vec<f64> = match self {
-            ThresholdPolicy::PooledWindows => normal
-                .iter()
-                .flat_map(|s| window_scores(s, window))
-                .collect(),
             ThresholdPolicy::EpisodeMinimum => normal
                 .iter()
                 .filter_map(|s| window_scores(s, window).into_iter().reduce(f64::min))
@@ -49,7 +44,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_two_policies_by_hand() {
+    fn episode_minimum_by_hand() {
         // 20 episodes: 19 flat at 1.0, one with a single low step (its windows touching it dip).
         let mut normal = vec![vec![1.0; 10]; 19];
         let mut dip = vec![1.0; 10];
@@ -60,11 +55,11 @@ mod tests {
             .calibrate(&normal, 3, 0.05)
             .unwrap();
         assert_eq!(e, 1.0);
-        // Pooled: 160 windows, 3 of them at 0.0 → at 1 % (k = 1) θ = 0.0.
-        let p = ThresholdPolicy::PooledWindows
+        // At 1 % of 20 episodes (k = 0) θ is the lowest minimum: no episode alarms.
+        let low = ThresholdPolicy::EpisodeMinimum
             .calibrate(&normal, 3, 0.01)
             .unwrap();
-        assert_eq!(p, 0.0);
+        assert_eq!(low, 0.0);
         // Too short for a window: nothing to calibrate on.
         assert!(ThresholdPolicy::EpisodeMinimum
             .calibrate(&[vec![1.0]], 3, 0.05)
