@@ -103,7 +103,8 @@ for b in firmware-sim sim-host; do [ -x "$BIN/$b" ] || fail "no $BIN/$b"; done
 log "kernel $KVER, binaries from $BIN"
 
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm.XXXXXX")
-trap 'rm -rf "$WORK"' EXIT
+RM_PID= # the initramfs tree's removal, in the background while the guest runs
+trap 'if [ -n "$RM_PID" ]; then wait "$RM_PID" 2> /dev/null || true; fi; rm -rf "$WORK"' EXIT
 BLOB=$ROOT/models/detector/door_int8.blob
 [ -f "$BLOB" ] || fail "no $BLOB"
 
@@ -123,6 +124,15 @@ record normal
 record faulty --fault stuck-at-constant --joints 4 --start-step 3
 iface=$(awk 'NF {print $2; exit}' "$EXP/normal.log")
 [ "$iface" = vcan0 ] || fail "the candump log names interface '$iface', the guest replays vcan0=vcan0"
+
+# The link-fault episodes (scripts/vcan-vm/linkfault.py): what the guest plays through cangw,
+# what must reach vcan0, and the expected detector frames (offline on the latter).
+python3 scripts/vcan-vm/linkfault.py "$EXP/normal.log" "$EXP/faulty.log" "$EXP" || fail "linkfault.py failed"
+for name in link-drop link-reorder; do
+  "$BIN/firmware-sim" offline --blob "$BLOB" --log "$EXP/$name.arrive.log" --json > "$EXP/$name.offline.json" ||
+    fail "firmware-sim offline ($name)"
+  wc -l < "$EXP/$name.offline.json" | tr -d ' ' > "$EXP/$name.n"
+done
 
 # ---- the initramfs -----------------------------------------------------------------------
 IR=$WORK/initrd
@@ -170,8 +180,7 @@ add_module() { # name, required (1/0)
   done
   order+=("$m")
 }
-for m in can can-raw can-dev vcan; do add_module "$m" 1; done
-add_module can-gw 0
+for m in can can-raw can-dev vcan can-gw; do add_module "$m" 1; done
 printf '%s\n' "${order[@]}" > "$IR/modules/order"
 
 # python-can in the guest: the interpreter of the test .venv (scripts/test.sh's Python step made
@@ -193,6 +202,19 @@ if [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -c 'import can' 2> /dev/null;
     --exclude='_distutils_hack' --exclude='*.pth' . | tar -C "$IR/py/site-packages" -xf -
   cp tools/replay.py "$IR/data/replay.py"
   echo "$("$VENV/bin/python" -c 'import can, sys; print("python %d.%d.%d, python-can" % sys.version_info[:3], can.__version__)')" > "$IR/py/version"
+  # tools/tests/test_e2e_trained.py as it is, in a workspace-shaped tree: conftest.py's ROOT is
+  # /ws, its rust_binary finds the guest's binaries under $CARGO_TARGET_DIR=/ws/target.
+  if "$VENV/bin/python" -c 'import pytest' 2> /dev/null; then
+    mkdir -p "$IR/ws/models/detector" "$IR/ws/target/release"
+    cp -r tools can "$IR/ws/"
+    find "$IR/ws" -name __pycache__ -prune -exec rm -rf {} +
+    cp "$BLOB" "$IR/ws/models/detector/door_int8.blob"
+    ln -s /usr/bin/firmware-sim "$IR/ws/target/release/firmware-sim"
+    ln -s /usr/bin/sim-host "$IR/ws/target/release/sim-host"
+    "$VENV/bin/python" -c 'import pytest; print("pytest", pytest.__version__)' > "$IR/ws/pytest-version"
+  else
+    echo "no pytest in $VENV (tools/requirements.txt pins it)" > "$IR/data/no-pytest"
+  fi
 else
   PYNOTE="no $VENV with python-can (scripts/test.sh's Python step creates it)"
   echo "$PYNOTE" > "$IR/data/no-python"
@@ -200,11 +222,15 @@ fi
 
 cp "$BLOB" "$IR/data/door_int8.blob"
 for ep in normal faulty; do cp "$EXP/$ep.log" "$EXP/$ep.safetensors" "$EXP/$ep.n" "$IR/data/"; done
+for name in link-drop link-reorder; do cp "$EXP/$name.play.log" "$EXP/$name.n" "$IR/data/"; done
 cp scripts/vcan-vm/init.sh "$IR/init"
 chmod +x "$IR/init"
 if command -v cpio > /dev/null; then CPIO=(cpio --quiet -o -H newc); else CPIO=("$BUSYBOX" cpio -o -H newc); fi
 (cd "$IR" && find . | "${CPIO[@]}" 2> /dev/null) | gzip -1 > "$WORK/initrd.gz"
 log "initramfs $(du -m "$WORK/initrd.gz" | cut -f1) MiB: modules ${order[*]}"
+# Thousands of files (the python's standard library): removed while the guest runs, not after.
+rm -rf "$IR" &
+RM_PID=$!
 
 # ---- boot (TCG: KVM hung at boot on this machine kind), hard timeout ----------------------
 vm_start=$(date +%s.%N)
@@ -226,6 +252,8 @@ set +e
 python3 scripts/vcan-vm/check.py "$WORK/console.log" "$EXP"
 crc=$?
 set -e
+wait "$RM_PID" 2> /dev/null || true
+RM_PID=
 total_s=$(awk -v a="$start_s" -v b="$(date +%s.%N)" 'BEGIN {printf "%.1f", b - a}')
 log "VM ${vm_s} s, whole harness ${total_s} s"
 [ $crc = 0 ] || { [ -n "${VCAN_VM_CONSOLE:-}" ] || echo "(VCAN_VM_CONSOLE=FILE keeps the guest console)"; exit 1; }

@@ -25,6 +25,11 @@ pub trait Bus: Send {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, BusError>;
     /// Frames dropped because the receive queue was full.
     fn rx_overflow(&self) -> u64;
+    /// Frames the kernel dropped on this endpoint's receive socket before they were read (its
+    /// receive buffer was full): SocketCAN's count; 0 for transports without one.
+    fn kernel_dropped(&self) -> u64 {
+        0
+    }
     /// What this endpoint is, for logs.
     fn describe(&self) -> String;
 }

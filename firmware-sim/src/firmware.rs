@@ -87,6 +87,13 @@ pub struct FirmwareCounters {
     pub frames_received: u64,
     /// Frames the receive queue dropped because it was full.
     pub rx_overflow: u64,
+    /// Frames the kernel dropped on the receive socket before the firmware read them (its
+    /// receive buffer was full; SocketCAN only, [`Bus::kernel_dropped`]). Refreshed with each
+    /// status frame and by [`settle`].
+    pub kernel_dropped: u64,
+    /// Frames that had reached the receive path when the loop stopped (still queued or in the
+    /// socket), read off and counted by [`settle`], not processed.
+    pub rx_unread_at_stop: u64,
     /// Detector frames sent (one per closed step, and one per silent period).
     pub detector_frames_sent: u64,
     /// Of those, frames in state Alarm.
@@ -265,7 +272,11 @@ pub fn run(
                         fw.counters.alarm_resends += 1;
                     }
                 }
-                Ok(()) => fw.counters.status_frames_sent += 1,
+                Ok(()) => {
+                    fw.counters.status_frames_sent += 1;
+                    // Once per status period: on SocketCAN a system call.
+                    fw.counters.kernel_dropped = bus.kernel_dropped();
+                }
                 Err(BusError::Closed) => return Err(BusError::Closed),
                 Err(_) => {
                     fw.counters.send_errors += 1;
@@ -289,6 +300,28 @@ pub fn run(
         }
     }
     Ok(())
+}
+
+/// After [`run`] returned: the frames that had reached the receive path but were not
+/// processed (still in the receive queue or the socket) are read off and counted in
+/// `rx_unread_at_stop`, until no frame has come for `quiet` (or `budget` has passed, on a bus
+/// that never goes quiet; or the bus reports an error); then the receive-side drop counters are
+/// read a last time. Once the bus went quiet, every frame that reached this endpoint during the
+/// run is in exactly one of the link counters (processed), `rx_overflow`, `kernel_dropped` or
+/// `rx_unread_at_stop`. Returns the frames read off.
+pub fn settle(fw: &mut Firmware<'_>, bus: &mut dyn Bus, quiet: Duration, budget: Duration) -> u64 {
+    let start = Instant::now();
+    let mut unread = 0u64;
+    while start.elapsed() < budget {
+        match bus.recv(quiet) {
+            Ok(Some(_)) => unread += 1,
+            Ok(None) | Err(_) => break,
+        }
+    }
+    fw.counters.rx_unread_at_stop += unread;
+    fw.counters.rx_overflow = bus.rx_overflow();
+    fw.counters.kernel_dropped = bus.kernel_dropped();
+    unread
 }
 
 fn frame_is_detector(frame: &RawFrame) -> bool {

@@ -15,7 +15,7 @@ use clap::{Parser, Subcommand};
 use detector_core::blob::{ModelBlob, Numeric};
 use detector_core::{AlarmReset, RewardEncoder};
 use firmware_sim::bus::{Bus, BusSpec};
-use firmware_sim::firmware::{run, Firmware, FirmwareConfig, RunLimits};
+use firmware_sim::firmware::{run, settle, Firmware, FirmwareConfig, RunLimits};
 use firmware_sim::hub::Hub;
 use firmware_sim::socketcan_bus::SocketCanBus;
 use firmware_sim::socketcand::server::{ServerConfig, SocketcandServer};
@@ -421,6 +421,13 @@ fn run_firmware(
         port.describe()
     );
     let result = run(&mut firmware, port.as_mut(), &stop, limits);
+    // Frames that arrived but were not processed are counted, not lost from the summary.
+    settle(
+        &mut firmware,
+        port.as_mut(),
+        Duration::from_millis(150),
+        Duration::from_secs(2),
+    );
     let c = firmware.counters();
     let l = firmware.link_counters();
     let link = serde_json::json!({

@@ -11,8 +11,20 @@
 //! error instead of running on deaf. The thread works over [`FrameSource`] and the bus over
 //! [`FrameSink`], so [`SocketCanBus::from_parts`] builds the same bus over fakes where the
 //! kernel has no CAN.
+//!
+//! **Kernel drops.** A frame the kernel could not queue on the receive socket (its receive
+//! buffer, `SO_RCVBUF`, was full because the reader fell behind) never reaches
+//! firmware-sim's queue. The receive socket asks for the kernel's count of those with
+//! `SO_RXQ_OVFL` (each `recvmsg` then carries the socket's drop count so far as a control
+//! message), and [`Bus::kernel_dropped`] also reads it directly (`getsockopt(SO_MEMINFO)`,
+//! `SK_MEMINFO_DROPS`: the same counter, including drops after the last frame read), so the
+//! run summary accounts for them (`kernel_dropped`). The `socketcan` crate reads neither, so
+//! the receive socket is read with `recvmsg` on its descriptor ([`decode_can_frame`] turns
+//! the kernel's `struct can_frame` into a [`RawFrame`]; a remote frame is passed on, for the
+//! monitor to count as malformed, not skipped).
 
 use std::io;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -27,6 +39,12 @@ pub trait FrameSource: Send + 'static {
     /// `WouldBlock`, `TimedOut` and `Interrupted` errors are retried; any other error ends
     /// the receive path.
     fn read_frame(&mut self) -> io::Result<Option<RawFrame>>;
+
+    /// Frames the kernel dropped on this receive socket since it was opened (its receive
+    /// buffer was full), as far as the reads so far have told; 0 where the source cannot know.
+    fn kernel_dropped(&self) -> u64 {
+        0
+    }
 }
 
 /// The transmit side of a CAN interface.
@@ -35,11 +53,130 @@ pub trait FrameSink: Send + 'static {
     fn write_frame(&mut self, frame: &RawFrame) -> Result<(), BusError>;
 }
 
+/// Asks the kernel for the receive socket's drop count now.
+type DropProbe = Box<dyn Fn() -> Option<u64> + Send>;
+
 /// A SocketCAN interface as a [`Bus`].
 pub struct SocketCanBus {
     interface: String,
     tx: Box<dyn FrameSink>,
     queue: Arc<RxQueue>,
+    /// The highest kernel drop count seen (the receive thread's reads, the probe).
+    kernel_dropped: Arc<AtomicU64>,
+    probe: Option<DropProbe>,
+}
+
+/// `struct can_frame` flags in `can_id` (linux/can.h).
+const CAN_EFF_FLAG: u32 = 0x8000_0000;
+const CAN_RTR_FLAG: u32 = 0x4000_0000;
+const CAN_ERR_FLAG: u32 = 0x2000_0000;
+
+/// The kernel's `struct can_frame` (CAN_MTU bytes: `can_id` in host byte order, the length,
+/// three bytes the receive side ignores, eight data bytes) as a [`RawFrame`]. `None` for an
+/// error frame (the receive socket's error filter is off: the kernel delivers none) or an id
+/// out of range; a length above 8 is read as 8, as the kernel caps it.
+pub fn decode_can_frame(bytes: &[u8; 16]) -> Option<RawFrame> {
+    use embedded_can::{ExtendedId, Frame, Id, StandardId};
+    let can_id = u32::from_ne_bytes([bytes[0], bytes[1], bytes[2], bytes[3]]);
+    if can_id & CAN_ERR_FLAG != 0 {
+        return None;
+    }
+    let id: Id = if can_id & CAN_EFF_FLAG != 0 {
+        ExtendedId::new(can_id & ExtendedId::MAX.as_raw())?.into()
+    } else {
+        StandardId::new((can_id & u32::from(StandardId::MAX.as_raw())) as u16)?.into()
+    };
+    let len = usize::from(bytes[4].min(8));
+    if can_id & CAN_RTR_FLAG != 0 {
+        RawFrame::new_remote(id, len)
+    } else {
+        RawFrame::new(id, &bytes[8..8 + len])
+    }
+}
+
+/// The two socket calls the `socketcan` crate does not make on the receive socket.
+#[cfg(target_os = "linux")]
+mod kernel {
+    use std::io;
+    use std::os::fd::RawFd;
+
+    /// Bytes of a classic `struct can_frame` (CAN_MTU).
+    pub const CAN_MTU: usize = 16;
+
+    #[repr(C, align(8))]
+    struct Aligned<const N: usize>([u8; N]);
+
+    /// One `recvmsg`: the bytes read, the frame buffer, and the socket's drop count if the
+    /// kernel attached one (`SO_RXQ_OVFL`: only once it is non-zero).
+    pub struct Read {
+        pub bytes: usize,
+        pub frame: [u8; CAN_MTU],
+        pub dropcount: Option<u32>,
+    }
+
+    pub fn recv(fd: RawFd) -> io::Result<Read> {
+        let mut frame = Aligned([0u8; CAN_MTU]);
+        // Room for a few control messages; SO_RXQ_OVFL's takes CMSG_SPACE(4) = 24 bytes.
+        let mut control = Aligned([0u8; 128]);
+        let mut iov = libc::iovec {
+            iov_base: frame.0.as_mut_ptr().cast(),
+            iov_len: CAN_MTU,
+        };
+        // SAFETY: `msghdr` is plain data, all-zero is an empty header; the pointers set below
+        // stay valid for the call and the kernel writes at most the lengths given.
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = control.0.as_mut_ptr().cast();
+        msg.msg_controllen = control.0.len() as _;
+        // SAFETY: as above.
+        let n = unsafe { libc::recvmsg(fd, &mut msg, 0) };
+        if n < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        let mut dropcount = None;
+        // SAFETY: CMSG_LEN is arithmetic only.
+        let want = unsafe { libc::CMSG_LEN(4) } as usize;
+        // SAFETY: the CMSG_* functions walk the control buffer the kernel filled, bounded by
+        // `msg_controllen`; each header and its payload are read unaligned, after checking
+        // the header's length covers the payload.
+        unsafe {
+            let mut c = libc::CMSG_FIRSTHDR(&msg);
+            while !c.is_null() {
+                let h: libc::cmsghdr = std::ptr::read_unaligned(c);
+                if h.cmsg_level == libc::SOL_SOCKET
+                    && h.cmsg_type == libc::SO_RXQ_OVFL
+                    && h.cmsg_len as usize >= want
+                {
+                    dropcount = Some(std::ptr::read_unaligned(libc::CMSG_DATA(c).cast::<u32>()));
+                }
+                c = libc::CMSG_NXTHDR(&msg, c);
+            }
+        }
+        Ok(Read {
+            bytes: n as usize,
+            frame: frame.0,
+            dropcount,
+        })
+    }
+
+    /// The socket's drop count now: `getsockopt(SOL_SOCKET, SO_MEMINFO)`, `SK_MEMINFO_DROPS`.
+    pub fn meminfo_drops(fd: RawFd) -> Option<u32> {
+        let mut info = [0u32; 16];
+        let mut len = std::mem::size_of_val(&info) as libc::socklen_t;
+        // SAFETY: the kernel writes at most `len` bytes into `info` and updates `len`.
+        let r = unsafe {
+            libc::getsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_MEMINFO,
+                info.as_mut_ptr().cast(),
+                &mut len,
+            )
+        };
+        let k = libc::SK_MEMINFO_DROPS as usize;
+        (r == 0 && len as usize >= (k + 1) * 4).then(|| info[k])
+    }
 }
 
 #[cfg(target_os = "linux")]
@@ -57,18 +194,33 @@ fn no_socketcan(interface: &str, e: &std::io::Error) -> BusError {
     }
 }
 
+/// The receive socket, read with `recvmsg` for the kernel's drop count.
 #[cfg(target_os = "linux")]
-struct CanRx(socketcan::CanSocket);
+struct CanRx {
+    socket: Arc<socketcan::CanSocket>,
+    /// Drops so far, from the control messages (the kernel's count is a wrapping u32).
+    dropped: u64,
+    last_count: u32,
+}
 
 #[cfg(target_os = "linux")]
 impl FrameSource for CanRx {
     fn read_frame(&mut self) -> io::Result<Option<RawFrame>> {
-        use embedded_can::Frame;
-        use socketcan::Socket;
-        let frame = self.0.read_frame()?;
-        Ok((!frame.is_remote_frame())
-            .then(|| RawFrame::new(frame.id(), frame.data()))
-            .flatten())
+        use std::os::fd::AsRawFd;
+        let read = kernel::recv(self.socket.as_raw_fd())?;
+        if let Some(count) = read.dropcount {
+            self.dropped += u64::from(count.wrapping_sub(self.last_count));
+            self.last_count = count;
+        }
+        // Without CAN_RAW_FD_FRAMES the kernel delivers classic frames only, CAN_MTU bytes.
+        if read.bytes != kernel::CAN_MTU {
+            return Ok(None);
+        }
+        Ok(decode_can_frame(&read.frame))
+    }
+
+    fn kernel_dropped(&self) -> u64 {
+        self.dropped
     }
 }
 
@@ -88,8 +240,14 @@ impl FrameSink for CanTx {
 }
 
 /// Moves frames from `source` into `queue` until a read fails; then closes the queue with the
-/// error (also if the thread ends any other way).
-fn receive_loop(interface: &str, mut source: impl FrameSource, queue: &RxQueue) {
+/// error (also if the thread ends any other way). Keeps `dropped` at the source's kernel drop
+/// count.
+fn receive_loop(
+    interface: &str,
+    mut source: impl FrameSource,
+    queue: &RxQueue,
+    dropped: &AtomicU64,
+) {
     struct CloseOnDrop<'a>(&'a RxQueue);
     impl Drop for CloseOnDrop<'_> {
         fn drop(&mut self) {
@@ -98,7 +256,9 @@ fn receive_loop(interface: &str, mut source: impl FrameSource, queue: &RxQueue) 
     }
     let _guard = CloseOnDrop(queue);
     loop {
-        match source.read_frame() {
+        let read = source.read_frame();
+        dropped.fetch_max(source.kernel_dropped(), Ordering::Relaxed);
+        match read {
             Ok(Some(frame)) => {
                 queue.push(Received {
                     frame,
@@ -121,11 +281,24 @@ impl SocketCanBus {
     /// Opens `interface`.
     #[cfg(target_os = "linux")]
     pub fn open(interface: &str) -> Result<Self, BusError> {
-        use socketcan::Socket;
+        use socketcan::{Socket, SocketOptions};
+        use std::os::fd::AsRawFd;
         let rx = socketcan::CanSocket::open(interface).map_err(|e| no_socketcan(interface, &e))?;
         let tx = socketcan::CanSocket::open(interface).map_err(|e| no_socketcan(interface, &e))?;
         rx.set_read_timeout(Duration::from_millis(200))?;
-        Self::from_parts(interface, CanRx(rx), CanTx(tx))
+        rx.set_socket_option_int(libc::SOL_SOCKET, libc::SO_RXQ_OVFL, 1)?;
+        let rx = Arc::new(rx);
+        let probe = Arc::clone(&rx);
+        let source = CanRx {
+            socket: rx,
+            dropped: 0,
+            last_count: 0,
+        };
+        let mut bus = Self::from_parts(interface, source, CanTx(tx))?;
+        bus.probe = Some(Box::new(move || {
+            kernel::meminfo_drops(probe.as_raw_fd()).map(u64::from)
+        }));
+        Ok(bus)
     }
 
     /// SocketCAN exists only on Linux.
@@ -145,14 +318,21 @@ impl SocketCanBus {
         sink: impl FrameSink,
     ) -> Result<Self, BusError> {
         let queue = Arc::new(RxQueue::new());
-        let (q, name) = (Arc::clone(&queue), interface.to_string());
+        let kernel_dropped = Arc::new(AtomicU64::new(0));
+        let (q, d, name) = (
+            Arc::clone(&queue),
+            Arc::clone(&kernel_dropped),
+            interface.to_string(),
+        );
         std::thread::Builder::new()
             .name(format!("socketcan-{interface}"))
-            .spawn(move || receive_loop(&name, source, &q))?;
+            .spawn(move || receive_loop(&name, source, &q, &d))?;
         Ok(Self {
             interface: interface.to_string(),
             tx: Box::new(sink),
             queue,
+            kernel_dropped,
+            probe: None,
         })
     }
 }
@@ -173,6 +353,15 @@ impl Bus for SocketCanBus {
 
     fn rx_overflow(&self) -> u64 {
         self.queue.overflow()
+    }
+
+    /// The kernel's drop count on the receive socket: the highest of what the reads carried
+    /// and, on a real socket, what `getsockopt(SO_MEMINFO)` says now (one system call).
+    fn kernel_dropped(&self) -> u64 {
+        if let Some(now) = self.probe.as_ref().and_then(|p| p()) {
+            self.kernel_dropped.fetch_max(now, Ordering::Relaxed);
+        }
+        self.kernel_dropped.load(Ordering::Relaxed)
     }
 
     fn describe(&self) -> String {
@@ -266,6 +455,80 @@ mod tests {
             bus.recv(Duration::from_secs(10)).is_err(),
             "stays closed, no wait"
         );
+    }
+
+    /// `struct can_frame` bytes as the kernel writes them.
+    fn kernel_frame(can_id: u32, len: u8, data: &[u8]) -> [u8; 16] {
+        let mut b = [0u8; 16];
+        b[..4].copy_from_slice(&can_id.to_ne_bytes());
+        b[4] = len;
+        b[8..8 + data.len()].copy_from_slice(data);
+        b
+    }
+
+    #[test]
+    fn decodes_the_kernels_can_frame() {
+        use embedded_can::{ExtendedId, Frame, Id};
+        let f = decode_can_frame(&kernel_frame(0x181, 3, &[1, 2, 3])).unwrap();
+        assert_eq!(f, RawFrame::standard(0x181, &[1, 2, 3]).unwrap());
+        let f = decode_can_frame(&kernel_frame(CAN_EFF_FLAG | 0x1234_5678, 1, &[9])).unwrap();
+        assert_eq!(f.id(), Id::Extended(ExtendedId::new(0x1234_5678).unwrap()));
+        assert_eq!(f.data(), &[9]);
+        // A remote frame is passed on (the monitor counts it), not skipped.
+        let f = decode_can_frame(&kernel_frame(CAN_RTR_FLAG | 0x185, 8, &[])).unwrap();
+        assert!(f.is_remote_frame() && f.dlc() == 8);
+        // An over-long length reads as 8; an error frame is none.
+        assert_eq!(
+            decode_can_frame(&kernel_frame(0x80, 15, &[7; 8]))
+                .unwrap()
+                .data(),
+            &[7; 8]
+        );
+        assert!(decode_can_frame(&kernel_frame(CAN_ERR_FLAG | 0x4, 8, &[0; 8])).is_none());
+        // Every byte pattern decodes without a panic.
+        for id in [0u32, 0x7FF, 0x800, u32::MAX, 0x9FFF_FFFF, 0x5FFF_FFFF] {
+            for len in [0u8, 8, 9, 255] {
+                let _ = decode_can_frame(&kernel_frame(id, len, &[0xAA; 8]));
+            }
+        }
+    }
+
+    /// Frames, with the kernel drop count the source reports rising by one per read.
+    struct Dropping {
+        left: u32,
+        reads: u64,
+    }
+
+    impl FrameSource for Dropping {
+        fn read_frame(&mut self) -> io::Result<Option<RawFrame>> {
+            if self.left == 0 {
+                std::thread::sleep(Duration::from_millis(5));
+                return Err(io::ErrorKind::WouldBlock.into());
+            }
+            self.left -= 1;
+            self.reads += 1;
+            Ok(RawFrame::standard(0x7F0, &[0]))
+        }
+
+        fn kernel_dropped(&self) -> u64 {
+            self.reads
+        }
+    }
+
+    #[test]
+    fn reports_the_sources_kernel_drops() {
+        let source = Dropping { left: 5, reads: 0 };
+        let sent = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut bus = SocketCanBus::from_parts("vcan9", source, Collect(sent)).unwrap();
+        let mut got = 0;
+        let deadline = std::time::Instant::now() + Duration::from_secs(5);
+        while got < 5 && std::time::Instant::now() < deadline {
+            if bus.recv(Duration::from_millis(50)).unwrap().is_some() {
+                got += 1;
+            }
+        }
+        assert_eq!(got, 5);
+        assert_eq!(bus.kernel_dropped(), 5);
     }
 
     #[test]

@@ -12,7 +12,7 @@ use detector_core::can::{ids, Message, RawFrame};
 use detector_core::RewardEncoder;
 use embedded_can::Frame;
 use firmware_sim::bus::Bus;
-use firmware_sim::firmware::{run, Firmware, FirmwareConfig, FirmwareCounters, RunLimits};
+use firmware_sim::firmware::{run, settle, Firmware, FirmwareConfig, FirmwareCounters, RunLimits};
 use firmware_sim::hub::Hub;
 use firmware_sim::socketcand::client::SocketcandClient;
 use firmware_sim::socketcand::server::SocketcandServer;
@@ -213,4 +213,54 @@ fn dropped_client_does_not_stop_the_server() {
         .expect("frame relayed");
     assert_eq!(got.frame, f);
     assert!(server.counters().protocol_errors.load(Ordering::Relaxed) >= 1);
+}
+
+/// Frames still queued when the loop stops are counted by `settle`, not lost from the summary:
+/// sent = processed (link counters) + rx_overflow + rx_unread_at_stop.
+#[test]
+fn settle_counts_the_frames_left_unread_at_the_stop() {
+    let blob = int8_blob();
+    let hub = Hub::new();
+    let mut port = hub.port();
+    let mut sensor = hub.port();
+    let mut fw = Firmware::new(
+        RewardEncoder::from_bytes(&blob).unwrap(),
+        FirmwareConfig::default(),
+    );
+    let unknown = RawFrame::standard(0x7F0, &[1]).unwrap();
+    for _ in 0..5 {
+        sensor.send(&unknown).unwrap();
+    }
+    run(
+        &mut fw,
+        &mut port,
+        &AtomicBool::new(false),
+        RunLimits {
+            max_steps: None,
+            idle_exit: Some(Duration::from_millis(1)),
+        },
+    )
+    .unwrap();
+    let processed = fw.link_counters().accounted();
+    // Stopped before reading anything: all of them are left.
+    for _ in 0..7 {
+        sensor.send(&unknown).unwrap();
+    }
+    let stop = AtomicBool::new(true);
+    run(&mut fw, &mut port, &stop, RunLimits::default()).unwrap();
+    let n = settle(
+        &mut fw,
+        &mut port,
+        Duration::from_millis(20),
+        Duration::from_secs(5),
+    );
+    assert_eq!(n, 7);
+    let c = fw.counters();
+    assert_eq!(c.rx_unread_at_stop, 7);
+    assert_eq!(
+        c.kernel_dropped, 0,
+        "no kernel socket on the in-process bus"
+    );
+    assert_eq!(processed + c.rx_overflow + c.rx_unread_at_stop, 12);
+    assert_eq!(fw.link_counters().unknown_id, 5);
 }

@@ -1,8 +1,11 @@
 """Judges the vcan VM's serial console (scripts/vcan-vm.sh): the detector frames can-utils'
 candump captured on the guest's vcan0 against `firmware-sim offline` on the same log and blob,
-byte for byte; the alarms (the rule of tools/tests/test_e2e_trained.py); interface loss.
+byte for byte; the alarms (the rule of tools/tests/test_e2e_trained.py); link faults through
+the kernel's CAN gateway, every frame accounted; the pytest run of test_e2e_trained.py's
+SocketCAN case; interface loss; every frame of an overload accounted.
 
-usage: check.py SERIAL_LOG EXPECTED_DIR   (EXPECTED_DIR/{normal,faulty}.offline.json, .log)
+usage: check.py SERIAL_LOG EXPECTED_DIR   (EXPECTED_DIR/{normal,faulty}.offline.json, .log;
+                                           link-{drop,reorder}.offline.json, .plan.json)
 Prints one line per check and exits 1 on any failure. Standard library only.
 """
 import base64
@@ -14,6 +17,11 @@ import sys
 INJECTION_STEP = 3
 HORIZON = 3
 LOSS_DEADLINE_CS = 300  # interface loss must end the run within 3 s
+DEGRADED = 3  # detector frame state (flags bits 0-1)
+ALARM = 2
+# The link counters each pushed frame lands in exactly one of (detector-core's LinkCounters).
+LINK_KINDS = ("accepted", "duplicate", "late", "unknown_id", "malformed", "ignored")
+GW_RULE = re.compile(r"-s (\S+) -d (\S+)(.*?)#\s*(\d+) handled (\d+) dropped (\d+) deleted")
 
 
 def parse_console(text):
@@ -48,6 +56,21 @@ def captured_data(cap):
     return out
 
 
+def fact(facts, prefix):
+    """The words of the first fact starting with `prefix`, or None."""
+    return next((f.split() for f in facts if f.startswith(prefix)), None)
+
+
+def received_on_vcan0(s):
+    """Every frame firmware-sim's receive socket got, by where it ended: processed (the link
+    counters), dropped by its queue, dropped by the kernel on its socket, unread at the stop."""
+    link, fw = s["link"], s["firmware"]
+    parts = {k: link[k] for k in LINK_KINDS}
+    for k in ("rx_overflow", "kernel_dropped", "rx_unread_at_stop"):
+        parts[k] = fw.get(k)
+    return parts
+
+
 def stopped(fw_text):
     for line in fw_text.splitlines():
         try:
@@ -74,7 +97,8 @@ def main():
     for f in facts:
         if f.startswith("FAIL"):
             check(False, f"guest: {f}")
-        elif f.startswith(("boot_cs", "guest_uptime_cs", "vcan0 up", "sender", "pycan absent")):
+        elif f.startswith(("boot_cs", "guest_uptime_cs", "vcan0 up", "sender", "pycan absent", "pytest absent",
+                           "bus ", "pytest rc")):
             print(f"     guest: {f}")
 
     for ep in ("normal", "faulty"):
@@ -88,7 +112,7 @@ def main():
             check(alarm is not None and INJECTION_STEP <= alarm < INJECTION_STEP + HORIZON,
                   f"{ep}: offline alarm at step {alarm} (fault from step {INJECTION_STEP}, within {HORIZON})")
         pycan = not any(f.startswith("pycan absent") for f in facts)
-        for sender in ("player", "stream") + (("pycan",) if pycan else ()):
+        for sender in ("player", "stream") + (("pycan",) if pycan and ep == "normal" else ()):
             name = f"{sender}-{ep}"
             cap = blocks.get(f"{name}.cap")
             if cap is None:
@@ -116,6 +140,93 @@ def main():
                 check((mon["alarms_raised"] == 0) == (alarm is None),
                       f"{name}: {mon['alarms_raised']} alarm(s) raised online")
 
+    # d. link faults through the kernel's CAN gateway: every frame accounted.
+    for name in ("link-drop", "link-reorder"):
+        plan = json.loads((expected_dir / f"{name}.plan.json").read_text())
+        expected = [json.loads(l) for l in (expected_dir / f"{name}.offline.json").read_text().splitlines()]
+        want = [e["data"] for e in expected]
+        cap = blocks.get(f"{name}.cap")
+        s = stopped(blocks.get(f"{name}.fw", ""))
+        rc = fact(facts, f"rc {name} ")
+        check(rc is not None and rc[2] == "0" and s is not None,
+              f"{name}: firmware-sim stopped on SIGINT with rc {rc[2] if rc else None} and its counters")
+        if cap is None or s is None:
+            check(False, f"{name}: no capture or no counters came back")
+            continue
+        got = captured_data(cap)
+        same = got == want
+        check(same, f"{name}: candump captured {len(got)} detector frames, offline on the frames that must "
+                    f"reach vcan0 {len(want)}, {'byte-identical' if same else 'DIFFERENT'}")
+        played = sum(plan["played"].values())
+        sender = fact(facts, f"sender {name} ")
+        bus = fact(facts, f"bus {name} ")
+        check(sender is not None and sender[3] == "0" and int(sender[5]) == played,
+              f"{name}: canplayer played the {played} frames (rc {sender[3] if sender else None})")
+        tx = {k.replace("_tx", ""): int(v) for k, v in zip(bus[2::2], bus[3::2])} if bus else {}
+        check(all(tx.get(i) == n for i, n in plan["played"].items()),
+              f"{name}: sent on the sensor side {', '.join(f'{i} {tx.get(i)}' for i in plan['played'])} "
+              f"(tx_packets), the plan {', '.join(f'{i} {n}' for i, n in plan['played'].items())}")
+        rules = [m.groups() for m in map(GW_RULE.search, blocks.get(f"{name}.gw", "").splitlines()) if m]
+        for src, dst, opts, h, dr, de in rules:
+            print(f"     {name}: cangw {src} -> {dst}{opts.rstrip()}: handled {h} dropped {dr} deleted {de}")
+        handled = sum(int(r[3]) for r in rules if r[1] == "vcan0")
+        gw_dropped = sum(int(r[4]) for r in rules)
+        gw_deleted = sum(int(r[5]) for r in rules)
+        gw_seen = sum(int(r[3]) + int(r[4]) + int(r[5]) for r in rules)
+        check(bool(rules) and gw_seen == played and handled == plan["forwarded"]
+              and gw_dropped == plan["gateway_dropped"] and gw_deleted == 0,
+              f"{name}: gateway: {played} played = {handled} forwarded to vcan0 + {gw_dropped} dropped "
+              f"+ {gw_deleted} deleted (plan: {plan['forwarded']} forwarded, {plan['gateway_dropped']} dropped)")
+        link, fw = s["link"], s["firmware"]
+        own = fw["detector_frames_sent"] + fw["status_frames_sent"]
+        on_bus = tx.get("vcan0")
+        check(on_bus == handled + own,
+              f"{name}: vcan0 carried {on_bus} frames = {handled} from the gateway + {own} of firmware-sim's own "
+              f"({fw['detector_frames_sent']} detector, {fw['status_frames_sent']} status)")
+        parts = received_on_vcan0(s)
+        total = sum(v for v in parts.values() if v is not None)
+        check(None not in parts.values() and total == on_bus and fw["frames_received"] == sum(link[k] for k in LINK_KINDS),
+              f"{name}: all {on_bus} accounted by firmware-sim: "
+              + ", ".join(f"{k} {v}" for k, v in parts.items()))
+        wrong = {k: (link.get(k), v) for k, v in plan["link"].items() if link.get(k) != v}
+        check(not wrong, f"{name}: link counters as the plan says ("
+              + ", ".join(f"{k} {v}" for k, v in plan["link"].items() if v)
+              + (f"); differ (got, want): {wrong}" if wrong else ")"))
+        check(link["ignored"] <= own,
+              f"{name}: ignored {link['ignored']} are firmware-sim's own frames read back (at most {own})")
+        frames = [bytes.fromhex(d) for d in got]
+        damaged = {int(k): v for k, v in plan["damaged"].items()}
+        bad = [k for k, f in enumerate(frames) if k in damaged and not (f[5] & 3 == DEGRADED and f[6] & damaged[k])]
+        bad += [k for k, f in enumerate(frames) if k not in damaged and f[5] & 3 == DEGRADED]
+        check(len(frames) == len(want) and all(f[0] == k % 256 for k, f in enumerate(frames)) and not bad,
+              f"{name}: the {len(damaged)} damaged steps' detector frames are Degraded with the missing frame's "
+              f"bit (steps {sorted(damaged)[:3]}…), no other step degraded" + (f"; wrong at steps {bad}" if bad else ""))
+        alarm = next((k for k, f in enumerate(frames) if f[5] & 3 == ALARM), None)
+        if name == "link-drop":
+            check(alarm is None and s["monitor"]["alarms_raised"] == 0,
+                  f"{name}: no alarm on the normal episode with node 2 lost for {len(damaged)} steps")
+        else:
+            check(alarm is not None and INJECTION_STEP <= alarm < INJECTION_STEP + HORIZON,
+                  f"{name}: alarm at step {alarm} (fault from step {INJECTION_STEP}, within {HORIZON})")
+
+    # e. tools/tests/test_e2e_trained.py's SocketCAN case under pytest in the guest.
+    py = fact(facts, "pytest rc ")
+    if py is None:
+        absent = next((f for f in facts if f.startswith(("pytest absent", "pycan absent"))), None)
+        if absent is None:
+            check(False, "pytest: not run, and the guest gave no reason")
+        else:
+            print(f"note pytest: not run ({absent})")
+    else:
+        out = blocks.get("pytest.txt", "")
+        summary = next((l for l in reversed(out.strip().splitlines()) if " in " in l and ("passed" in l or "failed" in l
+                                                                                            or "skipped" in l or "error" in l)), "")
+        ok = py[2] == "0" and re.search(r"\b1 passed\b", summary) and not re.search(r"skipped|failed|error", summary)
+        check(bool(ok), f"pytest tools/tests/test_e2e_trained.py::test_trained_detector_end_to_end[socketcan] in the guest: "
+                        f"rc {py[2]}, {summary.strip('= ') or '(no summary)'} ({int(py[4]) / 100:.1f} s, {' '.join(py[5:])})")
+        if not ok:
+            print("\n".join("     | " + l for l in out.splitlines()[-30:]))
+
     for name in ("loss-busy", "loss-idle"):
         exited = next((f.split() for f in facts if f.startswith(f"loss {name} exited_rc")), None)
         hung = next((f for f in facts if f.startswith(f"loss {name} still_running")), None)
@@ -130,23 +241,22 @@ def main():
             check(False, f"{name}: firmware-sim still running after vcan0 went down ({hung}); "
                          f"{'; '.join(after)}; stderr: {last}")
 
-    # c. reported only: does firmware-sim account for a flood it could not keep up with?
+    # c. every frame of a flood accounted: on vcan0 = firmware-sim's counters + backlog drops.
     s = stopped(blocks.get("burst.fw", ""))
-    burst = next((f.split() for f in facts if f.startswith("burst sent ")), None)
-    sent = int(burst[2]) if burst else None
-    backlog = burst[4] if burst and len(burst) > 4 else "?"
-    if s is not None and sent is not None:
-        link = s["link"]
-        seen = sum(link[k] for k in ("accepted", "duplicate", "late", "unknown_id", "malformed", "ignored", "early"))
-        over = s["firmware"].get("rx_overflow", 0)
-        lost = sent - link["unknown_id"]
-        print(f"note burst: cangen sent {sent} frames of an unused ID at the default socket buffer; "
-              f"firmware-sim counted unknown_id {link['unknown_id']} (all frames seen {seen}), rx overflow {over}"
-              + f", kernel backlog drops {backlog}"
-              + (f": {lost} frames lost in the kernel before firmware-sim read them appear in no counter of its"
-                 if lost > over else ": every frame accounted"))
+    burst = fact(facts, "burst sent ")
+    if s is not None and burst is not None and len(burst) >= 7:
+        sent, backlog, on_bus = int(burst[2]), int(burst[4]), int(burst[6])
+        fw = s["firmware"]
+        own = fw["detector_frames_sent"] + fw["status_frames_sent"]
+        check(on_bus == sent + own, f"burst: vcan0 carried {on_bus} frames = cangen's {sent} + firmware-sim's own {own}")
+        parts = received_on_vcan0(s)
+        total = sum(v for v in parts.values() if v is not None) + backlog
+        check(None not in parts.values() and total == on_bus,
+              f"burst: all {on_bus} accounted at the default socket buffer: "
+              + ", ".join(f"{k} {v}" for k, v in parts.items() if v) + f", kernel input backlog drops {backlog}"
+              + ("" if total == on_bus else f"; {on_bus - total} in no counter"))
     else:
-        print("note burst: no result came back")
+        check(False, "burst: no result came back")
     phases = [f.split() for f in facts if f.startswith("phase ")]
     if phases:
         print("     guest timeline (s since boot): " + ", ".join(

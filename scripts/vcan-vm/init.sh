@@ -32,6 +32,7 @@ fi
 say "vcan0 up: $(cat /sys/class/net/vcan0/type) (280 = ARPHRD_CAN)"
 
 BLOB=/data/door_int8.blob
+tx_packets() { cat "/sys/class/net/$1/statistics/tx_packets"; } # every frame sent on it, by anyone
 
 # Starts firmware-sim on vcan0 with can-utils' candump capturing the detector frames (0x090).
 # The step and silence timers get room (TCG is slow), as in tools/tests/test_e2e_trained.py;
@@ -90,7 +91,10 @@ for ep in normal faulty; do
     sim-host stream --bus vcan0 --episodes "/data/$ep.safetensors" --fast 2> "/out/stream-$ep.err"
     say "sender stream-$ep rc $? cs $(($(uptime_cs) - t)) $(tr '\n' ' ' < "/out/stream-$ep.err")"
     monitor_stop "stream-$ep" "$n"
-    if [ -x /py/bin/python3 ]; then # python-can's socketcan interface as the sender
+    # python-can's socketcan interface as the sender, with candump's capture and the counters
+    # judged: the normal episode (pytest's run of test_e2e_trained.py in e. replays both
+    # episodes through python-can too, judged by the test itself).
+    if [ -x /py/bin/python3 ] && [ "$ep" = normal ]; then
         monitor_start "pycan-$ep"
         t=$(uptime_cs)
         PYTHONHOME=/py PYTHONPATH=/py/site-packages PYTHONDONTWRITEBYTECODE=1 \
@@ -101,6 +105,54 @@ for ep in normal faulty; do
     echo "$RMEM_DEFAULT" > /proc/sys/net/core/rmem_default
 done
 [ -f /data/no-python ] && say "pycan absent: $(cat /data/no-python)"
+
+# d. Link faults on a real bus, every frame accounted: the episodes scripts/vcan-vm/linkfault.py
+#    wrote on the host, played by canplayer (1 ms apart) onto vcan1 (log interface `clean`) and
+#    vcan2 (`lossy`), routed to firmware-sim's vcan0 by the kernel's CAN gateway (can-gw, can-utils'
+#    cangw; -e: echoed, as vcan needs). vcan3 stays down: frames routed there are counted dropped
+#    by the gateway. Reported per phase: the frames each interface sent (statistics/tx_packets,
+#    vcan0's from before firmware-sim opened its socket to after it exited) and `cangw -L`.
+ip link add dev vcan1 type vcan && ip link set up vcan1 &&
+    ip link add dev vcan2 type vcan && ip link set up vcan2 &&
+    ip link add dev vcan3 type vcan || say "FAIL vcan1-3 could not be created"
+link_phase() { # name (the cangw rules in place)
+    n=$(cat "/data/$1.n")
+    t0=$(tx_packets vcan0) a0=$(tx_packets vcan1) b0=$(tx_packets vcan2)
+    monitor_start "$1"
+    t=$(uptime_cs)
+    canplayer -t -g 1 -I "/data/$1.play.log" vcan1=clean vcan2=lossy 2> "/out/$1.player.err"
+    say "sender $1 rc $? frames $(grep -c . "/data/$1.play.log") cs $(($(uptime_cs) - t))"
+    monitor_stop "$1" "$n"
+    say "bus $1 vcan0_tx $(($(tx_packets vcan0) - t0)) vcan1_tx $(($(tx_packets vcan1) - a0)) vcan2_tx $(($(tx_packets vcan2) - b0))"
+    cangw -L > "/out/$1.gw" 2>&1
+    emit "$1.gw" "/out/$1.gw"
+    cangw -F
+}
+#    link-drop: vcan1 forwards everything; vcan2 forwards all but IMU node 2 (0x183), which goes
+#    to the down vcan3.
+cangw -F
+cangw -A -s vcan1 -d vcan0 -e && cangw -A -s vcan2 -d vcan0 -e -f 183~7FF &&
+    cangw -A -s vcan2 -d vcan3 -e -f 183:7FF || say "FAIL cangw rules for link-drop"
+link_phase link-drop
+#    link-reorder: the reordered, duplicated, padded episode through a forward-everything rule.
+cangw -A -s vcan1 -d vcan0 -e || say "FAIL cangw rule for link-reorder"
+link_phase link-reorder
+
+# e. tools/tests/test_e2e_trained.py's SocketCAN case, the file as it is, run by pytest from the
+#    test .venv (copied to /py) in the workspace-shaped /ws (vcan-vm.sh): it records its own
+#    episodes with sim-host and replays them with python-can into `firmware-sim run --bus vcan0`.
+if [ -d /ws ]; then
+    say "phase pytest start_cs $(uptime_cs)"
+    t=$(uptime_cs)
+    (cd /ws && CARGO_TARGET_DIR=/ws/target PYTHONHOME=/py PYTHONPATH=/py/site-packages \
+        PYTHONDONTWRITEBYTECODE=1 python3 -m pytest -q -rs -p no:cacheprovider \
+        --durations=4 "tools/tests/test_e2e_trained.py::test_trained_detector_end_to_end[socketcan]" \
+        > /out/pytest.txt 2>&1)
+    rc=$?
+    say "pytest rc $rc cs $(($(uptime_cs) - t)) $(cat /ws/pytest-version)"
+    emit pytest.txt /out/pytest.txt
+fi
+[ -f /data/no-pytest ] && say "pytest absent: $(cat /data/no-pytest)"
 
 # b. Interface loss: vcan0 goes down under a running monitor, once while frames flow and once
 #    with the bus idle. firmware-sim must end with an error (or keep reporting), never hang
@@ -143,11 +195,13 @@ loss() { # name, sender running (1/0)
 loss loss-busy 1
 loss loss-idle 0
 
-# c. Accounting under overload (reported, not judged: a firmware-sim matter): cangen floods
-#    vcan0 with frames of an ID no sensor uses, at the default socket buffer; firmware-sim's
-#    counters should account for every one of them (unknown_id, or a receive overflow). The
-#    kernel's input backlog drops (/proc/net/softnet_stat) are reported beside them.
+# c. Accounting under overload: cangen floods vcan0 with frames of an ID no sensor uses, at the
+#    default socket buffer; every frame sent on vcan0 (statistics/tx_packets: cangen's and
+#    firmware-sim's own) must be in firmware-sim's counters (processed, rx_overflow,
+#    kernel_dropped: the kernel's SO_RXQ_OVFL count on its socket, rx_unread_at_stop) or in the
+#    kernel's input backlog drops (/proc/net/softnet_stat), which are reported beside them.
 backlog_drops() { s=0; while read -r _ d _; do s=$((s + 0x$d)); done < /proc/net/softnet_stat; echo $s; }
+t0=$(tx_packets vcan0)
 monitor_start burst
 FLOOD=3000
 b0=$(backlog_drops)
@@ -159,7 +213,7 @@ wait $FW
 say "rc burst $?"
 kill $CD 2>/dev/null
 wait $CD 2>/dev/null
-say "burst sent $FLOOD backlog_drops $(($(backlog_drops) - b0))"
+say "burst sent $FLOOD backlog_drops $(($(backlog_drops) - b0)) vcan0_tx $(($(tx_packets vcan0) - t0))"
 emit burst.fw /out/burst.fw
 
 finish
