@@ -398,6 +398,8 @@ pub fn fault_specs(cfg: &CollectConfig, kind: FaultKind) -> Vec<FaultSpec> {
     let stream = match kind {
         FaultKind::StuckAtZero => 0x5a45_524f,
         FaultKind::StuckAtConstant => 0x434f_4e53,
+        // The library's other kinds (not collected by the pipeline yet): one stream each.
+        other => 0x4b49_4e44 + other as u64,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (stream << 16) ^ 0xfa17);
     let (lo, hi) = cfg.fault_start;
@@ -421,6 +423,8 @@ pub fn collect_faulty(cfg: &CollectConfig, kind: FaultKind) -> Result<CollectedS
     let offset = match kind {
         FaultKind::StuckAtZero => 1u64 << 24,
         FaultKind::StuckAtConstant => 1u64 << 25,
+        // Seeds apart from every other set's, as the paper kinds' are.
+        other => (24 + other as u64) << 24,
     };
     let jobs: Vec<(u64, Option<FaultSpec>)> = fault_specs(cfg, kind)
         .into_iter()

@@ -316,11 +316,7 @@ mod tests {
         let mut env = Env::new(config.clone()).unwrap();
         let a =
             record_episode(&mut env, 10, None, |_| [0.3, 0.0, -0.2, 0.0, 0.0, 0.0, 1.0]).unwrap();
-        let fault = FaultSpec {
-            kind: FaultKind::StuckAtConstant,
-            joints: vec![0, 5],
-            start_step: 2,
-        };
+        let fault = FaultSpec::new(FaultKind::StuckAtConstant, vec![0, 5], 2);
         let b = record_episode(&mut env, 11, Some(fault), |_| {
             [0.0, 0.4, 0.0, 0.0, 0.0, 0.0, 1.0]
         })

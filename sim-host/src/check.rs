@@ -8,7 +8,7 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use crate::env::{Env, EnvConfig};
-use crate::fault::{FaultKind, FaultSpec};
+use crate::fault::{FaultKind, FaultSpec, ParamRanges, ValueRange};
 use crate::robot::N_JOINTS;
 use crate::scene::Task;
 use crate::scripted::run_episode;
@@ -155,6 +155,26 @@ pub struct CheckSettings {
     pub threads: usize,
     /// Horizon override (None = EnvConfig default).
     pub horizon: Option<usize>,
+    /// Fault kinds to run, in report order.
+    pub kinds: Vec<FaultKind>,
+    /// Parameters of the kinds (unset = each kind's default), drawn per episode.
+    pub params: ParamRanges,
+}
+
+impl CheckSettings {
+    /// The paper's check: every kind at its default parameters, injection in 1..=5.
+    pub fn new(episodes: usize, fault_episodes: usize, seed0: u64, threads: usize) -> Self {
+        CheckSettings {
+            episodes,
+            fault_episodes,
+            seed0,
+            fault_start: (1, 5),
+            threads,
+            horizon: None,
+            kinds: FaultKind::ALL.to_vec(),
+            params: ParamRanges::default(),
+        }
+    }
 }
 
 /// Success of the scripted controller on one task without faults.
@@ -179,7 +199,7 @@ pub struct FaultRow {
     pub task: String,
     /// Fault kind.
     pub kind: FaultKind,
-    /// Faulty joint, 1-indexed Panda joint number.
+    /// Faulty joint, 1-indexed Panda joint number (sensor faults: the joint the IMU node is on).
     pub joint: usize,
     /// Episodes run.
     pub episodes: usize,
@@ -191,6 +211,28 @@ pub struct FaultRow {
     pub mean_progress: f64,
 }
 
+/// Success under one fault kind, over all its single-joint cells: which faults break the task.
+#[derive(Clone, Debug, Serialize)]
+pub struct KindRow {
+    /// Task name.
+    pub task: String,
+    /// Fault kind.
+    pub kind: FaultKind,
+    /// Parameters used ("g=0.5", a range when drawn per episode, "-" when the kind has none).
+    pub params: String,
+    /// Episodes run (joints × fault episodes).
+    pub episodes: usize,
+    /// Successful episodes.
+    pub successes: usize,
+    /// successes / episodes.
+    pub success_rate: f64,
+    /// Success of the fault-free episodes on the same seeds (None if they were not all run),
+    /// so `fault-free − success_rate` is what the fault costs.
+    pub fault_free_success_rate: Option<f64>,
+    /// Mean final progress.
+    pub mean_progress: f64,
+}
+
 /// Full check report.
 #[derive(Clone, Debug, Serialize)]
 pub struct CheckReport {
@@ -198,6 +240,8 @@ pub struct CheckReport {
     pub settings: CheckSettings,
     /// Fault-free rows.
     pub tasks: Vec<TaskRow>,
+    /// Per-kind rows (task × kind).
+    pub kinds: Vec<KindRow>,
     /// Fault rows (task × kind × joint).
     pub faults: Vec<FaultRow>,
     /// Wall time (s).
@@ -205,7 +249,9 @@ pub struct CheckReport {
 }
 
 /// Builds the job list of a check: fault-free episodes, then every single-joint fault cell
-/// (same seeds as the fault-free episodes, injection step drawn from a seeded RNG).
+/// (same seeds as the fault-free episodes; injection step and parameters drawn from a seeded
+/// RNG). The paper's two kinds share one stream in their original order, so their cells are
+/// those of the check before the fault library; every other kind has its own stream per task.
 pub fn check_jobs(s: &CheckSettings) -> Vec<Job> {
     let mut jobs = Vec::new();
     for task in [Task::Door, Task::Lift] {
@@ -217,18 +263,33 @@ pub fn check_jobs(s: &CheckSettings) -> Vec<Job> {
             });
         }
     }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed0 ^ 0x5eed_fa17);
-    for task in [Task::Door, Task::Lift] {
-        for kind in [FaultKind::StuckAtZero, FaultKind::StuckAtConstant] {
-            for j in 0..N_JOINTS {
+    let start = ValueRange {
+        lo: s.fault_start.0,
+        hi: s.fault_start.1,
+    };
+    let mut paper_rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed0 ^ 0x5eed_fa17);
+    for (ti, task) in [Task::Door, Task::Lift].into_iter().enumerate() {
+        for &kind in &s.kinds {
+            let paper = matches!(kind, FaultKind::StuckAtZero | FaultKind::StuckAtConstant);
+            let mut own = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed0 ^ 0x5eed_fa17);
+            own.set_stream(1 + (ti * FaultKind::ALL.len()) as u64 + kind as u64);
+            let rng = if paper { &mut paper_rng } else { &mut own };
+            for j in kind.joint_choices() {
                 for i in 0..s.fault_episodes {
+                    let start_step = if start.lo == start.hi {
+                        start.lo
+                    } else {
+                        rng.random_range(start.lo..=start.hi)
+                    };
+                    let params = s.params.draw(kind, rng);
                     jobs.push(Job {
                         task,
                         seed: s.seed0 + i as u64,
                         fault: Some(FaultSpec {
                             kind,
                             joints: vec![j],
-                            start_step: rng.random_range(s.fault_start.0..=s.fault_start.1),
+                            start_step,
+                            params,
                         }),
                     });
                 }
@@ -242,6 +303,9 @@ pub fn check_jobs(s: &CheckSettings) -> Vec<Job> {
 pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckReport, String> {
     let t0 = std::time::Instant::now();
     let jobs = check_jobs(s);
+    for f in jobs.iter().filter_map(|j| j.fault.as_ref()) {
+        f.validate().map_err(|e| format!("{}: {e}", f.kind))?;
+    }
     let horizon = s.horizon;
     let make = move |task: Task| {
         let mut c = EnvConfig::new(task);
@@ -252,6 +316,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
     };
     let res = run_jobs(&jobs, s.threads, &make, tick)?;
     let mut tasks = Vec::new();
+    let mut kinds = Vec::new();
     let mut faults = Vec::new();
     let summarize = |sel: &dyn Fn(&Job) -> bool| {
         let (mut n, mut ok, mut prog) = (0usize, 0usize, 0.0f64);
@@ -274,7 +339,26 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
             success_rate: rate,
             mean_progress: prog,
         });
-        for kind in [FaultKind::StuckAtZero, FaultKind::StuckAtConstant] {
+        let fault_free_same_seeds = (s.episodes >= s.fault_episodes).then(|| {
+            let end = s.seed0 + s.fault_episodes as u64;
+            summarize(&|j: &Job| j.task == task && j.fault.is_none() && j.seed < end).2
+        });
+        for &kind in &s.kinds {
+            let (n, ok, rate, prog) = summarize(&|j: &Job| {
+                j.task == task && j.fault.as_ref().is_some_and(|f| f.kind == kind)
+            });
+            if n > 0 {
+                kinds.push(KindRow {
+                    task: task.name().into(),
+                    kind,
+                    params: s.params.describe(kind),
+                    episodes: n,
+                    successes: ok,
+                    success_rate: rate,
+                    fault_free_success_rate: fault_free_same_seeds,
+                    mean_progress: prog,
+                });
+            }
             for jn in 0..N_JOINTS {
                 let (n, ok, rate, prog) = summarize(&|j: &Job| {
                     j.task == task
@@ -299,6 +383,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
     Ok(CheckReport {
         settings: s.clone(),
         tasks,
+        kinds,
         faults,
         elapsed_s: t0.elapsed().as_secs_f64(),
     })
@@ -314,11 +399,7 @@ mod tests {
             .map(|i| Job {
                 task: if i % 2 == 0 { Task::Door } else { Task::Lift },
                 seed: 20 + i,
-                fault: (i == 2).then(|| FaultSpec {
-                    kind: FaultKind::StuckAtConstant,
-                    joints: vec![4],
-                    start_step: 2,
-                }),
+                fault: (i == 2).then(|| FaultSpec::new(FaultKind::StuckAtConstant, vec![4], 2)),
             })
             .collect();
         let make = |t: Task| {
@@ -338,19 +419,59 @@ mod tests {
 
     #[test]
     fn jobs_cover_every_cell() {
-        let s = CheckSettings {
-            episodes: 2,
-            fault_episodes: 3,
-            seed0: 0,
-            fault_start: (1, 5),
-            threads: 1,
-            horizon: None,
-        };
+        let s = CheckSettings::new(2, 3, 0, 1);
         let jobs = check_jobs(&s);
-        assert_eq!(jobs.len(), 2 * 2 + 2 * 2 * 7 * 3);
+        // 7 actuator kinds on 7 joints, 3 sensor kinds on the 4 IMU nodes
+        assert_eq!(jobs.len(), 2 * 2 + 2 * (7 * 7 + 3 * 4) * 3);
         assert!(jobs
             .iter()
             .filter_map(|j| j.fault.as_ref())
             .all(|f| (1..=5).contains(&f.start_step) && f.validate().is_ok()));
+        for kind in FaultKind::ALL {
+            assert!(jobs
+                .iter()
+                .any(|j| j.fault.as_ref().is_some_and(|f| f.kind == kind)));
+        }
+    }
+
+    /// The paper kinds' cells are those of the check before the fault library (one stream,
+    /// task → kind → joint → episode), whatever other kinds run alongside.
+    #[test]
+    fn paper_cells_keep_their_draws() {
+        let mut s = CheckSettings::new(0, 4, 7, 1);
+        s.kinds = vec![FaultKind::StuckAtZero, FaultKind::StuckAtConstant];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7 ^ 0x5eed_fa17);
+        let mut old = Vec::new();
+        for task in [Task::Door, Task::Lift] {
+            for kind in [FaultKind::StuckAtZero, FaultKind::StuckAtConstant] {
+                for j in 0..N_JOINTS {
+                    for i in 0..4u64 {
+                        old.push((task, kind, j, 7 + i, rng.random_range(1..=5usize)));
+                    }
+                }
+            }
+        }
+        let key = |jobs: Vec<Job>| -> Vec<(Task, FaultKind, usize, u64, usize)> {
+            jobs.into_iter()
+                .filter_map(|j| {
+                    let f = j.fault?;
+                    let paper =
+                        matches!(f.kind, FaultKind::StuckAtZero | FaultKind::StuckAtConstant);
+                    paper.then(|| (j.task, f.kind, f.joints[0], j.seed, f.start_step))
+                })
+                .collect()
+        };
+        assert_eq!(key(check_jobs(&s)), old);
+        s.kinds = FaultKind::ALL.to_vec();
+        assert_eq!(key(check_jobs(&s)), old);
+        // a start range beyond 1..5 and a parameter range are honoured
+        s.fault_start = (20, 30);
+        s.params.gain = Some(ValueRange { lo: 0.2, hi: 0.3 });
+        for f in check_jobs(&s).iter().filter_map(|j| j.fault.as_ref()) {
+            assert!((20..=30).contains(&f.start_step));
+            if let crate::fault::FaultParams::Gain(g) = f.params {
+                assert!((0.2..=0.3).contains(&g));
+            }
+        }
     }
 }

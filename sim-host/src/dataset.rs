@@ -5,9 +5,13 @@
 //! `actions` f32 [N,T,7], `discrete_actions` u8 [N,T,7], `rewards` f32 [N,T], `progress` f32 [N,T],
 //! `success` u8 [N,T], `fault_active` u8 [N,T], `tau_cmd` / `tau_applied` f32 [N,T,7],
 //! `joint_pos` f32 [N,T,7], `seeds` u64 [N], `fault_start` i64 [N] (−1 = no fault),
-//! `fault_joints` u8 [N,7] (1 = faulty), `fault_values` f32 [N,7] (stuck torques, Nm).
+//! `fault_joints` u8 [N,7] (1 = faulty; for a sensor fault, the joints carrying the faulty IMU
+//! nodes), `fault_values` f32 [N,7] (stuck-at-constant torques, Nm; zero for other kinds).
+//! A node dropped by a sensor fault reads NaN in `exo`.
 //! The `__metadata__` map holds `task`, `format`, `config` (EnvConfig JSON), `config_hash`
-//! and `episodes` (JSON list of {seed, fault: {kind, joints, start_step} | null}).
+//! and `episodes` (JSON list of {seed, fault: {kind, joints, start_step[, params]} | null};
+//! `params` only for the kinds that have some, e.g. `{"gain": 0.5}`, so files of the paper's two
+//! kinds are unchanged and older files read as before).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -30,7 +34,7 @@ pub struct EpisodeRecord {
     pub seed: u64,
     /// Injected fault, if any.
     pub fault: Option<FaultSpec>,
-    /// Stuck torque per joint (Nm) once injected; zeros otherwise.
+    /// Stuck-at-constant torque per joint (Nm) once injected; zeros otherwise.
     pub fault_values: [f32; N_JOINTS],
     /// Exogenous observation after reset.
     pub exo_initial: [f32; EXO_DIM],
@@ -491,11 +495,7 @@ mod tests {
         let mut env = Env::new(cfg.clone()).unwrap();
         let a =
             record_episode(&mut env, 5, None, |_| [0.2, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
-        let fault = FaultSpec {
-            kind: FaultKind::StuckAtConstant,
-            joints: vec![0, 4],
-            start_step: 1,
-        };
+        let fault = FaultSpec::new(FaultKind::StuckAtConstant, vec![0, 4], 1);
         let b = record_episode(&mut env, 6, Some(fault), |_| [0.0; 7]).unwrap();
         assert!(b.fault_values[0] != 0.0 && b.fault_values[4] != 0.0);
         let bytes = episodes_to_bytes(&cfg, &[a.clone(), b.clone()]).unwrap();

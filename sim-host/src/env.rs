@@ -102,7 +102,8 @@ pub struct StepInfo {
     pub success: bool,
     /// Door hinge angle (rad) or cube height above rest (m).
     pub progress: f32,
-    /// Exogenous observation after this step (see [`crate::sensor`] for the layout).
+    /// Exogenous observation after this step (see [`crate::sensor`] for the layout); NaN on the
+    /// channels of an IMU node dropped by a sensor fault.
     pub exo: [f32; EXO_DIM],
     /// Direction class per joint of the mean commanded torque over the step (0 ccw, 1 none, 2 cw).
     pub discrete_action: [u8; N_JOINTS],
@@ -110,7 +111,7 @@ pub struct StepInfo {
     pub tau_cmd: [f32; N_JOINTS],
     /// Mean torque actually applied (after fault injection) over the step (Nm).
     pub tau_applied: [f32; N_JOINTS],
-    /// Whether a fault was injected during this step.
+    /// Whether a fault was injected during this step (`t >= start_step`, whatever the kind).
     pub fault_active: bool,
 }
 
@@ -377,7 +378,8 @@ impl Env {
         self.fault.as_ref().map(|f| f.spec())
     }
 
-    /// Stuck torque per joint (Nm) of the injected fault; zeros before injection or without one.
+    /// Stuck torque per joint (Nm) of an injected stuck-at-constant fault; zeros for the other
+    /// kinds, before injection or without a fault.
     pub fn fault_values(&self) -> [f32; N_JOINTS] {
         self.fault.as_ref().map_or([0.0; N_JOINTS], |f| f.values())
     }
@@ -420,8 +422,8 @@ impl Env {
                 tau[i] = v.clamp(-TORQUE_LIMITS[i], TORQUE_LIMITS[i]);
                 cmd_sum[i] += tau[i] as f64;
             }
-            if let Some(f) = self.fault.as_ref() {
-                f.apply(&mut tau);
+            if let Some(f) = self.fault.as_mut() {
+                f.apply(&mut tau, &self.state.qd);
             }
             for i in 0..N_JOINTS {
                 app_sum[i] += tau[i] as f64;
@@ -479,7 +481,18 @@ impl Env {
         }
         let rel = (self.target_pos() - self.eef_pos()).to_array();
         let exact = exo_observation(&jp, &qd, rel);
-        self.sensor.measure(exact, &mut self.rng_noise)
+        // Sensor faults sit inside the sensor: a drift adds to the noisy reading before it is
+        // quantized, a freeze or dropout replaces the final output. Without a sensor fault this
+        // is `Sensor::measure`, operation for operation.
+        let mut reading = self.sensor.add_noise(exact, &mut self.rng_noise);
+        if let Some(f) = self.fault.as_mut() {
+            f.distort_reading(&mut reading);
+        }
+        let mut out = self.sensor.quantize(reading);
+        if let Some(f) = self.fault.as_mut() {
+            f.finish_reading(&mut out);
+        }
+        out
     }
 
     /// (success, progress) by the paper's bars.
@@ -690,6 +703,11 @@ impl Env {
 mod tests {
     use super::*;
 
+    /// See `paper_kinds_reproduce_the_previous_episodes`.
+    const PINNED_LIFT_CONSTANT: u64 = 10_040_784_847_577_325_843;
+    /// See `paper_kinds_reproduce_the_previous_episodes`.
+    const PINNED_DOOR_ZERO: u64 = 12_582_284_355_183_490_300;
+
     fn assert_send<T: Send>() {}
 
     #[test]
@@ -726,6 +744,7 @@ mod tests {
             bits.extend(s.info.exo.iter().map(|v| v.to_bits()));
             bits.extend(s.obs.iter().map(|v| v.to_bits()));
             bits.extend(s.info.discrete_action.iter().map(|v| *v as u32));
+            bits.extend(s.info.tau_applied.iter().map(|v| v.to_bits()));
             bits.push(s.reward.to_bits());
             if s.done {
                 break;
@@ -736,11 +755,11 @@ mod tests {
 
     #[test]
     fn same_seed_gives_bit_identical_episode() {
-        let fault = Some(FaultSpec {
-            kind: crate::fault::FaultKind::StuckAtConstant,
-            joints: vec![1, 5],
-            start_step: 3,
-        });
+        let fault = Some(FaultSpec::new(
+            crate::fault::FaultKind::StuckAtConstant,
+            vec![1, 5],
+            3,
+        ));
         for task in [Task::Door, Task::Lift] {
             let a = scripted_trace(task, 11, fault.clone(), true);
             let b = scripted_trace(task, 11, fault.clone(), true);
@@ -751,15 +770,139 @@ mod tests {
     }
 
     #[test]
+    fn every_kind_gives_bit_identical_episodes_per_seed() {
+        use crate::fault::FaultKind;
+        for task in [Task::Door, Task::Lift] {
+            let normal = scripted_trace(task, 11, None, true);
+            for kind in FaultKind::ALL {
+                let j = kind.joint_choices().start + 1;
+                let fault = Some(FaultSpec::new(kind, vec![j], 3));
+                let a = scripted_trace(task, 11, fault.clone(), true);
+                let b = scripted_trace(task, 11, fault.clone(), true);
+                assert_eq!(a, b, "{task:?} {kind}: same seed must give identical bits");
+                assert_ne!(a, normal, "{task:?} {kind}: the fault must show");
+                let c = scripted_trace(task, 12, fault, true);
+                assert_ne!(a, c, "{task:?} {kind}: another seed must differ");
+            }
+        }
+    }
+
+    /// The paper's two kinds give the episodes they gave before the fault library: FNV-1a of
+    /// the `exo` and `tau_applied` tensors of `sim-host run` files written by the previous
+    /// binary (`--horizon 30 --noise`, the faults below).
+    #[test]
+    fn paper_kinds_reproduce_the_previous_episodes() {
+        use crate::fault::FaultKind;
+        let cases = [
+            (
+                Task::Lift,
+                11,
+                FaultSpec::new(FaultKind::StuckAtConstant, vec![1, 5], 2),
+                PINNED_LIFT_CONSTANT,
+            ),
+            (
+                Task::Door,
+                3,
+                FaultSpec::new(FaultKind::StuckAtZero, vec![1], 3),
+                PINNED_DOOR_ZERO,
+            ),
+        ];
+        for (task, seed, fault, want) in cases {
+            let mut cfg = EnvConfig::new(task);
+            cfg.horizon = 30;
+            cfg.sensor.noise = Some(crate::sensor::NoiseConfig::default());
+            let mut env = Env::new(cfg).unwrap();
+            let mut ctl = crate::scripted::Scripted::new(task);
+            let rec = crate::dataset::record_episode(&mut env, seed, Some(fault), |e| {
+                ctl.act(&e.privileged())
+            })
+            .unwrap();
+            let bytes: Vec<u8> = rec
+                .exo
+                .iter()
+                .flatten()
+                .chain(rec.tau_applied.iter().flatten())
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
+            assert_eq!(
+                crate::dataset::fnv1a64(&bytes),
+                want,
+                "{task:?} seed {seed}"
+            );
+        }
+    }
+
+    #[test]
+    fn each_kind_changes_the_applied_torque_as_documented() {
+        use crate::fault::{FaultKind, FaultParams};
+        let run = |spec: FaultSpec| {
+            let mut cfg = EnvConfig::new(Task::Lift);
+            cfg.horizon = 12;
+            let mut env = Env::new(cfg).unwrap();
+            env.reset_with_fault(2, Some(spec)).unwrap();
+            let mut ctl = crate::scripted::Scripted::new(Task::Lift);
+            (0..12)
+                .map(|_| env.step(&ctl.act(&env.privileged())).info)
+                .collect::<Vec<_>>()
+        };
+        let j = 1;
+        let gain = run(FaultSpec {
+            params: FaultParams::Gain(0.25),
+            ..FaultSpec::new(FaultKind::PartialTorqueLoss, vec![j], 2)
+        });
+        let offset = run(FaultSpec::new(FaultKind::TorqueOffset, vec![j], 2));
+        let intermittent = run(FaultSpec {
+            params: FaultParams::PeriodSteps(3),
+            ..FaultSpec::new(FaultKind::IntermittentStuck, vec![j], 2)
+        });
+        for t in 0..12 {
+            for (infos, name) in [(&gain, "gain"), (&offset, "offset"), (&intermittent, "int")] {
+                let i = &infos[t];
+                assert_eq!(i.fault_active, t >= 2, "{name} step {t}");
+                assert_eq!(i.tau_applied[0], i.tau_cmd[0], "{name}: joint 1 is healthy");
+            }
+            let (g, o, k) = (&gain[t], &offset[t], &intermittent[t]);
+            if t < 2 {
+                assert_eq!(g.tau_applied, g.tau_cmd);
+                assert_eq!(o.tau_applied, o.tau_cmd);
+                assert_eq!(k.tau_applied, k.tau_cmd);
+                continue;
+            }
+            assert!(
+                (g.tau_applied[j] - 0.25 * g.tau_cmd[j]).abs() < 1e-4,
+                "step {t}"
+            );
+            assert!(
+                (o.tau_applied[j] - (o.tau_cmd[j] + 5.0)).abs() < 1e-4,
+                "step {t}"
+            );
+            // stuck on steps 2–4 and 8–10, released on 5–7 and 11
+            if ((t - 2) / 3).is_multiple_of(2) {
+                assert_eq!(k.tau_applied[j], 0.0, "step {t}");
+            } else {
+                assert_eq!(k.tau_applied[j], k.tau_cmd[j], "step {t}");
+            }
+        }
+        // sensor faults: physics and torques untouched
+        let normal = run(FaultSpec::new(FaultKind::SensorDrift, vec![4], 1000));
+        let drift = run(FaultSpec::new(FaultKind::SensorDrift, vec![4], 2));
+        for (a, b) in normal.iter().zip(&drift) {
+            assert_eq!(a.tau_applied, b.tau_applied);
+            assert_eq!(a.progress.to_bits(), b.progress.to_bits());
+        }
+        assert_ne!(normal[5].exo, drift[5].exo);
+    }
+
+    #[test]
     fn fault_overrides_applied_torque_only() {
         let mut env = Env::new(EnvConfig::new(Task::Lift)).unwrap();
         env.reset_with_fault(
             2,
-            Some(FaultSpec {
-                kind: crate::fault::FaultKind::StuckAtConstant,
-                joints: vec![3],
-                start_step: 2,
-            }),
+            Some(FaultSpec::new(
+                crate::fault::FaultKind::StuckAtConstant,
+                vec![3],
+                2,
+            )),
         )
         .unwrap();
         let mut ctl = crate::scripted::Scripted::new(Task::Lift);
@@ -796,11 +939,11 @@ mod tests {
         let mut env = Env::new(EnvConfig::new(Task::Door)).unwrap();
         let r = env.reset_with_fault(
             0,
-            Some(FaultSpec {
-                kind: crate::fault::FaultKind::StuckAtZero,
-                joints: vec![9],
-                start_step: 1,
-            }),
+            Some(FaultSpec::new(
+                crate::fault::FaultKind::StuckAtZero,
+                vec![9],
+                1,
+            )),
         );
         assert!(r.is_err());
     }

@@ -5,11 +5,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
 use sim_host::bench::{bench_task, BenchPolicy};
 use sim_host::check::{par_map, run_check, CheckSettings, EnvCache};
 use sim_host::dataset::{read_episodes, record_episode, write_episodes, EpisodeRecord};
+use sim_host::fault::{FaultDraw, ParamRanges, ValueRange};
 use sim_host::plot::{load_font, render_comparison, Signals};
 use sim_host::scripted::Scripted;
 use sim_host::sensor::{NoiseConfig, QuantConfig};
@@ -83,11 +84,36 @@ impl From<TaskArg> for Task {
     }
 }
 
+/// A fault kind on the command line (`none` = fault-free episodes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum FaultArg {
+    /// No fault.
     None,
+    /// Torque command forced to 0 (the paper's).
     StuckAtZero,
+    /// Torque command stuck at a random value within the joint's limit, drawn at injection
+    /// (the paper's).
     StuckAtConstant,
+    /// Applied torque = g × command (--gain, default 0.5).
+    PartialTorqueLoss,
+    /// Applied torque = command + b, clipped to the joint's limit (--offset, default 5 N·m).
+    TorqueOffset,
+    /// Torque 0 for k control steps, then the command for k, repeating from the start step
+    /// (--period, default 5).
+    IntermittentStuck,
+    /// The joint receives the command of d physics steps earlier, 0 before the episode has d
+    /// (--delay, default 5 = 10 ms).
+    ActuationDelay,
+    /// Extra torque −(c·q̇ + F·tanh(q̇/0.1)) opposing the joint velocity (--viscous, default
+    /// 5 N·m·s/rad; --coulomb, default 0 N·m).
+    JointFriction,
+    /// Sensor: the IMU node's reading freezes at its last healthy value (frames keep coming).
+    SensorFreeze,
+    /// Sensor: the IMU node's 4 channels drift by r per control step, before quantization
+    /// (--drift, default 0.002).
+    SensorDrift,
+    /// Sensor: the IMU node stops sending (NaN in the episode file, no CAN frames).
+    SensorDropout,
 }
 
 impl FaultArg {
@@ -96,7 +122,80 @@ impl FaultArg {
             FaultArg::None => None,
             FaultArg::StuckAtZero => Some(FaultKind::StuckAtZero),
             FaultArg::StuckAtConstant => Some(FaultKind::StuckAtConstant),
+            FaultArg::PartialTorqueLoss => Some(FaultKind::PartialTorqueLoss),
+            FaultArg::TorqueOffset => Some(FaultKind::TorqueOffset),
+            FaultArg::IntermittentStuck => Some(FaultKind::IntermittentStuck),
+            FaultArg::ActuationDelay => Some(FaultKind::ActuationDelay),
+            FaultArg::JointFriction => Some(FaultKind::JointFriction),
+            FaultArg::SensorFreeze => Some(FaultKind::SensorFreeze),
+            FaultArg::SensorDrift => Some(FaultKind::SensorDrift),
+            FaultArg::SensorDropout => Some(FaultKind::SensorDropout),
         }
+    }
+}
+
+/// Fault parameters, each a value or a range LO..HI drawn per episode; unset = the default.
+#[derive(Args, Debug, Clone, Default)]
+struct ParamArgs {
+    /// partial-torque-loss: torque gain g in (0, 1) [default: 0.5, half the torque].
+    #[arg(long, value_name = "G|LO..HI")]
+    gain: Option<ValueRange<f32>>,
+    /// torque-offset: offset b in N·m, |b| ≤ 80, clipped to each joint's limit [default: 5].
+    #[arg(long, value_name = "B|LO..HI", allow_hyphen_values = true)]
+    offset: Option<ValueRange<f32>>,
+    /// intermittent-stuck: k control steps stuck, then k released, ≥ 1 [default: 5 = 0.25 s].
+    #[arg(long, value_name = "K|LO..HI")]
+    period: Option<ValueRange<u32>>,
+    /// actuation-delay: lag d in physics steps (2 ms each), 1..=1000 [default: 5 = 10 ms].
+    #[arg(long, value_name = "D|LO..HI")]
+    delay: Option<ValueRange<u32>>,
+    /// joint-friction: viscous coefficient c in N·m·s/rad, 0..=50 [default: 5, 50× the joint's
+    /// own damping].
+    #[arg(long, value_name = "C|LO..HI")]
+    viscous: Option<ValueRange<f32>>,
+    /// joint-friction: Coulomb friction F in N·m, 0..=5 [default: 0].
+    #[arg(long, value_name = "F|LO..HI")]
+    coulomb: Option<ValueRange<f32>>,
+    /// sensor-drift: bias growth r per control step (m on positions, rad/s on the rate),
+    /// 0 < |r| ≤ 1 [default: 0.002, one noise σ per step].
+    #[arg(long, value_name = "R|LO..HI", allow_hyphen_values = true)]
+    drift: Option<ValueRange<f32>>,
+}
+
+impl ParamArgs {
+    fn ranges(&self) -> ParamRanges {
+        ParamRanges {
+            gain: self.gain,
+            offset_nm: self.offset,
+            period_steps: self.period,
+            delay_physics_steps: self.delay,
+            viscous: self.viscous,
+            coulomb_nm: self.coulomb,
+            drift_per_step: self.drift,
+        }
+    }
+
+    /// Refuses a parameter flag that none of `kinds` reads.
+    fn check_used_by(&self, kinds: &[FaultKind]) -> Result<()> {
+        let r = self.ranges();
+        let unused: Vec<&str> = [
+            "gain", "offset", "period", "delay", "viscous", "coulomb", "drift",
+        ]
+        .into_iter()
+        .filter(|name| kinds.iter().all(|k| r.unused_by(*k).contains(name)))
+        .collect();
+        if let Some(name) = unused.first() {
+            let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+            bail!(
+                "--{name} is not a parameter of {}",
+                if names.is_empty() {
+                    "a fault-free run".to_string()
+                } else {
+                    names.join(", ")
+                }
+            );
+        }
+        Ok(())
     }
 }
 
@@ -153,33 +252,74 @@ impl EnvArgs {
     }
 }
 
-/// Fault options shared by `run` and `render`.
+/// Fault options shared by `run` and `stream`.
 #[derive(Args, Debug, Clone)]
 struct FaultArgs {
-    /// Faulty joints as 1-indexed Panda joint numbers, comma separated (1–3 distinct of 1..7).
-    /// Omitted with a fault: 1–3 random joints per episode, as in the paper.
+    /// Faulty joints as 1-indexed Panda joint numbers, comma separated (1–3 distinct of 1..7;
+    /// sensor faults: the joints 4..7 whose IMU node fails). Omitted with a fault: 1–3 random
+    /// joints per episode, as in the paper.
     #[arg(long, value_delimiter = ',')]
     joints: Option<Vec<usize>>,
-    /// First faulty control step (0 = from the first step). Omitted: uniform in 1..=5.
-    #[arg(long)]
-    start_step: Option<usize>,
+    /// First faulty control step, or a range LO..HI drawn per episode (0 = from the first
+    /// step). Omitted: uniform in 1..=5, as in the paper.
+    #[arg(long, value_name = "S|LO..HI")]
+    start_step: Option<ValueRange<usize>>,
+    #[command(flatten)]
+    params: ParamArgs,
 }
 
 impl FaultArgs {
-    fn spec<R: Rng>(&self, kind: FaultKind, rng: &mut R) -> Result<FaultSpec> {
-        let mut spec = FaultSpec::sample(rng, kind, 1..=5);
-        if let Some(j) = &self.joints {
-            if j.iter().any(|&v| v == 0 || v > 7) {
-                bail!("--joints takes Panda joint numbers 1..7, got {j:?}");
+    fn draw(&self, kind: FaultKind) -> Result<FaultDraw> {
+        self.params.check_used_by(&[kind])?;
+        let joints = match &self.joints {
+            Some(j) => {
+                if j.iter().any(|&v| v == 0 || v > 7) {
+                    bail!("--joints takes Panda joint numbers 1..7, got {j:?}");
+                }
+                Some(j.iter().map(|v| v - 1).collect())
             }
-            spec.joints = j.iter().map(|v| v - 1).collect();
+            None => None,
+        };
+        Ok(FaultDraw {
+            kind,
+            joints,
+            start_step: self.start_step,
+            params: self.params.ranges(),
+        })
+    }
+
+    /// Whether any fault option is set (they need a fault kind).
+    fn any(&self) -> bool {
+        self.joints.is_some()
+            || self.start_step.is_some()
+            || self.params.ranges() != ParamRanges::default()
+    }
+
+    /// Refuses a start step at or past the horizon: the fault would never be injected.
+    fn check_fits(&self, horizon: usize) -> Result<()> {
+        if let Some(r) = self.start_step.filter(|r| r.hi >= horizon) {
+            bail!("--start-step {r} does not fit a horizon of {horizon} control steps");
         }
-        if let Some(s) = self.start_step {
-            spec.start_step = s;
-        }
-        spec.validate()
-            .map_err(|e| anyhow::anyhow!("invalid fault: {e}"))?;
-        Ok(spec)
+        Ok(())
+    }
+
+    /// One fault spec per episode, drawn in episode order from a seeded RNG.
+    fn specs(&self, fault: FaultArg, seed: u64, n: usize) -> Result<Vec<Option<FaultSpec>>> {
+        let Some(kind) = fault.kind() else {
+            if self.any() {
+                bail!("--joints/--start-step and the fault parameters need a --fault kind");
+            }
+            return Ok(vec![None; n]);
+        };
+        let draw = self.draw(kind)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xfa17_5eed);
+        (0..n)
+            .map(|_| {
+                draw.sample(&mut rng)
+                    .map(Some)
+                    .map_err(|e| anyhow::anyhow!("invalid fault: {e}"))
+            })
+            .collect()
     }
 }
 
@@ -229,6 +369,14 @@ struct CheckArgs {
     /// Control steps per episode (default 100).
     #[arg(long)]
     horizon: Option<usize>,
+    /// Fault kinds to check, comma separated (default: all ten).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    kinds: Option<Vec<FaultArg>>,
+    /// Injection step, or a range LO..HI drawn per episode (default: 1..5, the paper's).
+    #[arg(long, value_name = "S|LO..HI", default_value = "1..5")]
+    start_step: ValueRange<usize>,
+    #[command(flatten)]
+    params: ParamArgs,
     /// Worker threads (default: all cores).
     #[arg(long, value_parser = at_least_one)]
     threads: Option<usize>,
@@ -283,6 +431,8 @@ struct RenderArgs {
     /// First faulty control step.
     #[arg(long, default_value_t = 3)]
     start_step: usize,
+    #[command(flatten)]
+    params: ParamArgs,
     /// What to plot.
     #[arg(long, value_enum, default_value_t = SignalArg::Joints)]
     signals: SignalArg,
@@ -374,21 +524,15 @@ fn cmd_run(a: RunArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    if a.fault == FaultArg::None
-        && (a.fault_args.joints.is_some() || a.fault_args.start_step.is_some())
-    {
-        bail!("--joints/--start-step need --fault stuck-at-zero or stuck-at-constant");
-    }
+    a.fault_args.check_fits(cfg.horizon)?;
     // Fault specs are drawn up front from a seeded RNG, so a run is reproducible.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xfa17_5eed);
-    let mut jobs = Vec::with_capacity(a.episodes);
-    for i in 0..a.episodes {
-        let fault = match a.fault.kind() {
-            Some(k) => Some(a.fault_args.spec(k, &mut rng)?),
-            None => None,
-        };
-        jobs.push((a.seed + i as u64, fault));
-    }
+    let jobs: Vec<(u64, Option<FaultSpec>)> = a
+        .fault_args
+        .specs(a.fault, a.seed, a.episodes)?
+        .into_iter()
+        .enumerate()
+        .map(|(i, f)| (a.seed + i as u64, f))
+        .collect();
     let pb = bar(jobs.len(), "run");
     let make = |_t: Task| cfg.clone();
     let records = par_map(
@@ -430,14 +574,31 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 }
 
 fn cmd_check(a: CheckArgs) -> Result<()> {
-    let s = CheckSettings {
-        episodes: a.episodes,
-        fault_episodes: a.fault_episodes,
-        seed0: a.seed,
-        fault_start: (1, 5),
-        threads: threads(a.threads),
-        horizon: a.horizon,
+    let kinds: Vec<FaultKind> = match &a.kinds {
+        Some(k) => {
+            if k.contains(&FaultArg::None) {
+                bail!(
+                    "--kinds lists fault kinds; `none` is not one (fault-free episodes always run)"
+                );
+            }
+            k.iter().filter_map(|f| f.kind()).collect()
+        }
+        None => FaultKind::ALL.to_vec(),
     };
+    a.params.check_used_by(&kinds)?;
+    let mut s = CheckSettings::new(a.episodes, a.fault_episodes, a.seed, threads(a.threads));
+    s.horizon = a.horizon;
+    s.kinds = kinds;
+    s.fault_start = (a.start_step.lo, a.start_step.hi);
+    s.params = a.params.ranges();
+    if let Some(h) = s.horizon {
+        if s.fault_start.1 >= h {
+            bail!(
+                "--start-step {} does not fit a horizon of {h}",
+                a.start_step
+            );
+        }
+    }
     if s.episodes == 0 && s.fault_episodes == 0 {
         bail!("nothing to run: --episodes and --fault-episodes are both 0");
     }
@@ -471,19 +632,38 @@ fn cmd_check(a: CheckArgs) -> Result<()> {
             t.mean_progress
         );
     }
-    if !report.faults.is_empty() {
-        println!("single-joint faults (injected at a step uniform in 1..=5), success rate:");
-        println!("  task  kind                j1     j2     j3     j4     j5     j6     j7");
-        for task in ["door", "lift"] {
-            for kind in [FaultKind::StuckAtZero, FaultKind::StuckAtConstant] {
-                let row: Vec<String> = report
-                    .faults
-                    .iter()
-                    .filter(|f| f.task == task && f.kind == kind)
-                    .map(|f| format!("{:5.0}%", 100.0 * f.success_rate))
-                    .collect();
-                println!("  {:5} {:18} {}", task, kind.name(), row.join("  "));
-            }
+    if !report.kinds.is_empty() {
+        println!(
+            "single-joint faults (injected at a step in {}), success rate over all joints:",
+            a.start_step
+        );
+        println!("  task  kind                  success  fault-free  parameters");
+        for k in &report.kinds {
+            println!(
+                "  {:5} {:20} {:6.1}%  {:>9}   {}",
+                k.task,
+                k.kind.name(),
+                100.0 * k.success_rate,
+                k.fault_free_success_rate
+                    .map_or("-".into(), |r| format!("{:.1}%", 100.0 * r)),
+                k.params
+            );
+        }
+        println!("per joint (sensor faults: the joint carrying the IMU node):");
+        println!("  task  kind                    j1     j2     j3     j4     j5     j6     j7");
+        for k in &report.kinds {
+            let row: Vec<String> = (1..=7)
+                .map(|jn| {
+                    report
+                        .faults
+                        .iter()
+                        .find(|f| f.task == k.task && f.kind == k.kind && f.joint == jn)
+                        .map_or("     -".into(), |f| {
+                            format!("{:5.0}%", 100.0 * f.success_rate)
+                        })
+                })
+                .collect();
+            println!("  {:5} {:20} {}", k.task, k.kind.name(), row.join("  "));
         }
     }
     Ok(())
@@ -535,18 +715,21 @@ fn cmd_render(a: RenderArgs) -> Result<()> {
     let cfg = a.env.build(task)?;
     ensure_parent(&a.out)?;
     let Some(kind) = a.fault.kind() else {
-        bail!("render compares against a faulty episode: pick --fault stuck-at-zero or stuck-at-constant");
+        bail!("render compares against a faulty episode: pick a --fault kind");
     };
+    a.params.check_used_by(&[kind])?;
     if a.joints.iter().any(|&v| v == 0 || v > 7) {
         bail!(
             "--joints takes Panda joint numbers 1..7, got {:?}",
             a.joints
         );
     }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xfa17_5eed);
     let spec = FaultSpec {
         kind,
         joints: a.joints.iter().map(|v| v - 1).collect(),
         start_step: a.start_step,
+        params: a.params.ranges().draw(kind, &mut rng),
     };
     spec.validate()
         .map_err(|e| anyhow::anyhow!("invalid fault: {e}"))?;
@@ -568,7 +751,10 @@ fn cmd_render(a: RenderArgs) -> Result<()> {
         } else {
             "failure"
         },
-        kind.name(),
+        match spec.params {
+            sim_host::fault::FaultParams::None => kind.name().to_string(),
+            p => format!("{} ({p})", kind.name()),
+        },
         joints.join("+"),
         spec.start_step,
         if faulty.final_success() {
@@ -604,14 +790,11 @@ fn cmd_stream(a: StreamArgs) -> Result<()> {
         None => {
             let task: Task = a.task.into();
             let cfg = a.env.build(task)?;
+            a.fault_args.check_fits(cfg.horizon)?;
             let mut env = Env::new(cfg).map_err(anyhow::Error::msg)?;
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed ^ 0xfa17_5eed);
+            let specs = a.fault_args.specs(a.fault, a.seed, a.count)?;
             let mut out = Vec::with_capacity(a.count);
-            for i in 0..a.count {
-                let fault = match a.fault.kind() {
-                    Some(k) => Some(a.fault_args.spec(k, &mut rng)?),
-                    None => None,
-                };
+            for (i, fault) in specs.into_iter().enumerate() {
                 let mut ctl = Scripted::new(task);
                 out.push(
                     record_episode(&mut env, a.seed + i as u64, fault, |e| {
@@ -681,5 +864,149 @@ fn at_least_one(s: &str) -> Result<usize, String> {
         Ok(0) => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
         Err(e) => Err(e.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+    use sim_host::fault::FaultParams;
+
+    #[test]
+    fn cli_definition_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn every_kind_has_a_cli_name_that_parses_back() {
+        assert_eq!(FaultArg::value_variants().len(), FaultKind::ALL.len() + 1);
+        for kind in FaultKind::ALL {
+            let arg = FaultArg::value_variants()
+                .iter()
+                .find(|a| a.kind() == Some(kind))
+                .unwrap_or_else(|| panic!("{kind} has no --fault value"));
+            let value = arg.to_possible_value().unwrap();
+            let name = value.get_name();
+            assert_eq!(name.parse::<FaultKind>(), Ok(kind));
+            assert_eq!(FaultArg::from_str(name, false), Ok(*arg));
+            assert!(value.get_help().is_some(), "{kind} is documented in --help");
+        }
+    }
+
+    fn run_args(extra: &[&str]) -> Result<RunArgs, clap::Error> {
+        let mut argv = vec![
+            "sim-host",
+            "run",
+            "--task",
+            "door",
+            "--out",
+            "x.safetensors",
+        ];
+        argv.extend_from_slice(extra);
+        match Cli::try_parse_from(argv)?.cmd {
+            Cmd::Run(a) => Ok(a),
+            _ => unreachable!(),
+        }
+    }
+
+    #[test]
+    fn run_flags_become_fault_specs() {
+        let a = run_args(&[
+            "--fault",
+            "partial-torque-loss",
+            "--gain",
+            "0.2..0.4",
+            "--start-step",
+            "10..20",
+            "--joints",
+            "2,5",
+        ])
+        .unwrap();
+        let specs = a.fault_args.specs(a.fault, a.seed, 20).unwrap();
+        for s in specs.iter().map(|s| s.as_ref().unwrap()) {
+            assert_eq!(s.kind, FaultKind::PartialTorqueLoss);
+            assert_eq!(s.joints, vec![1, 4]);
+            assert!((10..=20).contains(&s.start_step));
+            assert!(matches!(s.params, FaultParams::Gain(g) if (0.2..=0.4).contains(&g)));
+        }
+        // the same command line gives the same specs
+        assert_eq!(specs, a.fault_args.specs(a.fault, a.seed, 20).unwrap());
+        // defaults: the kind's documented parameters
+        let a = run_args(&["--fault", "joint-friction", "--start-step", "7"]).unwrap();
+        let s = a.fault_args.specs(a.fault, 0, 1).unwrap()[0]
+            .clone()
+            .unwrap();
+        assert_eq!(s.start_step, 7);
+        assert_eq!(
+            s.params,
+            FaultParams::Friction {
+                viscous: 5.0,
+                coulomb: 0.0
+            }
+        );
+        // negative values where they make sense
+        let a = run_args(&["--fault", "torque-offset", "--offset", "-3"]).unwrap();
+        let s = a.fault_args.specs(a.fault, 0, 1).unwrap()[0]
+            .clone()
+            .unwrap();
+        assert_eq!(s.params, FaultParams::OffsetNm(-3.0));
+        let a = run_args(&["--fault", "sensor-drift", "--drift", "-0.01..-0.001"]).unwrap();
+        let s = a.fault_args.specs(a.fault, 0, 1).unwrap()[0]
+            .clone()
+            .unwrap();
+        assert!(matches!(s.params, FaultParams::DriftPerStep(r) if (-0.01..=-0.001).contains(&r)));
+        // sensor faults take the joints carrying IMU nodes
+        let a = run_args(&["--fault", "sensor-dropout", "--joints", "4,7"]).unwrap();
+        let s = a.fault_args.specs(a.fault, 0, 1).unwrap()[0]
+            .clone()
+            .unwrap();
+        assert_eq!(s.joints, vec![3, 6]);
+        let a = run_args(&["--fault", "sensor-freeze", "--joints", "2"]).unwrap();
+        assert!(a.fault_args.specs(a.fault, 0, 1).is_err());
+        // a parameter of another kind, a parameter without a fault, a bad range: refused
+        let a = run_args(&["--fault", "torque-offset", "--gain", "0.5"]).unwrap();
+        assert!(a.fault_args.specs(a.fault, 0, 1).is_err());
+        let a = run_args(&["--delay", "3"]).unwrap();
+        assert!(a.fault_args.specs(a.fault, 0, 1).is_err());
+        assert!(run_args(&["--fault", "actuation-delay", "--delay", "9..3"]).is_err());
+        let a = run_args(&["--fault", "partial-torque-loss", "--gain", "1.5"]).unwrap();
+        assert!(a.fault_args.specs(a.fault, 0, 1).is_err());
+        // no fault: no specs
+        let a = run_args(&[]).unwrap();
+        assert_eq!(a.fault_args.specs(a.fault, 0, 3).unwrap(), vec![None; 3]);
+    }
+
+    #[test]
+    fn check_takes_kinds_ranges_and_parameters() {
+        let cli = Cli::try_parse_from([
+            "sim-host",
+            "check",
+            "--kinds",
+            "stuck-at-zero,actuation-delay",
+            "--start-step",
+            "10..30",
+            "--delay",
+            "25",
+        ])
+        .unwrap();
+        let Cmd::Check(a) = cli.cmd else {
+            unreachable!()
+        };
+        assert_eq!(
+            a.kinds,
+            Some(vec![FaultArg::StuckAtZero, FaultArg::ActuationDelay])
+        );
+        assert_eq!(a.start_step, ValueRange { lo: 10, hi: 30 });
+        assert_eq!(
+            a.params.ranges().delay_physics_steps,
+            Some(ValueRange::fixed(25))
+        );
+        let default = Cli::try_parse_from(["sim-host", "check"]).unwrap();
+        let Cmd::Check(d) = default.cmd else {
+            unreachable!()
+        };
+        assert_eq!(d.start_step, ValueRange { lo: 1, hi: 5 });
+        assert!(d.kinds.is_none());
     }
 }

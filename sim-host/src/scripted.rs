@@ -275,11 +275,7 @@ mod tests {
     fn elbow_stuck_at_zero_breaks_lift() {
         // Joint 4 (the elbow) carries the forearm against gravity: with zero torque from step 1
         // the arm folds onto its joint limit and cannot lift the cube.
-        let f = FaultSpec {
-            kind: FaultKind::StuckAtZero,
-            joints: vec![3],
-            start_step: 1,
-        };
+        let f = FaultSpec::new(FaultKind::StuckAtZero, vec![3], 1);
         assert_eq!(success_rate(Task::Lift, 0..3, Some(f)), 0.0);
     }
 

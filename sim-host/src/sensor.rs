@@ -112,6 +112,11 @@ impl Sensor {
 
     /// Applies noise (from `rng`) and quantization to an exact observation.
     pub fn measure<R: Rng>(&self, exact: [f32; EXO_DIM], rng: &mut R) -> [f32; EXO_DIM] {
+        self.quantize(self.add_noise(exact, rng))
+    }
+
+    /// The noise half of [`Sensor::measure`] (a sensor fault's drift goes in between).
+    pub fn add_noise<R: Rng>(&self, exact: [f32; EXO_DIM], rng: &mut R) -> [f32; EXO_DIM] {
         let mut o = exact;
         if let Some(n) = self.cfg.noise {
             for (i, v) in o.iter_mut().enumerate() {
@@ -128,6 +133,12 @@ impl Sensor {
                 *v += w + self.bias[i];
             }
         }
+        o
+    }
+
+    /// The quantization half of [`Sensor::measure`].
+    pub fn quantize(&self, reading: [f32; EXO_DIM]) -> [f32; EXO_DIM] {
+        let mut o = reading;
         if let Some(q) = self.cfg.quant {
             for (i, v) in o.iter_mut().enumerate() {
                 let step = match i {
