@@ -29,6 +29,9 @@ enum Command {
     Merge(cmd::pipeline::MergeArgs),
     /// AVRIL alone under variants of its configuration (the paper's open readings).
     Ablation(cmd::ablation::AblationArgs),
+    /// Record SAC-driven (or scripted) episodes, optionally faulty, as an episode file and a
+    /// candump log: what an end-to-end test of a shipped detector replays.
+    Record(cmd::record::RecordArgs),
     /// Export a trained detector as f32 and int8 blobs for the firmware.
     Export(cmd::export::ExportArgs),
     /// Compare f32 and int8 (and other schemes) detectors: AUC_a, reward error, sizes, cost.
@@ -51,6 +54,7 @@ fn main() {
         Command::Pipeline(a) => cmd::pipeline::run(a),
         Command::Merge(a) => cmd::pipeline::merge(a),
         Command::Ablation(a) => cmd::ablation::run(a),
+        Command::Record(a) => cmd::record::run(a),
         Command::Export(a) => cmd::export::run(a),
         Command::QuantReport(a) => cmd::export::run_quant_report(a),
     };

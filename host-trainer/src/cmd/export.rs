@@ -74,6 +74,11 @@ pub struct QuantReportArgs {
     /// Count instructions per inference of each blob with callgrind (needs valgrind).
     #[arg(long)]
     pub instructions: bool,
+    /// The output of `scripts/mcu.sh --json`: adds its Cortex-M4 columns (flash, RAM with the
+    /// stack, instructions per inference and per MAC of the shipped blob of the same task and
+    /// scheme; the same layer shapes, so the same costs).
+    #[arg(long)]
+    pub mcu: Option<PathBuf>,
     /// Output folder (table, JSON, plot, blobs).
     #[arg(long, default_value = "runs/quant-report")]
     pub out: PathBuf,
@@ -320,10 +325,17 @@ fn report_files(a: &QuantReportArgs) -> Result<Vec<report::ReportRow>> {
 /// Runs `quant-report`.
 pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let rows = match &a.run {
+    let mut rows = match &a.run {
         Some(run) => report_run(run, &a)?,
         None => report_files(&a)?,
     };
+    if let Some(path) = &a.mcu {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let figures =
+            report::read_target_figures(&text).with_context(|| format!("in {}", path.display()))?;
+        report::attach_target_figures(&mut rows, &figures);
+    }
     let stem = match (&a.run, &a.task) {
         (None, Some(t)) => format!("{t}_quant_report"),
         _ => "quant_report".to_string(),

@@ -3,6 +3,7 @@ pub mod ablation;
 pub mod collect;
 pub mod export;
 pub mod pipeline;
+pub mod record;
 pub mod sac;
 
 /// A count that must be at least 1 (rounds, episodes, threads).

@@ -37,6 +37,68 @@ pub struct ReportRow {
     pub state_bytes: usize,
     /// Instructions per inference (callgrind), when measured.
     pub instructions: Option<u64>,
+    /// Cortex-M4 figures of this task's and scheme's shipped blob (`scripts/mcu.sh --json`,
+    /// `quant-report --mcu`): the same layer shapes, so the same costs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cortex_m4: Option<TargetFigures>,
+}
+
+/// One image's figures on the Cortex-M4F in QEMU, as `scripts/mcu.sh --json` measures them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct TargetFigures {
+    /// Flash: text + rodata + data of the image, blob included.
+    pub flash_bytes: u64,
+    /// RAM: data + bss plus the measured stack peak.
+    pub ram_bytes: u64,
+    /// Instructions per inference, counted in the emulator.
+    pub instructions_per_inference: u64,
+    /// Instructions per multiply-accumulate.
+    pub instructions_per_mac: f64,
+}
+
+/// The per-image figures of a `scripts/mcu.sh --json` line, keyed `<task>_<scheme>` (e.g.
+/// `door_int8`); Cortex-M0 images (`m0_*`) are left out.
+pub fn read_target_figures(json: &str) -> anyhow::Result<BTreeMap<String, TargetFigures>> {
+    #[derive(serde::Deserialize)]
+    struct Image {
+        flash_bytes: u64,
+        ram_bytes: u64,
+        stack_peak_bytes: u64,
+        instructions_per_inference: u64,
+        instructions_per_mac: f64,
+    }
+    #[derive(serde::Deserialize)]
+    struct McuReport {
+        schemes: BTreeMap<String, Image>,
+    }
+    let line = json
+        .lines()
+        .rev()
+        .find(|l| l.trim_start().starts_with('{'))
+        .ok_or_else(|| anyhow::anyhow!("no JSON line (the output of scripts/mcu.sh --json)"))?;
+    let r: McuReport = serde_json::from_str(line)
+        .map_err(|e| anyhow::anyhow!("not a scripts/mcu.sh --json report: {e}"))?;
+    Ok(r.schemes
+        .into_iter()
+        .filter(|(k, _)| !k.starts_with("m0_"))
+        .map(|(k, i)| {
+            let f = TargetFigures {
+                flash_bytes: i.flash_bytes,
+                ram_bytes: i.ram_bytes + i.stack_peak_bytes,
+                instructions_per_inference: i.instructions_per_inference,
+                instructions_per_mac: i.instructions_per_mac,
+            };
+            (k, f)
+        })
+        .collect())
+}
+
+/// Attaches the Cortex-M4 figures of `figures` to the rows of the same task and scheme.
+pub fn attach_target_figures(rows: &mut [ReportRow], figures: &BTreeMap<String, TargetFigures>) {
+    for r in rows {
+        let key = format!("{}_{}", r.task, r.scheme.replace('-', "_"));
+        r.cortex_m4 = figures.get(&key).copied();
+    }
 }
 
 /// Rewards of every step of `episodes` through a blob, as the firmware computes them.
@@ -131,6 +193,7 @@ pub fn task_rows(
                 blob_bytes: blob.len(),
                 state_bytes: state_bytes(),
                 instructions: *instructions,
+                cortex_m4: None,
             });
         }
     }
@@ -139,12 +202,21 @@ pub fn task_rows(
 
 /// The rows as a Markdown table.
 pub fn markdown(rows: &[ReportRow]) -> String {
+    let target = rows.iter().any(|r| r.cortex_m4.is_some());
     let mut s = String::from(
-        "| task | fault | scheme | AUC_a | ΔAUC_a | reward MAE | reward max err | MAE on normal | blob B | state B | instr/inference |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| task | fault | scheme | AUC_a | ΔAUC_a | reward MAE | reward max err | MAE on normal | blob B | state B | instr/inference |",
     );
+    if target {
+        s.push_str(" M4 flash B | M4 RAM B | M4 instr/inference | M4 instr/MAC |");
+    }
+    s.push_str("\n|---|---|---|---|---|---|---|---|---|---|---|");
+    if target {
+        s.push_str("---|---|---|---|");
+    }
+    s.push('\n');
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.4} | {:+.4} | {:.2e} | {:.2e} | {:.2e} | {} | {} | {} |\n",
+            "| {} | {} | {} | {:.4} | {:+.4} | {:.2e} | {:.2e} | {:.2e} | {} | {} | {} |",
             r.task,
             r.fault,
             r.scheme,
@@ -157,6 +229,19 @@ pub fn markdown(rows: &[ReportRow]) -> String {
             r.state_bytes,
             r.instructions.map_or("-".to_string(), |i| i.to_string())
         ));
+        if target {
+            match r.cortex_m4 {
+                Some(t) => s.push_str(&format!(
+                    " {} | {} | {} | {:.2} |",
+                    t.flash_bytes,
+                    t.ram_bytes,
+                    t.instructions_per_inference,
+                    t.instructions_per_mac
+                )),
+                None => s.push_str(" - | - | - | - |"),
+            }
+        }
+        s.push('\n');
     }
     s
 }
@@ -227,4 +312,62 @@ pub fn plot(rows: &[ReportRow], path: &std::path::Path) -> anyhow::Result<()> {
         .draw()?;
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(task: &str, scheme: &str) -> ReportRow {
+        ReportRow {
+            task: task.into(),
+            fault: "stuck-at-zero".into(),
+            scheme: scheme.into(),
+            auc_a: 0.9,
+            delta_auc_a: 0.0,
+            reward_mae: 0.0,
+            reward_max_err: 0.0,
+            reward_mae_normal: 0.0,
+            blob_bytes: 1,
+            state_bytes: 1,
+            instructions: None,
+            cortex_m4: None,
+        }
+    }
+
+    #[test]
+    fn mcu_figures_join_the_rows_of_their_task_and_scheme() {
+        // A trimmed `scripts/mcu.sh --json` line, after a progress line.
+        let out = "mcu: building\n{\"ok\": true, \"schemes\": {\
+            \"door_int8\": {\"matches_host\": true, \"flash_bytes\": 50204, \"ram_bytes\": 4, \
+            \"stack_peak_bytes\": 4448, \"instructions_per_inference\": 14898, \
+            \"instructions_per_mac\": 2.739}, \
+            \"m0_door_int8\": {\"flash_bytes\": 44464, \"ram_bytes\": 4, \
+            \"stack_peak_bytes\": 4560, \"instructions_per_inference\": 103116, \
+            \"instructions_per_mac\": 18.955}}}\n";
+        let f = read_target_figures(out).unwrap();
+        assert_eq!(f.len(), 1, "Cortex-M0 images are left out");
+        let mut rows = vec![
+            row("door", "int8"),
+            row("door", "int16x8"),
+            row("lift", "int8"),
+        ];
+        attach_target_figures(&mut rows, &f);
+        assert_eq!(
+            rows[0].cortex_m4,
+            Some(TargetFigures {
+                flash_bytes: 50204,
+                ram_bytes: 4452,
+                instructions_per_inference: 14898,
+                instructions_per_mac: 2.739,
+            })
+        );
+        assert_eq!(rows[1].cortex_m4, None);
+        assert_eq!(rows[2].cortex_m4, None);
+        let md = markdown(&rows);
+        assert!(md.contains("| 50204 | 4452 | 14898 | 2.74 |"), "{md}");
+        assert!(md.contains("| - | - | - | - |"), "{md}");
+        assert!(read_target_figures("no json here").is_err());
+        assert!(read_target_figures("{\"schemes\": 3}").is_err());
+    }
 }

@@ -1,0 +1,124 @@
+//! `host-trainer record` drives the shipped SAC policy and writes what an end-to-end test
+//! replays: a candump log of the sensor frames (6 per control step) and the episode file.
+
+use std::process::Command;
+
+fn record(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .arg("record")
+        .args(args)
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn records_a_faulty_sac_episode_as_candump_and_episode_file() {
+    let dir = std::env::temp_dir().join(format!("ht-record-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log = dir.join("door.log");
+    let eps = dir.join("door.safetensors");
+    let out = record(&[
+        "--task",
+        "door",
+        "--seed",
+        "7",
+        "--fault",
+        "stuck-at-zero",
+        "--joints",
+        "2",
+        "--start-step",
+        "3",
+        "--candump",
+        log.to_str().unwrap(),
+        "--out",
+        eps.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert_eq!(line["seed"], 7);
+    assert_eq!(line["fault"], "stuck_at_zero");
+    let steps = line["steps"].as_u64().unwrap() as usize;
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(
+        text.lines().count(),
+        6 * steps,
+        "one marker and five IMU frames per step"
+    );
+    let set = host_trainer::dataset::read_episodes(&eps).unwrap();
+    let recorded = set.episodes();
+    assert_eq!(recorded.len(), 1);
+    assert!(!recorded[0].is_normal());
+    // The same seed records the same frames (timestamps aside).
+    let again = dir.join("again.log");
+    let out = record(&[
+        "--task",
+        "door",
+        "--seed",
+        "7",
+        "--fault",
+        "stuck-at-zero",
+        "--joints",
+        "2",
+        "--start-step",
+        "3",
+        "--candump",
+        again.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let frames = |t: &str| -> Vec<String> {
+        t.lines()
+            .map(|l| l.split_once(' ').map_or("", |(_, f)| f).to_string())
+            .collect()
+    };
+    assert_eq!(
+        frames(&text),
+        frames(&std::fs::read_to_string(&again).unwrap())
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_arguments_are_refused_with_the_reason() {
+    let out = record(&[
+        "--task",
+        "door",
+        "--fault",
+        "stuck-at-zero",
+        "--joints",
+        "9",
+        "--candump",
+        "x.log",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("joint 9"));
+    let out = record(&[
+        "--task",
+        "door",
+        "--fault",
+        "stuck-at-zero",
+        "--candump",
+        "x.log",
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--joints"));
+    let out = record(&["--task", "door"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nothing to write"));
+    let out = record(&[
+        "--task",
+        "door",
+        "--fault",
+        "bogus",
+        "--joints",
+        "1",
+        "--candump",
+        "x.log",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown fault kind"));
+}
