@@ -118,6 +118,8 @@ pub struct CollectConfig {
     pub horizon: Option<usize>,
     /// Injection steps, inclusive (the paper: 1..=5).
     pub fault_start: (usize, usize),
+    /// The fault kinds, one faulty set each (the paper: [`FAULT_KINDS`]).
+    pub faults: Vec<FaultKind>,
     /// Give up on the normal set after this many attempts per requested episode.
     pub max_attempts_per_episode: usize,
     /// The exogenous sensor: exact, or IMU-like noise with a per-episode bias.
@@ -186,6 +188,7 @@ impl CollectConfig {
             threads: default_threads(),
             horizon: None,
             fault_start: (1, 5),
+            faults: FAULT_KINDS.to_vec(),
             max_attempts_per_episode: 4,
             sensor: SensorProfile::Clean,
             progress: true,
@@ -398,7 +401,7 @@ pub fn fault_specs(cfg: &CollectConfig, kind: FaultKind) -> Vec<FaultSpec> {
     let stream = match kind {
         FaultKind::StuckAtZero => 0x5a45_524f,
         FaultKind::StuckAtConstant => 0x434f_4e53,
-        // The library's other kinds (not collected by the pipeline yet): one stream each.
+        // The library's other kinds: one stream each.
         other => 0x4b49_4e44 + other as u64,
     };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (stream << 16) ^ 0xfa17);
@@ -483,7 +486,7 @@ pub fn to_episode_set(cfg: &CollectConfig, set: &CollectedSet) -> EpisodeSet {
 pub struct TaskCollection {
     /// Normal set.
     pub normal: CollectedSet,
-    /// Faulty sets, in [`FAULT_KINDS`] order.
+    /// Faulty sets, in the order of [`CollectConfig::faults`].
     pub faulty: Vec<CollectedSet>,
 }
 
@@ -493,7 +496,8 @@ pub fn collect_task(cfg: &CollectConfig) -> Result<TaskCollection, String> {
         return Err("episodes must be at least 1".into());
     }
     let normal = collect_normal(cfg)?;
-    let faulty = FAULT_KINDS
+    let faulty = cfg
+        .faults
         .iter()
         .map(|&k| collect_faulty(cfg, k))
         .collect::<Result<Vec<_>, _>>()?;

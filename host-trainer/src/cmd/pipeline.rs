@@ -48,6 +48,10 @@ pub struct PipelineArgs {
     /// The exogenous sensor for training and evaluation alike (default: the config's, clean).
     #[arg(long, value_enum)]
     sensor: Option<SensorProfile>,
+    /// Fault kinds to collect and evaluate, one faulty set each (default: the config's, the
+    /// paper's two); `sim-host run --help` lists the library.
+    #[arg(long, num_args = 1.., value_delimiter = ',')]
+    faults: Vec<sim_host::FaultKind>,
     /// Set the input of AVRIL and every per-step baseline (k-NN, Mahalanobis, both OC-SVMs):
     /// the observation, or the Markov state (o_t, o_t − o_{t−1}).
     #[arg(long, value_enum)]
@@ -117,6 +121,9 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
     }
     if let Some(s) = args.state {
         cfg.set_state(s);
+    }
+    if !args.faults.is_empty() {
+        cfg.collect.faults = args.faults.clone();
     }
     cfg.validate().map_err(anyhow::Error::msg)?;
     if args.print_config {

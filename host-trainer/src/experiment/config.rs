@@ -44,6 +44,9 @@ pub struct CollectSection {
     /// The exogenous sensor for training and evaluation alike: `clean` or `realistic` (noise,
     /// per-episode bias, CAN quantization).
     pub sensor: crate::collect::SensorProfile,
+    /// Fault kinds collected and evaluated, one faulty set each (sim-host's library, default
+    /// parameters; `sensor_dropout` is the monitor's link check, not a reward's: refused).
+    pub faults: Vec<sim_host::FaultKind>,
 }
 
 impl Default for CollectSection {
@@ -56,6 +59,7 @@ impl Default for CollectSection {
             models_dir: "models".into(),
             reuse: true,
             sensor: crate::collect::SensorProfile::Clean,
+            faults: crate::collect::FAULT_KINDS.to_vec(),
         }
     }
 }
@@ -301,6 +305,31 @@ impl PipelineConfig {
         if p.latest_injection == 0 {
             return Err("protocol.latest_injection must be at least 1".into());
         }
+        let faults = &self.collect.faults;
+        if faults.is_empty() {
+            return Err("collect.faults must name at least one fault kind".into());
+        }
+        if let Some(k) = faults
+            .iter()
+            .find(|&&k| k == sim_host::FaultKind::SensorDropout)
+        {
+            return Err(format!(
+                "collect.faults: {} leaves a node silent: the monitor reports it as degraded \
+                 (its link check), there is no reward to score",
+                k.name()
+            ));
+        }
+        if let Some((i, k)) = faults
+            .iter()
+            .enumerate()
+            .find(|(i, k)| faults[..*i].contains(k))
+        {
+            return Err(format!(
+                "collect.faults lists {} twice (entry {})",
+                k.name(),
+                i + 1
+            ));
+        }
         if !(self.alarm.false_alarm_rate > 0.0 && self.alarm.false_alarm_rate < 1.0) {
             return Err("alarm.false_alarm_rate must be in (0, 1)".into());
         }
@@ -391,6 +420,40 @@ mod tests {
         assert!(PipelineConfig::merge_toml(&c, "[protocol]\nbogus = 1\n").is_err());
         assert!(PipelineConfig::merge_toml(&c, "[protocol]\neval_episodes = 500\n").is_err());
         assert!(PipelineConfig::merge_toml(&c, "not toml [").is_err());
+    }
+
+    #[test]
+    fn fault_kinds_are_checked() {
+        let base = PipelineConfig::profile(Profile::Quick);
+        assert_eq!(base.collect.faults, crate::collect::FAULT_KINDS.to_vec());
+        for (toml, why) in [
+            ("[collect]\nfaults = []\n", "at least one"),
+            ("[collect]\nfaults = [\"sensor_dropout\"]\n", "degraded"),
+            (
+                "[collect]\nfaults = [\"torque_offset\", \"torque_offset\"]\n",
+                "twice",
+            ),
+        ] {
+            let err = PipelineConfig::merge_toml(&base, toml)
+                .and_then(|c| c.validate())
+                .unwrap_err();
+            assert!(err.contains(why), "{toml}: {err}");
+        }
+        assert!(PipelineConfig::merge_toml(&base, "[collect]\nfaults = [\"bogus\"]\n").is_err());
+    }
+
+    #[test]
+    fn the_fault_library_config_names_every_scorable_kind() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let text = std::fs::read_to_string(dir.join("pipeline-fault-library.toml")).unwrap();
+        let c =
+            PipelineConfig::merge_toml(&PipelineConfig::profile(Profile::Quick), &text).unwrap();
+        c.validate().unwrap();
+        let want: Vec<sim_host::FaultKind> = sim_host::FaultKind::ALL
+            .into_iter()
+            .filter(|&k| k != sim_host::FaultKind::SensorDropout)
+            .collect();
+        assert_eq!(c.collect.faults, want);
     }
 
     #[test]

@@ -35,7 +35,7 @@ use super::selection::{self, SelectionRecord};
 use super::{figures, tables};
 use crate::collect::{
     collect_task, make_controller, resolve_controller, run_one, set_name_of, set_path, write_task,
-    CollectConfig, CollectSummary, FAULT_KINDS,
+    CollectConfig, CollectSummary,
 };
 use crate::dataset::{read_episodes, Episode};
 use crate::method::NormalEpisodes;
@@ -68,6 +68,7 @@ fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
         threads: cfg.protocol.threads,
         horizon: cfg.collect.horizon,
         sensor: cfg.collect.sensor,
+        faults: cfg.collect.faults.clone(),
         ..CollectConfig::new(task, cfg.collect.episodes)
     }
 }
@@ -100,13 +101,14 @@ fn mismatch(ccfg: &CollectConfig, set: &crate::dataset::EpisodeSet) -> Option<St
     (set.config != ccfg.env_config()).then(|| "another environment configuration".into())
 }
 
-fn kinds() -> impl Iterator<Item = Option<sim_host::FaultKind>> {
-    std::iter::once(None).chain(FAULT_KINDS.iter().copied().map(Some))
+/// The sets of a task: the normal one (`None`), then one per configured fault kind.
+fn kinds(ccfg: &CollectConfig) -> impl Iterator<Item = Option<sim_host::FaultKind>> + '_ {
+    std::iter::once(None).chain(ccfg.faults.iter().copied().map(Some))
 }
 
 fn reusable(ccfg: &CollectConfig, dir: &Path) -> Option<Vec<crate::dataset::EpisodeSet>> {
     let mut sets = Vec::new();
-    for kind in kinds() {
+    for kind in kinds(ccfg) {
         let set = read_episodes(&set_path(dir, ccfg.task, kind)).ok()?;
         if mismatch(ccfg, &set).is_some() {
             return None;
@@ -119,7 +121,7 @@ fn reusable(ccfg: &CollectConfig, dir: &Path) -> Option<Vec<crate::dataset::Epis
 /// The first episode file of the task in `dir` that collecting would overwrite although it
 /// holds other data (or cannot be read), with the reason.
 fn overwrite_conflict(ccfg: &CollectConfig, dir: &Path) -> Option<String> {
-    kinds().find_map(|kind| {
+    kinds(ccfg).find_map(|kind| {
         let path = set_path(dir, ccfg.task, kind);
         if !path.exists() {
             return None;
@@ -193,7 +195,8 @@ fn task_data(
     };
     let received = |s: &crate::dataset::EpisodeSet| cfg.collect.sensor.received(s.episodes());
     let normal = received(&sets[0]);
-    let faulty: Vec<_> = FAULT_KINDS
+    let faulty: Vec<_> = ccfg
+        .faults
         .iter()
         .zip(&sets[1..])
         .map(|(&k, s)| (k, received(s)))
@@ -204,8 +207,7 @@ fn task_data(
     } else {
         None
     };
-    let files = std::iter::once(None)
-        .chain(FAULT_KINDS.iter().copied().map(Some))
+    let files = kinds(&ccfg)
         .map(|k| set_path(data_dir, task, k).display().to_string())
         .collect();
     Ok((

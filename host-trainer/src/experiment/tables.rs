@@ -10,7 +10,6 @@ use sim_host::FaultKind;
 use super::evaluate::{
     AlarmEntry, AucEntry, EpisodeAlarmEntry, Method, MethodScores, Split, TaskData, EPISODE_FAR,
 };
-use crate::collect::FAULT_KINDS;
 use crate::metrics::window_scores;
 
 /// Mean, standard deviation (sample), median, min and max of values over rounds.
@@ -296,8 +295,9 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
         tasks.dedup();
         tasks.sort_unstable();
         tasks.dedup();
+        let kinds = kinds_in(entries.iter().map(|e| e.fault));
         for t in tasks {
-            for f in FAULT_KINDS {
+            for &f in &kinds {
                 let _ = write!(s, "{t:<6} {:<18}", f.name());
                 for &m in &methods {
                     let sel: Vec<&EpisodeAlarmEntry> = entries
@@ -415,8 +415,9 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
     }
     s.push_str("   AUC_a, mean ± std over rounds\n");
     let present = |t: &str| rows.iter().any(|r| r.task == t);
+    let kinds = kinds_in(rows.iter().map(|r| r.fault));
     for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
-        for f in FAULT_KINDS {
+        for &f in &kinds {
             let _ = write!(s, "{t:<6} {:<18}", f.name());
             for &m in &methods {
                 match get(t, f, m) {
@@ -436,7 +437,7 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
         "\ndetected within {horizon} steps at the per-step threshold (realised false-alarm rate)"
     );
     for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
-        for f in FAULT_KINDS {
+        for &f in &kinds {
             let _ = write!(s, "{t:<6} {:<18}", f.name());
             for &m in &methods {
                 match get(t, f, m).and_then(|r| Some((r.detected_within_horizon?, r.realised_far?)))
@@ -453,6 +454,15 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
         }
     }
     s
+}
+
+/// The fault kinds that occur in `faults`, in [`FaultKind::ALL`] order (the paper's two first).
+fn kinds_in(faults: impl Iterator<Item = FaultKind>) -> Vec<FaultKind> {
+    let seen: std::collections::BTreeSet<FaultKind> = faults.collect();
+    FaultKind::ALL
+        .into_iter()
+        .filter(|k| seen.contains(k))
+        .collect()
 }
 
 /// One goal of issue 5 and whether it holds on this run.
@@ -476,8 +486,9 @@ pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
             .map(|r| r.auc_a.mean)
     };
     let mut out = Vec::new();
+    let kinds = kinds_in(rows.iter().map(|r| r.fault));
     for t in ["door", "lift"] {
-        for f in FAULT_KINDS {
+        for &f in &kinds {
             let best = Method::BASELINES
                 .into_iter()
                 .filter_map(|b| Some((b, mean(t, f, b)?)))
@@ -499,7 +510,7 @@ pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
         }
     }
     for t in ["door", "lift"] {
-        for f in FAULT_KINDS {
+        for &f in &kinds {
             if let (Some(a), Some(c)) = (
                 mean(t, f, Method::AvrilBeta),
                 mean(t, f, Method::AvrilNormal),
