@@ -47,6 +47,10 @@ pub struct CollectSection {
     /// Fault kinds collected and evaluated, one faulty set each (sim-host's library, default
     /// parameters; `sensor_dropout` is the monitor's link check, not a reward's: refused).
     pub faults: Vec<sim_host::FaultKind>,
+    /// The kinds choices may ever have been made looking at ("development" kinds: the paper's
+    /// two, which this project's earlier work looked at); every other configured kind is
+    /// reported only, and the report marks it. The selection sees no fault of either group.
+    pub development_faults: Vec<sim_host::FaultKind>,
 }
 
 impl Default for CollectSection {
@@ -60,6 +64,7 @@ impl Default for CollectSection {
             reuse: true,
             sensor: crate::collect::SensorProfile::Clean,
             faults: crate::collect::FAULT_KINDS.to_vec(),
+            development_faults: crate::collect::FAULT_KINDS.to_vec(),
         }
     }
 }
@@ -319,16 +324,21 @@ impl PipelineConfig {
                 k.name()
             ));
         }
-        if let Some((i, k)) = faults
-            .iter()
-            .enumerate()
-            .find(|(i, k)| faults[..*i].contains(k))
-        {
-            return Err(format!(
-                "collect.faults lists {} twice (entry {})",
-                k.name(),
-                i + 1
-            ));
+        for (key, list) in [
+            ("faults", faults),
+            ("development_faults", &self.collect.development_faults),
+        ] {
+            if let Some((i, k)) = list
+                .iter()
+                .enumerate()
+                .find(|(i, k)| list[..*i].contains(k))
+            {
+                return Err(format!(
+                    "collect.{key} lists {} twice (entry {})",
+                    k.name(),
+                    i + 1
+                ));
+            }
         }
         if !(self.alarm.false_alarm_rate > 0.0 && self.alarm.false_alarm_rate < 1.0) {
             return Err("alarm.false_alarm_rate must be in (0, 1)".into());
@@ -433,6 +443,10 @@ mod tests {
                 "[collect]\nfaults = [\"torque_offset\", \"torque_offset\"]\n",
                 "twice",
             ),
+            (
+                "[collect]\ndevelopment_faults = [\"stuck_at_zero\", \"stuck_at_zero\"]\n",
+                "development_faults lists",
+            ),
         ] {
             let err = PipelineConfig::merge_toml(&base, toml)
                 .and_then(|c| c.validate())
@@ -454,6 +468,11 @@ mod tests {
             .filter(|&k| k != sim_host::FaultKind::SensorDropout)
             .collect();
         assert_eq!(c.collect.faults, want);
+        assert_eq!(
+            c.collect.development_faults,
+            crate::collect::FAULT_KINDS.to_vec(),
+            "the seven new kinds are reported only"
+        );
     }
 
     #[test]

@@ -814,6 +814,20 @@ pub fn selection_report(selection: &[SelectionRecord]) -> String {
 /// The printed report: the summary table, the goals and the timings.
 pub fn report(o: &Outcome) -> String {
     let mut s = tables::summary_table(&o.summary, o.config.alarm.horizon);
+    let c = &o.config.collect;
+    let reported: Vec<&str> = c
+        .faults
+        .iter()
+        .filter(|k| !c.development_faults.contains(k))
+        .map(|k| k.name())
+        .collect();
+    if !reported.is_empty() {
+        s.push_str(&format!(
+            "reported only (no choice was ever made looking at them; [collect] \
+             development_faults): {}\n",
+            reported.join(", ")
+        ));
+    }
     s.push_str(&tables::episode_alarm_table(
         &o.episode_alarm,
         o.config.alarm.horizon,
