@@ -48,8 +48,8 @@ struct StreamArgs {
     #[arg(long)]
     episodes: Option<PathBuf>,
     /// Task to simulate live.
-    #[arg(long, value_enum, default_value_t = TaskArg::Door)]
-    task: TaskArg,
+    #[arg(long, value_enum, default_value_t = Task::Door)]
+    task: Task,
     /// Live episodes to simulate.
     #[arg(long, value_parser = at_least_one, default_value_t = 1)]
     count: usize,
@@ -67,21 +67,6 @@ struct StreamArgs {
     /// instead of at the 20 Hz control rate.
     #[arg(long)]
     fast: bool,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum TaskArg {
-    Door,
-    Lift,
-}
-
-impl From<TaskArg> for Task {
-    fn from(t: TaskArg) -> Task {
-        match t {
-            TaskArg::Door => Task::Door,
-            TaskArg::Lift => Task::Lift,
-        }
-    }
 }
 
 /// A fault kind on the command line (`none` = fault-free episodes).
@@ -327,7 +312,7 @@ impl FaultArgs {
 struct RunArgs {
     /// Task to run.
     #[arg(long, value_enum)]
-    task: TaskArg,
+    task: Task,
     /// Number of episodes.
     #[arg(long, value_parser = at_least_one, default_value_t = 10)]
     episodes: usize,
@@ -417,8 +402,8 @@ enum SignalArg {
 #[derive(Args, Debug)]
 struct RenderArgs {
     /// Task to run.
-    #[arg(long, value_enum, default_value_t = TaskArg::Door)]
-    task: TaskArg,
+    #[arg(long, value_enum, default_value_t = Task::Door)]
+    task: Task,
     /// Seed of both episodes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -518,7 +503,7 @@ fn ensure_parent(path: &Path) -> Result<()> {
 }
 
 fn cmd_run(a: RunArgs) -> Result<()> {
-    let task: Task = a.task.into();
+    let task: Task = a.task;
     let cfg = a.env.build(task)?;
     ensure_parent(&a.out)?;
     if a.episodes == 0 {
@@ -711,7 +696,7 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
 }
 
 fn cmd_render(a: RenderArgs) -> Result<()> {
-    let task: Task = a.task.into();
+    let task: Task = a.task;
     let cfg = a.env.build(task)?;
     ensure_parent(&a.out)?;
     let Some(kind) = a.fault.kind() else {
@@ -788,7 +773,7 @@ fn cmd_stream(a: StreamArgs) -> Result<()> {
                 .1
         }
         None => {
-            let task: Task = a.task.into();
+            let task: Task = a.task;
             let cfg = a.env.build(task)?;
             a.fault_args.check_fits(cfg.horizon)?;
             let mut env = Env::new(cfg).map_err(anyhow::Error::msg)?;

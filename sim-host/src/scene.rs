@@ -14,7 +14,7 @@ pub const TABLE_HALF: [f32; 3] = [0.4, 0.4, 0.025];
 pub const ROBOT_BASE: [f32; 3] = [-0.56, 0.0, 0.912];
 
 /// Which manipulation task a world holds.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Task {
     /// Open a hinged door by its handle (success: hinge > 0.3 rad).

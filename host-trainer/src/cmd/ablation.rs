@@ -11,8 +11,6 @@ use host_trainer::experiment::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
 use sim_host::Task;
 
-use super::collect::TaskArg;
-
 /// Arguments of `ablation`.
 #[derive(Args)]
 pub struct AblationArgs {
@@ -33,7 +31,7 @@ pub struct AblationArgs {
     out: PathBuf,
     /// Tasks (default: both).
     #[arg(long, value_enum, num_args = 1..)]
-    task: Vec<TaskArg>,
+    task: Vec<Task>,
     /// Override the number of rounds.
     #[arg(long, value_parser = super::at_least_one)]
     rounds: Option<usize>,
@@ -75,7 +73,7 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
     let tasks: Vec<Task> = if args.task.is_empty() {
         vec![Task::Door, Task::Lift]
     } else {
-        args.task.iter().map(|&t| t.into()).collect()
+        args.task.clone()
     };
     std::fs::create_dir_all(&args.out).with_context(|| format!("{}", args.out.display()))?;
     let data = tasks

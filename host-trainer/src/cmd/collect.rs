@@ -2,7 +2,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use host_trainer::collect::{
     collect_task, default_threads, resolve_controller, write_task, CollectConfig, ControllerKind,
 };
@@ -11,30 +11,12 @@ use sim_host::Task;
 /// Episodes per set of the quick profile.
 pub const QUICK_EPISODES: usize = 100;
 
-/// A task on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum TaskArg {
-    /// Open the door.
-    Door,
-    /// Lift the cube.
-    Lift,
-}
-
-impl From<TaskArg> for Task {
-    fn from(t: TaskArg) -> Task {
-        match t {
-            TaskArg::Door => Task::Door,
-            TaskArg::Lift => Task::Lift,
-        }
-    }
-}
-
 /// Arguments of `collect`.
 #[derive(Args)]
 pub struct CollectArgs {
     /// Task(s) to collect; repeat or give both (default: both).
     #[arg(long, value_enum, num_args = 1..)]
-    task: Vec<TaskArg>,
+    task: Vec<Task>,
     /// Episodes per set: normal (successful only) and each fault kind (the paper: 1000).
     #[arg(long, value_parser = super::at_least_one)]
     episodes: Option<usize>,
@@ -78,7 +60,7 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
     let tasks: Vec<Task> = if args.task.is_empty() {
         vec![Task::Door, Task::Lift]
     } else {
-        args.task.iter().map(|&t| t.into()).collect()
+        args.task.clone()
     };
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;

@@ -11,8 +11,6 @@ use host_trainer::experiment::{PipelineConfig, Profile};
 use host_trainer::method::StateKind;
 use sim_host::Task;
 
-use super::collect::TaskArg;
-
 /// Arguments of `pipeline`.
 #[derive(Args)]
 pub struct PipelineArgs {
@@ -31,7 +29,7 @@ pub struct PipelineArgs {
     data: Option<PathBuf>,
     /// Tasks (default: both).
     #[arg(long, value_enum, num_args = 1..)]
-    task: Vec<TaskArg>,
+    task: Vec<Task>,
     /// Override the number of rounds.
     #[arg(long, value_parser = super::at_least_one)]
     rounds: Option<usize>,
@@ -133,7 +131,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
     let tasks: Vec<Task> = if args.task.is_empty() {
         vec![Task::Door, Task::Lift]
     } else {
-        args.task.iter().map(|&t| t.into()).collect()
+        args.task.clone()
     };
     let run_dir = args.run_dir.unwrap_or_else(|| {
         let secs = SystemTime::now()

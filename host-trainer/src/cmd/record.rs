@@ -10,14 +10,12 @@ use host_trainer::collect::{make_controller, run_one, ControllerKind};
 use sim_host::fault::{FaultKind, FaultSpec};
 use sim_host::{Env, EnvConfig, Task};
 
-use super::collect::TaskArg;
-
 /// Arguments of `record`.
 #[derive(Args)]
 pub struct RecordArgs {
     /// Task.
     #[arg(long, value_enum)]
-    task: TaskArg,
+    task: Task,
     /// Controller (default: the shipped SAC policy).
     #[arg(long, value_enum, default_value_t = ControllerKind::Sac)]
     controller: ControllerKind,
@@ -59,7 +57,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     if a.out.is_none() && a.candump.is_none() {
         bail!("nothing to write: give --out and/or --candump");
     }
-    let task: Task = a.task.into();
+    let task: Task = a.task;
     let fault = match a.fault {
         None => None,
         Some(kind) => {
