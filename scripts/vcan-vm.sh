@@ -12,8 +12,9 @@
 # `SKIPPED: <reason>` and exits 0. Any scenario mismatch, a guest that hangs past the hard
 # timeout, or a broken harness exits non-zero.
 #
-# The workspace's own binaries go into the guest: target/release or target/debug (the newer of
-# the two firmware-sim builds; $VCAN_VM_BIN_DIR overrides), built in release if neither exists.
+# The workspace's own binaries go into the guest: release or debug under $CARGO_TARGET_DIR
+# (default target/; the newer of the two firmware-sim builds; $VCAN_VM_BIN_DIR overrides),
+# built in release if neither exists.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -88,14 +89,15 @@ if [ -n "${VCAN_VM_BIN_DIR:-}" ]; then
   BIN=$VCAN_VM_BIN_DIR
 else
   BIN=
-  for d in target/release target/debug; do
+  TGT=${CARGO_TARGET_DIR:-target} # where cargo puts the workspace's builds
+  for d in "$TGT/release" "$TGT/debug"; do
     [ -x "$d/firmware-sim" ] && [ -x "$d/sim-host" ] || continue
     if [ -z "$BIN" ] || [ "$d/firmware-sim" -nt "$BIN/firmware-sim" ]; then BIN=$d; fi
   done
   if [ -z "$BIN" ]; then
     log "building firmware-sim and sim-host (release)"
     cargo build --release --quiet -p firmware-sim -p sim-host
-    BIN=target/release
+    BIN=$TGT/release
   fi
 fi
 BIN=$(cd "$BIN" && pwd)
