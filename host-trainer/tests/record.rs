@@ -12,29 +12,40 @@ fn record(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// The episode both recordings of the determinism check make: seed 7, joint 2 stuck at zero
+/// from step 3.
+const FAULTY_DOOR: &[&str] = &[
+    "--task",
+    "door",
+    "--seed",
+    "7",
+    "--fault",
+    "stuck-at-zero",
+    "--joints",
+    "2",
+    "--start-step",
+    "3",
+];
+
 #[test]
 fn records_a_faulty_sac_episode_as_candump_and_episode_file() {
     let dir = std::env::temp_dir().join(format!("ht-record-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("door.log");
     let eps = dir.join("door.safetensors");
-    let out = record(&[
-        "--task",
-        "door",
-        "--seed",
-        "7",
-        "--fault",
-        "stuck-at-zero",
-        "--joints",
-        "2",
-        "--start-step",
-        "3",
-        "--candump",
-        log.to_str().unwrap(),
-        "--out",
-        eps.to_str().unwrap(),
-        "--json",
-    ]);
+    let out = record(
+        &[
+            FAULTY_DOOR,
+            &[
+                "--candump",
+                log.to_str().unwrap(),
+                "--out",
+                eps.to_str().unwrap(),
+                "--json",
+            ],
+        ]
+        .concat(),
+    );
     assert!(
         out.status.success(),
         "{}",
@@ -57,20 +68,7 @@ fn records_a_faulty_sac_episode_as_candump_and_episode_file() {
     assert!(!recorded[0].is_normal());
     // The same seed records the same frames (timestamps aside).
     let again = dir.join("again.log");
-    let out = record(&[
-        "--task",
-        "door",
-        "--seed",
-        "7",
-        "--fault",
-        "stuck-at-zero",
-        "--joints",
-        "2",
-        "--start-step",
-        "3",
-        "--candump",
-        again.to_str().unwrap(),
-    ]);
+    let out = record(&[FAULTY_DOOR, &["--candump", again.to_str().unwrap()]].concat());
     assert!(out.status.success());
     let frames = |t: &str| -> Vec<String> {
         t.lines()
