@@ -29,6 +29,9 @@ max_points = 150
 [selection]
 holdout_episodes = 2
 lstm_hidden = [16]
+# Small AVRIL grids keep the test quick; the resume logic does not depend on their size.
+avril_contrast_weights = [1.0]
+avril_contrast_noise_min = [0.1]
 "#;
 
 fn tmp(name: &str) -> PathBuf {

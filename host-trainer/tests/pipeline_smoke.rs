@@ -28,6 +28,9 @@ fn tiny_config() -> PipelineConfig {
     c.ocsvm_rbf.max_points = 150;
     c.selection.holdout_episodes = 4;
     c.selection.lstm_hidden = vec![16];
+    // Small AVRIL grids keep the test quick.
+    c.selection.avril_contrast_weights = vec![1.0];
+    c.selection.avril_contrast_noise_min = vec![0.1];
     c
 }
 

@@ -360,7 +360,7 @@ fn selection_stage(
     };
     write(
         &run_dir.join("selection.csv"),
-        selection::selection_csv(&selection),
+        selection::selection_csv(&selection, &cfg.selection.edits),
     )?;
     Ok(selection)
 }

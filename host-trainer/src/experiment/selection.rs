@@ -5,8 +5,10 @@
 //! **The criterion.** Each candidate is fitted on normal training episodes (early-stopped on
 //! the validation episodes) and scored on held-out normal episodes and on *synthetic
 //! anomalies* made from those same held-out episodes by editing their observations from a step
-//! t₀ ∈ 1..=T on ([`Edit`]): a splice into another episode's trajectory, a time warp (the
-//! rest played at double speed), a blend with another episode's observation at the same step.
+//! t₀ ∈ 1..=T on ([`Edit`], at graded severities, `[selection] edits`): a mix with another
+//! episode's observation at the same step (weight 1: a jump onto its trajectory; 0.5, 0.2: a
+//! point between two normal states), a time warp (the rest played at 2 × or 1.25 × speed). The
+//! faint ones keep the criterion from saturating where every candidate catches the strong ones.
 //! None is a simulated fault kind (no torque is touched, no sensor fault of the fault library
 //! is imitated), and none is the Gaussian perturbation AVRIL's contrast term trains against.
 //! The criterion value is AUC_a (Eq. 7, the evaluation's own metric and windows) of held-out
@@ -56,6 +58,8 @@ pub struct SelectionSection {
     pub ocsvm_rbf_gamma_factor: Vec<f64>,
     /// LSTM hidden widths tried by the LSTM-AE.
     pub lstm_hidden: Vec<usize>,
+    /// The synthetic edits (and their severities) the criterion averages over.
+    pub edits: Vec<Edit>,
 }
 
 impl Default for SelectionSection {
@@ -65,12 +69,13 @@ impl Default for SelectionSection {
             holdout_episodes: 100,
             states: vec![StateKind::Observation, StateKind::ObservationDelta],
             avril_beta_priors: vec![(5.0, 1.5), (15.0, 1.5), (1.0, 1.0)],
-            avril_contrast_weights: vec![1.0, 10.0],
-            avril_contrast_noise_min: vec![0.1],
+            avril_contrast_weights: vec![1.0, 10.0, 30.0],
+            avril_contrast_noise_min: vec![0.1, 0.03],
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
             lstm_hidden: vec![32, 64],
+            edits: Edit::DEFAULT.to_vec(),
         }
     }
 }
@@ -90,6 +95,15 @@ impl SelectionSection {
             .any(|&(a, b)| !(a > 0.0 && b > 0.0))
         {
             return Err("selection.avril_beta_priors: a and b must be > 0".into());
+        }
+        if self.edits.is_empty() {
+            return Err("selection.edits must name at least one edit".into());
+        }
+        for (i, e) in self.edits.iter().enumerate() {
+            e.validate()?;
+            if self.edits[..i].contains(e) {
+                return Err(format!("selection.edits lists {} twice", e.name()));
+            }
         }
         if self.knn_k.contains(&0) || self.lstm_hidden.contains(&0) {
             return Err("selection.knn_k and lstm_hidden must be ≥ 1".into());
@@ -361,28 +375,54 @@ pub fn candidates(cfg: &PipelineConfig, task: Task, method: Method) -> Vec<Choic
 }
 
 /// A synthetic anomaly made from a normal episode from step t₀ on (no torque, no sensor fault
-/// of the fault library).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+/// of the fault library), at a configured severity.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "edit", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Edit {
-    /// o_t := the donor episode's o_t: a jump onto another normal trajectory.
-    Splice,
-    /// o_t := o_{t₀ + 2(t − t₀)} (the last one held): the maneuver at double speed.
-    TimeWarp,
-    /// o_t := (o_t + donor o_t) / 2: the midpoint of two normal states, off the arm's manifold.
-    Blend,
+    /// o_t := (1 − w)·o_t + w·(the donor episode's o_t): w = 1 jumps onto another normal
+    /// trajectory; w < 1 lands between two normal states, off the arm's manifold.
+    Mix {
+        /// Weight w ∈ (0, 1] of the donor.
+        weight: f64,
+    },
+    /// o_t := o at t₀ + s·(t − t₀) (linear interpolation, the last one held): the maneuver at
+    /// s times its speed.
+    TimeWarp {
+        /// Speed factor s > 1.
+        speed: f64,
+    },
 }
 
 impl Edit {
-    /// Every edit.
-    pub const ALL: [Edit; 3] = [Edit::Splice, Edit::TimeWarp, Edit::Blend];
+    /// The edits of the criterion, from strong to faint, so that it does not saturate: a jump
+    /// onto another trajectory, a blend half-way and a fifth of the way, the maneuver at double
+    /// and at 1.25 × speed.
+    pub const DEFAULT: [Edit; 5] = [
+        Edit::Mix { weight: 1.0 },
+        Edit::Mix { weight: 0.5 },
+        Edit::Mix { weight: 0.2 },
+        Edit::TimeWarp { speed: 2.0 },
+        Edit::TimeWarp { speed: 1.25 },
+    ];
 
-    /// Name in records.
-    pub fn name(self) -> &'static str {
+    /// Name in records (`mix_0.5`, `time_warp_2`).
+    pub fn name(self) -> String {
         match self {
-            Edit::Splice => "splice",
-            Edit::TimeWarp => "time_warp",
-            Edit::Blend => "blend",
+            Edit::Mix { weight } => format!("mix_{weight}"),
+            Edit::TimeWarp { speed } => format!("time_warp_{speed}"),
+        }
+    }
+
+    /// Checks the severity is usable.
+    pub fn validate(self) -> Result<(), String> {
+        match self {
+            Edit::Mix { weight } if !(weight > 0.0 && weight <= 1.0) => Err(format!(
+                "selection.edits: a mix weight must be in (0, 1], got {weight}"
+            )),
+            Edit::TimeWarp { speed } if !(speed.is_finite() && speed > 1.0) => Err(format!(
+                "selection.edits: a time-warp speed must be finite and > 1, got {speed}"
+            )),
+            _ => Ok(()),
         }
     }
 
@@ -393,13 +433,28 @@ impl Edit {
         let donor_at = |t: usize| donor.exo.get(t).or(donor.exo.last()).copied();
         for t in t0..n {
             let edited = match self {
-                Edit::Splice => donor_at(t),
-                Edit::TimeWarp => ep.exo.get((t0 + 2 * (t - t0)).min(n - 1)).copied(),
-                Edit::Blend => donor_at(t).map(|d| {
+                Edit::Mix { weight } => donor_at(t).map(|d| {
+                    let w = weight as f32;
                     let mut o = ep.exo[t];
-                    o.iter_mut().zip(d).for_each(|(a, b)| *a = 0.5 * (*a + b));
+                    o.iter_mut()
+                        .zip(d)
+                        .for_each(|(a, b)| *a = (1.0 - w) * *a + w * b);
                     o
                 }),
+                Edit::TimeWarp { speed } => {
+                    let at = t0 as f64 + speed * (t - t0) as f64;
+                    let i = at.floor() as usize;
+                    let f = (at - at.floor()) as f32;
+                    match (ep.exo.get(i), ep.exo.get(i + 1)) {
+                        (Some(&a), _) if f == 0.0 => Some(a),
+                        (Some(&a), Some(b)) => {
+                            let mut o = a;
+                            o.iter_mut().zip(b).for_each(|(x, y)| *x += f * (*y - *x));
+                            Some(o)
+                        }
+                        _ => ep.exo.last().copied(),
+                    }
+                }
             };
             if let Some(o) = edited {
                 out.exo[t] = o;
@@ -469,7 +524,7 @@ pub fn assess_candidate(
             .collect::<Result<_, _>>()?;
         let t_max = cfg.protocol.latest_injection;
         let mut per_edit = Vec::new();
-        for edit in Edit::ALL {
+        for &edit in &cfg.selection.edits {
             let mut edited = Vec::new();
             for (i, ep) in holdout.iter().enumerate() {
                 let donor = &holdout[(i + 1) % holdout.len()];
@@ -583,11 +638,12 @@ pub fn configured(
         .map_or_else(|| cfg.clone(), |r| r.choice().apply(cfg, task, method))
 }
 
-/// Every record as CSV: `task,method,candidate,criterion,<edit>…,chosen`.
-pub fn selection_csv(records: &[SelectionRecord]) -> String {
+/// Every record as CSV: `task,method,candidate,criterion,<edit>…,chosen`, one column per edit
+/// of `edits`.
+pub fn selection_csv(records: &[SelectionRecord], edits: &[Edit]) -> String {
     use std::fmt::Write;
     let mut s = String::from("task,method,candidate,criterion");
-    for e in Edit::ALL {
+    for e in edits {
         let _ = write!(s, ",{}", e.name());
     }
     s.push_str(",chosen,error\n");
@@ -601,7 +657,7 @@ pub fn selection_csv(records: &[SelectionRecord]) -> String {
                 c.label,
                 c.criterion.map_or(String::new(), |v| format!("{v:?}"))
             );
-            for e in Edit::ALL {
+            for &e in edits {
                 let v = c.per_edit.iter().find(|p| p.0 == e).map(|p| p.1);
                 let _ = write!(s, ",{}", v.map_or(String::new(), |v| format!("{v:?}")));
             }
@@ -626,18 +682,49 @@ mod tests {
         let task = crate::synthetic::SyntheticTask::default();
         let eps = task.normal(2, 0);
         let (a, b) = (&eps[0], &eps[1]);
-        for edit in Edit::ALL {
+        for edit in Edit::DEFAULT {
+            edit.validate().unwrap();
             let e = edit.apply(a, b, 3);
             assert_eq!(&e.exo[..3], &a.exo[..3], "{edit:?}");
             assert_ne!(&e.exo[3..], &a.exo[3..], "{edit:?}");
             assert!(e.is_normal() && e.actions == a.actions);
         }
-        let s = Edit::Splice.apply(a, b, 3);
+        let s = Edit::Mix { weight: 1.0 }.apply(a, b, 3);
         assert_eq!(&s.exo[3..], &b.exo[3..]);
-        let w = Edit::TimeWarp.apply(a, b, 3);
+        let w = Edit::TimeWarp { speed: 2.0 }.apply(a, b, 3);
         assert_eq!((w.exo[4], w.exo[5]), (a.exo[5], a.exo[7]));
-        let m = Edit::Blend.apply(a, b, 3);
+        let n = a.exo.len();
+        assert_eq!(
+            w.exo[n - 1],
+            a.exo[n - 1],
+            "past the end the last one is held"
+        );
+        let m = Edit::Mix { weight: 0.5 }.apply(a, b, 3);
         assert_eq!(m.exo[3][0], 0.5 * (a.exo[3][0] + b.exo[3][0]));
+        let f = Edit::Mix { weight: 0.2 }.apply(a, b, 3);
+        assert_eq!(f.exo[3][0], 0.8 * a.exo[3][0] + 0.2 * b.exo[3][0]);
+        // 1.25 × speed: step 3 + 4 lands on a.exo[8]; step 3 + 2 half-way between 5 and 6.
+        let g = Edit::TimeWarp { speed: 1.25 }.apply(a, b, 3);
+        assert_eq!(g.exo[7], a.exo[8]);
+        let mid = a.exo[5][0] + 0.5 * (a.exo[6][0] - a.exo[5][0]);
+        assert_eq!(g.exo[5][0], mid);
+        assert_eq!(
+            Edit::DEFAULT.map(Edit::name)[2..4],
+            ["mix_0.2", "time_warp_2"]
+        );
+    }
+
+    #[test]
+    fn edits_out_of_range_or_listed_twice_are_refused() {
+        assert!(Edit::Mix { weight: 0.0 }.validate().is_err());
+        assert!(Edit::Mix { weight: 1.5 }.validate().is_err());
+        assert!(Edit::TimeWarp { speed: 1.0 }.validate().is_err());
+        assert!(Edit::TimeWarp { speed: f64::NAN }.validate().is_err());
+        let mut s = SelectionSection::default();
+        s.edits.push(Edit::Mix { weight: 0.5 });
+        assert!(s.validate().unwrap_err().contains("mix_0.5 twice"));
+        s.edits.clear();
+        assert!(s.validate().is_err());
     }
 
     #[test]
@@ -734,7 +821,7 @@ mod tests {
             let v = r.candidates[r.chosen].criterion.unwrap();
             assert!(r.candidates.iter().all(|c| c.criterion.unwrap() <= v));
         }
-        let csv = selection_csv(&rec);
+        let csv = selection_csv(&rec, &cfg.selection.edits);
         assert_eq!(csv.lines().count(), 1 + 6 + 2);
         assert_eq!(csv.matches(",true,").count(), 2);
     }
