@@ -24,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim_host::check::par_map;
 use sim_host::dataset::{record_episode, EpisodeRecord};
-use sim_host::{Env, EnvConfig, FaultKind, FaultSpec, Task};
+use sim_host::{Env, EnvConfig, FaultKind, FaultSpec, ParamRanges, Task};
 
 use crate::controller::{Controller, ScriptedController};
 use crate::dataset::{write_episodes, EpisodeSet};
@@ -120,6 +120,8 @@ pub struct CollectConfig {
     pub fault_start: (usize, usize),
     /// The fault kinds, one faulty set each (the paper: [`FAULT_KINDS`]).
     pub faults: Vec<FaultKind>,
+    /// Fault parameters, fixed or ranges drawn per episode (unset: each kind's default).
+    pub params: ParamRanges,
     /// Give up on the normal set after this many attempts per requested episode.
     pub max_attempts_per_episode: usize,
     /// The exogenous sensor: exact, or IMU-like noise with a per-episode bias.
@@ -189,6 +191,7 @@ impl CollectConfig {
             horizon: None,
             fault_start: (1, 5),
             faults: FAULT_KINDS.to_vec(),
+            params: ParamRanges::default(),
             max_attempts_per_episode: 4,
             sensor: SensorProfile::Clean,
             progress: true,
@@ -407,7 +410,13 @@ pub fn fault_specs(cfg: &CollectConfig, kind: FaultKind) -> Vec<FaultSpec> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (stream << 16) ^ 0xfa17);
     let (lo, hi) = cfg.fault_start;
     (0..cfg.episodes)
-        .map(|_| FaultSpec::sample(&mut rng, kind, lo..=hi))
+        .map(|_| {
+            let mut spec = FaultSpec::sample(&mut rng, kind, lo..=hi);
+            // Unset parameters draw nothing, so default sets are the ones collected before
+            // parameters were configurable.
+            spec.params = cfg.params.draw(kind, &mut rng);
+            spec
+        })
         .collect()
 }
 
@@ -422,6 +431,9 @@ pub fn collect_faulty(cfg: &CollectConfig, kind: FaultKind) -> Result<CollectedS
             env_cfg.horizon
         ));
     }
+    cfg.params
+        .check(kind)
+        .map_err(|e| format!("{} parameters: {e}", kind.name()))?;
     let start = Instant::now();
     let offset = match kind {
         FaultKind::StuckAtZero => 1u64 << 24,

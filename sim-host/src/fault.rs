@@ -374,7 +374,13 @@ impl FaultSpec {
 
 /// A fixed value or an inclusive range to draw from uniformly: written `5` or `2..8`
 /// (`2..=8` is accepted too).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ValueText<T>", into = "ValueText<T>")]
+#[serde(bound(
+    serialize = "T: Copy + Serialize",
+    deserialize = "T: std::str::FromStr + PartialOrd + Copy + Deserialize<'de>, \
+                   T::Err: std::fmt::Display"
+))]
 pub struct ValueRange<T> {
     /// Lower bound (inclusive).
     pub lo: T,
@@ -425,6 +431,47 @@ where
     }
 }
 
+/// A [`ValueRange`] in a config file: a number (`0.5`), the CLI's text (`"0.3..0.7"`) or the
+/// written-out bounds (`{ lo = 0.3, hi = 0.7 }`, the form it is serialized in).
+#[derive(Serialize, Deserialize)]
+#[serde(untagged)]
+enum ValueText<T> {
+    Bounds { lo: T, hi: T },
+    Value(T),
+    Text(String),
+}
+
+impl<T: std::str::FromStr + PartialOrd + Copy> TryFrom<ValueText<T>> for ValueRange<T>
+where
+    T::Err: std::fmt::Display,
+{
+    type Error = String;
+    fn try_from(v: ValueText<T>) -> Result<Self, String> {
+        match v {
+            ValueText::Value(v) => Ok(ValueRange::fixed_unchecked(v)),
+            ValueText::Text(t) => t.parse(),
+            // `!(lo <= hi)` also refuses NaN bounds.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            ValueText::Bounds { lo, hi } if !(lo <= hi) => {
+                Err("empty range (want lo ≤ hi)".to_string())
+            }
+            ValueText::Bounds { lo, hi } => Ok(ValueRange { lo, hi }),
+        }
+    }
+}
+
+impl<T: Copy> From<ValueRange<T>> for ValueText<T> {
+    fn from(r: ValueRange<T>) -> Self {
+        ValueText::Bounds { lo: r.lo, hi: r.hi }
+    }
+}
+
+impl<T: Copy> ValueRange<T> {
+    fn fixed_unchecked(v: T) -> Self {
+        ValueRange { lo: v, hi: v }
+    }
+}
+
 impl<T: std::fmt::Display + PartialEq> std::fmt::Display for ValueRange<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         if self.lo == self.hi {
@@ -436,7 +483,8 @@ impl<T: std::fmt::Display + PartialEq> std::fmt::Display for ValueRange<T> {
 }
 
 /// Per-kind parameter values or ranges (`None` = the kind's default), drawn once per episode.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ParamRanges {
     /// g of [`FaultKind::PartialTorqueLoss`].
     pub gain: Option<ValueRange<f32>>,
@@ -502,6 +550,34 @@ impl ParamRanges {
                 FaultParams::DriftPerStep(f(&self.drift_per_step, d, rng))
             }
         }
+    }
+
+    /// Checks that `kind`'s parameters at both ends of their ranges make a valid fault (the
+    /// fields `kind` does not read are not looked at: see [`ParamRanges::unused_by`]).
+    pub fn check(&self, kind: FaultKind) -> Result<(), FaultError> {
+        use rand::SeedableRng;
+        let end = |r: Option<ValueRange<f32>>, hi: bool| {
+            r.map(|r| ValueRange::fixed(if hi { r.hi } else { r.lo }))
+        };
+        let end_u = |r: Option<ValueRange<u32>>, hi: bool| {
+            r.map(|r| ValueRange::fixed(if hi { r.hi } else { r.lo }))
+        };
+        for hi in [false, true] {
+            let fixed = ParamRanges {
+                gain: end(self.gain, hi),
+                offset_nm: end(self.offset_nm, hi),
+                period_steps: end_u(self.period_steps, hi),
+                delay_physics_steps: end_u(self.delay_physics_steps, hi),
+                viscous: end(self.viscous, hi),
+                coulomb_nm: end(self.coulomb_nm, hi),
+                drift_per_step: end(self.drift_per_step, hi),
+            };
+            let mut spec = FaultSpec::new(kind, vec![kind.joint_choices().start], 1);
+            // Fixed values draw nothing: the seed is never used.
+            spec.params = fixed.draw(kind, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
+            spec.validate()?;
+        }
+        Ok(())
     }
 
     /// What `kind` gets, for reports: "g=0.5", "g=0.3..0.7", "c=5, F=0" or "-".
@@ -747,6 +823,34 @@ pub fn node_channels(node: usize) -> [usize; 4] {
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn parameter_ranges_read_from_config_files_and_are_checked() {
+        let p: ParamRanges = serde_json::from_str(
+            r#"{"gain": 0.3, "offset_nm": "2..8", "period_steps": {"lo": 2, "hi": 6}}"#,
+        )
+        .unwrap();
+        assert_eq!(p.gain, Some(ValueRange::fixed(0.3)));
+        assert_eq!(p.offset_nm, Some(ValueRange { lo: 2.0, hi: 8.0 }));
+        assert_eq!(p.period_steps, Some(ValueRange { lo: 2, hi: 6 }));
+        // Written out as bounds, read back the same.
+        let back: ParamRanges = serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+        assert_eq!(back, p);
+        for bad in [
+            r#"{"gain": "0.8..0.2"}"#,
+            r#"{"gain": {"lo": 0.8, "hi": 0.2}}"#,
+            r#"{"bogus": 1}"#,
+        ] {
+            assert!(serde_json::from_str::<ParamRanges>(bad).is_err(), "{bad}");
+        }
+        p.check(FaultKind::PartialTorqueLoss).unwrap();
+        p.check(FaultKind::StuckAtZero).unwrap();
+        let too_strong = ParamRanges {
+            gain: Some(ValueRange { lo: 0.5, hi: 1.5 }),
+            ..ParamRanges::default()
+        };
+        assert!(too_strong.check(FaultKind::PartialTorqueLoss).is_err());
+    }
 
     #[test]
     fn validation() {

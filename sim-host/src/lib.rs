@@ -17,6 +17,6 @@ pub mod scripted;
 pub mod sensor;
 
 pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
-pub use fault::{FaultError, FaultKind, FaultParams, FaultSpec};
+pub use fault::{FaultError, FaultKind, FaultParams, FaultSpec, ParamRanges};
 pub use scene::Task;
 pub use sensor::EXO_DIM;

@@ -51,6 +51,11 @@ pub struct CollectSection {
     /// two, which this project's earlier work looked at); every other configured kind is
     /// reported only, and the report marks it. The selection sees no fault of either group.
     pub development_faults: Vec<sim_host::FaultKind>,
+    /// Fault parameters for every faulty set, a value (`gain = 0.3`) or a range drawn per
+    /// episode (`offset_nm = "2..8"`): `gain`, `offset_nm`, `period_steps`,
+    /// `delay_physics_steps`, `viscous`, `coulomb_nm`, `drift_per_step`; unset: each kind's
+    /// default. Each set field must be read by a configured kind.
+    pub params: sim_host::ParamRanges,
 }
 
 impl Default for CollectSection {
@@ -65,6 +70,7 @@ impl Default for CollectSection {
             sensor: crate::collect::SensorProfile::Clean,
             faults: crate::collect::FAULT_KINDS.to_vec(),
             development_faults: crate::collect::FAULT_KINDS.to_vec(),
+            params: sim_host::ParamRanges::default(),
         }
     }
 }
@@ -340,6 +346,23 @@ impl PipelineConfig {
                 ));
             }
         }
+        let params = &self.collect.params;
+        for &k in faults {
+            params
+                .check(k)
+                .map_err(|e| format!("collect.params ({}): {e}", k.name()))?;
+        }
+        let unread = faults
+            .iter()
+            .map(|&k| params.unused_by(k))
+            .reduce(|a, b| a.into_iter().filter(|n| b.contains(n)).collect())
+            .unwrap_or_default();
+        if !unread.is_empty() {
+            return Err(format!(
+                "collect.params: no configured fault kind reads {}",
+                unread.join(", ")
+            ));
+        }
         if !(self.alarm.false_alarm_rate > 0.0 && self.alarm.false_alarm_rate < 1.0) {
             return Err("alarm.false_alarm_rate must be in (0, 1)".into());
         }
@@ -454,6 +477,46 @@ mod tests {
             assert!(err.contains(why), "{toml}: {err}");
         }
         assert!(PipelineConfig::merge_toml(&base, "[collect]\nfaults = [\"bogus\"]\n").is_err());
+    }
+
+    #[test]
+    fn fault_parameters_come_from_the_config() {
+        let base = PipelineConfig::profile(Profile::Quick);
+        let c = PipelineConfig::merge_toml(
+            &base,
+            "[collect]\nfaults = [\"torque_offset\", \"partial_torque_loss\"]\n\
+             [collect.params]\noffset_nm = \"2..8\"\ngain = 0.3\n",
+        )
+        .unwrap();
+        let p = &c.collect.params;
+        assert_eq!(
+            (p.offset_nm.unwrap().lo, p.offset_nm.unwrap().hi),
+            (2.0, 8.0)
+        );
+        assert_eq!((p.gain.unwrap().lo, p.gain.unwrap().hi), (0.3, 0.3));
+        // Written out and read back (`--print-config`), the values stay.
+        let back = PipelineConfig::merge_toml(&base, &c.to_toml_string()).unwrap();
+        assert_eq!(back.collect.params, c.collect.params);
+        for (toml, why) in [
+            (
+                "[collect]\nfaults = [\"partial_torque_loss\"]\nparams = { gain = 1.5 }\n",
+                "collect.params (partial_torque_loss)",
+            ),
+            (
+                "[collect]\nparams = { gain = 0.5 }\n",
+                "no configured fault kind reads gain",
+            ),
+            (
+                "[collect]\nparams = { gain = \"0.8..0.2\" }\n",
+                "empty range",
+            ),
+            ("[collect]\nparams = { bogus = 1 }\n", "bogus"),
+        ] {
+            let err = PipelineConfig::merge_toml(&base, toml)
+                .and_then(|c| c.validate())
+                .unwrap_err();
+            assert!(err.contains(why), "{toml}: {err}");
+        }
     }
 
     #[test]

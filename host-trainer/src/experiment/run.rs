@@ -69,12 +69,17 @@ fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
         horizon: cfg.collect.horizon,
         sensor: cfg.collect.sensor,
         faults: cfg.collect.faults.clone(),
+        params: cfg.collect.params.clone(),
         ..CollectConfig::new(task, cfg.collect.episodes)
     }
 }
 
 /// Why an episode set on disk is not what `ccfg` would collect, if it is not.
-fn mismatch(ccfg: &CollectConfig, set: &crate::dataset::EpisodeSet) -> Option<String> {
+fn mismatch(
+    ccfg: &CollectConfig,
+    kind: Option<sim_host::FaultKind>,
+    set: &crate::dataset::EpisodeSet,
+) -> Option<String> {
     let a = &set.attrs;
     let field = |k: &str| a.get(k).map_or("none", String::as_str).to_string();
     let controller = set_name_of(ccfg.controller);
@@ -98,7 +103,20 @@ fn mismatch(ccfg: &CollectConfig, set: &crate::dataset::EpisodeSet) -> Option<St
             ccfg.episodes
         ));
     }
-    (set.config != ccfg.env_config()).then(|| "another environment configuration".into())
+    if set.config != ccfg.env_config() {
+        return Some("another environment configuration".into());
+    }
+    // A faulty set holds the faults this run would draw (parameters included).
+    let kind = kind?;
+    let want = crate::collect::fault_specs(ccfg, kind);
+    let got = set.records.iter().map(|r| r.fault.as_ref());
+    (!got.eq(want.iter().map(Some))).then(|| {
+        format!(
+            "other {} faults than this run draws ({})",
+            kind.name(),
+            ccfg.params.describe(kind)
+        )
+    })
 }
 
 /// The sets of a task: the normal one (`None`), then one per configured fault kind.
@@ -110,7 +128,7 @@ fn reusable(ccfg: &CollectConfig, dir: &Path) -> Option<Vec<crate::dataset::Epis
     let mut sets = Vec::new();
     for kind in kinds(ccfg) {
         let set = read_episodes(&set_path(dir, ccfg.task, kind)).ok()?;
-        if mismatch(ccfg, &set).is_some() {
+        if mismatch(ccfg, kind, &set).is_some() {
             return None;
         }
         sets.push(set);
@@ -127,7 +145,7 @@ fn overwrite_conflict(ccfg: &CollectConfig, dir: &Path) -> Option<String> {
             return None;
         }
         let why = match read_episodes(&path) {
-            Ok(set) => mismatch(ccfg, &set)?,
+            Ok(set) => mismatch(ccfg, kind, &set)?,
             Err(e) => format!("unreadable ({e})"),
         };
         Some(format!("{}: {why}", path.display()))
