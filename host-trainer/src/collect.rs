@@ -24,7 +24,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sim_host::check::par_map;
 use sim_host::dataset::{record_episode, EpisodeRecord};
-use sim_host::{Env, EnvConfig, FaultKind, FaultSpec, ParamRanges, Task};
+use sim_host::{Env, EnvConfig, EnvPreset, FaultKind, FaultSpec, ParamRanges, Task};
 
 use crate::controller::{Controller, ScriptedController};
 use crate::dataset::{write_episodes, EpisodeSet};
@@ -126,6 +126,9 @@ pub struct CollectConfig {
     pub max_attempts_per_episode: usize,
     /// The exogenous sensor: exact, or IMU-like noise with a per-episode bias.
     pub sensor: SensorProfile,
+    /// sim-host's environment preset: `paper` (default) or `realistic` (the Panda's joint
+    /// velocity limits and its protective stop, a floor; `sim_host::reflex`).
+    pub env_preset: EnvPreset,
     /// Show progress bars.
     pub progress: bool,
 }
@@ -194,13 +197,14 @@ impl CollectConfig {
             params: ParamRanges::default(),
             max_attempts_per_episode: 4,
             sensor: SensorProfile::Clean,
+            env_preset: EnvPreset::Paper,
             progress: true,
         }
     }
 
     /// The environment configuration.
     pub fn env_config(&self) -> EnvConfig {
-        let mut cfg = EnvConfig::new(self.task);
+        let mut cfg = EnvConfig::with_preset(self.task, self.env_preset);
         if let Some(h) = self.horizon {
             cfg.horizon = h;
         }
@@ -659,5 +663,25 @@ mod tests {
         // Eight steps are too short to lift: every normal attempt fails and collection gives up.
         let err = collect_normal(&cfg).unwrap_err();
         assert!(err.contains("succeeded"), "{err}");
+    }
+
+    #[test]
+    fn the_env_preset_reaches_the_episodes_and_their_files() {
+        assert_eq!(tiny(Task::Lift).env_config().preset, EnvPreset::Paper);
+        let cfg = CollectConfig {
+            env_preset: EnvPreset::Realistic,
+            horizon: Some(20),
+            ..tiny(Task::Lift)
+        };
+        assert_eq!(cfg.env_config().preset, EnvPreset::Realistic);
+        let set = collect_faulty(&cfg, FaultKind::StuckAtConstant).unwrap();
+        // a torque stuck anywhere within the limit trips the Panda's velocity reflex
+        assert!(set.records.iter().any(|r| r.protective_stop().is_some()));
+        let file = to_episode_set(&cfg, &set);
+        let back =
+            crate::dataset::episodes_from_bytes(&crate::dataset::episodes_to_bytes(&file).unwrap())
+                .unwrap();
+        assert_eq!(back.config, cfg.env_config());
+        assert_eq!(back.records, set.records);
     }
 }

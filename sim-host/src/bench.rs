@@ -6,6 +6,7 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use crate::env::{Env, EnvConfig};
+use crate::reflex::EnvPreset;
 use crate::scene::Task;
 use crate::scripted::Scripted;
 
@@ -26,6 +27,10 @@ pub struct BenchRow {
     pub task: String,
     /// Policy.
     pub policy: BenchPolicy,
+    /// Environment preset.
+    pub preset: EnvPreset,
+    /// Episodes that ended in a protective stop (realistic preset).
+    pub protective_stops: usize,
     /// Episodes run.
     pub episodes: usize,
     /// Control steps run.
@@ -44,13 +49,20 @@ pub struct BenchRow {
     pub wall_control_steps_per_s: f64,
 }
 
-/// Runs whole episodes of `task` on this thread until at least `min_steps` control steps.
-pub fn bench_task(task: Task, min_steps: usize, policy: BenchPolicy) -> Result<BenchRow, String> {
-    let cfg = EnvConfig::new(task);
+/// Runs whole episodes of `task` in `preset` on this thread until at least `min_steps`
+/// control steps.
+pub fn bench_task(
+    task: Task,
+    min_steps: usize,
+    policy: BenchPolicy,
+    preset: EnvPreset,
+) -> Result<BenchRow, String> {
+    let cfg = EnvConfig::with_preset(task, preset);
     let substeps = cfg.substeps;
     let mut env = Env::new(cfg)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let (mut steps, mut episodes, mut in_step) = (0usize, 0usize, 0.0f64);
+    let mut protective_stops = 0;
     let t0 = Instant::now();
     while steps < min_steps.max(1) {
         env.reset(episodes as u64);
@@ -69,11 +81,14 @@ pub fn bench_task(task: Task, min_steps: usize, policy: BenchPolicy) -> Result<B
             }
         }
         episodes += 1;
+        protective_stops += env.protective_stop().is_some() as usize;
     }
     let wall = t0.elapsed().as_secs_f64();
     Ok(BenchRow {
         task: task.name().into(),
         policy,
+        preset,
+        protective_stops,
         episodes,
         control_steps: steps,
         physics_steps: steps * substeps,

@@ -9,6 +9,7 @@ use serde::Serialize;
 
 use crate::env::{Env, EnvConfig};
 use crate::fault::{FaultKind, FaultSpec, ParamRanges, ValueRange};
+use crate::reflex::EnvPreset;
 use crate::robot::N_JOINTS;
 use crate::scene::Task;
 use crate::scripted::run_episode;
@@ -33,6 +34,11 @@ pub struct JobResult {
     pub progress: f32,
     /// Return.
     pub ret: f32,
+    /// Ended in a protective stop (realistic preset).
+    pub stopped: bool,
+    /// Peak joint speed over the episode relative to the joint's velocity limit (the Panda's,
+    /// whatever the preset: above 1 the realistic preset would have stopped).
+    pub peak_speed_ratio: f32,
 }
 
 /// Maps `f` over `items` on `threads` worker threads. Each thread owns a state made by `init`
@@ -134,6 +140,8 @@ pub fn run_jobs(
                 success: o.success,
                 progress: o.progress,
                 ret: o.ret,
+                stopped: o.protective_stop.is_some(),
+                peak_speed_ratio: o.peak_speed.0,
             })
         },
         tick,
@@ -159,6 +167,8 @@ pub struct CheckSettings {
     pub kinds: Vec<FaultKind>,
     /// Parameters of the kinds (unset = each kind's default), drawn per episode.
     pub params: ParamRanges,
+    /// Environment preset.
+    pub preset: EnvPreset,
 }
 
 impl CheckSettings {
@@ -173,6 +183,7 @@ impl CheckSettings {
             horizon: None,
             kinds: FaultKind::ALL.to_vec(),
             params: ParamRanges::default(),
+            preset: EnvPreset::Paper,
         }
     }
 }
@@ -190,6 +201,10 @@ pub struct TaskRow {
     pub success_rate: f64,
     /// Mean final progress.
     pub mean_progress: f64,
+    /// Episodes that ended in a protective stop (realistic preset; 0 otherwise).
+    pub protective_stops: usize,
+    /// Highest peak joint speed of these episodes relative to the joint's velocity limit.
+    pub max_speed_ratio: f64,
 }
 
 /// Success with a single-joint fault.
@@ -209,6 +224,10 @@ pub struct FaultRow {
     pub success_rate: f64,
     /// Mean final progress.
     pub mean_progress: f64,
+    /// Episodes that ended in a protective stop (realistic preset; 0 otherwise).
+    pub protective_stops: usize,
+    /// Highest peak joint speed of these episodes relative to the joint's velocity limit.
+    pub max_speed_ratio: f64,
 }
 
 /// Success under one fault kind, over all its single-joint cells: which faults break the task.
@@ -231,6 +250,10 @@ pub struct KindRow {
     pub fault_free_success_rate: Option<f64>,
     /// Mean final progress.
     pub mean_progress: f64,
+    /// Episodes that ended in a protective stop (realistic preset; 0 otherwise).
+    pub protective_stops: usize,
+    /// Highest peak joint speed of these episodes relative to the joint's velocity limit.
+    pub max_speed_ratio: f64,
 }
 
 /// Full check report.
@@ -307,8 +330,9 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
         f.validate().map_err(|e| format!("{}: {e}", f.kind))?;
     }
     let horizon = s.horizon;
+    let preset = s.preset;
     let make = move |task: Task| {
-        let mut c = EnvConfig::new(task);
+        let mut c = EnvConfig::with_preset(task, preset);
         if let Some(h) = horizon {
             c.horizon = h;
         }
@@ -330,23 +354,39 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
         let d = n.max(1) as f64;
         (n, ok, ok as f64 / d, prog / d)
     };
+    // (protective stops, highest speed ratio) of the selected episodes
+    let speeds = |sel: &dyn Fn(&Job) -> bool| {
+        let (mut stops, mut ratio) = (0usize, 0.0f64);
+        for (j, r) in jobs.iter().zip(&res) {
+            if sel(j) {
+                stops += r.stopped as usize;
+                ratio = ratio.max(r.peak_speed_ratio as f64);
+            }
+        }
+        (stops, ratio)
+    };
     for task in [Task::Door, Task::Lift] {
-        let (n, ok, rate, prog) = summarize(&|j: &Job| j.task == task && j.fault.is_none());
+        let normal = |j: &Job| j.task == task && j.fault.is_none();
+        let (n, ok, rate, prog) = summarize(&normal);
+        let (protective_stops, max_speed_ratio) = speeds(&normal);
         tasks.push(TaskRow {
             task: task.name().into(),
             episodes: n,
             successes: ok,
             success_rate: rate,
             mean_progress: prog,
+            protective_stops,
+            max_speed_ratio,
         });
         let fault_free_same_seeds = (s.episodes >= s.fault_episodes).then(|| {
             let end = s.seed0 + s.fault_episodes as u64;
             summarize(&|j: &Job| j.task == task && j.fault.is_none() && j.seed < end).2
         });
         for &kind in &s.kinds {
-            let (n, ok, rate, prog) = summarize(&|j: &Job| {
-                j.task == task && j.fault.as_ref().is_some_and(|f| f.kind == kind)
-            });
+            let of_kind =
+                |j: &Job| j.task == task && j.fault.as_ref().is_some_and(|f| f.kind == kind);
+            let (n, ok, rate, prog) = summarize(&of_kind);
+            let (protective_stops, max_speed_ratio) = speeds(&of_kind);
             if n > 0 {
                 kinds.push(KindRow {
                     task: task.name().into(),
@@ -357,15 +397,19 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
                     success_rate: rate,
                     fault_free_success_rate: fault_free_same_seeds,
                     mean_progress: prog,
+                    protective_stops,
+                    max_speed_ratio,
                 });
             }
             for jn in 0..N_JOINTS {
-                let (n, ok, rate, prog) = summarize(&|j: &Job| {
+                let cell = |j: &Job| {
                     j.task == task
                         && j.fault
                             .as_ref()
                             .is_some_and(|f| f.kind == kind && f.joints == [jn])
-                });
+                };
+                let (n, ok, rate, prog) = summarize(&cell);
+                let (protective_stops, max_speed_ratio) = speeds(&cell);
                 if n > 0 {
                     faults.push(FaultRow {
                         task: task.name().into(),
@@ -375,6 +419,8 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
                         successes: ok,
                         success_rate: rate,
                         mean_progress: prog,
+                        protective_stops,
+                        max_speed_ratio,
                     });
                 }
             }

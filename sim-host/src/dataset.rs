@@ -12,6 +12,10 @@
 //! and `episodes` (JSON list of {seed, fault: {kind, joints, start_step[, params]} | null};
 //! `params` only for the kinds that have some, e.g. `{"gain": 0.5}`, so files of the paper's two
 //! kinds are unchanged and older files read as before).
+//! An episode's events (the realistic preset's protective stop) are in its entry as
+//! `"events": [{"event": "protective_stop", "step", "substep", "joint", "velocity", "limit",
+//! "reason": "joint_velocity_violation"}]`; the key is absent when there are none, so files of
+//! the paper preset are unchanged and files written before events existed read with none.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -21,6 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{Env, EnvConfig, Step, ACTION_DIM};
 use crate::fault::{FaultError, FaultSpec};
+use crate::reflex::{EpisodeEvent, ProtectiveStop};
 use crate::robot::N_JOINTS;
 use crate::sensor::EXO_DIM;
 
@@ -58,6 +63,9 @@ pub struct EpisodeRecord {
     pub tau_applied: Vec<[f32; N_JOINTS]>,
     /// Joint angles after each step.
     pub joint_pos: Vec<[f32; N_JOINTS]>,
+    /// What happened in the episode besides the steps: the protective stop, if the robot
+    /// stopped itself (realistic preset).
+    pub events: Vec<EpisodeEvent>,
 }
 
 impl EpisodeRecord {
@@ -89,6 +97,16 @@ impl EpisodeRecord {
     pub fn final_success(&self) -> bool {
         self.success.last().copied().unwrap_or(false)
     }
+
+    /// The protective stop among the events, if the robot stopped itself.
+    pub fn protective_stop(&self) -> Option<&ProtectiveStop> {
+        self.events
+            .iter()
+            .map(|e| match e {
+                EpisodeEvent::ProtectiveStop(s) => s,
+            })
+            .next()
+    }
 }
 
 /// Runs a full episode with `policy` and records it.
@@ -114,6 +132,11 @@ pub fn record_episode(
         }
     }
     rec.fault_values = env.fault_values();
+    rec.events = env
+        .protective_stop()
+        .map(|s| EpisodeEvent::ProtectiveStop(*s))
+        .into_iter()
+        .collect();
     Ok(rec)
 }
 
@@ -124,6 +147,9 @@ pub struct EpisodeMeta {
     pub seed: u64,
     /// Fault, if any.
     pub fault: Option<FaultSpec>,
+    /// The episode's events (absent: none, as in every file written before events existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub events: Vec<EpisodeEvent>,
 }
 
 /// Errors of dataset I/O.
@@ -338,6 +364,7 @@ pub fn episodes_to_bytes_with_attrs(
         .map(|e| EpisodeMeta {
             seed: e.seed,
             fault: e.fault.clone(),
+            events: e.events.clone(),
         })
         .collect();
     let mut meta: HashMap<String, String> =
@@ -477,6 +504,7 @@ pub fn read_episodes(bytes: &[u8]) -> Result<(EnvConfig, Vec<EpisodeRecord>), Da
             tau_cmd: rows::<N_JOINTS>(&tau_cmd[s(N_JOINTS)]),
             tau_applied: rows::<N_JOINTS>(&tau_app[s(N_JOINTS)]),
             joint_pos: rows::<N_JOINTS>(&qpos[s(N_JOINTS)]),
+            events: m.events,
         });
     }
     Ok((cfg, out))
@@ -496,8 +524,21 @@ mod tests {
         let a =
             record_episode(&mut env, 5, None, |_| [0.2, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]).unwrap();
         let fault = FaultSpec::new(FaultKind::StuckAtConstant, vec![0, 4], 1);
-        let b = record_episode(&mut env, 6, Some(fault), |_| [0.0; 7]).unwrap();
+        let mut b = record_episode(&mut env, 6, Some(fault), |_| [0.0; 7]).unwrap();
         assert!(b.fault_values[0] != 0.0 && b.fault_values[4] != 0.0);
+        assert!(
+            a.events.is_empty() && b.events.is_empty(),
+            "paper preset: no stop"
+        );
+        // an event survives the file (the realistic preset records them)
+        b.events.push(EpisodeEvent::ProtectiveStop(ProtectiveStop {
+            step: 1,
+            substep: 3,
+            joint: 4,
+            velocity: -2.8,
+            limit: 2.61,
+            reason: crate::reflex::StopReason::JointVelocityViolation,
+        }));
         let bytes = episodes_to_bytes(&cfg, &[a.clone(), b.clone()]).unwrap();
         let (cfg2, eps) = read_episodes(&bytes).unwrap();
         assert_eq!(cfg2, cfg);
@@ -520,5 +561,22 @@ mod tests {
         assert!(episodes_to_bytes_with_attrs(&cfg, &eps, &attrs).is_err());
         let empty = episodes_to_bytes(&cfg, &[]).unwrap();
         assert!(read_episodes(&empty).unwrap().1.is_empty());
+    }
+
+    /// Episode lists written before events existed (no `events` key) read with none, and an
+    /// episode without events writes no key, so paper-preset files are unchanged.
+    #[test]
+    fn episode_entries_without_events_are_the_old_ones() {
+        let old = r#"[{"seed":3,"fault":null},{"seed":4,"fault":{"kind":"stuck_at_zero","joints":[1],"start_step":3}}]"#;
+        let metas: Vec<EpisodeMeta> = serde_json::from_str(old).unwrap();
+        assert!(metas.iter().all(|m| m.events.is_empty()));
+        assert_eq!(serde_json::to_string(&metas).unwrap(), old);
+        let cfg = EnvConfig::new(Task::Door);
+        let json = serde_json::to_string(&cfg).unwrap();
+        assert!(!json.contains("preset"), "{json}");
+        let realistic = EnvConfig::with_preset(Task::Door, crate::EnvPreset::Realistic);
+        let json = serde_json::to_string(&realistic).unwrap();
+        assert!(json.contains(r#""preset":"realistic""#), "{json}");
+        assert_eq!(serde_json::from_str::<EnvConfig>(&json).unwrap(), realistic);
     }
 }

@@ -9,9 +9,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::fault::{FaultError, FaultSpec, FaultState};
 use crate::osc::{Osc, OscConfig};
+use crate::reflex::{limit_joint_speeds, EnvPreset, ProtectiveStop, Reflex};
 use crate::robot::{ArmState, Robot, INIT_QPOS, N_JOINTS, TORQUE_LIMITS};
 use crate::scene::{
-    build_table, Cube, CubePlacement, Door, DoorPlacement, Task, ROBOT_BASE, TABLE_TOP_Z,
+    build_floor, build_table, Cube, CubePlacement, Door, DoorPlacement, Task, ROBOT_BASE,
+    TABLE_TOP_Z,
 };
 use crate::sensor::{
     discretize, exo_observation, Sensor, SensorConfig, DEFAULT_DEAD_BAND, EXO_DIM,
@@ -49,6 +51,12 @@ pub struct EnvConfig {
     pub randomize_placement: bool,
     /// Door only: the hinge stays latched until the handle is turned (robosuite's `use_latch`).
     pub door_latch: bool,
+    /// Environment preset: the paper's world (default), or `realistic`: the Panda's joint
+    /// velocity limits enforced by a protective stop, and a floor ([`crate::reflex`]). Left out
+    /// of the JSON when `paper`, so paper-preset configs (and their hash) are what they were,
+    /// and configs without the key read as `paper`.
+    #[serde(default, skip_serializing_if = "EnvPreset::is_paper")]
+    pub preset: EnvPreset,
 }
 
 impl EnvConfig {
@@ -66,6 +74,15 @@ impl EnvConfig {
             init_qpos_noise: 0.02,
             randomize_placement: true,
             door_latch: true,
+            preset: EnvPreset::Paper,
+        }
+    }
+
+    /// The defaults of `task` in `preset` (`EnvConfig::new` is the paper preset).
+    pub fn with_preset(task: Task, preset: EnvPreset) -> EnvConfig {
+        EnvConfig {
+            preset,
+            ..EnvConfig::new(task)
         }
     }
 
@@ -107,12 +124,21 @@ pub struct StepInfo {
     pub exo: [f32; EXO_DIM],
     /// Direction class per joint of the mean commanded torque over the step (0 ccw, 1 none, 2 cw).
     pub discrete_action: [u8; N_JOINTS],
-    /// Mean commanded torque (after clipping, before faults) over the step (Nm).
+    /// Mean commanded torque (after clipping, before faults) over the step (Nm). Once a
+    /// protective stop has triggered, the command is the reflex's brake torque (applied as is:
+    /// `tau_applied` equals it).
     pub tau_cmd: [f32; N_JOINTS],
     /// Mean torque actually applied (after fault injection) over the step (Nm).
     pub tau_applied: [f32; N_JOINTS],
     /// Whether a fault was injected during this step (`t >= start_step`, whatever the kind).
     pub fault_active: bool,
+    /// Peak |q̇| per joint over the step's physics steps (rad/s).
+    #[serde(default)]
+    pub peak_joint_speed: [f32; N_JOINTS],
+    /// The protective stop, if it triggered during this step (realistic preset only). The
+    /// robot stays stopped after it: see [`Env::protective_stop`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protective_stop: Option<ProtectiveStop>,
 }
 
 /// Result of [`Env::step`].
@@ -209,6 +235,7 @@ pub struct Env {
     seed: u64,
     state: ArmState,
     exo: [f32; EXO_DIM],
+    reflex: Reflex,
 }
 
 fn build_world(cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> World {
@@ -217,6 +244,9 @@ fn build_world(cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> World {
     let mut multibodies = MultibodyJointSet::new();
     let mut impulse_joints = ImpulseJointSet::new();
     build_table(&mut bodies, &mut colliders);
+    if cfg.preset == EnvPreset::Realistic {
+        build_floor(&mut bodies, &mut colliders);
+    }
     let mut q = INIT_QPOS;
     for v in q.iter_mut() {
         if cfg.init_qpos_noise > 0.0 {
@@ -312,6 +342,7 @@ impl Env {
             seed: 0,
             state,
             exo: [0.0; EXO_DIM],
+            reflex: Reflex::new(),
         };
         env.exo = env.measure_exo();
         Ok(env)
@@ -367,6 +398,7 @@ impl Env {
         self.rng_fault = rng_fault;
         self.rng_noise = rng_noise;
         self.fault = fault;
+        self.reflex = Reflex::new();
         self.t = 0;
         self.seed = seed;
         self.exo = self.measure_exo();
@@ -382,6 +414,12 @@ impl Env {
     /// kinds, before injection or without a fault.
     pub fn fault_values(&self) -> [f32; N_JOINTS] {
         self.fault.as_ref().map_or([0.0; N_JOINTS], |f| f.values())
+    }
+
+    /// The protective stop of this episode, once triggered (realistic preset): the robot has
+    /// been braking or holding since, whatever the actions and the fault.
+    pub fn protective_stop(&self) -> Option<&ProtectiveStop> {
+        self.reflex.stop()
     }
 
     /// Exogenous observation of the current state (after reset: the initial one).
@@ -410,20 +448,35 @@ impl Env {
         }
         let mut cmd_sum = [0.0f64; N_JOINTS];
         let mut app_sum = [0.0f64; N_JOINTS];
-        for _ in 0..self.cfg.substeps {
-            let tau64 = self.osc.torques(&self.state);
+        let mut peak = [0.0f32; N_JOINTS];
+        let mut stop_now = None;
+        let limits = self.cfg.preset == EnvPreset::Realistic;
+        for sub in 0..self.cfg.substeps {
             let mut tau = [0.0f32; N_JOINTS];
-            for i in 0..N_JOINTS {
-                let v = if tau64[i].is_finite() {
-                    tau64[i] as f32
-                } else {
-                    0.0
-                };
-                tau[i] = v.clamp(-TORQUE_LIMITS[i], TORQUE_LIMITS[i]);
-                cmd_sum[i] += tau[i] as f64;
-            }
-            if let Some(f) = self.fault.as_mut() {
-                f.apply(&mut tau, &self.state.qd);
+            if self.reflex.stopped() {
+                // Protective stop: the reflex commands the drives; neither the OSC's torque
+                // nor an actuator fault's rewrite of it reaches them.
+                tau = self.reflex.brake_torques(&self.state);
+                for i in 0..N_JOINTS {
+                    cmd_sum[i] += tau[i] as f64;
+                }
+            } else {
+                let mut tau64 = self.osc.torques(&self.state);
+                if limits {
+                    limit_joint_speeds(&mut tau64, &self.state);
+                }
+                for i in 0..N_JOINTS {
+                    let v = if tau64[i].is_finite() {
+                        tau64[i] as f32
+                    } else {
+                        0.0
+                    };
+                    tau[i] = v.clamp(-TORQUE_LIMITS[i], TORQUE_LIMITS[i]);
+                    cmd_sum[i] += tau[i] as f64;
+                }
+                if let Some(f) = self.fault.as_mut() {
+                    f.apply(&mut tau, &self.state.qd);
+                }
             }
             for i in 0..N_JOINTS {
                 app_sum[i] += tau[i] as f64;
@@ -435,6 +488,14 @@ impl Env {
                 d.update_latch(&mut w.multibodies);
             }
             self.state = w.robot.arm_state(&w.bodies, &w.multibodies);
+            for (p, v) in peak.iter_mut().zip(&self.state.qd) {
+                *p = p.max(v.abs() as f32);
+            }
+            if limits {
+                if let Some(s) = self.reflex.check(self.t, sub, &self.state.qd) {
+                    stop_now = Some(s);
+                }
+            }
         }
         self.t += 1;
         let n = self.cfg.substeps as f64;
@@ -451,6 +512,8 @@ impl Env {
             tau_cmd,
             tau_applied,
             fault_active,
+            peak_joint_speed: peak,
+            protective_stop: stop_now,
         };
         Step {
             obs: self.observation(),

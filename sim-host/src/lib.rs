@@ -11,6 +11,7 @@ pub mod env;
 pub mod fault;
 pub mod osc;
 pub mod plot;
+pub mod reflex;
 pub mod robot;
 pub mod scene;
 pub mod scripted;
@@ -18,5 +19,6 @@ pub mod sensor;
 
 pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
 pub use fault::{FaultError, FaultKind, FaultParams, FaultSpec, ParamRanges};
+pub use reflex::{EnvPreset, EpisodeEvent, ProtectiveStop};
 pub use scene::Task;
 pub use sensor::EXO_DIM;

@@ -14,7 +14,7 @@ use sim_host::fault::{FaultDraw, ParamRanges, ValueRange};
 use sim_host::plot::{load_font, render_comparison, Signals};
 use sim_host::scripted::Scripted;
 use sim_host::sensor::{NoiseConfig, QuantConfig};
-use sim_host::{Env, EnvConfig, FaultKind, FaultSpec, Task};
+use sim_host::{Env, EnvConfig, EnvPreset, FaultKind, FaultSpec, Task};
 
 /// Rapier simulation of a Panda arm (Door, Lift) with OSC control, torque faults and an
 /// external sensor.
@@ -196,6 +196,10 @@ struct EnvArgs {
     /// Quantize the exogenous observation (0.1 mm, 0.001 rad/s).
     #[arg(long)]
     quantize: bool,
+    /// Environment preset: `paper` (default) or `realistic` (the Panda's joint velocity
+    /// limits, a protective stop when one is exceeded, a floor).
+    #[arg(long, value_enum)]
+    preset: Option<EnvPreset>,
     /// Optional JSON file with a full EnvConfig (overrides the task's defaults; the flags
     /// above still apply on top).
     #[arg(long)]
@@ -231,6 +235,9 @@ impl EnvArgs {
         }
         if self.quantize {
             cfg.sensor.quant = Some(QuantConfig::default());
+        }
+        if let Some(p) = self.preset {
+            cfg.preset = p;
         }
         cfg.validate().map_err(anyhow::Error::msg)?;
         Ok(cfg)
@@ -354,6 +361,9 @@ struct CheckArgs {
     /// Control steps per episode (default 100).
     #[arg(long)]
     horizon: Option<usize>,
+    /// Environment preset (`realistic`: the report counts the protective stops).
+    #[arg(long, value_enum, default_value_t = EnvPreset::Paper)]
+    preset: EnvPreset,
     /// Fault kinds to check, comma separated (default: all ten).
     #[arg(long, value_enum, value_delimiter = ',')]
     kinds: Option<Vec<FaultArg>>,
@@ -388,6 +398,9 @@ struct BenchArgs {
     /// Action source.
     #[arg(long, value_enum, default_value_t = PolicyArg::Both)]
     policy: PolicyArg,
+    /// Environment preset.
+    #[arg(long, value_enum, default_value_t = EnvPreset::Paper)]
+    preset: EnvPreset,
     /// Print JSON on stdout.
     #[arg(long)]
     json: bool,
@@ -576,6 +589,7 @@ fn cmd_check(a: CheckArgs) -> Result<()> {
     s.kinds = kinds;
     s.fault_start = (a.start_step.lo, a.start_step.hi);
     s.params = a.params.ranges();
+    s.preset = a.preset;
     if let Some(h) = s.horizon {
         if s.fault_start.1 >= h {
             bail!(
@@ -603,9 +617,12 @@ fn cmd_check(a: CheckArgs) -> Result<()> {
         println!("{json}");
         return Ok(());
     }
+    let realistic = s.preset == EnvPreset::Realistic;
     println!(
-        "scripted controller, {} threads, {:.1} s",
-        s.threads, report.elapsed_s
+        "scripted controller, {} threads, {:.1} s{}",
+        s.threads,
+        report.elapsed_s,
+        if realistic { ", realistic preset" } else { "" }
     );
     for t in &report.tasks {
         println!(
@@ -616,6 +633,26 @@ fn cmd_check(a: CheckArgs) -> Result<()> {
             100.0 * t.success_rate,
             t.mean_progress
         );
+    }
+    if realistic {
+        // Episodes that ended in a protective stop, and the fastest joint relative to its limit.
+        println!("protective stops (episodes), peak joint speed / limit:");
+        for t in &report.tasks {
+            println!(
+                "  {:5} {:20} {:4}/{:4}  {:.2}",
+                t.task, "fault-free", t.protective_stops, t.episodes, t.max_speed_ratio
+            );
+        }
+        for k in &report.kinds {
+            println!(
+                "  {:5} {:20} {:4}/{:4}  {:.2}",
+                k.task,
+                k.kind.name(),
+                k.protective_stops,
+                k.episodes,
+                k.max_speed_ratio
+            );
+        }
     }
     if !report.kinds.is_empty() {
         println!(
@@ -663,7 +700,7 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     for p in policies {
         for task in [Task::Door, Task::Lift] {
-            rows.push(bench_task(task, a.steps, p).map_err(anyhow::Error::msg)?);
+            rows.push(bench_task(task, a.steps, p, a.preset).map_err(anyhow::Error::msg)?);
         }
     }
     if a.json {

@@ -77,6 +77,28 @@ pub fn build_table(bodies: &mut RigidBodySet, colliders: &mut ColliderSet) -> Ri
     h
 }
 
+/// Half thickness (m) of the floor slab of the realistic preset (top at z = 0).
+pub const FLOOR_HALF_THICK: f32 = 0.05;
+/// Half extent (m) of the floor slab: 10 m around the origin.
+pub const FLOOR_HALF: f32 = 10.0;
+
+/// Adds a floor at z = 0 (robosuite's arena floor under its 0.8 m table; realistic preset).
+pub fn build_floor(bodies: &mut RigidBodySet, colliders: &mut ColliderSet) -> RigidBodyHandle {
+    let h = bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(
+        0.0,
+        0.0,
+        -FLOOR_HALF_THICK,
+    )));
+    colliders.insert_with_parent(
+        ColliderBuilder::cuboid(FLOOR_HALF, FLOOR_HALF, FLOOR_HALF_THICK)
+            .friction(1.0)
+            .collision_groups(static_groups()),
+        h,
+        bodies,
+    );
+    h
+}
+
 /// Seeded initial placement of the Lift cube.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CubePlacement {

@@ -214,6 +214,12 @@ pub struct EpisodeOutcome {
     pub ret: f32,
     /// Control steps run.
     pub steps: usize,
+    /// The protective stop, if the robot stopped itself (realistic preset).
+    pub protective_stop: Option<crate::reflex::ProtectiveStop>,
+    /// Peak joint speed over the episode's physics steps, relative to the joint's velocity
+    /// limit (the Panda's, [`crate::reflex::VELOCITY_LIMITS`], whatever the preset), and the
+    /// joint (0-based).
+    pub peak_speed: (f32, usize),
 }
 
 /// Runs one full scripted episode on `env` (already configured), from `seed`, with `fault`.
@@ -227,10 +233,17 @@ pub fn run_episode(
     let mut ctl = Scripted::new(env.config().task);
     let mut ret = 0.0;
     let mut steps = 0;
+    let mut peak_speed = (0.0f32, 0usize);
     let info = loop {
         let a = ctl.act(&env.privileged());
         let s = env.step(&a);
         on_step(&a, &s);
+        for (j, v) in s.info.peak_joint_speed.iter().enumerate() {
+            let r = v / crate::reflex::VELOCITY_LIMITS[j];
+            if r > peak_speed.0 {
+                peak_speed = (r, j);
+            }
+        }
         ret += s.reward;
         steps += 1;
         if s.done {
@@ -242,6 +255,8 @@ pub fn run_episode(
         progress: info.as_ref().map_or(0.0, |i| i.progress),
         ret,
         steps,
+        protective_stop: env.protective_stop().copied(),
+        peak_speed,
     })
 }
 

@@ -35,6 +35,10 @@ pub struct CollectArgs {
     /// Control steps per episode (default: sim-host's, 100).
     #[arg(long)]
     horizon: Option<usize>,
+    /// sim-host's environment preset: `realistic` enforces the Panda's joint velocity limits
+    /// with a protective stop.
+    #[arg(long, value_enum, default_value_t = sim_host::EnvPreset::Paper)]
+    env_preset: sim_host::EnvPreset,
     /// Worker threads (default: all cores).
     #[arg(long, value_parser = super::at_least_one)]
     threads: Option<usize>,
@@ -72,6 +76,7 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
             seed: args.seed,
             threads: args.threads.unwrap_or_else(default_threads),
             horizon: args.horizon,
+            env_preset: args.env_preset,
             ..CollectConfig::new(task, episodes)
         };
         eprintln!(

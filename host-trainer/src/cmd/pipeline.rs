@@ -46,6 +46,10 @@ pub struct PipelineArgs {
     /// The exogenous sensor for training and evaluation alike (default: the config's, clean).
     #[arg(long, value_enum)]
     sensor: Option<SensorProfile>,
+    /// sim-host's environment preset (default: the config's, paper): `realistic` enforces the
+    /// Panda's joint velocity limits with a protective stop.
+    #[arg(long, value_enum)]
+    env_preset: Option<sim_host::EnvPreset>,
     /// Fault kinds to collect and evaluate, one faulty set each (default: the config's, the
     /// paper's two); `sim-host run --help` lists the library.
     #[arg(long, num_args = 1.., value_delimiter = ',')]
@@ -116,6 +120,9 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
     }
     if let Some(s) = args.sensor {
         cfg.collect.sensor = s;
+    }
+    if let Some(p) = args.env_preset {
+        cfg.collect.env_preset = p;
     }
     if let Some(s) = args.state {
         cfg.set_state(s);

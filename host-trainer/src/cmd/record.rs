@@ -41,6 +41,10 @@ pub struct RecordArgs {
     /// Control steps per episode (default: sim-host's, 100).
     #[arg(long, value_parser = super::at_least_one)]
     horizon: Option<usize>,
+    /// sim-host's environment preset: `realistic` enforces the Panda's joint velocity limits
+    /// with a protective stop (recorded in the episode file).
+    #[arg(long, value_enum, default_value_t = sim_host::EnvPreset::Paper)]
+    env_preset: sim_host::EnvPreset,
     /// Write the episodes here (safetensors, the layout `sim-host run` writes).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -78,7 +82,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             Some(spec)
         }
     };
-    let mut env_cfg = EnvConfig::new(task);
+    let mut env_cfg = EnvConfig::with_preset(task, a.env_preset);
     if let Some(h) = a.horizon {
         env_cfg.horizon = h;
     }
@@ -97,6 +101,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
             "steps": rec.len(),
             "success": rec.final_success(),
             "fault": fault.as_ref().map(|f| f.kind.name()),
+            "protective_stop": rec.protective_stop(),
         });
         if a.json {
             println!("{line}");

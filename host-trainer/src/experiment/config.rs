@@ -44,6 +44,11 @@ pub struct CollectSection {
     /// The exogenous sensor for training and evaluation alike: `clean` or `realistic` (noise,
     /// per-episode bias, CAN quantization).
     pub sensor: crate::collect::SensorProfile,
+    /// sim-host's environment preset: `paper` (the paper's world) or `realistic` (the Panda's
+    /// joint velocity limits enforced by a protective stop, a floor under the table). Not
+    /// written when `paper`, so a paper-preset configuration prints (and resumes) as before.
+    #[serde(skip_serializing_if = "sim_host::EnvPreset::is_paper")]
+    pub env_preset: sim_host::EnvPreset,
     /// Fault kinds collected and evaluated, one faulty set each (sim-host's library, default
     /// parameters; `sensor_dropout` is the monitor's link check, not a reward's: refused).
     pub faults: Vec<sim_host::FaultKind>,
@@ -68,6 +73,7 @@ impl Default for CollectSection {
             models_dir: "models".into(),
             reuse: true,
             sensor: crate::collect::SensorProfile::Clean,
+            env_preset: sim_host::EnvPreset::Paper,
             faults: crate::collect::FAULT_KINDS.to_vec(),
             development_faults: crate::collect::FAULT_KINDS.to_vec(),
             params: sim_host::ParamRanges::default(),
@@ -453,6 +459,20 @@ mod tests {
         assert!(PipelineConfig::merge_toml(&c, "[protocol]\nbogus = 1\n").is_err());
         assert!(PipelineConfig::merge_toml(&c, "[protocol]\neval_episodes = 500\n").is_err());
         assert!(PipelineConfig::merge_toml(&c, "not toml [").is_err());
+    }
+
+    #[test]
+    fn the_env_preset_is_configurable_and_paper_by_default() {
+        let base = PipelineConfig::profile(Profile::Quick);
+        assert_eq!(base.collect.env_preset, sim_host::EnvPreset::Paper);
+        // the paper preset writes no key: configurations print (and resume) as before
+        assert!(!base.to_toml_string().contains("env_preset"));
+        let c =
+            PipelineConfig::merge_toml(&base, "[collect]\nenv_preset = \"realistic\"\n").unwrap();
+        assert_eq!(c.collect.env_preset, sim_host::EnvPreset::Realistic);
+        let back = PipelineConfig::merge_toml(&base, &c.to_toml_string()).unwrap();
+        assert_eq!(back, c);
+        assert!(PipelineConfig::merge_toml(&base, "[collect]\nenv_preset = \"mars\"\n").is_err());
     }
 
     #[test]

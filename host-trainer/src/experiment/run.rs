@@ -68,6 +68,7 @@ fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
         threads: cfg.protocol.threads,
         horizon: cfg.collect.horizon,
         sensor: cfg.collect.sensor,
+        env_preset: cfg.collect.env_preset,
         faults: cfg.collect.faults.clone(),
         params: cfg.collect.params.clone(),
         ..CollectConfig::new(task, cfg.collect.episodes)
