@@ -23,12 +23,11 @@ use core::fmt;
 
 use crate::blob::{
     Activation, InputKind, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT16_LEN,
-    LUT_LEN,
 };
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
 use crate::kernels::{
     accumulate, accumulate_on_target, f32_at, fully_connected_f32, fully_connected_i16x8,
-    fully_connected_i8_on_target, Requant,
+    fully_connected_i8_lut_on_target, Requant,
 };
 use crate::observation::{Observation, OBS_DIM};
 use crate::quant::{lut16_lookup, quantize_i16, quantize_i8, I16_MAX};
@@ -191,12 +190,12 @@ impl<'a> RewardEncoder<'a> {
         if let Some(index) = observation.iter().position(|v| !v.is_finite()) {
             return Err(InferenceError::NonFiniteInput { index });
         }
-        let x = self.normalise(observation);
         let meta = &self.blob.meta;
         let z = match meta.numeric {
-            Numeric::F32 => self.forward_f32(&x[..n]),
-            Numeric::Int8 => self.forward_i8(&x[..n]).1,
-            Numeric::Int16x8 => self.forward_i16x8(&x[..n]).1,
+            Numeric::F32 => self.forward_f32(&self.normalise(observation)[..n]),
+            // The int8 path normalises and quantizes each input in one pass.
+            Numeric::Int8 => self.forward_i8(observation).1,
+            Numeric::Int16x8 => self.forward_i16x8(&self.normalise(observation)[..n]).1,
         };
         Ok(head(meta.head, z))
     }
@@ -205,11 +204,10 @@ impl<'a> RewardEncoder<'a> {
     /// `None` for an f32 blob or a refused observation.
     pub fn infer_accumulators(&self, observation: &[f32]) -> Option<[i32; 2]> {
         let x = self.normalised(observation)?;
-        let x = &x[..self.input_dim()];
         match self.blob.meta.numeric {
             Numeric::F32 => None,
-            Numeric::Int8 => Some(self.forward_i8(x).0),
-            Numeric::Int16x8 => Some(self.forward_i16x8(x).0),
+            Numeric::Int8 => Some(self.forward_i8(observation).0),
+            Numeric::Int16x8 => Some(self.forward_i16x8(&x[..self.input_dim()]).0),
         }
     }
 
@@ -289,15 +287,22 @@ impl<'a> RewardEncoder<'a> {
         [a[0], a[1]]
     }
 
-    fn forward_i8(&self, input: &[f32]) -> ([i32; 2], [f32; 2]) {
+    /// The int8 forward pass of an acceptable observation (length `input_dim`, finite): each
+    /// input normalised as [`Self::normalise`] does and quantized, with no normalised copy.
+    fn forward_i8(&self, observation: &[f32]) -> ([i32; 2], [f32; 2]) {
         let meta = &self.blob.meta;
         let mut a = [0i8; MAX_LAYER_WIDTH];
         let mut b = [0i8; MAX_LAYER_WIDTH];
         // Ping-pong by reference: swapping the arrays themselves cost 128 B of copying per layer.
         let (mut a, mut b) = (&mut a, &mut b);
-        let mut width = input.len();
-        for (q, v) in a.iter_mut().zip(input) {
-            *q = quantize_i8(*v, meta.input_quant.scale, meta.input_quant.zero_point);
+        let mut width = observation.len().min(MAX_INPUT_DIM);
+        let (mean, std) = (
+            meta.norm_mean.as_chunks::<4>().0,
+            meta.norm_std.as_chunks::<4>().0,
+        );
+        for (q, ((o, m), s)) in a.iter_mut().zip(observation.iter().zip(mean).zip(std)) {
+            let x = (o - f32::from_le_bytes(*m)) / f32::from_le_bytes(*s);
+            *q = quantize_i8(x, meta.input_quant.scale, meta.input_quant.zero_point);
         }
         let Some((last, hidden)) = self.blob.layers.split_last() else {
             return ([0; 2], [0.0; 2]);
@@ -306,21 +311,16 @@ impl<'a> RewardEncoder<'a> {
             let out = usize::from(layer.out_dim);
             // The kernel takes the int8 input and its zero point (the portable path offsets it
             // to 16 bits; the DSP path offsets and packs it in one pass).
-            fully_connected_i8_on_target(
+            // The activation table, when the layer has one, goes with it (the DSP path applies
+            // it in its requantization loop).
+            fully_connected_i8_lut_on_target(
                 layer.weights,
                 &a[..width],
                 layer.input_zero_point,
                 &requant_of(layer),
+                layer.lut.try_into().ok(),
                 &mut b[..out],
             );
-            if layer.lut.len() == LUT_LEN {
-                for v in &mut b[..out] {
-                    *v = layer
-                        .lut
-                        .get((i32::from(*v) + 128) as usize)
-                        .map_or(*v, |q| *q as i8);
-                }
-            }
             core::mem::swap(&mut a, &mut b);
             width = out;
         }

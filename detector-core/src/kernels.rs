@@ -9,6 +9,7 @@
 //! [`accumulate_on_target`]: the `dsp` module's SXTB16/SMLAD kernels, bit-identical to the
 //! portable ones here, which stay the reference (and are what those two run everywhere else).
 
+use crate::blob::LUT_LEN;
 use crate::capacity::MAX_LAYER_WIDTH;
 use crate::quant::{multiply_by_quantized_multiplier, I16_MAX};
 
@@ -45,6 +46,40 @@ pub fn fully_connected_i8_on_target(
     return dsp::fully_connected_i8(weights, x, input_zero_point, rq, out);
     #[allow(unreachable_code)]
     fully_connected_i8_offset(weights, x, input_zero_point, rq, out)
+}
+
+/// [`fully_connected_i8_on_target`], then the activation table `lut` when given (`out[o] =
+/// lut[out[o] + 128]`, the int8 encoder's ELU/tanh): the DSP path applies it in its
+/// requantization loop, the portable one in [`apply_lut`] afterwards; the same bits either way.
+#[inline(always)]
+pub fn fully_connected_i8_lut_on_target(
+    weights: &[u8],
+    x: &[i8],
+    input_zero_point: i32,
+    rq: &Requant<'_>,
+    lut: Option<&[u8; LUT_LEN]>,
+    out: &mut [i8],
+) {
+    #[cfg(all(
+        target_arch = "arm",
+        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    ))]
+    return dsp::fully_connected_i8_lut(weights, x, input_zero_point, rq, lut, out);
+    #[allow(unreachable_code)]
+    {
+        fully_connected_i8_offset(weights, x, input_zero_point, rq, out);
+        apply_lut(lut, out);
+    }
+}
+
+/// An int8 activation by table: `v ← lut[v + 128]` for every output, when there is a table.
+#[inline(always)]
+pub fn apply_lut(lut: Option<&[u8; LUT_LEN]>, out: &mut [i8]) {
+    if let Some(lut) = lut {
+        for v in out {
+            *v = lut[usize::from(*v as u8 ^ 0x80)] as i8;
+        }
+    }
 }
 
 /// The int8 encoder's last layer: `dsp::accumulate` where [`DSP_KERNELS`], else
@@ -207,9 +242,33 @@ pub fn accumulate_reference(weights: &[u8], bias: &[u8], x: &[i16], out: &mut [i
 /// Requantization, output zero point and clamp of one accumulator (bias included).
 #[inline(always)]
 fn requantize(acc: i32, multiplier: i32, shift: i32, rq: &Requant<'_>) -> i8 {
-    let v = multiply_by_quantized_multiplier(acc, multiplier, shift);
+    let v = if (-31..=-1).contains(&shift) {
+        divide_rounded(rounding_doubling_high(acc, multiplier), -shift)
+    } else {
+        multiply_by_quantized_multiplier(acc, multiplier, shift)
+    };
     v.saturating_add(rq.output_zero_point)
         .clamp(rq.output_min, 127) as i8
+}
+
+/// TFLite's saturating rounding doubling high multiply, `⌊(a·m + 2^30) / 2^31⌋` (for a
+/// negative product, truncating `(p + 1 − 2^30) / 2^31` is flooring `(p + 2^30) / 2^31`), the
+/// one overflow (`a = m = i32::MIN`) saturated: what `quant::multiply_by_quantized_multiplier`
+/// computes for a shift ≤ 0 before its division, without branches (the DSP kernel's `smull`
+/// form, `kernels::dsp`).
+#[inline(always)]
+fn rounding_doubling_high(a: i32, m: i32) -> i32 {
+    let p = i64::from(a) * i64::from(m) + (1 << 30);
+    (p >> 31).min(i64::from(i32::MAX)) as i32
+}
+
+/// `x / 2^e` rounded half away from zero for `e` in `1..=31` (gemmlowp's `RoundingDivideByPOT`,
+/// `quant::rounding_divide_by_pot`): with `y = x − [x < 0]` and `t = y >> (e − 1)`, it is
+/// `⌈t / 2⌉`. `x` is a high multiply's result, ≥ `i32::MIN + 1`, so `y` does not wrap.
+#[inline(always)]
+fn divide_rounded(x: i32, e: i32) -> i32 {
+    let t = x.wrapping_sub(i32::from(x < 0)) >> ((e - 1) & 31);
+    (t >> 1) + (t & 1)
 }
 
 const LANES: usize = 16;
@@ -251,7 +310,11 @@ pub fn fully_connected_i8_reference(
         }
         let acc = (acc + i64::from(i32_at(rq.bias, o))) as i32;
         let shift = i32::from(rq.shift[o] as i8);
-        out[o] = requantize(acc, i32_at(rq.multiplier, o), shift, rq);
+        // `quant`'s two roundings as written, not the kernel's short form.
+        let v = multiply_by_quantized_multiplier(acc, i32_at(rq.multiplier, o), shift);
+        out[o] = v
+            .saturating_add(rq.output_zero_point)
+            .clamp(rq.output_min, 127) as i8;
     }
 }
 
@@ -384,33 +447,51 @@ mod tests {
             .clamp(min, 127) as i8
     }
 
+    /// Accumulators and multipliers at the requantization's saturation and rounding corners.
+    const EDGE_ACCS: [i32; 11] = [
+        i32::MIN,
+        i32::MIN + 1,
+        -(1 << 30) - 1,
+        -(1 << 30),
+        -12345,
+        -1,
+        0,
+        1,
+        12345,
+        1 << 30,
+        i32::MAX,
+    ];
+    const EDGE_MULTS: [i32; 8] = [
+        i32::MIN,
+        i32::MIN + 1,
+        -1,
+        0,
+        1,
+        1 << 30,
+        1_690_499_128,
+        i32::MAX,
+    ];
+
+    /// The portable kernel's short form (shifts −31..=−1) against `quant`'s two roundings.
+    #[test]
+    fn short_requantization_matches_quant() {
+        for acc in EDGE_ACCS {
+            for m in EDGE_MULTS {
+                for s in -31..=-1 {
+                    assert_eq!(
+                        divide_rounded(rounding_doubling_high(acc, m), -s),
+                        multiply_by_quantized_multiplier(acc, m, s),
+                        "acc {acc} m {m} s {s}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn dsp_requantization_model_matches_on_edges() {
-        let accs = [
-            i32::MIN,
-            i32::MIN + 1,
-            -(1 << 30) - 1,
-            -(1 << 30),
-            -12345,
-            -1,
-            0,
-            1,
-            12345,
-            1 << 30,
-            i32::MAX,
-        ];
-        let mults = [
-            i32::MIN,
-            i32::MIN + 1,
-            -1,
-            0,
-            1,
-            1 << 30,
-            1_690_499_128,
-            i32::MAX,
-        ];
-        for acc in accs {
-            for m in mults {
+        for acc in EDGE_ACCS {
+            for m in EDGE_MULTS {
                 for s in [-128i8, -32, -31, -30, -8, -1, 0, 1, 8, 30, 31, 32, 127] {
                     for (zp, min) in [(0, -128), (-128, -128), (127, -128), (5, 5), (-7, 127)] {
                         assert_eq!(
@@ -479,6 +560,11 @@ mod tests {
             fully_connected_i8(&wb, &x_off, &rq, &mut fast);
             fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
             prop_assert_eq!(fast, slow);
+        }
+
+        #[test]
+        fn short_requantization_matches(acc in any::<i32>(), m in any::<i32>(), s in -31i32..=-1) {
+            prop_assert_eq!(divide_rounded(rounding_doubling_high(acc, m), -s), multiply_by_quantized_multiplier(acc, m, s));
         }
 
         #[test]

@@ -80,13 +80,32 @@ pub fn multiply_by_quantized_multiplier(x: i32, multiplier: i32, shift: i32) -> 
     )
 }
 
+/// `libm::roundf(v) as i32` (round half away from zero; `as` saturates, NaN gives 0), for every
+/// `f32`, without the float rounding routine: truncate (`as i32`, one conversion instruction on
+/// an FPU), then step away from zero when the remainder is at least ½. The remainder `v − t` is
+/// exact: for |v| < 2^24 `t` is representable and `v − t` is Sterbenz-exact (same sign, |t| ≤
+/// |v| < 2|t| or t = 0), above that every `f32` is an integer and the remainder is 0; beyond
+/// the `i32` range `t` saturates, and so does the step.
+#[inline(always)]
+pub fn round_to_i32(v: f32) -> i32 {
+    let t = v as i32;
+    let r = v - t as f32;
+    if r >= 0.5 {
+        t.saturating_add(1)
+    } else if r <= -0.5 {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// Quantizes a real value to int8 with the given scale and zero point (round half away from zero).
 #[inline]
 pub fn quantize_i8(x: f32, scale: f32, zero_point: i32) -> i8 {
-    let q = libm::roundf(x / scale);
-    // NaN and huge values clamp instead of wrapping: `as` saturates, then the range clamp.
-    let q = if q.is_nan() { 0 } else { q as i32 };
-    q.saturating_add(zero_point).clamp(-128, 127) as i8
+    // NaN and huge values clamp instead of wrapping: the rounding saturates, then the clamp.
+    round_to_i32(x / scale)
+        .saturating_add(zero_point)
+        .clamp(-128, 127) as i8
 }
 
 /// The real value of an int8 quantity.
@@ -102,9 +121,7 @@ pub const I16_MAX: i32 = 32767;
 /// to ±32767).
 #[inline]
 pub fn quantize_i16(x: f32, scale: f32) -> i16 {
-    let q = libm::roundf(x / scale);
-    let q = if q.is_nan() { 0 } else { q as i32 };
-    q.clamp(-I16_MAX, I16_MAX) as i16
+    round_to_i32(x / scale).clamp(-I16_MAX, I16_MAX) as i16
 }
 
 /// The real value of a symmetric int16 activation.
@@ -218,6 +235,60 @@ mod tests {
         assert_eq!(rounding_divide_by_pot(4, 1), 2);
         assert_eq!(rounding_divide_by_pot(-4, 1), -2);
         assert_eq!(rounding_divide_by_pot(7, 0), 7);
+    }
+
+    /// The rounding equals libm's `roundf` then `as i32` on every f32 class: exhaustive over
+    /// a stride of the bit patterns, and on the halfway points and their neighbours.
+    #[test]
+    fn round_to_i32_equals_roundf() {
+        let reference = |v: f32| {
+            let q = libm::roundf(v);
+            if q.is_nan() {
+                0
+            } else {
+                q as i32
+            }
+        };
+        let mut bits = 0u32;
+        loop {
+            let v = f32::from_bits(bits);
+            assert_eq!(round_to_i32(v), reference(v), "{v:e} ({bits:#x})");
+            let (next, wrapped) = bits.overflowing_add(997);
+            if wrapped {
+                break;
+            }
+            bits = next;
+        }
+        for k in -300_000i32..300_000 {
+            let half = k as f32 + 0.5;
+            for v in [
+                half,
+                f32::from_bits(half.to_bits() - 1),
+                f32::from_bits(half.to_bits() + 1),
+            ] {
+                assert_eq!(round_to_i32(v), reference(v), "{v:e}");
+                assert_eq!(round_to_i32(-v), reference(-v), "{:e}", -v);
+            }
+        }
+        for v in [
+            0.0,
+            -0.0,
+            0.49999997,
+            -0.49999997,
+            8388607.5,
+            16777215.0,
+            2147483520.0,
+            2147483648.0,
+            -2147483648.0,
+            -2147483904.0,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ] {
+            assert_eq!(round_to_i32(v), reference(v), "{v:e}");
+        }
     }
 
     #[test]

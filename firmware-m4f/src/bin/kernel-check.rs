@@ -10,7 +10,11 @@
 //!   and shifts in the blob loader's range or anywhere in `i32` / `i8`, ReLU or not;
 //! - edge layers whose accumulator is a chosen value (`i32::MIN`, `−1`, `2^30`, …) against edge
 //!   multipliers and shifts (the requantization's saturation and rounding corners);
-//! - every layer of the shipped int8 blobs, on random inputs.
+//! - every layer of the shipped int8 blobs, on random inputs;
+//!
+//! each case also through the activation-table variant (`fully_connected_i8_lut_on_target`,
+//! whose DSP path applies the table in its requantization loop) against the reference followed
+//! by the table: a random table per random layer, the blob layers' own tables.
 //!
 //! Prints `#kernel-check dsp=<0|1> cases=<n> outputs=<n> mismatches=<n>` (and the first
 //! mismatches) and exits through semihosting with status 0 only if there were none.
@@ -22,10 +26,12 @@ use core::panic::PanicInfo;
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hio};
+use detector_core::blob::LUT_LEN;
 use detector_core::encoder::requant_of;
 use detector_core::kernels::{
-    accumulate_offset, accumulate_on_target, accumulate_reference, fully_connected_i8_offset,
-    fully_connected_i8_on_target, fully_connected_i8_reference, Requant, DSP_KERNELS,
+    accumulate_offset, accumulate_on_target, accumulate_reference, apply_lut,
+    fully_connected_i8_lut_on_target, fully_connected_i8_offset, fully_connected_i8_on_target,
+    fully_connected_i8_reference, Requant, DSP_KERNELS,
 };
 use detector_core::{ModelBlob, RewardEncoder};
 
@@ -90,7 +96,9 @@ struct Tally {
     mismatches: u32,
 }
 
-/// One layer through the three kernels, compared output for output.
+/// One layer through the three kernels, compared output for output; and with the activation
+/// table `lut`, the on-target kernel that applies it in its requantization loop against the
+/// portable kernel and the reference followed by the table.
 #[allow(clippy::too_many_arguments)]
 fn check(
     out: &mut hio::HostStream,
@@ -101,6 +109,7 @@ fn check(
     zp: i32,
     rq: &Requant<'_>,
     n_out: usize,
+    lut: &[u8; LUT_LEN],
 ) {
     let mut target = [0i8; MAX_IN];
     let mut portable = [0i8; MAX_IN];
@@ -108,6 +117,10 @@ fn check(
     fully_connected_i8_on_target(weights, x, zp, rq, &mut target[..n_out]);
     fully_connected_i8_offset(weights, x, zp, rq, &mut portable[..n_out]);
     fully_connected_i8_reference(weights, x, zp, rq, &mut reference[..n_out]);
+    let mut target_lut = [0i8; MAX_IN];
+    let mut reference_lut = reference;
+    fully_connected_i8_lut_on_target(weights, x, zp, rq, Some(lut), &mut target_lut[..n_out]);
+    apply_lut(Some(lut), &mut reference_lut[..n_out]);
     let mut acc_target = [0i32; MAX_IN];
     let mut acc_portable = [0i32; MAX_IN];
     let mut acc_reference = [0i32; MAX_IN];
@@ -128,12 +141,13 @@ fn check(
         tally.outputs += 1;
         let (t, p, r) = (target[o], portable[o], reference[o]);
         let (at, ap, ar) = (acc_target[o], acc_portable[o], acc_reference[o]);
-        if t != p || t != r || at != ap || at != ar {
+        let (lt, lr) = (target_lut[o], reference_lut[o]);
+        if t != p || t != r || at != ap || at != ar || lt != lr {
             tally.mismatches += 1;
             if tally.mismatches <= 10 {
                 let _ = writeln!(
                     out,
-                    "#mismatch {what} n_in={} n_out={n_out} o={o} out={t}/{p}/{r} acc={at}/{ap}/{ar}",
+                    "#mismatch {what} n_in={} n_out={n_out} o={o} out={t}/{p}/{r} acc={at}/{ap}/{ar} lut={lt}/{lr}",
                     x.len()
                 );
             }
@@ -157,7 +171,11 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
     let mut mult = [0u8; 4 * MAX_OUT];
     let mut shift = [0u8; MAX_OUT];
     let mut x = [0i8; MAX_IN];
+    let mut lut = [0u8; LUT_LEN];
     for case in 0..RANDOM_LAYERS {
+        for v in lut.iter_mut() {
+            *v = rng.next() as u8;
+        }
         // Half the layers narrow (every small width and remainder), half anywhere up to 128.
         let n_in = if case % 2 == 0 {
             rng.range(1, 24)
@@ -225,9 +243,21 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
             zp,
             &rq,
             n_out,
+            &lut,
         );
     }
 }
+
+/// A table that tells every index apart: `lut[i] = 255 − i`.
+static REVERSED: [u8; LUT_LEN] = {
+    let mut t = [0u8; LUT_LEN];
+    let mut i = 0;
+    while i < LUT_LEN {
+        t[i] = 255 - i as u8;
+        i += 1;
+    }
+    t
+};
 
 /// Accumulators set to edge values (one zero weight, the bias is the accumulator) against edge
 /// multipliers and shifts, every combination.
@@ -273,6 +303,7 @@ fn edge_layers(out: &mut hio::HostStream, tally: &mut Tally) {
                     0,
                     &rq,
                     ACCS.len(),
+                    &REVERSED,
                 );
             }
         }
@@ -305,6 +336,8 @@ fn blob_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) -> b
                 output_min: -128,
             };
             let rq = rq.unwrap_or(unit);
+            // The layer's own activation table (ELU/tanh), or the distinguishing one.
+            let lut = <&[u8; LUT_LEN]>::try_from(layer.lut).unwrap_or(&REVERSED);
             let mut x = [0i8; MAX_IN];
             for _ in 0..INPUTS_PER_BLOB_LAYER {
                 for v in x.iter_mut().take(n_in) {
@@ -319,6 +352,7 @@ fn blob_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) -> b
                     layer.input_zero_point,
                     &rq,
                     n_out,
+                    lut,
                 );
             }
         }
