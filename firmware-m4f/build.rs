@@ -5,7 +5,8 @@
 //!   runs its calibration and inference measurements).
 //!
 //! Paths are relative to this crate's folder. The blob lands in `.rodata` (it is part of the
-//! image); the logs in `.canlog` (see memory-*.x).
+//! image); the logs in `.canlog` (see memory-*.x). The monitor-only image (`src/bin/monitor.rs`)
+//! reads the same logs as binary frame records parsed here (`frames.rs`, also in `.canlog`).
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -22,6 +23,9 @@ fn main() {
     println!("cargo:rerun-if-env-changed=FW_BLOB");
     println!("cargo:rerun-if-env-changed=FW_LOGS");
     std::fs::copy(here.join(memory), out.join("memory.x")).expect("copy memory.x");
+    // cortex-m-rt's `device` feature links a device.x; the vectors are src/vectors.rs's and
+    // their handler is cortex-m-rt's `DefaultHandler`, so there is nothing to provide.
+    std::fs::write(out.join("device.x"), "/* see src/vectors.rs */\n").expect("write device.x");
     println!("cargo:rustc-link-search={}", out.display());
 
     let blob =
@@ -56,6 +60,61 @@ fn main() {
     }
     writeln!(src, "/// The candump logs to replay: (name, text).\npub static LOGS: [(&str, &[u8]); {}] = [{}];", entries.len(), entries.join(", ")).unwrap();
     std::fs::write(out.join("embedded.rs"), src).expect("write embedded.rs");
+    std::fs::write(out.join("frames.rs"), frames(&here, &logs)).expect("write frames.rs");
+}
+
+/// The monitor-only image's input (`src/bin/monitor.rs`): the logs' lines parsed here, on the
+/// host, by detector-core's own candump parser, as `(ms since the first frame, timestamp
+/// seconds and µs, id | EXTENDED, length, data)` records in `.canlog` (test input, like the
+/// text logs), plus the count of lines the parser refused.
+fn frames(here: &Path, logs: &str) -> String {
+    use detector_core::can::candump::parse_line;
+    use embedded_can::{Frame as _, Id};
+    let mut src = String::from("/// The lines of each log (name, frames, lines refused).\n");
+    let mut entries = Vec::new();
+    for (k, pair) in logs.split(',').filter(|p| !p.trim().is_empty()).enumerate() {
+        let (name, path) = pair.split_once('=').expect("FW_LOGS entry name=path");
+        let text = std::fs::read_to_string(resolve(here, path.trim())).expect("log");
+        let (mut recs, mut bad, mut first_us) = (Vec::new(), 0u32, None);
+        for line in text.lines().filter(|l| !l.trim().is_empty()) {
+            match parse_line(line) {
+                Ok(l) => {
+                    // The monitor's clock: ms since the log's first frame, as the harness image
+                    // computes it; the timestamp itself only for the printed line.
+                    let t0 = *first_us.get_or_insert(l.timestamp_us);
+                    let now_ms = (l.timestamp_us.wrapping_sub(t0) / 1000) as u32;
+                    let (secs, micros) = (l.timestamp_us / 1_000_000, l.timestamp_us % 1_000_000);
+                    let id = match l.frame.id() {
+                        Id::Standard(id) => u32::from(id.as_raw()),
+                        Id::Extended(id) => id.as_raw() | 0x8000_0000,
+                    };
+                    let mut data = [0u8; 8];
+                    data[..l.frame.data().len()].copy_from_slice(l.frame.data());
+                    recs.push(format!(
+                        "Rec {{ now_ms: {now_ms}, secs: {secs}, micros: {micros}, id: {id:#x}, len: {}, data: {data:?} }}",
+                        l.frame.data().len()
+                    ));
+                }
+                Err(_) => bad += 1,
+            }
+        }
+        writeln!(
+            src,
+            "#[link_section = \".canlog\"]\nstatic FRAMES_{k}: [Rec; {}] = [{}];",
+            recs.len(),
+            recs.join(", ")
+        )
+        .unwrap();
+        entries.push(format!("({:?}, &FRAMES_{k}, {bad})", name.trim()));
+    }
+    writeln!(
+        src,
+        "pub static FRAMES: [(&str, &[Rec], u32); {}] = [{}];",
+        entries.len(),
+        entries.join(", ")
+    )
+    .unwrap();
+    src
 }
 
 fn resolve(here: &Path, p: &str) -> PathBuf {

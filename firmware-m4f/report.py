@@ -17,6 +17,12 @@ own cost cancels) and the run fails unless it is the board's within 0.01 %; coun
 ticks × that factor (one tick of quantisation per reading: ±40 instructions over the 64 timed
 inferences).
 
+Each IMAGE may come with IMAGE.monitor.elf/.out/.rc: the monitor-only image (firmware-m4f's
+`monitor` binary, the same blob and logs without the test harness), whose frames are checked
+against the same host frames and whose figures are the `monitor_*` fields: `monitor_flash_bytes`
+(the same sections as `flash_bytes`), `monitor_ram_bytes`, `monitor_stack_peak_bytes` and their
+sum `monitor_ram_plus_stack_bytes`. Issue 12's flash and RAM goal is measured on these.
+
 --kernel-check=NAME: WORKDIR holds NAME.out and NAME.rc of firmware-m4f's kernel-check binary
 (the DSP int8 kernel against the portable kernel and the i64 reference, on the emulated M4); the
 run fails unless it exited 0, ran the DSP kernel and found no mismatch.
@@ -51,31 +57,69 @@ def fields(line):
     return dict(kv.split("=", 1) for kv in line.split()[1:] if "=" in kv)
 
 
-def image_report(work, image):
-    out = open(f"{work}/{image}.out").read().splitlines()
-    rc = int(open(f"{work}/{image}.rc").read().strip() or 1)
-    problems = [] if rc == 0 else [f"QEMU exit status {rc}"]
-    problems += [l for l in out if l.startswith(("#panic", "#error"))]
-    blob = next((fields(l) for l in out if l.startswith("#blob ")), {})
-    logs, current, monitor_ticks, steps = {}, None, 0, 0
+def logged_frames(out):
+    """{log name: [frame lines]} and the steps counted from the `#log`/`#end` lines."""
+    logs, current, steps = {}, None, 0
     for line in out:
         if line.startswith("#log "):
             current = line.split()[1]
             logs[current] = []
         elif line.startswith("#end "):
-            f = fields(line)
-            monitor_ticks += int(f["monitor_ticks"])
-            steps += int(f["frames"])
+            steps += int(fields(line)["frames"])
             current = None
         elif current is not None and not line.startswith("#"):
             logs[current].append(line)
-    matches = bool(logs)
+    return logs, steps
+
+
+def compare(work, image, logs):
+    """Whether every log's frames equal firmware-sim offline's, and the differences."""
+    matches, problems = bool(logs), []
     for name, frames in logs.items():
         host = [l for l in open(f"{work}/{image}.{name}.host").read().splitlines() if l.strip()]
         if not frames or frames != host:
             matches = False
             diff = next((k for k, (a, b) in enumerate(zip(frames, host)) if a != b), min(len(frames), len(host)))
             problems.append(f"{name}: {len(frames)} frames on target, {len(host)} on the host, first difference at frame {diff}")
+    return matches, problems
+
+
+def monitor_report(work, image):
+    """The `monitor_*` fields of IMAGE.monitor.elf (the monitor-only image), and its problems."""
+    out = open(f"{work}/{image}.monitor.out").read().splitlines()
+    rc = int(open(f"{work}/{image}.monitor.rc").read().strip() or 1)
+    problems = [] if rc == 0 else [f"monitor image: QEMU exit status {rc}"]
+    problems += [f"monitor image: {l}" for l in out if l.startswith("#error")]
+    logs, steps = logged_frames(out)
+    matches, diffs = compare(work, image, logs)
+    problems += [f"monitor image: {d}" for d in diffs]
+    stack = next((fields(l) for l in out if l.startswith("#stack ")), None)
+    if stack is None:
+        problems.append("monitor image: no stack peak printed")
+    secs = sections(f"{work}/{image}.monitor.elf")
+    ram = sum(secs.get(s, 0) for s in RAM_SECTIONS)
+    peak = int(stack["peak"]) if stack else None
+    report = {
+        "monitor_matches_host": matches and rc == 0,
+        "monitor_steps_checked": steps,
+        "monitor_flash_bytes": sum(secs.get(s, 0) for s in FLASH_SECTIONS),
+        "monitor_ram_bytes": ram,
+        "monitor_stack_peak_bytes": peak,
+        "monitor_ram_plus_stack_bytes": ram + peak if peak is not None else None,
+    }
+    return report, problems
+
+
+def image_report(work, image):
+    out = open(f"{work}/{image}.out").read().splitlines()
+    rc = int(open(f"{work}/{image}.rc").read().strip() or 1)
+    problems = [] if rc == 0 else [f"QEMU exit status {rc}"]
+    problems += [l for l in out if l.startswith(("#panic", "#error"))]
+    blob = next((fields(l) for l in out if l.startswith("#blob ")), {})
+    logs, steps = logged_frames(out)
+    monitor_ticks = sum(int(fields(l)["monitor_ticks"]) for l in out if l.startswith("#end "))
+    matches, diffs = compare(work, image, logs)
+    problems += diffs
     cal = [fields(l) for l in out if l.startswith("#cal ")]
     per_tick = None
     if len(cal) == 2:
@@ -107,7 +151,12 @@ def image_report(work, image):
         "macs_per_inference": macs,
         "instructions_per_systick_tick_measured": round(measured_per_tick, 5),
     }
-    return report, problems
+    try:
+        monitor, monitor_problems = monitor_report(work, image)
+    except (OSError, ValueError, KeyError, IndexError) as e:
+        monitor, monitor_problems = {"monitor_matches_host": False}, [f"monitor image: cannot read its results: {e}"]
+    report.update(monitor)
+    return report, problems + monitor_problems
 
 
 def kernel_check_report(work, name):
@@ -159,14 +208,14 @@ def main():
     if as_json:
         print(json.dumps({**meta, **kc, "schemes": result, "ok": not failed}, separators=(", ", ": ")))
     else:
-        print(f"{'image':<22} {'host':>5} {'flash B':>8} {'RAM B':>6} {'stack B':>7} {'insn/inference':>14} {'insn/MAC':>8} {'insn/step':>9}")
+        print(f"{'image':<22} {'host':>5} {'flash B':>8} {'RAM B':>6} {'stack B':>7} {'insn/inference':>14} {'insn/MAC':>8} {'insn/step':>9} {'monitor flash B':>15} {'RAM+stack B':>11}")
         for image, r in result.items():
             if "flash_bytes" not in r:
                 print(f"{image:<22} {'no':>5}")
                 continue
             print(f"{image:<22} {'yes' if r['matches_host'] else 'NO':>5} {r['flash_bytes']:>8} {r['ram_bytes']:>6} "
                   f"{r['stack_peak_bytes']:>7} {r['instructions_per_inference']:>14} {r['instructions_per_mac']:>8} "
-                  f"{r['instructions_per_step']:>9}")
+                  f"{r['instructions_per_step']:>9} {r.get('monitor_flash_bytes', '-'):>15} {r.get('monitor_ram_plus_stack_bytes', '-'):>11}")
         if kc:
             print(f"DSP int8 kernel (kernel-check on the M4): bit-exact {'yes' if kc.get('dsp_kernel_bit_exact') else 'NO'}, "
                   f"{kc.get('dsp_kernel_cases', 0)} layers, {kc.get('dsp_kernel_outputs_checked', 0)} outputs, "

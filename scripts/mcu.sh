@@ -6,6 +6,9 @@
 # RAM, stack peak and instructions per inference / per MAC counted in the emulator. It also
 # builds detector-core for thumbv6m-none-eabi (Cortex-M0: no FPU, no DSP) and runs the int8
 # door image built for it on QEMU's microbit (Cortex-M0), checked the same way (`m0_door_int8`).
+# Each build also makes the monitor-only image (firmware-m4f's `monitor` binary: the monitor
+# without the test harness, frames pre-parsed at build time), run and checked the same way; its
+# figures are the `monitor_*` fields (the goal's flash and RAM figures, see the README).
 # The M4F images run the int8 layers on the DSP extension (SXTB16/SMLAD, detector-core's
 # kernels::dsp); firmware-m4f's second binary, kernel-check, holds that kernel to the portable
 # one and the i64 reference on the emulated M4 (random shapes, edge requantizations, the shipped
@@ -31,7 +34,7 @@ for a in "$@"; do
   case "$a" in
     --json) json=1 ;;
     --trace-check) trace=1 ;;
-    -h | --help) sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) sed -n '2,26p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "mcu.sh: unknown argument $a (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -97,12 +100,23 @@ done
 build_and_run() { # TARGET MACHINE INSTRUCTIONS_PER_TICK TASK SCHEME IMAGE_NAME
   local target=$1 machine=$2 per_tick=$3 task=$4 scheme=$5 image=$6
   local blob=$root_dir/models/detector/${task}_$scheme.blob
+  # The int8 M4F images (DSP kernels: the hot loops are inline assembly) build at the release
+  # profile's opt-level "s"; the others at 2, their layers being the portable kernels, which
+  # "s" leaves rolled (int16x8 1.65x, f32 1.11x, the Cortex-M0's int8 1.27x the instructions).
+  local opt=2
+  if [ "$scheme" = int8 ] && [ "$target" = thumbv7em-none-eabihf ]; then opt=s; fi
   (cd firmware-m4f && FW_BLOB="$blob" FW_LOGS="normal=$work/$task.normal.log,faulty=$work/$task.faulty.log" \
-    CARGO_TARGET_DIR=target cargo build --quiet --release --target "$target" >&2)
+    CARGO_PROFILE_RELEASE_OPT_LEVEL="$opt" CARGO_TARGET_DIR=target cargo build --quiet --release --target "$target" >&2)
   cp "firmware-m4f/target/$target/release/firmware-m4f" "$work/$image.elf"
+  # The kernel check runs as the int8 images are built.
+  if [ "$image" = door_int8 ]; then cp "firmware-m4f/target/$target/release/kernel-check" "$work/kernel-check.elf"; fi
+  cp "firmware-m4f/target/$target/release/monitor" "$work/$image.monitor.elf"
   local rc=0
   qemu "$work/$image.elf" "$machine" >"$work/$image.out" 2>"$work/$image.err" || rc=$?
   echo "$rc" >"$work/$image.rc"
+  rc=0
+  qemu "$work/$image.monitor.elf" "$machine" >"$work/$image.monitor.out" 2>"$work/$image.monitor.err" || rc=$?
+  echo "$rc" >"$work/$image.monitor.rc"
   echo "$per_tick" >"$work/$image.per_tick"
   for ep in normal faulty; do
     "$bin/firmware-sim" offline --blob "$blob" --log "$work/$task.$ep.log" --alarm-reset per-episode \
@@ -121,7 +135,6 @@ done
 
 # The DSP kernel's bit-exactness on the emulated M4 (kernel-check: built with the images above).
 say "thumbv7em-none-eabihf: kernel-check (DSP int8 kernel vs portable kernel vs i64 reference)"
-cp firmware-m4f/target/thumbv7em-none-eabihf/release/kernel-check "$work/kernel-check.elf"
 kc_rc=0
 qemu "$work/kernel-check.elf" "${m4[1]}" >"$work/kernel-check.out" 2>"$work/kernel-check.err" || kc_rc=$?
 echo "$kc_rc" >"$work/kernel-check.rc"

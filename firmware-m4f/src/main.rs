@@ -23,10 +23,13 @@ use core::panic::PanicInfo;
 
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hio};
+use cortex_m_semihosting::hio;
 use detector_core::can::candump::{parse_line, write_line};
 use detector_core::can::{Monitor, MonitorOutput, StepAssembler};
 use detector_core::{AlarmReset, MonitorConfig, RewardEncoder};
+
+include!("common.rs");
+include!("stack.rs");
 
 /// 4-byte alignment for the embedded blob.
 #[repr(C, align(4))]
@@ -39,8 +42,6 @@ const INFERENCES: u32 = 64;
 /// The calibration loop's iteration counts (two instructions each: `subs`, `bne`).
 const CAL_SHORT: u32 = 100_000;
 const CAL_LONG: u32 = 1_100_000;
-/// The stack paint.
-const PAINT: u32 = 0x5AC3_5AC3;
 
 /// `firmware-sim offline`'s configuration: `MonitorConfig::DEFAULT` (step timeout 75 ms,
 /// silence 250 ms, at most one reset per 10 steps, resync after 8 late frames) with the alarm
@@ -49,11 +50,6 @@ const CONFIG: MonitorConfig = MonitorConfig {
     alarm_reset: AlarmReset::PerEpisode,
     ..MonitorConfig::DEFAULT
 };
-
-extern "C" {
-    static mut __sheap: u32;
-    static _stack_start: u32;
-}
 
 /// A line buffer for semihosting output (one host call per line).
 struct Line {
@@ -123,38 +119,6 @@ fn marker_begin() {
 #[no_mangle]
 fn marker_end() {
     core::hint::black_box(1u32);
-}
-
-/// Fills the stack below the current stack pointer (down to the end of .bss) with [`PAINT`].
-#[inline(never)]
-fn paint_stack() {
-    let sp: u32;
-    // SAFETY: reads the stack pointer.
-    unsafe { asm!("mov {}, sp", out(reg) sp, options(nomem, nostack)) };
-    // SAFETY: the words between the end of .bss and the stack pointer belong to nobody yet;
-    // no interrupt is enabled, and this function's frame is above `sp`.
-    unsafe {
-        let mut p = core::ptr::addr_of_mut!(__sheap);
-        let end = (sp & !3).saturating_sub(64) as *mut u32;
-        while p < end {
-            core::ptr::write_volatile(p, PAINT);
-            p = p.add(1);
-        }
-    }
-}
-
-/// Bytes of stack ever used: from the top down to the lowest word that lost its paint.
-fn stack_peak() -> (u32, u32) {
-    // SAFETY: reads painted RAM between the end of .bss and the top of the stack.
-    unsafe {
-        let start = core::ptr::addr_of_mut!(__sheap);
-        let top = core::ptr::addr_of!(_stack_start) as u32;
-        let mut p = start;
-        while (p as u32) < top && core::ptr::read_volatile(p) == PAINT {
-            p = p.add(1);
-        }
-        (top - p as u32, top - start as u32)
-    }
 }
 
 fn emit(out: &mut hio::HostStream, line: &mut Line, timestamp_us: u64, o: &MonitorOutput) {
@@ -310,19 +274,7 @@ fn run(out: &mut hio::HostStream) -> bool {
 
 #[entry]
 fn main() -> ! {
-    paint_stack();
-    let ok = match hio::hstdout() {
-        Ok(mut out) => run(&mut out),
-        Err(()) => false,
-    };
-    debug::exit(if ok {
-        debug::EXIT_SUCCESS
-    } else {
-        debug::EXIT_FAILURE
-    });
-    loop {
-        cortex_m::asm::nop();
-    }
+    paint_run_exit(run)
 }
 
 #[panic_handler]
@@ -337,8 +289,5 @@ fn panic(info: &PanicInfo) -> ! {
             }
         }
     }
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::nop();
-    }
+    exit(false)
 }

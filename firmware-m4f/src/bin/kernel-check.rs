@@ -25,7 +25,7 @@ use core::fmt::Write as _;
 use core::panic::PanicInfo;
 
 use cortex_m_rt::entry;
-use cortex_m_semihosting::{debug, hio};
+use cortex_m_semihosting::hio;
 use detector_core::blob::LUT_LEN;
 use detector_core::encoder::requant_of;
 use detector_core::kernels::{
@@ -34,6 +34,8 @@ use detector_core::kernels::{
     fully_connected_i8_reference, Requant, DSP_KERNELS,
 };
 use detector_core::{ModelBlob, RewardEncoder};
+
+include!("../common.rs");
 
 /// 4-byte alignment for the embedded blobs.
 #[repr(C, align(4))]
@@ -385,14 +387,7 @@ fn main() -> ! {
         }
         Err(()) => false,
     };
-    debug::exit(if ok {
-        debug::EXIT_SUCCESS
-    } else {
-        debug::EXIT_FAILURE
-    });
-    loop {
-        cortex_m::asm::nop();
-    }
+    exit(ok)
 }
 
 #[panic_handler]
@@ -407,8 +402,5 @@ fn panic(info: &PanicInfo) -> ! {
             }
         }
     }
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::nop();
-    }
+    exit(false)
 }
