@@ -91,17 +91,17 @@ else
   BIN=
   TGT=${CARGO_TARGET_DIR:-target} # where cargo puts the workspace's builds
   for d in "$TGT/release" "$TGT/debug"; do
-    [ -x "$d/firmware-sim" ] && [ -x "$d/sim-host" ] || continue
+    [ -x "$d/firmware-sim" ] && [ -x "$d/sim-host" ] && [ -x "$d/sensor-stream" ] || continue
     if [ -z "$BIN" ] || [ "$d/firmware-sim" -nt "$BIN/firmware-sim" ]; then BIN=$d; fi
   done
   if [ -z "$BIN" ]; then
-    log "building firmware-sim and sim-host (release)"
-    cargo build --release --quiet -p firmware-sim -p sim-host
+    log "building firmware-sim, sim-host and sensor-stream (release)"
+    cargo build --release --quiet -p firmware-sim -p sim-host -p sensor-stream
     BIN=$TGT/release
   fi
 fi
 BIN=$(cd "$BIN" && pwd)
-for b in firmware-sim sim-host; do [ -x "$BIN/$b" ] || fail "no $BIN/$b"; done
+for b in firmware-sim sim-host sensor-stream; do [ -x "$BIN/$b" ] || fail "no $BIN/$b"; done
 log "kernel $KVER, binaries from $BIN"
 
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm.XXXXXX")
@@ -157,6 +157,7 @@ copy_bin() { # binary, destination; with the shared libraries and loader ldd nam
 }
 copy_bin "$BIN/firmware-sim" "$IR/usr/bin/firmware-sim"
 copy_bin "$BIN/sim-host" "$IR/usr/bin/sim-host"
+copy_bin "$BIN/sensor-stream" "$IR/usr/bin/sensor-stream"
 for t in candump canplayer cangen cansend cangw; do
   [ -x "$KROOT/usr/bin/$t" ] && copy_bin "$KROOT/usr/bin/$t" "$IR/usr/bin/$t"
 done

@@ -20,11 +20,11 @@ use detector_core::can::{ids, step_messages, RawFrame};
 use detector_core::{RewardEncoder, OBS_DIM};
 use serde::Serialize;
 
-use crate::bus::{Bus, BusError};
 use crate::firmware::{run, Firmware, FirmwareConfig, RunLimits};
-use crate::hub::Hub;
-use crate::socketcand::client::SocketcandClient;
-use crate::socketcand::server::SocketcandServer;
+use can_link::bus::{Bus, BusError};
+use can_link::hub::Hub;
+use can_link::socketcand::client::SocketcandClient;
+use can_link::socketcand::server::SocketcandServer;
 
 /// The highest offered rate, frames/s (a 1 Mbit/s CAN bus carries at most ~9k).
 pub const MAX_RATE_FPS: f64 = 10_000_000.0;

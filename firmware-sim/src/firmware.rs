@@ -29,8 +29,8 @@ use detector_core::can::{
 use detector_core::{AlarmReset, Detector, DetectorState, RewardEncoder};
 use serde::Serialize;
 
-use crate::bus::{Bus, BusError};
-use crate::rx_queue::Received;
+use can_link::bus::{Bus, BusError};
+use can_link::rx_queue::Received;
 
 /// Timing and policies of the firmware.
 #[derive(Debug, Clone, Copy)]

@@ -11,14 +11,14 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{anyhow, Context, Result};
+use can_link::bus::{Bus, BusSpec};
+use can_link::hub::Hub;
+use can_link::socketcan_bus::SocketCanBus;
+use can_link::socketcand::server::{ServerConfig, SocketcandServer};
 use clap::{Parser, Subcommand};
 use detector_core::blob::{ModelBlob, Numeric};
 use detector_core::{AlarmReset, RewardEncoder};
-use firmware_sim::bus::{Bus, BusSpec};
 use firmware_sim::firmware::{run, settle, Firmware, FirmwareConfig, RunLimits};
-use firmware_sim::hub::Hub;
-use firmware_sim::socketcan_bus::SocketCanBus;
-use firmware_sim::socketcand::server::{ServerConfig, SocketcandServer};
 
 #[derive(Parser)]
 #[command(

@@ -7,15 +7,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use can_link::bus::Bus;
+use can_link::hub::Hub;
+use can_link::socketcand::client::SocketcandClient;
+use can_link::socketcand::server::SocketcandServer;
 use common::*;
 use detector_core::can::{ids, Message, RawFrame};
 use detector_core::RewardEncoder;
 use embedded_can::Frame;
-use firmware_sim::bus::Bus;
 use firmware_sim::firmware::{run, settle, Firmware, FirmwareConfig, FirmwareCounters, RunLimits};
-use firmware_sim::hub::Hub;
-use firmware_sim::socketcand::client::SocketcandClient;
-use firmware_sim::socketcand::server::SocketcandServer;
 
 fn detector_frames(bus: &mut dyn Bus, want: usize, timeout: Duration) -> Vec<RawFrame> {
     let deadline = Instant::now() + timeout;

@@ -15,14 +15,14 @@ use std::collections::VecDeque;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
+use can_link::bus::{Bus, BusError};
+use can_link::hub::Hub;
+use can_link::rx_queue::Received;
 use common::*;
 use detector_core::can::{ids, RawFrame};
 use detector_core::{AlarmReset, DetectorState, RewardEncoder};
 use embedded_can::Frame;
-use firmware_sim::bus::{Bus, BusError};
 use firmware_sim::firmware::{run, Firmware, FirmwareConfig, RunLimits};
-use firmware_sim::hub::Hub;
-use firmware_sim::rx_queue::Received;
 
 /// Pushes `frames` at `now`; the detector frames that came out.
 fn push(fw: &mut Firmware<'_>, frames: &[RawFrame], now: Instant) -> Vec<RawFrame> {

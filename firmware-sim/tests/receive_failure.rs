@@ -8,14 +8,14 @@ use std::time::Duration;
 
 mod common;
 
+use can_link::bus::BusError;
+use can_link::hub::Hub;
+use can_link::socketcan_bus::{FrameSink, FrameSource, SocketCanBus};
+use can_link::socketcand::client::SocketcandClient;
+use can_link::socketcand::server::SocketcandServer;
 use detector_core::can::RawFrame;
 use detector_core::RewardEncoder;
-use firmware_sim::bus::BusError;
 use firmware_sim::firmware::{run, Firmware, FirmwareConfig, RunLimits};
-use firmware_sim::hub::Hub;
-use firmware_sim::socketcan_bus::{FrameSink, FrameSource, SocketCanBus};
-use firmware_sim::socketcand::client::SocketcandClient;
-use firmware_sim::socketcand::server::SocketcandServer;
 
 /// Some frames, then a read error, as a CAN socket whose interface went down.
 struct FailingSocket {
@@ -42,7 +42,7 @@ impl FrameSink for Discard {
 }
 
 /// Runs the firmware on `bus`; a watchdog stops it after 10 s so the test always ends.
-fn run_bounded(bus: &mut dyn firmware_sim::bus::Bus) -> Result<(), BusError> {
+fn run_bounded(bus: &mut dyn can_link::bus::Bus) -> Result<(), BusError> {
     let blob = common::int8_blob();
     let mut fw = Firmware::new(
         RewardEncoder::from_bytes(&blob).unwrap(),

@@ -1,6 +1,6 @@
 //! The real seeds: the shipped detector blobs (every scheme), synthetic blobs of the shapes
 //! and options the shipped ones do not cover, realistic observations, socketcand lines and a
-//! candump log, all built with detector-core's and firmware-sim's own emitters.
+//! candump log, all built with detector-core's and can-link's own emitters.
 
 use std::sync::OnceLock;
 
@@ -318,14 +318,14 @@ pub fn client_lines(rng: &mut ChaCha8Rng) -> Vec<String> {
         &realistic_observation(rng),
     ) {
         let mut s = String::new();
-        firmware_sim::socketcand::protocol::format_send(&m.to_raw(), &mut s);
+        can_link::socketcand::protocol::format_send(&m.to_raw(), &mut s);
         lines.push(s);
     }
     if let Some(f) = ExtendedId::new(rng.random_range(0..0x2000_0000))
         .and_then(|id| RawFrame::new(id, &[1, 2, 3]))
     {
         let mut s = String::new();
-        firmware_sim::socketcand::protocol::format_send(&f, &mut s);
+        can_link::socketcand::protocol::format_send(&f, &mut s);
         lines.push(s);
     }
     lines
@@ -359,7 +359,7 @@ pub fn server_lines(rng: &mut ChaCha8Rng) -> Vec<String> {
     frames.push(monitor_frame(rng, c));
     for (i, f) in frames.iter().enumerate() {
         let mut s = String::new();
-        firmware_sim::socketcand::protocol::format_frame(f, ts + i as u64 * 137, &mut s);
+        can_link::socketcand::protocol::format_frame(f, ts + i as u64 * 137, &mut s);
         lines.push(s);
     }
     lines

@@ -1,7 +1,7 @@
 //! `fuzz-campaign`: a seeded, structure-aware fuzz runner on stable Rust for the parts of the
 //! monitor that read untrusted bytes: the model blob (parse + inference in every numeric
 //! scheme, and the `Detector` on top), the `StepAssembler` fed arbitrary frame sequences, the
-//! socketcand tokenizer and both message parsers of firmware-sim, and the candump line parser.
+//! socketcand tokenizer and both message parsers of can-link, and the candump line parser.
 //!
 //! Every target ([`Target`]) turns a case index into one input (a byte string: the exact bytes
 //! a finding prints as hex and `repro` replays) by mutating a corpus of real seeds, and checks

@@ -72,7 +72,7 @@ monitor_stop() {
 }
 
 # a. The SocketCAN end-to-end test: can-utils' canplayer replays each recorded episode at its
-#    recorded pace (20 Hz), then sim-host stream sends the same episodes from their episode file
+#    recorded pace (20 Hz), then sensor-stream sends the same episodes from their episode file
 #    flat out (--fast: ~7.7k frames/s, a saturated 1 Mbit/s bus). For the burst the sockets get a
 #    1 MiB receive buffer: at the kernel's default (212,992 B, ~270 CAN frames) a guest on TCG
 #    drops part of a 600-frame burst before firmware-sim's receive thread reads it (see c).
@@ -88,7 +88,7 @@ for ep in normal faulty; do
     echo 1048576 > /proc/sys/net/core/rmem_default
     monitor_start "stream-$ep"
     t=$(uptime_cs)
-    sim-host stream --bus vcan0 --episodes "/data/$ep.safetensors" --fast 2> "/out/stream-$ep.err"
+    sensor-stream --bus vcan0 --episodes "/data/$ep.safetensors" --fast 2> "/out/stream-$ep.err"
     say "sender stream-$ep rc $? cs $(($(uptime_cs) - t)) $(tr '\n' ' ' < "/out/stream-$ep.err")"
     monitor_stop "stream-$ep" "$n"
     # python-can's socketcan interface as the sender, with candump's capture and the counters

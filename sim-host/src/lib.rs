@@ -6,6 +6,7 @@ pub mod atomic_file;
 pub mod bench;
 pub mod can_log;
 pub mod check;
+pub mod cli;
 pub mod dataset;
 pub mod env;
 pub mod fault;

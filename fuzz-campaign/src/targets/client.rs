@@ -1,4 +1,4 @@
-//! `client`: firmware-sim's `parse_client_message` (what the socketcand server reads from
+//! `client`: can-link's `parse_client_message` (what the socketcand server reads from
 //! every client) on mutated real client lines.
 //!
 //! Input: the line's bytes (not UTF-8 → replaced lossily, as a token never is: the tokenizer
@@ -14,9 +14,9 @@
 //! it parses back to the same frame; an `Open` names a non-empty bus without whitespace;
 //! every error formats.
 
+use can_link::socketcand::protocol::{format_send, parse_client_message, ClientMessage};
 use detector_core::can::RawFrame;
 use embedded_can::Frame;
-use firmware_sim::socketcand::protocol::{format_send, parse_client_message, ClientMessage};
 use rand_chacha::ChaCha8Rng;
 
 use super::Target;

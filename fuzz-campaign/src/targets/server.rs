@@ -1,4 +1,4 @@
-//! `server`: firmware-sim's `parse_server_message` (what its socketcand client reads) on
+//! `server`: can-link's `parse_server_message` (what its socketcand client reads) on
 //! mutated real server lines.
 //!
 //! Input: the line's bytes (lossy UTF-8, as for `client`).
@@ -11,8 +11,8 @@
 //! Oracle: no panic; a `Frame` holds at most 8 bytes, and `format_frame` of it (with its
 //! timestamp) parses back to the same frame and timestamp; every error formats.
 
+use can_link::socketcand::protocol::{format_frame, parse_server_message, ServerMessage};
 use embedded_can::Frame;
-use firmware_sim::socketcand::protocol::{format_frame, parse_server_message, ServerMessage};
 use rand_chacha::ChaCha8Rng;
 
 use super::Target;

@@ -1,4 +1,4 @@
-//! `tokenizer`: firmware-sim's socketcand `Tokenizer` on a mutated byte stream of real
+//! `tokenizer`: can-link's socketcand `Tokenizer` on a mutated byte stream of real
 //! protocol lines, pushed in random chunks; every token it yields goes to both message
 //! parsers.
 //!
@@ -15,7 +15,7 @@
 //! same whatever the chunking (compared with the whole stream pushed at once); every byte
 //! is examined once; after draining the tokenizer holds less than `MAX_TOKEN` bytes.
 
-use firmware_sim::socketcand::protocol::{
+use can_link::socketcand::protocol::{
     parse_client_message, parse_server_message, Tokenizer, MAX_TOKEN,
 };
 use rand::seq::IndexedRandom;

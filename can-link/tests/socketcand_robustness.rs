@@ -8,13 +8,13 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use can_link::bus::Bus;
+use can_link::hub::Hub;
+use can_link::socketcand::client::SocketcandClient;
+use can_link::socketcand::protocol::Tokenizer;
+use can_link::socketcand::server::{ServerConfig, SocketcandServer};
 use detector_core::can::RawFrame;
 use embedded_can::Frame;
-use firmware_sim::bus::Bus;
-use firmware_sim::hub::Hub;
-use firmware_sim::socketcand::client::SocketcandClient;
-use firmware_sim::socketcand::protocol::Tokenizer;
-use firmware_sim::socketcand::server::{ServerConfig, SocketcandServer};
 
 /// A raw TCP peer that speaks the handshake by hand.
 struct RawClient {

@@ -14,7 +14,7 @@
 //!
 //! **Kernel drops.** A frame the kernel could not queue on the receive socket (its receive
 //! buffer, `SO_RCVBUF`, was full because the reader fell behind) never reaches
-//! firmware-sim's queue. The receive socket asks for the kernel's count of those with
+//! the receive queue. The receive socket asks for the kernel's count of those with
 //! `SO_RXQ_OVFL` (each `recvmsg` then carries the socket's drop count so far as a control
 //! message), and [`Bus::kernel_dropped`] also reads it directly (`getsockopt(SO_MEMINFO)`,
 //! `SK_MEMINFO_DROPS`: the same counter, including drops after the last frame read), so the

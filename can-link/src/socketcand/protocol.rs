@@ -11,7 +11,7 @@
 //! Standard ids are 3 hex digits and extended ids 8, as socketcand writes them.
 //!
 //! ```
-//! use firmware_sim::socketcand::protocol::{parse_client_message, ClientMessage, format_frame};
+//! use can_link::socketcand::protocol::{parse_client_message, ClientMessage, format_frame};
 //! use detector_core::can::RawFrame;
 //! let m = parse_client_message("< send 181 2 2a d0 >").unwrap();
 //! assert_eq!(m, ClientMessage::Send(RawFrame::standard(0x181, &[0x2A, 0xD0]).unwrap()));

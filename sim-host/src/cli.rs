@@ -1,0 +1,301 @@
+//! Command-line arguments shared by the binaries that simulate episodes (`sim-host` and
+//! `sensor-stream`): fault kinds and their parameters, environment options, and a count that
+//! must be at least 1. Each binary flattens them into its own commands.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use rand::SeedableRng;
+
+use crate::fault::{FaultDraw, ParamRanges, ValueRange};
+use crate::sensor::{NoiseConfig, QuantConfig};
+use crate::{EnvConfig, EnvPreset, FaultKind, FaultSpec, Task};
+
+/// A fault kind on the command line (`none` = fault-free episodes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum FaultArg {
+    /// No fault.
+    None,
+    /// Torque command forced to 0 (the paper's).
+    StuckAtZero,
+    /// Torque command stuck at a random value within the joint's limit, drawn at injection
+    /// (the paper's).
+    StuckAtConstant,
+    /// Applied torque = g × command (--gain, default 0.5).
+    PartialTorqueLoss,
+    /// Applied torque = command + b, clipped to the joint's limit (--offset, default 5 N·m).
+    TorqueOffset,
+    /// Torque 0 for k control steps, then the command for k, repeating from the start step
+    /// (--period, default 5).
+    IntermittentStuck,
+    /// The joint receives the command of d physics steps earlier, 0 before the episode has d
+    /// (--delay, default 5 = 10 ms).
+    ActuationDelay,
+    /// Extra torque −(c·q̇ + F·tanh(q̇/0.1)) opposing the joint velocity (--viscous, default
+    /// 5 N·m·s/rad; --coulomb, default 0 N·m).
+    JointFriction,
+    /// Sensor: the IMU node's reading freezes at its last healthy value (frames keep coming).
+    SensorFreeze,
+    /// Sensor: the IMU node's 4 channels drift by r per control step, before quantization
+    /// (--drift, default 0.002).
+    SensorDrift,
+    /// Sensor: the IMU node stops sending (NaN in the episode file, no CAN frames).
+    SensorDropout,
+}
+
+impl FaultArg {
+    pub fn kind(self) -> Option<FaultKind> {
+        match self {
+            FaultArg::None => None,
+            FaultArg::StuckAtZero => Some(FaultKind::StuckAtZero),
+            FaultArg::StuckAtConstant => Some(FaultKind::StuckAtConstant),
+            FaultArg::PartialTorqueLoss => Some(FaultKind::PartialTorqueLoss),
+            FaultArg::TorqueOffset => Some(FaultKind::TorqueOffset),
+            FaultArg::IntermittentStuck => Some(FaultKind::IntermittentStuck),
+            FaultArg::ActuationDelay => Some(FaultKind::ActuationDelay),
+            FaultArg::JointFriction => Some(FaultKind::JointFriction),
+            FaultArg::SensorFreeze => Some(FaultKind::SensorFreeze),
+            FaultArg::SensorDrift => Some(FaultKind::SensorDrift),
+            FaultArg::SensorDropout => Some(FaultKind::SensorDropout),
+        }
+    }
+}
+
+/// Fault parameters, each a value or a range LO..HI drawn per episode; unset = the default.
+#[derive(Args, Debug, Clone, Default)]
+pub struct ParamArgs {
+    /// partial-torque-loss: torque gain g in (0, 1) [default: 0.5, half the torque].
+    #[arg(long, value_name = "G|LO..HI")]
+    gain: Option<ValueRange<f32>>,
+    /// torque-offset: offset b in N·m, |b| ≤ 80, clipped to each joint's limit [default: 5].
+    #[arg(long, value_name = "B|LO..HI", allow_hyphen_values = true)]
+    offset: Option<ValueRange<f32>>,
+    /// intermittent-stuck: k control steps stuck, then k released, ≥ 1 [default: 5 = 0.25 s].
+    #[arg(long, value_name = "K|LO..HI")]
+    period: Option<ValueRange<u32>>,
+    /// actuation-delay: lag d in physics steps (2 ms each), 1..=1000 [default: 5 = 10 ms].
+    #[arg(long, value_name = "D|LO..HI")]
+    delay: Option<ValueRange<u32>>,
+    /// joint-friction: viscous coefficient c in N·m·s/rad, 0..=50 [default: 5, 50× the joint's
+    /// own damping].
+    #[arg(long, value_name = "C|LO..HI")]
+    viscous: Option<ValueRange<f32>>,
+    /// joint-friction: Coulomb friction F in N·m, 0..=5 [default: 0].
+    #[arg(long, value_name = "F|LO..HI")]
+    coulomb: Option<ValueRange<f32>>,
+    /// sensor-drift: bias growth r per control step (m on positions, rad/s on the rate),
+    /// 0 < |r| ≤ 1 [default: 0.002, one noise σ per step].
+    #[arg(long, value_name = "R|LO..HI", allow_hyphen_values = true)]
+    drift: Option<ValueRange<f32>>,
+}
+
+impl ParamArgs {
+    pub fn ranges(&self) -> ParamRanges {
+        ParamRanges {
+            gain: self.gain,
+            offset_nm: self.offset,
+            period_steps: self.period,
+            delay_physics_steps: self.delay,
+            viscous: self.viscous,
+            coulomb_nm: self.coulomb,
+            drift_per_step: self.drift,
+        }
+    }
+
+    /// Refuses a parameter flag that none of `kinds` reads.
+    pub fn check_used_by(&self, kinds: &[FaultKind]) -> Result<()> {
+        let r = self.ranges();
+        let unused: Vec<&str> = [
+            "gain", "offset", "period", "delay", "viscous", "coulomb", "drift",
+        ]
+        .into_iter()
+        .filter(|name| kinds.iter().all(|k| r.unused_by(*k).contains(name)))
+        .collect();
+        if let Some(name) = unused.first() {
+            let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+            bail!(
+                "--{name} is not a parameter of {}",
+                if names.is_empty() {
+                    "a fault-free run".to_string()
+                } else {
+                    names.join(", ")
+                }
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Environment options shared by `sim-host run`, `sim-host render` and `sensor-stream`.
+#[derive(Args, Debug, Clone)]
+pub struct EnvArgs {
+    /// Control steps per episode (default: the EnvConfig default, 100).
+    #[arg(long)]
+    horizon: Option<usize>,
+    /// Add the default IMU-like sensor noise (2 mm, 0.01 rad/s).
+    #[arg(long)]
+    noise: bool,
+    /// Quantize the exogenous observation (0.1 mm, 0.001 rad/s).
+    #[arg(long)]
+    quantize: bool,
+    /// Environment preset: `paper` (default) or `realistic` (the Panda's joint velocity
+    /// limits, a protective stop when one is exceeded, a floor).
+    #[arg(long, value_enum)]
+    preset: Option<EnvPreset>,
+    /// Optional JSON file with a full EnvConfig (overrides the task's defaults; the flags
+    /// above still apply on top).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+impl EnvArgs {
+    pub fn build(&self, task: Task) -> Result<EnvConfig> {
+        let mut cfg = match &self.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read config file {}", p.display()))?;
+                let c: EnvConfig = serde_json::from_str(&text).with_context(|| {
+                    format!("config file {} is not a valid EnvConfig", p.display())
+                })?;
+                if c.task != task {
+                    bail!(
+                        "config file {} is for task {}, but --task is {}",
+                        p.display(),
+                        c.task.name(),
+                        task.name()
+                    );
+                }
+                c
+            }
+            None => EnvConfig::new(task),
+        };
+        if let Some(h) = self.horizon {
+            cfg.horizon = h;
+        }
+        if self.noise {
+            cfg.sensor.noise = Some(NoiseConfig::default());
+        }
+        if self.quantize {
+            cfg.sensor.quant = Some(QuantConfig::default());
+        }
+        if let Some(p) = self.preset {
+            cfg.preset = p;
+        }
+        cfg.validate().map_err(anyhow::Error::msg)?;
+        Ok(cfg)
+    }
+}
+
+/// Fault options shared by `sim-host run` and `sensor-stream`.
+#[derive(Args, Debug, Clone)]
+pub struct FaultArgs {
+    /// Faulty joints as 1-indexed Panda joint numbers, comma separated (1–3 distinct of 1..7;
+    /// sensor faults: the joints 4..7 whose IMU node fails). Omitted with a fault: 1–3 random
+    /// joints per episode, as in the paper.
+    #[arg(long, value_delimiter = ',')]
+    joints: Option<Vec<usize>>,
+    /// First faulty control step, or a range LO..HI drawn per episode (0 = from the first
+    /// step). Omitted: uniform in 1..=5, as in the paper.
+    #[arg(long, value_name = "S|LO..HI")]
+    start_step: Option<ValueRange<usize>>,
+    #[command(flatten)]
+    params: ParamArgs,
+}
+
+impl FaultArgs {
+    fn draw(&self, kind: FaultKind) -> Result<FaultDraw> {
+        self.params.check_used_by(&[kind])?;
+        let joints = match &self.joints {
+            Some(j) => {
+                if j.iter().any(|&v| v == 0 || v > 7) {
+                    bail!("--joints takes Panda joint numbers 1..7, got {j:?}");
+                }
+                Some(j.iter().map(|v| v - 1).collect())
+            }
+            None => None,
+        };
+        Ok(FaultDraw {
+            kind,
+            joints,
+            start_step: self.start_step,
+            params: self.params.ranges(),
+        })
+    }
+
+    /// Whether any fault option is set (they need a fault kind).
+    fn any(&self) -> bool {
+        self.joints.is_some()
+            || self.start_step.is_some()
+            || self.params.ranges() != ParamRanges::default()
+    }
+
+    /// Refuses a start step at or past the horizon: the fault would never be injected.
+    pub fn check_fits(&self, horizon: usize) -> Result<()> {
+        if let Some(r) = self.start_step.filter(|r| r.hi >= horizon) {
+            bail!("--start-step {r} does not fit a horizon of {horizon} control steps");
+        }
+        Ok(())
+    }
+
+    /// One fault spec per episode, drawn in episode order from a seeded RNG.
+    pub fn specs(&self, fault: FaultArg, seed: u64, n: usize) -> Result<Vec<Option<FaultSpec>>> {
+        let Some(kind) = fault.kind() else {
+            if self.any() {
+                bail!("--joints/--start-step and the fault parameters need a --fault kind");
+            }
+            return Ok(vec![None; n]);
+        };
+        let draw = self.draw(kind)?;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0xfa17_5eed);
+        (0..n)
+            .map(|_| {
+                draw.sample(&mut rng)
+                    .map(Some)
+                    .map_err(|e| anyhow::anyhow!("invalid fault: {e}"))
+            })
+            .collect()
+    }
+}
+
+/// A command's result as the process's: `Ok` exits 0; an error is one `error: …` line on stderr
+/// (with its causes) and exit code 1.
+pub fn exit_code(r: Result<()>) -> std::process::ExitCode {
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// A count that must be at least 1 (episodes, steps, threads): 0 is refused by the parser.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_has_a_cli_name_that_parses_back() {
+        assert_eq!(FaultArg::value_variants().len(), FaultKind::ALL.len() + 1);
+        for kind in FaultKind::ALL {
+            let arg = FaultArg::value_variants()
+                .iter()
+                .find(|a| a.kind() == Some(kind))
+                .unwrap_or_else(|| panic!("{kind} has no --fault value"));
+            let value = arg.to_possible_value().unwrap();
+            let name = value.get_name();
+            assert_eq!(name.parse::<FaultKind>(), Ok(kind));
+            assert_eq!(FaultArg::from_str(name, false), Ok(*arg));
+            assert!(value.get_help().is_some(), "{kind} is documented in --help");
+        }
+    }
+}
