@@ -18,7 +18,7 @@ use sim_host::{Env, Task};
 
 /// Play episodes onto a CAN bus as the sensor nodes would (live simulation or a file).
 #[derive(Parser, Debug)]
-#[command(name = "sensor-stream", version, long_about = None)]
+#[command(name = "sensor-stream", long_about = None)]
 struct StreamArgs {
     /// `socketcand://HOST:PORT` (e.g. firmware-sim's server) or a SocketCAN interface (`vcan0`).
     #[arg(long, default_value = "socketcand://127.0.0.1:29536")]
