@@ -91,17 +91,17 @@ else
   BIN=
   TGT=${CARGO_TARGET_DIR:-target} # where cargo puts the workspace's builds
   for d in "$TGT/release" "$TGT/debug"; do
-    [ -x "$d/firmware-sim" ] && [ -x "$d/sim-host" ] && [ -x "$d/sensor-stream" ] || continue
+    [ -x "$d/firmware-sim" ] && [ -x "$d/sim-host" ] && [ -x "$d/sensor-stream" ] && [ -x "$d/host-trainer" ] || continue
     if [ -z "$BIN" ] || [ "$d/firmware-sim" -nt "$BIN/firmware-sim" ]; then BIN=$d; fi
   done
   if [ -z "$BIN" ]; then
-    log "building firmware-sim, sim-host and sensor-stream (release)"
-    cargo build --release --quiet -p firmware-sim -p sim-host -p sensor-stream
+    log "building firmware-sim, sim-host, sensor-stream and host-trainer (release)"
+    cargo build --release --quiet -p firmware-sim -p sim-host -p sensor-stream -p host-trainer
     BIN=$TGT/release
   fi
 fi
 BIN=$(cd "$BIN" && pwd)
-for b in firmware-sim sim-host sensor-stream; do [ -x "$BIN/$b" ] || fail "no $BIN/$b"; done
+for b in firmware-sim sim-host sensor-stream host-trainer; do [ -x "$BIN/$b" ] || fail "no $BIN/$b"; done
 log "kernel $KVER, binaries from $BIN"
 
 WORK=$(mktemp -d "${TMPDIR:-/tmp}/vcan-vm.XXXXXX")
@@ -212,6 +212,12 @@ if [ -x "$VENV/bin/python" ] && "$VENV/bin/python" -c 'import can' 2> /dev/null;
     cp -r tools can "$IR/ws/"
     find "$IR/ws" -name __pycache__ -prune -exec rm -rf {} +
     cp "$BLOB" "$IR/ws/models/detector/door_int8.blob"
+    # The test's SAC-driven episodes, recorded here by the test itself (the guest has no
+    # host-trainer); the guest's run reads them from $E2E_TRAINED_LOGS.
+    CARGO_TARGET_DIR=$(dirname "$BIN") "$VENV/bin/python" tools/tests/test_e2e_trained.py "$WORK/e2e-logs" \
+      > "$WORK/e2e-logs.txt" 2>&1 || fail "recording the trained-detector episodes: $(tail -3 "$WORK/e2e-logs.txt")"
+    mkdir -p "$IR/ws/e2e-logs"
+    cp "$WORK/e2e-logs/normal.log" "$WORK/e2e-logs/faulty.log" "$IR/ws/e2e-logs/"
     ln -s /usr/bin/firmware-sim "$IR/ws/target/release/firmware-sim"
     ln -s /usr/bin/sim-host "$IR/ws/target/release/sim-host"
     "$VENV/bin/python" -c 'import pytest; print("pytest", pytest.__version__)' > "$IR/ws/pytest-version"

@@ -139,12 +139,13 @@ cangw -A -s vcan1 -d vcan0 -e || say "FAIL cangw rule for link-reorder"
 link_phase link-reorder
 
 # e. tools/tests/test_e2e_trained.py's SocketCAN case, the file as it is, run by pytest from the
-#    test .venv (copied to /py) in the workspace-shaped /ws (vcan-vm.sh): it records its own
-#    episodes with sim-host and replays them with python-can into `firmware-sim run --bus vcan0`.
+#    test .venv (copied to /py) in the workspace-shaped /ws (vcan-vm.sh): it replays the SAC-driven
+#    episodes the same file recorded on the host ($E2E_TRAINED_LOGS; the guest has no
+#    host-trainer) with python-can into `firmware-sim run --bus vcan0`.
 if [ -d /ws ]; then
     say "phase pytest start_cs $(uptime_cs)"
     t=$(uptime_cs)
-    (cd /ws && CARGO_TARGET_DIR=/ws/target PYTHONHOME=/py PYTHONPATH=/py/site-packages \
+    (cd /ws && CARGO_TARGET_DIR=/ws/target E2E_TRAINED_LOGS=/ws/e2e-logs PYTHONHOME=/py PYTHONPATH=/py/site-packages \
         PYTHONDONTWRITEBYTECODE=1 python3 -m pytest -q -rs -p no:cacheprovider \
         --durations=4 "tools/tests/test_e2e_trained.py::test_trained_detector_end_to_end[socketcan]" \
         > /out/pytest.txt 2>&1)
