@@ -448,7 +448,7 @@ where
     type Error = String;
     fn try_from(v: ValueText<T>) -> Result<Self, String> {
         match v {
-            ValueText::Value(v) => Ok(ValueRange::fixed_unchecked(v)),
+            ValueText::Value(v) => Ok(ValueRange { lo: v, hi: v }),
             ValueText::Text(t) => t.parse(),
             // `!(lo <= hi)` also refuses NaN bounds.
             #[allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -467,8 +467,12 @@ impl<T: Copy> From<ValueRange<T>> for ValueText<T> {
 }
 
 impl<T: Copy> ValueRange<T> {
-    fn fixed_unchecked(v: T) -> Self {
-        ValueRange { lo: v, hi: v }
+    /// The fixed value at one end of an optional range (`hi`: the upper one).
+    fn end(r: Option<Self>, hi: bool) -> Option<Self> {
+        r.map(|r| {
+            let v = if hi { r.hi } else { r.lo };
+            ValueRange { lo: v, hi: v }
+        })
     }
 }
 
@@ -556,21 +560,15 @@ impl ParamRanges {
     /// fields `kind` does not read are not looked at: see [`ParamRanges::unused_by`]).
     pub fn check(&self, kind: FaultKind) -> Result<(), FaultError> {
         use rand::SeedableRng;
-        let end = |r: Option<ValueRange<f32>>, hi: bool| {
-            r.map(|r| ValueRange::fixed(if hi { r.hi } else { r.lo }))
-        };
-        let end_u = |r: Option<ValueRange<u32>>, hi: bool| {
-            r.map(|r| ValueRange::fixed(if hi { r.hi } else { r.lo }))
-        };
         for hi in [false, true] {
             let fixed = ParamRanges {
-                gain: end(self.gain, hi),
-                offset_nm: end(self.offset_nm, hi),
-                period_steps: end_u(self.period_steps, hi),
-                delay_physics_steps: end_u(self.delay_physics_steps, hi),
-                viscous: end(self.viscous, hi),
-                coulomb_nm: end(self.coulomb_nm, hi),
-                drift_per_step: end(self.drift_per_step, hi),
+                gain: ValueRange::end(self.gain, hi),
+                offset_nm: ValueRange::end(self.offset_nm, hi),
+                period_steps: ValueRange::end(self.period_steps, hi),
+                delay_physics_steps: ValueRange::end(self.delay_physics_steps, hi),
+                viscous: ValueRange::end(self.viscous, hi),
+                coulomb_nm: ValueRange::end(self.coulomb_nm, hi),
+                drift_per_step: ValueRange::end(self.drift_per_step, hi),
             };
             let mut spec = FaultSpec::new(kind, vec![kind.joint_choices().start], 1);
             // Fixed values draw nothing: the seed is never used.
