@@ -94,6 +94,11 @@ pub struct AvrilConfig {
     /// expert's states); unset, every perturbation uses σ.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub contrast_noise_min: Option<f64>,
+    /// Share of the contrast rows whose motion o_t − o_{t−1} is taken from another transition of
+    /// the batch before the Gaussian perturbation (Markov state only; 0, the default, leaves every
+    /// row's own motion): the reward learns which motions go with which states.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub contrast_motion_shuffle: f64,
     /// The encoders' input: the observation (the paper) or the Markov state
     /// (o_t, o_t − o_{t−1}) (`method::state`).
     pub state: crate::method::StateKind,
@@ -131,6 +136,7 @@ impl Default for AvrilConfig {
             contrast_weight: 0.0,
             contrast_noise: 1.0,
             contrast_noise_min: None,
+            contrast_motion_shuffle: 0.0,
             state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
             learning_rate: 1e-4,
@@ -143,6 +149,12 @@ impl Default for AvrilConfig {
             progress: true,
         }
     }
+}
+
+/// Serde's skip test for knobs whose 0 means "off": configs written before the knob existed
+/// serialise as they did.
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl AvrilConfig {
@@ -225,6 +237,18 @@ impl AvrilConfig {
                     self.contrast_noise
                 ));
             }
+        }
+        let f = self.contrast_motion_shuffle;
+        if !(0.0..=1.0).contains(&f) {
+            return Err(format!(
+                "AVRIL config: contrast_motion_shuffle must be in [0, 1], got {f}"
+            ));
+        }
+        if f > 0.0 && self.state != crate::method::StateKind::ObservationDelta {
+            return Err(format!(
+                "AVRIL config: contrast_motion_shuffle = {f} needs state = \"observation_delta\" \
+                 (the observation alone has no motion to shuffle)"
+            ));
         }
         positive("learning_rate", self.learning_rate)?;
         non_negative("weight_decay", self.weight_decay)?;

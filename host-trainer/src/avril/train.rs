@@ -169,8 +169,8 @@ impl Flat {
         self.actions.len() / N_JOINTS
     }
 
-    /// The transitions `idx` as a batch; with `noise` = (rng, scales) also their observations
-    /// perturbed by N(0, σ²) per component, for the state-contrast term.
+    /// The transitions `idx` as a batch; with `noise` = (rng, scales) also their off-support
+    /// versions for the state-contrast term (`Flat::perturbed`).
     fn batch(
         &self,
         idx: &[usize],
@@ -193,32 +193,7 @@ impl Flat {
         let d = self.dim;
         let obs = rows(&self.obs, d);
         let perturbed = match noise {
-            Some((rng, NoiseScales { max, min: None })) => {
-                let normal = Normal::new(0.0f32, max).map_err(candle_core::Error::wrap)?;
-                let p: Vec<f32> = obs.iter().map(|&x| x + normal.sample(&mut *rng)).collect();
-                Some(Tensor::from_vec(p, (n, d), device)?)
-            }
-            Some((
-                rng,
-                NoiseScales {
-                    max,
-                    min: Some(min),
-                },
-            )) => {
-                // One σ per observation, log-uniform on [min, max]: each row is a sample at
-                // one scale, so every scale pushes the reward down around the expert's states.
-                let ratio = max / min;
-                let mut p = Vec::with_capacity(obs.len());
-                for row in obs.chunks(d) {
-                    let u: f32 = rng.random();
-                    let sd = min * ratio.powf(u);
-                    p.extend(row.iter().map(|&x| {
-                        let e: f32 = StandardNormal.sample(&mut *rng);
-                        x + sd * e
-                    }));
-                }
-                Some(Tensor::from_vec(p, (n, d), device)?)
-            }
+            Some((rng, scales)) => Some(self.perturbed(&obs, rng, scales, device)?),
             None => None,
         };
         Ok(Batch {
@@ -233,6 +208,61 @@ impl Flat {
             perturbed,
         })
     }
+
+    /// The contrast term's off-support states: each row of `obs` (a batch, `dim` wide),
+    /// first with its motion swapped for another row's (share `scales.motion_shuffle`, Markov
+    /// state only), then perturbed by N(0, σ²) per component.
+    fn perturbed(
+        &self,
+        obs: &[f32],
+        rng: &mut ChaCha8Rng,
+        scales: NoiseScales,
+        device: &Device,
+    ) -> candle_core::Result<Tensor> {
+        let d = self.dim;
+        let n = obs.len() / d;
+        let mut obs = obs.to_vec();
+        if scales.motion_shuffle > 0.0 && n >= 2 {
+            // The motion half of the Markov state (o_t, o_t − o_{t−1}); a row takes the motion
+            // of a different row, drawn before this loop changes any, so no motion is a copy
+            // of an already shuffled one.
+            let half = d / 2;
+            let source = obs.clone();
+            for i in 0..n {
+                let u: f32 = rng.random();
+                if u >= scales.motion_shuffle {
+                    continue;
+                }
+                let mut j = rng.random_range(0..n - 1);
+                if j >= i {
+                    j += 1;
+                }
+                obs[i * d + half..(i + 1) * d].copy_from_slice(&source[j * d + half..(j + 1) * d]);
+            }
+        }
+        let p: Vec<f32> = match scales.min {
+            None => {
+                let normal = Normal::new(0.0f32, scales.max).map_err(candle_core::Error::wrap)?;
+                obs.iter().map(|&x| x + normal.sample(&mut *rng)).collect()
+            }
+            Some(min) => {
+                // One σ per observation, log-uniform on [min, max]: each row is a sample at
+                // one scale, so every scale pushes the reward down around the expert's states.
+                let ratio = scales.max / min;
+                let mut p = Vec::with_capacity(obs.len());
+                for row in obs.chunks(d) {
+                    let u: f32 = rng.random();
+                    let sd = min * ratio.powf(u);
+                    p.extend(row.iter().map(|&x| {
+                        let e: f32 = StandardNormal.sample(&mut *rng);
+                        x + sd * e
+                    }));
+                }
+                p
+            }
+        };
+        Tensor::from_vec(p, (n, d), device)
+    }
 }
 
 /// The contrast perturbation's standard deviation: `max`, or log-uniform on [`min`, `max`].
@@ -240,6 +270,8 @@ impl Flat {
 struct NoiseScales {
     max: f32,
     min: Option<f32>,
+    /// Share of rows whose motion comes from another row (`contrast_motion_shuffle`).
+    motion_shuffle: f32,
 }
 
 impl NoiseScales {
@@ -247,6 +279,7 @@ impl NoiseScales {
         Self {
             max: cfg.contrast_noise as f32,
             min: cfg.contrast_noise_min.map(|m| m as f32),
+            motion_shuffle: cfg.contrast_motion_shuffle as f32,
         }
     }
 }
@@ -436,6 +469,85 @@ mod tests {
             success: true,
             seed,
         }
+    }
+
+    /// Rows of a 2-row-wide fake Markov state: row i is (i, i, 100 + i, 100 + i).
+    fn markov_flat(n: usize) -> (Flat, Vec<f32>) {
+        let obs: Vec<f32> = (0..n)
+            .flat_map(|i| {
+                let i = i as f32;
+                [i, i, 100.0 + i, 100.0 + i]
+            })
+            .collect();
+        let flat = Flat {
+            dim: 4,
+            obs: obs.clone(),
+            next_obs: obs.clone(),
+            actions: Vec::new(),
+            next_actions: Vec::new(),
+        };
+        (flat, obs)
+    }
+
+    #[test]
+    fn motion_shuffle_keeps_the_state_and_takes_another_rows_motion() {
+        let (flat, obs) = markov_flat(16);
+        let scales = NoiseScales {
+            max: 1e-6,
+            min: None,
+            motion_shuffle: 1.0,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let p = flat
+            .perturbed(&obs, &mut rng, scales, &Device::Cpu)
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+            .unwrap();
+        for (i, row) in p.chunks(4).enumerate() {
+            let own = i as f32;
+            assert!((row[0] - own).abs() < 1e-3 && (row[1] - own).abs() < 1e-3);
+            let m = row[2] - 100.0;
+            assert!(
+                (m.round() - m).abs() < 1e-3,
+                "motion of a real row: {row:?}"
+            );
+            assert!((m - own).abs() > 0.5, "row {i} kept its own motion");
+            assert!(
+                (row[3] - row[2]).abs() < 1e-3,
+                "motion taken whole from one row"
+            );
+        }
+        // Share 0 draws nothing more than the Gaussian noise: the old stream exactly.
+        let off = NoiseScales {
+            motion_shuffle: 0.0,
+            ..scales
+        };
+        let a = flat
+            .perturbed(&obs, &mut ChaCha8Rng::seed_from_u64(9), off, &Device::Cpu)
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+            .unwrap();
+        let normal = Normal::new(0.0f32, 1e-6).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let b: Vec<f32> = obs.iter().map(|&x| x + normal.sample(&mut rng)).collect();
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn motion_shuffle_needs_the_markov_state() {
+        let cfg = AvrilConfig {
+            contrast_motion_shuffle: 0.5,
+            ..AvrilConfig::default()
+        };
+        assert!(cfg.validate().unwrap_err().contains("observation_delta"));
+        let cfg = AvrilConfig {
+            state: crate::method::StateKind::ObservationDelta,
+            ..cfg
+        };
+        assert!(cfg.validate().is_ok());
+        let cfg = AvrilConfig {
+            contrast_motion_shuffle: 1.5,
+            ..cfg
+        };
+        assert!(cfg.validate().unwrap_err().contains("[0, 1]"));
     }
 
     fn quick_cfg() -> AvrilConfig {

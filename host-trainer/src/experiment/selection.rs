@@ -50,6 +50,9 @@ pub struct SelectionSection {
     /// Smallest σ of a multi-scale contrast (σ log-uniform on [this, `contrast_noise`]) tried
     /// by AVRIL Beta and AVRIL N(0, 1), after the configured scale(s).
     pub avril_contrast_noise_min: Vec<f64>,
+    /// Shares of motion-shuffled contrast rows (`contrast_motion_shuffle`) tried by AVRIL Beta
+    /// and AVRIL N(0, 1) on the Markov state, after the configured share.
+    pub avril_contrast_motion_shuffle: Vec<f64>,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -71,6 +74,7 @@ impl Default for SelectionSection {
             avril_beta_priors: vec![(5.0, 1.5), (15.0, 1.5), (1.0, 1.0)],
             avril_contrast_weights: vec![1.0, 10.0, 30.0],
             avril_contrast_noise_min: vec![0.1, 0.03],
+            avril_contrast_motion_shuffle: Vec::new(),
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
@@ -108,6 +112,13 @@ impl SelectionSection {
         if self.knn_k.contains(&0) || self.lstm_hidden.contains(&0) {
             return Err("selection.knn_k and lstm_hidden must be ≥ 1".into());
         }
+        if self
+            .avril_contrast_motion_shuffle
+            .iter()
+            .any(|&f| !(f > 0.0 && f <= 1.0))
+        {
+            return Err("selection.avril_contrast_motion_shuffle must be in (0, 1]".into());
+        }
         if self.ocsvm_nu.iter().any(|&n| !(n > 0.0 && n <= 1.0)) {
             return Err("selection.ocsvm_nu must be in (0, 1]".into());
         }
@@ -139,6 +150,9 @@ pub struct Choice {
     /// AVRIL's smallest contrast scale (`Some(None)`: one scale, σ).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contrast_noise_min: Option<Option<f64>>,
+    /// AVRIL's share of motion-shuffled contrast rows.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contrast_motion_shuffle: Option<f64>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -163,6 +177,9 @@ impl Choice {
                 }
                 if let Some(m) = self.contrast_noise_min {
                     c.avril.train.contrast_noise_min = m;
+                }
+                if let Some(f) = self.contrast_motion_shuffle {
+                    c.avril.train.contrast_motion_shuffle = f;
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -231,6 +248,9 @@ impl Choice {
         if let Some(Some(m)) = self.contrast_noise_min {
             parts.push(format!("σ∈[{m}, max]"));
         }
+        if let Some(f) = self.contrast_motion_shuffle {
+            parts.push(format!("motion-shuffle={f}"));
+        }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));
         }
@@ -296,17 +316,30 @@ pub fn candidates(cfg: &PipelineConfig, task: Task, method: Method) -> Vec<Choic
                 .collect();
             let scales = first_then(a.train.contrast_noise_min, &grid);
             for s in states(a.train.state) {
+                // Only the Markov state has a motion to shuffle.
+                let shuffles = if s == StateKind::ObservationDelta {
+                    first_then(
+                        a.train.contrast_motion_shuffle,
+                        &g.avril_contrast_motion_shuffle,
+                    )
+                } else {
+                    vec![0.0]
+                };
                 for &p in &priors {
                     for k in first_then(a.train.contrast_weight, &g.avril_contrast_weights) {
                         for m in &scales {
-                            out.push(Choice {
-                                state: Some(s),
-                                prior: (method == Method::AvrilBeta).then_some(p),
-                                contrast_weight: Some(k),
-                                contrast_noise_min: (*m != a.train.contrast_noise_min)
-                                    .then_some(*m),
-                                ..Choice::default()
-                            });
+                            for &f in &shuffles {
+                                out.push(Choice {
+                                    state: Some(s),
+                                    prior: (method == Method::AvrilBeta).then_some(p),
+                                    contrast_weight: Some(k),
+                                    contrast_noise_min: (*m != a.train.contrast_noise_min)
+                                        .then_some(*m),
+                                    contrast_motion_shuffle: (f != a.train.contrast_motion_shuffle)
+                                        .then_some(f),
+                                    ..Choice::default()
+                                });
+                            }
                         }
                     }
                 }
@@ -765,6 +798,28 @@ mod tests {
                 .lift_prior,
             Prior::Beta { a: 1.0, b: 1.0 }
         );
+    }
+
+    #[test]
+    fn motion_shuffle_candidates_are_markov_state_only_and_every_one_validates() {
+        let mut cfg = PipelineConfig::quick();
+        let before = candidates(&cfg, Task::Door, Method::AvrilBeta);
+        cfg.selection.avril_contrast_motion_shuffle = vec![0.5];
+        let after = candidates(&cfg, Task::Door, Method::AvrilBeta);
+        let markov = before
+            .iter()
+            .filter(|c| c.state == Some(StateKind::ObservationDelta))
+            .count();
+        assert_eq!(after.len(), before.len() + markov);
+        for c in &after {
+            let applied = c.apply(&cfg, Task::Door, Method::AvrilBeta);
+            applied.avril.train.validate().unwrap();
+            if c.contrast_motion_shuffle.is_some() {
+                assert_eq!(c.state, Some(StateKind::ObservationDelta));
+                assert_eq!(applied.avril.train.contrast_motion_shuffle, 0.5);
+                assert!(c.label().ends_with("motion-shuffle=0.5"), "{}", c.label());
+            }
+        }
     }
 
     /// The settings a method reads, as text (to compare configurations per method).
