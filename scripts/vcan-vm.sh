@@ -113,17 +113,20 @@ BLOB=$ROOT/models/detector/door_int8.blob
 # ---- the episodes, recorded and judged offline on the host -------------------------------
 EXP=$WORK/expected
 mkdir -p "$EXP"
+# SAC-driven episodes (the shipped policy), what the detector was trained on and watches when
+# deployed: the scripted controller's episodes are not its normal. Seed 20000 is
+# tools/tests/test_e2e_trained.py's.
 record() { # name, fault args...
   local name=$1
   shift
-  "$BIN/sim-host" run --task door --episodes 1 --seed 4242 --out "$EXP/$name.safetensors" \
-    --candump "$EXP/$name.log" "$@" > "$EXP/$name.run.txt" 2>&1 || fail "sim-host run ($name): $(tail -2 "$EXP/$name.run.txt")"
+  "$BIN/host-trainer" record --task door --seed 20000 --models "$ROOT/models" --out "$EXP/$name.safetensors" \
+    --candump "$EXP/$name.log" "$@" > "$EXP/$name.run.txt" 2>&1 || fail "host-trainer record ($name): $(tail -2 "$EXP/$name.run.txt")"
   "$BIN/firmware-sim" offline --blob "$BLOB" --log "$EXP/$name.log" --json > "$EXP/$name.offline.json" ||
     fail "firmware-sim offline ($name)"
   wc -l < "$EXP/$name.offline.json" | tr -d ' ' > "$EXP/$name.n"
 }
 record normal
-record faulty --fault stuck-at-constant --joints 4 --start-step 3
+record faulty --fault stuck_at_constant --joints 4 --start-step 3
 iface=$(awk 'NF {print $2; exit}' "$EXP/normal.log")
 [ "$iface" = vcan0 ] || fail "the candump log names interface '$iface', the guest replays vcan0=vcan0"
 

@@ -238,17 +238,26 @@ fn run(out: &mut hio::HostStream) -> bool {
         line.flush(out);
     }
 
-    // Inference: N calls of `infer` on a real observation (the first complete step of the
-    // first log; a fixed one without logs), against N turns of the same loop without it.
+    // Inference: N calls of `infer_observation` on a real observation (the first complete step
+    // of the first log; a fixed one without logs), against N turns of the same loop without it.
+    // It is the monitor's per-step call: a Markov-state encoder builds (o_t, o_t − o_{t−1}) from
+    // the previous observation (here the same one; the cost does not depend on the values).
     let obs = LOGS
         .first()
         .and_then(|(_, t)| first_observation(t))
         .unwrap_or([0.1; detector_core::OBS_DIM]);
     let encoder = core::hint::black_box(&encoder);
+    if encoder.infer_observation(&obs, Some(&obs)).is_err() {
+        // A refused inference would time an early return, not the network.
+        let _ = write!(line, "#error inference refused on the timing observation");
+        line.flush(out);
+        return false;
+    }
     marker_begin();
     let start = now_ticks();
     for _ in 0..INFERENCES {
-        let _ = core::hint::black_box(encoder.infer(core::hint::black_box(&obs)));
+        let o = core::hint::black_box(&obs);
+        let _ = core::hint::black_box(encoder.infer_observation(o, Some(o)));
     }
     let full = ticks_between(start, now_ticks());
     marker_end();
@@ -258,7 +267,10 @@ fn run(out: &mut hio::HostStream) -> bool {
     }
     let empty = ticks_between(start, now_ticks());
     // The reward as its bits: printing a float would link ~15 KiB of float formatting.
-    let reward = encoder.infer(&obs).map(|p| p.reward).unwrap_or(f32::NAN);
+    let reward = encoder
+        .infer_observation(&obs, Some(&obs))
+        .map(|p| p.reward)
+        .unwrap_or(f32::NAN);
     let _ = write!(
         line,
         "#infer n={INFERENCES} ticks={full} empty_ticks={empty} reward_bits={:08x}",
