@@ -3,7 +3,7 @@
 //! ```text
 //! offset  size  field
 //!      0     4  magic "AVRD"
-//!      4     2  format version (u16 LE), currently 3
+//!      4     2  format version (u16 LE), currently 4
 //!      6     2  reserved, must be 0
 //!      8     4  payload length in bytes (u32 LE)
 //!     12     4  CRC-32/ISO-HDLC of the payload (u32 LE)
@@ -32,6 +32,14 @@
 //! steps into ties, and the head after it (softplus, a division) is float anyway. Version 1
 //! requantized the last layer to int8 and is no longer read.
 //!
+//! Since version 4 an int8 layer's weights are stored in the layout of [`crate::int8_weights`]
+//! (row pairs in 16-bit lanes, blocks of four rows, input quads: what the Cortex-M4's `SMLAD`
+//! and x86's `pmaddwd` read without unpacking) and its bias has the input zero point folded in
+//! (`b − zp_in · Σ w`), and every layer's weights start on a 4-byte boundary of the blob (the
+//! `weights_padding` field before them holds 0 to 3 zero bytes; the DSP kernel loads words).
+//! Version 3 stored int8 weights row-major with the plain bias: it is refused by version, and
+//! `host-trainer upgrade-blob` re-lays a version-3 blob (deterministic, every result the same).
+//!
 //! ```
 //! use detector_core::blob::{LoadError, ModelBlob};
 //! assert!(matches!(ModelBlob::parse(b"not a blob"), Err(LoadError::Truncated { .. })));
@@ -48,7 +56,7 @@ use crate::observation::OBS_DIM;
 /// The four bytes every blob starts with.
 pub const MAGIC: [u8; 4] = *b"AVRD";
 /// The payload layout this build reads and writes.
-pub const FORMAT_VERSION: u16 = 3;
+pub const FORMAT_VERSION: u16 = 4;
 /// Size of the fixed header.
 pub const HEADER_LEN: usize = 16;
 /// Smallest normalisation std a blob may hold. A std is a divisor: one below this (a
@@ -321,13 +329,15 @@ pub struct ModelMeta<'a> {
 ///
 /// | field        | f32             | int8                         |
 /// |--------------|-----------------|------------------------------|
-/// | `weights`    | f32 × out × in  | i8 × out × in                |
-/// | `bias`       | f32 × out       | i32 × out                    |
+/// | `weights_padding` | 0–3 zero bytes | 0–3 zero bytes: `weights` starts on a 4-byte boundary of the blob |
+/// | `weights`    | f32 × out × in  | [`crate::int8_weights`]: `8 · ⌈out/2⌉ · ⌈in/4⌉` bytes |
+/// | `bias`       | f32 × out       | i32 × out, input zero point folded in: `b − zp_in · Σ_i w[o, i]` |
 /// | `multiplier` | empty           | i32 × out (Q31, > 0); empty in the last layer |
 /// | `shift`      | empty           | i8 × out; empty in the last layer |
 /// | `lut`        | empty           | 256 × i8 for Elu/Tanh, else empty |
 ///
-/// int16x8 blobs store the same, with 513 × i16 tables. The last layer of an integer blob has
+/// int16x8 blobs store the same tables as 513 × i16, and their weights row-major (i8 × out × in,
+/// the plain bias: their inputs have no zero point). The last layer of an integer blob has
 /// the identity activation and output zero point 0 (its accumulators are the output). Zero
 /// points chain: an integer layer's `input_zero_point` is the code the stage before it
 /// produces for real 0 (the input quantization's zero point for the first layer; the previous
@@ -344,7 +354,12 @@ pub struct LayerRecord<'a> {
     pub input_zero_point: i32,
     /// Zero point of the requantized output, before a lookup-table activation.
     pub output_zero_point: i32,
-    /// Weight matrix, row-major by output channel.
+    /// Zero bytes that put `weights` on a 4-byte boundary of the blob ([`ModelBlob::emit`]
+    /// writes them; a view built in memory may leave it empty).
+    #[serde(borrow, with = "serde_bytes")]
+    pub weights_padding: &'a [u8],
+    /// Weight matrix: row-major by output channel (f32, int16x8); int8 in the layout of
+    /// [`crate::int8_weights`].
     #[serde(borrow, with = "serde_bytes")]
     pub weights: &'a [u8],
     /// Bias per output channel.
@@ -468,7 +483,13 @@ impl fmt::Display for LoadError {
                 write!(
                     f,
                     "blob format version {found} is not supported (this build reads {supported})"
-                )
+                )?;
+                if found == 3 {
+                    f.write_str(
+                        "; format 3 stored int8 weights row-major: `host-trainer upgrade-blob` re-lays it",
+                    )?;
+                }
+                Ok(())
             }
             LoadError::CrcMismatch { expected, computed } => {
                 write!(
@@ -624,6 +645,17 @@ impl<'a> ModelBlob<'a> {
         if !rest.is_empty() {
             return Err(LoadError::TrailingBytes { count: rest.len() });
         }
+        // The weights are sub-slices of `bytes`: their offset is their address difference.
+        let base = bytes.as_ptr() as usize;
+        if layers.iter().any(|l| {
+            !(l.weights.as_ptr() as usize)
+                .wrapping_sub(base)
+                .is_multiple_of(4)
+        }) {
+            return Err(LoadError::InvalidParameter {
+                what: "layer weights do not start on a 4-byte boundary of the blob",
+            });
+        }
         let blob = ModelBlob { meta, layers };
         blob.validate()?;
         Ok(blob)
@@ -758,6 +790,11 @@ impl<'a> ModelBlob<'a> {
             }
             check_len("input dimension", li, expected_in, din)?;
             expected_in = dout;
+            if l.weights_padding.len() > 3 || l.weights_padding.iter().any(|b| *b != 0) {
+                return Err(LoadError::InvalidParameter {
+                    what: "weights padding is not 0 to 3 zero bytes",
+                });
+            }
             // The last integer layer keeps its accumulators: nothing to requantize.
             let requantized = if i == last { 0 } else { dout };
             let linear = l.activation == Activation::Identity && l.output_zero_point == 0;
@@ -795,7 +832,12 @@ impl<'a> ModelBlob<'a> {
                     }
                 }
                 Numeric::Int8 => {
-                    check_len("weight bytes", li, din * dout, l.weights.len())?;
+                    check_len(
+                        "weight bytes",
+                        li,
+                        crate::int8_weights::packed_len(din, dout),
+                        l.weights.len(),
+                    )?;
                     check_len("bias bytes", li, 4 * dout, l.bias.len())?;
                     check_len("multiplier bytes", li, 4 * requantized, l.multiplier.len())?;
                     check_len("shift bytes", li, requantized, l.shift.len())?;
@@ -840,8 +882,25 @@ impl<'a> ModelBlob<'a> {
             .map_err(|_| EmitError::BufferTooSmall)?
             .len();
         for layer in &self.layers {
+            // Where the weights would start with no padding: after the header, the fields
+            // before them, the padding's one-byte length and the weights' own length.
+            let fields = (
+                layer.in_dim,
+                layer.out_dim,
+                layer.activation,
+                layer.input_zero_point,
+                layer.output_zero_point,
+            );
+            let before = postcard::to_slice(&fields, &mut [0u8; 32])
+                .map_err(|_| EmitError::BufferTooSmall)?
+                .len();
+            let start = HEADER_LEN + used + before + 1 + varint_len(layer.weights.len());
+            let record = LayerRecord {
+                weights_padding: &[0; 3][..(4 - start % 4) % 4],
+                ..*layer
+            };
             let tail = body.get_mut(used..).ok_or(EmitError::BufferTooSmall)?;
-            used += postcard::to_slice(layer, tail)
+            used += postcard::to_slice(&record, tail)
                 .map_err(|_| EmitError::BufferTooSmall)?
                 .len();
         }
@@ -859,7 +918,8 @@ impl<'a> ModelBlob<'a> {
             .layers
             .iter()
             .map(|l| {
-                64 + l.weights.len()
+                64 + 3
+                    + l.weights.len()
                     + l.bias.len()
                     + l.multiplier.len()
                     + l.shift.len()
@@ -876,6 +936,17 @@ impl<'a> ModelBlob<'a> {
             .map(|l| usize::from(l.in_dim) * usize::from(l.out_dim))
             .sum()
     }
+}
+
+/// Bytes of postcard's varint encoding of a length.
+fn varint_len(n: usize) -> usize {
+    let mut len = 1;
+    let mut rest = n >> 7;
+    while rest > 0 {
+        len += 1;
+        rest >>= 7;
+    }
+    len
 }
 
 fn check_len(
@@ -1071,7 +1142,11 @@ mod tests {
         for numeric in [Numeric::F32, Numeric::Int8, Numeric::Int16x8] {
             let m = model(numeric);
             let bytes = m.to_bytes().unwrap();
-            let blob = ModelBlob::parse(&bytes).unwrap();
+            let mut blob = ModelBlob::parse(&bytes).unwrap();
+            // The view leaves the alignment padding to `emit`.
+            for l in blob.layers.iter_mut() {
+                l.weights_padding = &[];
+            }
             assert_eq!(blob, m.view());
             assert_eq!(blob.meta.model_id, 0xA11CE);
             assert_eq!(blob.meta.window_len, 3);
@@ -1163,7 +1238,7 @@ mod tests {
         let bytes = model(Numeric::F32).to_bytes().unwrap();
         assert_eq!(
             &bytes[0..8],
-            &[b'A', b'V', b'R', b'D', 0x03, 0x00, 0x00, 0x00]
+            &[b'A', b'V', b'R', b'D', 0x04, 0x00, 0x00, 0x00]
         );
         // The payload opens with the input kind code, then the model id (varint 0xA11CE).
         assert_eq!(
@@ -1218,7 +1293,89 @@ mod tests {
             ModelBlob::parse(&bytes),
             Err(LoadError::UnsupportedVersion {
                 found: 1,
-                supported: 3
+                supported: 4
+            })
+        );
+    }
+
+    #[test]
+    fn format_3_blob_is_refused_by_version_naming_the_upgrade() {
+        // The header of a format-3 blob (row-major int8 weights): magic, version 3, reserved,
+        // an empty payload and its CRC (0). Refused by version before the payload is read.
+        let v3 = [
+            b'A', b'V', b'R', b'D', 0x03, 0x00, 0x00, 0x00, 0, 0, 0, 0, 0, 0, 0, 0,
+        ];
+        let err = ModelBlob::parse(&v3).unwrap_err();
+        assert_eq!(
+            err,
+            LoadError::UnsupportedVersion {
+                found: 3,
+                supported: 4
+            }
+        );
+        assert_eq!(
+            std::format!("{err}"),
+            "blob format version 3 is not supported (this build reads 4); format 3 stored int8 \
+             weights row-major: `host-trainer upgrade-blob` re-lays it"
+        );
+    }
+
+    #[test]
+    fn every_layers_weights_start_on_a_word_of_the_blob() {
+        for numeric in [Numeric::F32, Numeric::Int8, Numeric::Int16x8] {
+            for m in [model(numeric), delta_model(numeric)] {
+                let bytes = m.to_bytes().unwrap();
+                let blob = ModelBlob::parse(&bytes).unwrap();
+                for l in &blob.layers {
+                    let at = l.weights.as_ptr() as usize - bytes.as_ptr() as usize;
+                    assert_eq!(at % 4, 0, "{numeric:?}");
+                    assert!(l.weights_padding.len() <= 3);
+                }
+            }
+        }
+        // A padding byte that is not zero, or four of them, is refused.
+        let m = model(Numeric::Int8);
+        let mut view = m.view();
+        view.layers[0].weights_padding = &[0, 1];
+        assert!(matches!(
+            view.validate(),
+            Err(LoadError::InvalidParameter { what }) if what.contains("padding")
+        ));
+        view.layers[0].weights_padding = &[0; 4];
+        assert!(view.validate().is_err());
+        // Weights off a word boundary (the padding dropped and the payload resealed), in the
+        // first of these blobs with a padded layer.
+        let all = [Numeric::Int8, Numeric::F32, Numeric::Int16x8]
+            .into_iter()
+            .flat_map(|n| [model(n), delta_model(n)])
+            .map(|m| m.to_bytes().unwrap());
+        let padded = |bytes: &Vec<u8>| {
+            let blob = ModelBlob::parse(bytes).unwrap();
+            blob.layers.iter().any(|l| !l.weights_padding.is_empty())
+        };
+        let bytes = all
+            .into_iter()
+            .find(padded)
+            .expect("a blob with a padded layer");
+        let blob = ModelBlob::parse(&bytes).unwrap();
+        let l = blob
+            .layers
+            .iter()
+            .find(|l| !l.weights_padding.is_empty())
+            .unwrap();
+        let k = l.weights_padding.len();
+        let at = l.weights.as_ptr() as usize - bytes.as_ptr() as usize;
+        // The padding is the k bytes before the weights' length varint, preceded by its own
+        // length byte k.
+        let pad_len_at = at - varint_len(l.weights.len()) - k - 1;
+        assert_eq!(bytes[pad_len_at], k as u8);
+        let mut shifted = bytes[HEADER_LEN..pad_len_at].to_vec();
+        shifted.push(0);
+        shifted.extend_from_slice(&bytes[pad_len_at + 1 + k..]);
+        assert_eq!(
+            ModelBlob::parse(&reseal(&shifted)),
+            Err(LoadError::InvalidParameter {
+                what: "layer weights do not start on a 4-byte boundary of the blob"
             })
         );
     }
@@ -1237,12 +1394,12 @@ mod tests {
             err,
             LoadError::UnsupportedVersion {
                 found: 2,
-                supported: 3
+                supported: 4
             }
         );
         assert_eq!(
             std::format!("{err}"),
-            "blob format version 2 is not supported (this build reads 3)"
+            "blob format version 2 is not supported (this build reads 4)"
         );
         // Even the smallest format-2 header is refused by version, before the payload.
         let header = [b'A', b'V', b'R', b'D', 2, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
@@ -1326,13 +1483,18 @@ mod tests {
             q8.len(),
             q16.len()
         );
-        // 19 more inputs: 19 × 64 weights (4 bytes each in f32) and 19 × 2 normalisers.
+        // 19 more inputs: 19 × 64 weights (4 bytes each in f32; in int8 20 × 64, the inputs
+        // padded to whole quads) and 19 × 2 normalisers, up to 3 padding bytes per layer.
         let (q8_19, f_19) = (
             model(Numeric::Int8).to_bytes().unwrap().len(),
             model(Numeric::F32).to_bytes().unwrap().len(),
         );
-        assert!(q8.len() <= q8_19 + 19 * 64 + 19 * 8 + 8, "{}", q8.len());
-        assert!(f.len() <= f_19 + 19 * 64 * 4 + 19 * 8 + 8, "{}", f.len());
+        assert!(q8.len() <= q8_19 + 20 * 64 + 19 * 8 + 8 + 9, "{}", q8.len());
+        assert!(
+            f.len() <= f_19 + 19 * 64 * 4 + 19 * 8 + 8 + 9,
+            "{}",
+            f.len()
+        );
         assert!(q8.len() <= 9 * 1024, "{}", q8.len());
     }
 

@@ -26,7 +26,7 @@ use crate::blob::{
 };
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
 use crate::kernels::{
-    accumulate, accumulate_on_target, f32_at, fully_connected_f32, fully_connected_i16x8,
+    accumulate, accumulate_i8_on_target, f32_at, fully_connected_f32, fully_connected_i16x8,
     fully_connected_i8_lut_on_target, Requant,
 };
 use crate::observation::{Observation, OBS_DIM};
@@ -309,14 +309,12 @@ impl<'a> RewardEncoder<'a> {
         };
         for layer in hidden {
             let out = usize::from(layer.out_dim);
-            // The kernel takes the int8 input and its zero point (the portable path offsets it
-            // to 16 bits; the DSP path offsets and packs it in one pass).
+            // The kernel takes the raw int8 input: the blob's bias has its zero point folded in.
             // The activation table, when the layer has one, goes with it (the DSP path applies
             // it in its requantization loop).
             fully_connected_i8_lut_on_target(
                 layer.weights,
                 &a[..width],
-                layer.input_zero_point,
                 &requant_of(layer),
                 layer.lut.try_into().ok(),
                 &mut b[..out],
@@ -325,13 +323,7 @@ impl<'a> RewardEncoder<'a> {
             width = out;
         }
         let mut acc = [0i32; 2];
-        accumulate_on_target(
-            last.weights,
-            last.bias,
-            &a[..width],
-            last.input_zero_point,
-            &mut acc,
-        );
+        accumulate_i8_on_target(last.weights, last.bias, &a[..width], &mut acc);
         self.dequantized(acc)
     }
 }

@@ -1,16 +1,29 @@
 //! Fully connected layer kernels over weights borrowed from the model blob.
 //!
-//! Weights are row-major, one row of `in_dim` values per output channel, read straight out of the
-//! blob bytes (little-endian), so a model in flash is never copied to RAM. Each kernel has a
-//! plainly written reference twin (`*_reference`) that tests hold the fast one to: exactly for
-//! int8, within float rounding for f32.
+//! Weights are read straight out of the blob bytes (little-endian), so a model in flash is never
+//! copied to RAM: f32 and int16x8 weights row-major, one row of `in_dim` values per output
+//! channel; int8 weights in the layout of [`crate::int8_weights`] (row pairs in 16-bit lanes,
+//! the input zero point folded into the bias), which the int8 kernels here read as one 16-bit
+//! dot product per row pair: the compiler vectorises it (`pmaddwd` on x86-64's baseline SSE2).
+//! Each kernel has a plainly written reference twin (`*_reference`) that tests hold the fast one
+//! to: exactly for the integer kernels (the int8 ones against a row-major reference with the
+//! plain bias and zero point, so the layout and the folding are checked too), within float
+//! rounding for f32.
 //!
 //! On a Cortex-M with the DSP extension, the int8 encoder runs [`fully_connected_i8_on_target`] and
-//! [`accumulate_on_target`]: the `dsp` module's SXTB16/SMLAD kernels, bit-identical to the
+//! [`accumulate_i8_on_target`]: the `dsp` module's SXTB16/SMLAD kernels, bit-identical to the
 //! portable ones here, which stay the reference (and are what those two run everywhere else).
+//!
+//! **Why the pair trick is exact**: a lane is `w_e + 256 · w_o` (even and odd row), so the lanes'
+//! dot product with the raw int8 input is `S = A_e + 256 · A_o` and the dot product of their
+//! sign-extended low bytes is `A_e`; `A_o = (S − A_e) >> 8`. With |w_e| ≤ 128, |w_o| ≤ 128 (any
+//! lane decodes so), |x| ≤ 128 and at most `MAX_LAYER_WIDTH` = 128 inputs, |A| ≤ 2^21 and
+//! |S| ≤ 128 · 2^15 · 2^7 = 2^29: no sum wraps, so the shift is exact. The bias is added after,
+//! modulo 2^32 as in the reference (an `i64` sum truncated).
 
 use crate::blob::LUT_LEN;
 use crate::capacity::MAX_LAYER_WIDTH;
+use crate::int8_weights;
 use crate::quant::{multiply_by_quantized_multiplier, I16_MAX};
 
 // Stable rustc hides Arm target features from `cfg` (they are unstable), so on stable the
@@ -28,24 +41,18 @@ pub const DSP_KERNELS: bool = cfg!(all(
     any(target_feature = "dsp", feature = "cortex-m-dsp")
 ));
 
-/// The int8 layer the encoder runs, on the int8 input `x` and its zero point:
-/// `dsp::fully_connected_i8` where [`DSP_KERNELS`], else [`fully_connected_i8_offset`]; the same
+/// The int8 layer the encoder runs (packed weights, folded bias, raw int8 input `x`):
+/// `dsp::fully_connected_i8` where [`DSP_KERNELS`], else [`fully_connected_i8`]; the same
 /// bits either way.
 #[inline(always)]
-pub fn fully_connected_i8_on_target(
-    weights: &[u8],
-    x: &[i8],
-    input_zero_point: i32,
-    rq: &Requant<'_>,
-    out: &mut [i8],
-) {
+pub fn fully_connected_i8_on_target(weights: &[u8], x: &[i8], rq: &Requant<'_>, out: &mut [i8]) {
     #[cfg(all(
         target_arch = "arm",
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
-    return dsp::fully_connected_i8(weights, x, input_zero_point, rq, out);
+    return dsp::fully_connected_i8(weights, x, rq, out);
     #[allow(unreachable_code)]
-    fully_connected_i8_offset(weights, x, input_zero_point, rq, out)
+    fully_connected_i8(weights, x, rq, out)
 }
 
 /// [`fully_connected_i8_on_target`], then the activation table `lut` when given (`out[o] =
@@ -55,7 +62,6 @@ pub fn fully_connected_i8_on_target(
 pub fn fully_connected_i8_lut_on_target(
     weights: &[u8],
     x: &[i8],
-    input_zero_point: i32,
     rq: &Requant<'_>,
     lut: Option<&[u8; LUT_LEN]>,
     out: &mut [i8],
@@ -64,10 +70,10 @@ pub fn fully_connected_i8_lut_on_target(
         target_arch = "arm",
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
-    return dsp::fully_connected_i8_lut(weights, x, input_zero_point, rq, lut, out);
+    return dsp::fully_connected_i8_lut(weights, x, rq, lut, out);
     #[allow(unreachable_code)]
     {
-        fully_connected_i8_offset(weights, x, input_zero_point, rq, out);
+        fully_connected_i8(weights, x, rq, out);
         apply_lut(lut, out);
     }
 }
@@ -83,57 +89,67 @@ pub fn apply_lut(lut: Option<&[u8; LUT_LEN]>, out: &mut [i8]) {
 }
 
 /// The int8 encoder's last layer: `dsp::accumulate` where [`DSP_KERNELS`], else
-/// [`accumulate_offset`]; the same bits either way.
+/// [`accumulate_i8`]; the same bits either way.
 #[inline(always)]
-pub fn accumulate_on_target(
-    weights: &[u8],
-    bias: &[u8],
-    x: &[i8],
-    input_zero_point: i32,
-    out: &mut [i32],
-) {
+pub fn accumulate_i8_on_target(weights: &[u8], bias: &[u8], x: &[i8], out: &mut [i32]) {
     #[cfg(all(
         target_arch = "arm",
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
-    return dsp::accumulate(weights, bias, x, input_zero_point, out);
+    return dsp::accumulate(weights, bias, x, out);
     #[allow(unreachable_code)]
-    accumulate_offset(weights, bias, x, input_zero_point, out)
+    accumulate_i8(weights, bias, x, out)
 }
 
-/// `x − zero_point` as the 16-bit inputs of the portable int8 kernels, for at most
-/// `MAX_LAYER_WIDTH` values (an encoder layer's width; further values are dropped).
+/// The int8 input as 16-bit lanes in the order of the packed weights' lanes
+/// ([`crate::int8_weights`]): per quad `x0, x2, x1, x3`, the last quad zero-padded; at most
+/// `MAX_LAYER_WIDTH` inputs (an encoder layer's width; further values are dropped).
 #[inline(always)]
-fn offset<'a>(x: &[i8], zero_point: i32, x_off: &'a mut [i16; MAX_LAYER_WIDTH]) -> &'a [i16] {
-    for (o, q) in x_off.iter_mut().zip(x) {
-        *o = i32::from(*q).wrapping_sub(zero_point) as i16;
+fn lanes_of<'a>(x: &[i8], lanes: &'a mut [i16; MAX_LAYER_WIDTH]) -> &'a [i16] {
+    let (full, tail) = x.as_chunks::<4>();
+    let quads = lanes.as_chunks_mut::<4>().0;
+    for (l, v) in quads.iter_mut().zip(full) {
+        *l = [v[0].into(), v[2].into(), v[1].into(), v[3].into()];
     }
-    &x_off[..x.len().min(MAX_LAYER_WIDTH)]
+    if let Some(l) = quads.get_mut(full.len()) {
+        let v = |k: usize| tail.get(k).map_or(0, |v| i16::from(*v));
+        *l = [v(0), v(2), v(1), 0];
+    }
+    &lanes[..(4 * int8_weights::quads(x.len())).min(MAX_LAYER_WIDTH)]
 }
 
-/// [`fully_connected_i8`] of `x − input_zero_point` (see `offset`): the portable path of
-/// [`fully_connected_i8_on_target`].
-pub fn fully_connected_i8_offset(
-    weights: &[u8],
-    x: &[i8],
-    input_zero_point: i32,
-    rq: &Requant<'_>,
-    out: &mut [i8],
-) {
-    let mut x_off = [0i16; MAX_LAYER_WIDTH];
-    fully_connected_i8(weights, offset(x, input_zero_point, &mut x_off), rq, out);
+/// One row pair's sums over its lanes, `(A_even, A_odd)`: `S = Σ lane · x` and `A_even` the
+/// same over the lanes' sign-extended low bytes, `A_odd = (S − A_even) >> 8` (see the module
+/// header). A plain loop: on x86-64 the compiler vectorises it, but poorly (64-bit loads and
+/// zero-interleaved `pmaddwd`s, ~1.6 instructions per MAC; the 16-lane chunked form the
+/// row-major kernel used, and an `A_odd` computed from the lanes' high bytes, measured worse:
+/// the compiler narrows the low-byte extraction to strided byte loads or vectorises across
+/// chunks with gathers).
+#[inline(always)]
+fn pair_sums(pair: &[u8], lanes: &[i16]) -> (i32, i32) {
+    let mut s = 0i32;
+    let mut even = 0i32;
+    for (w, x) in pair.as_chunks::<2>().0.iter().zip(lanes) {
+        let w = i16::from_le_bytes(*w);
+        s = s.wrapping_add(i32::from(w) * i32::from(*x));
+        even = even.wrapping_add(i32::from((w << 8) >> 8) * i32::from(*x));
+    }
+    (even, s.wrapping_sub(even) >> 8)
 }
 
-/// [`accumulate`] of `x − input_zero_point`: the portable path of [`accumulate_on_target`].
-pub fn accumulate_offset(
-    weights: &[u8],
-    bias: &[u8],
-    x: &[i8],
-    input_zero_point: i32,
-    out: &mut [i32],
-) {
-    let mut x_off = [0i16; MAX_LAYER_WIDTH];
-    accumulate(weights, bias, offset(x, input_zero_point, &mut x_off), out);
+/// `out[o] = bias[o] + Σ_i w[o, i] · x[i]` (mod 2^32) for packed int8 weights, folded biases
+/// and the raw int8 input: the int32 accumulators of an int8 layer (the last one ends here).
+pub fn accumulate_i8(weights: &[u8], bias: &[u8], x: &[i8], out: &mut [i32]) {
+    let mut buf = [0i16; MAX_LAYER_WIDTH];
+    let lanes = lanes_of(x, &mut buf);
+    let (bias, _) = bias.as_chunks::<4>();
+    let pairs = weights.chunks_exact((2 * lanes.len()).max(1));
+    for ((pair, ys), bs) in pairs.zip(out.chunks_mut(2)).zip(bias.chunks(2)) {
+        let (even, odd) = pair_sums(pair, lanes);
+        for ((y, a), b) in ys.iter_mut().zip([even, odd]).zip(bs) {
+            *y = a.wrapping_add(i32::from_le_bytes(*b));
+        }
+    }
 }
 
 /// A little-endian `f32` at element `i` of a byte slice (length checked by the blob loader).
@@ -199,26 +215,24 @@ pub struct Requant<'a> {
     pub output_min: i32,
 }
 
-/// int8 fully connected: `acc = bias[o] + Σ w[o,i] · x_off[i]`, then requantize and clamp.
-///
-/// `x_off` is the input with its zero point already subtracted (`x − zp_in`, in `[−255, 255]`),
-/// which keeps the inner loop a plain widening multiply-add.
-pub fn fully_connected_i8(weights: &[u8], x_off: &[i16], rq: &Requant<'_>, out: &mut [i8]) {
-    let n = x_off.len().max(1);
+/// int8 fully connected on packed weights ([`crate::int8_weights`]) and the raw int8 input:
+/// `acc = bias[o] + Σ w[o,i] · x[i]` ([`accumulate_i8`]; the bias has the input zero point
+/// folded in), then requantize and clamp.
+pub fn fully_connected_i8(weights: &[u8], x: &[i8], rq: &Requant<'_>, out: &mut [i8]) {
+    let mut accs = [0i32; MAX_LAYER_WIDTH];
+    let n = out.len().min(MAX_LAYER_WIDTH);
+    accumulate_i8(weights, rq.bias, x, &mut accs[..n]);
     // Fixed-size views of the per-channel parameters: no bounds checks in the loop.
-    let (bias, _) = rq.bias.as_chunks::<4>();
     let (mult, _) = rq.multiplier.as_chunks::<4>();
-    let channels = weights.chunks_exact(n).zip(bias).zip(mult).zip(rq.shift);
-    for (y, (((row, b), m), s)) in out.iter_mut().zip(channels) {
-        let acc = dot_i8_i16(row, x_off).wrapping_add(i32::from_le_bytes(*b));
-        *y = requantize(acc, i32::from_le_bytes(*m), i32::from(*s as i8), rq);
+    let channels = accs.iter().zip(mult).zip(rq.shift);
+    for (y, ((acc, m), s)) in out.iter_mut().zip(channels) {
+        *y = requantize(*acc, i32::from_le_bytes(*m), i32::from(*s as i8), rq);
     }
 }
 
-/// The int32 accumulators of an integer layer, unrequantized: `out[o] = bias[o] + Σ w[o,i] · x[i]`
-/// for int8 weights and 16-bit inputs (int8 inputs minus their zero point, or int16 activations).
-/// The last layer of an integer blob ends here; its accumulators times the output scales are the
-/// network's outputs.
+/// The int32 accumulators of an int16x8 layer, unrequantized: `out[o] = bias[o] + Σ w[o,i] · x[i]`
+/// for row-major int8 weights and 16-bit inputs. The last layer of an int16x8 blob ends here;
+/// its accumulators times the output scales are the network's outputs.
 pub fn accumulate(weights: &[u8], bias: &[u8], x: &[i16], out: &mut [i32]) {
     let n = x.len().max(1);
     let (bias, _) = bias.as_chunks::<4>();
@@ -293,7 +307,8 @@ fn dot_i8_i16(w: &[u8], x: &[i16]) -> i32 {
     acc
 }
 
-/// Reference for [`fully_connected_i8`], taking the raw int8 input and its zero point.
+/// Reference for [`fully_connected_i8`] on the layer as calibrated: row-major weights, the plain
+/// bias (`rq.bias`, no zero point folded in), the raw int8 input and its zero point.
 #[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
 pub fn fully_connected_i8_reference(
     weights: &[u8],
@@ -313,6 +328,28 @@ pub fn fully_connected_i8_reference(
         // `quant`'s two roundings as written, not the kernel's short form.
         let v = multiply_by_quantized_multiplier(acc, i32_at(rq.multiplier, o), shift);
         out[o] = v
+            .saturating_add(rq.output_zero_point)
+            .clamp(rq.output_min, 127) as i8;
+    }
+}
+
+/// Reference for [`fully_connected_i8`] on the stored layer itself: each weight decoded from the
+/// packed lanes ([`int8_weights::weight`]), the folded bias, `i64` sums.
+pub fn fully_connected_i8_packed_reference(
+    weights: &[u8],
+    x: &[i8],
+    rq: &Requant<'_>,
+    out: &mut [i8],
+) {
+    let (n_in, n_out) = (x.len(), out.len());
+    for (o, y) in out.iter_mut().enumerate() {
+        let mut acc = i64::from(i32_at(rq.bias, o));
+        for (i, xi) in x.iter().enumerate() {
+            acc += i64::from(int8_weights::weight(weights, n_in, n_out, o, i)) * i64::from(*xi);
+        }
+        let shift = i32::from(rq.shift.get(o).map_or(0, |s| *s as i8));
+        let v = multiply_by_quantized_multiplier(acc as i32, i32_at(rq.multiplier, o), shift);
+        *y = v
             .saturating_add(rq.output_zero_point)
             .clamp(rq.output_min, 127) as i8;
     }
@@ -389,11 +426,32 @@ mod tests {
         assert_eq!(out, [8.5, 26.0, -9.5]);
     }
 
+    /// A layer as the blob stores it: packed weights and the bias with `zp` folded in.
+    fn stored(
+        w: &[u8],
+        n_in: usize,
+        n_out: usize,
+        bias: &[i32],
+        zp: i32,
+    ) -> (std::vec::Vec<u8>, std::vec::Vec<u8>) {
+        let mut packed = std::vec![0u8; int8_weights::packed_len(n_in, n_out)];
+        int8_weights::pack(w, n_in, n_out, &mut packed).unwrap();
+        let folded: std::vec::Vec<i32> = bias
+            .iter()
+            .zip(w.chunks(n_in))
+            .map(|(b, row)| int8_weights::folded_bias(*b, row, zp))
+            .collect();
+        (packed, le_i32(&folded))
+    }
+
     #[test]
     fn i8_known_values() {
         // w = [[2, -3]], x = [5, 7] with zp 1 → x_off = [4, 6]; acc = 8 − 18 + 100 = 90;
-        // multiplier 0.5 → 45, + zp_out 3 = 48.
+        // multiplier 0.5 → 45, + zp_out 3 = 48. Stored: bias 100 − 1·(2 − 3) = 101.
         let w = [2u8, (-3i8) as u8];
+        let (packed, folded) = stored(&w, 2, 1, &[100], 1);
+        assert_eq!(packed, [2, 0, 0, 0, 0xFD, 0xFF, 0, 0]);
+        assert_eq!(folded, 101i32.to_le_bytes());
         let bias = le_i32(&[100]);
         let mult = le_i32(&[1073741824]);
         let shift = [0u8];
@@ -405,7 +463,15 @@ mod tests {
             output_min: -128,
         };
         let mut out = [0i8; 1];
-        fully_connected_i8(&w, &[4, 6], &rq, &mut out);
+        fully_connected_i8(
+            &packed,
+            &[5, 7],
+            &Requant {
+                bias: &folded,
+                ..rq
+            },
+            &mut out,
+        );
         assert_eq!(out, [48]);
         let mut reference = [0i8; 1];
         fully_connected_i8_reference(&w, &[5, 7], 1, &rq, &mut reference);
@@ -508,10 +574,9 @@ mod tests {
     #[test]
     fn on_target_kernels_equal_reference() {
         // [[2, -3], [1, 1]] · ([5, 7] − 1) + [100, -7] = [90, 3]
-        let w = [2u8, (-3i8) as u8, 1, 1];
-        let bias = le_i32(&[100, -7]);
+        let (w, bias) = stored(&[2u8, (-3i8) as u8, 1, 1], 2, 2, &[100, -7], 1);
         let mut acc = [0i32; 2];
-        accumulate_on_target(&w, &bias, &[5, 7], 1, &mut acc);
+        accumulate_i8_on_target(&w, &bias, &[5, 7], &mut acc);
         assert_eq!(acc, [90, 3]);
         let mult = le_i32(&[1073741824, 1073741824]);
         let shift = [0u8, 0];
@@ -523,7 +588,7 @@ mod tests {
             output_min: -128,
         };
         let mut out = [0i8; 2];
-        fully_connected_i8_on_target(&w, &[5, 7], 1, &rq, &mut out);
+        fully_connected_i8_on_target(&w, &[5, 7], &rq, &mut out);
         assert_eq!(out, [48, 5]);
     }
 
@@ -554,12 +619,16 @@ mod tests {
                 bias: &bias_b, multiplier: &mult_b, shift: &shifts,
                 output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
             };
-            let x_off: std::vec::Vec<i16> = x.iter().map(|v| (i32::from(*v) - zp_in) as i16).collect();
+            let (packed, folded) = stored(&wb, x.len(), n_out, &bias, zp_in);
+            let stored_rq = Requant { bias: &folded, ..rq };
             let mut fast = std::vec![0i8; n_out];
             let mut slow = std::vec![0i8; n_out];
-            fully_connected_i8(&wb, &x_off, &rq, &mut fast);
+            let mut decoded = std::vec![0i8; n_out];
+            fully_connected_i8(&packed, &x, &stored_rq, &mut fast);
             fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
-            prop_assert_eq!(fast, slow);
+            fully_connected_i8_packed_reference(&packed, &x, &stored_rq, &mut decoded);
+            prop_assert_eq!(&fast, &slow);
+            prop_assert_eq!(&decoded, &slow);
         }
 
         #[test]
@@ -574,7 +643,7 @@ mod tests {
         }
 
         #[test]
-        fn offset_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
+        fn on_target_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
             let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
             let (mult_b, shifts) = multipliers(&d);
             let bias_b = le_i32(&bias);
@@ -582,15 +651,16 @@ mod tests {
                 bias: &bias_b, multiplier: &mult_b, shift: &shifts,
                 output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
             };
+            let (packed, folded) = stored(&wb, x.len(), n_out, &bias, zp_in);
             let mut fast = std::vec![0i8; n_out];
             let mut slow = std::vec![0i8; n_out];
-            fully_connected_i8_on_target(&wb, &x, zp_in, &rq, &mut fast);
+            fully_connected_i8_on_target(&packed, &x, &Requant { bias: &folded, ..rq }, &mut fast);
             fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
             prop_assert_eq!(fast, slow);
             let x_off: std::vec::Vec<i16> = x.iter().map(|v| (i32::from(*v) - zp_in) as i16).collect();
             let mut acc_fast = std::vec![0i32; n_out];
             let mut acc_slow = std::vec![0i32; n_out];
-            accumulate_on_target(&wb, &bias_b, &x, zp_in, &mut acc_fast);
+            accumulate_i8_on_target(&packed, &folded, &x, &mut acc_fast);
             accumulate_reference(&wb, &bias_b, &x_off, &mut acc_slow);
             prop_assert_eq!(acc_fast, acc_slow);
         }

@@ -34,6 +34,7 @@ pub mod can;
 pub mod capacity;
 pub mod detector;
 pub mod encoder;
+pub mod int8_weights;
 pub mod kernels;
 pub mod observation;
 #[cfg(feature = "std")]

@@ -36,6 +36,9 @@ enum Command {
     Export(cmd::export::ExportArgs),
     /// Compare f32 and int8 (and other schemes) detectors: AUC_a, reward error, sizes, cost.
     QuantReport(cmd::export::QuantReportArgs),
+    /// Re-lay detector blobs of format 3 as this build's format 4, in place (deterministic;
+    /// the encoder computes the same bits from either).
+    UpgradeBlob(cmd::upgrade::UpgradeArgs),
 }
 
 fn main() {
@@ -57,6 +60,7 @@ fn main() {
         Command::Record(a) => cmd::record::run(a),
         Command::Export(a) => cmd::export::run(a),
         Command::QuantReport(a) => cmd::export::run_quant_report(a),
+        Command::UpgradeBlob(a) => cmd::upgrade::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

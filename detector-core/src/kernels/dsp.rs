@@ -1,29 +1,26 @@
-//! int8 fully connected layers on the Cortex-M DSP extension (SXTB16 / SMLAD), after the idea of
-//! CMSIS-NN's `arm_fully_connected_s8`: two 16-bit multiply-accumulates per instruction.
+//! int8 fully connected layers on the Cortex-M DSP extension (SXTB16 / SMLAD), after CMSIS-NN's
+//! `arm_fully_connected_s8` (no code taken from it): several output rows per pass sharing the
+//! activation loads, the input zero point folded into the bias at export.
 //!
 //! **Invariant: every result is bit-identical to the portable kernels'** ([`super::fully_connected_i8`]
-//! and [`super::accumulate`] on the input minus its zero point), for every input; shapes and
-//! parameters outside what these kernels take (widths above `MAX_LAYER_WIDTH`, short parameter
-//! slices, zero points outside `[-128, 127]`) go to the portable kernels. The accumulators are
-//! exact sums of integer products taken modulo 2^32, as the portable kernel's (wrapping) and the
-//! reference's (`i64`, then `as i32`) are, and modular addition does not depend on the order of
-//! its terms: pairing lanes differently cannot change a bit. Nor do the sums come near wrapping:
-//! |w| ≤ 128 and |x − zp| ≤ 255 over at most `MAX_LAYER_WIDTH` = 128 inputs is < 2^22 in
-//! magnitude; only the blob's arbitrary `i32` bias can wrap the sum, identically on both paths.
-//! The requantization is TFLite's double rounding in 18 instructions ([`requantize`]).
+//! and [`super::accumulate_i8`]), for every input; shapes and parameters outside what these
+//! kernels take (widths above `MAX_LAYER_WIDTH`, short slices, weights not on a word boundary,
+//! zero points outside `[-128, 127]`) go to the portable kernels. Both compute the same exact
+//! integer sums (the pair trick of [`super`]'s header: no sum wraps), and modular addition of
+//! the bias does not depend on the order of its terms. The requantization is TFLite's double
+//! rounding ([`requantize`], and the fused loop of [`requantize_layer`]).
 //!
-//! No blob format change: the weights stay row-major int8 in flash, read in place. One `u32`
-//! load takes 4 weights of a row; `SXTB16` sign-extends bytes (0, 2) into two 16-bit lanes and
-//! `SXTB16 …, ROR #8` bytes (1, 3). The activations are offset by their zero point and packed
-//! once per layer into a stack buffer in the same order (`SXTB16` and `SSUB16` again): words
-//! `(x0, x2)` and `(x1, x3)` per 4 inputs, so each `SMLAD` pairs matching lanes. The loop takes
-//! two output rows at a time, sharing the activation loads, and 8 inputs per step (`LDM` of 4
-//! activation words; one `LDRD` of 8 weights per row when rows are word-aligned, two unaligned
-//! `LDR`s otherwise): 19 (21) instructions per 16 MACs, 4 steps per loop turn, the whole layer
-//! in one `asm!` block, with a closing half step of 4 inputs for widths 8k + 1 ..= 8k + 4.
-//! The packed inputs are zero-padded to whole steps; a row's padded tail reads up to 7 bytes of
-//! the next row (multiplied by zero), and the rows too close to the end of `weights` for that
-//! take their last step from a zero-padded 8-byte copy: nothing outside the slice is read.
+//! The weights are the blob's, read in place, in the layout of [`crate::int8_weights`]: a lane
+//! holds `w_even + 256 · w_odd` of a row pair, so per two lanes (4 MACs of two rows) `SMLAD`
+//! of the raw word accumulates `S = A_even + 256 · A_odd`, `SXTB16` of it gives the even row's
+//! weights and a second `SMLAD` `A_even`; `A_odd = (S − A_even) >> 8` once per row pair. The
+//! activations are packed once per layer into a stack buffer in the lanes' order (`SXTB16` and
+//! `SXTB16 …, ROR #8` of 4 inputs: words `(x0, x2)`, `(x1, x3)`), so no offset work is left. A
+//! pass takes two row pairs (4 rows) from two pointers: per input quad one `LDRD` of the two
+//! activation words and one `LDRD` of 8 weight bytes per pair, 15 instructions per 16 MACs,
+//! two quads per loop turn (entered at the second for an odd count); a last pair or two run
+//! the same loop for one pair (8 per 8 MACs). `LDRD` needs word-aligned addresses: the blob
+//! puts every layer's weights on a 4-byte boundary and pairs are multiples of 8 bytes long.
 
 use core::arch::asm;
 use core::mem::MaybeUninit;
@@ -31,29 +28,28 @@ use core::mem::MaybeUninit;
 use super::Requant;
 use crate::blob::LUT_LEN;
 use crate::capacity::MAX_LAYER_WIDTH;
+use crate::int8_weights;
 
-// The packed activations and the tail rows hold whole 8-input steps.
-const _: () = assert!(MAX_LAYER_WIDTH.is_multiple_of(8));
+// The packed activations hold whole quads.
+const _: () = assert!(MAX_LAYER_WIDTH.is_multiple_of(4));
 
 /// Activation words: two per 4 inputs.
 const WORDS: usize = MAX_LAYER_WIDTH / 2;
 
-/// A layer's packed activations (only the words of its steps are written).
+/// A layer's packed activations (only the words of its quads are written).
 type Words = [MaybeUninit<u32>; WORDS];
 
 /// A layer's accumulators (all `n_out` of them written before any is read).
 type Accs = [MaybeUninit<i32>; MAX_LAYER_WIDTH];
 
-/// Packs `x − zero_point` (`x.len()` in 1..=`MAX_LAYER_WIDTH`) for `SMLAD`: per 4 inputs
-/// `x0 | x2 << 16` and `x1 | x3 << 16` (16-bit lanes, each `(x − zp) as i16` as the portable
-/// path computes it), zero-padded to whole 8-input steps; returns the step count.
+/// Packs the raw int8 `x` (`x.len()` in 1..=`MAX_LAYER_WIDTH`) for `SMLAD`: per 4 inputs
+/// `x0 | x2 << 16` and `x1 | x3 << 16` (sign-extended 16-bit lanes), the last quad
+/// zero-padded; returns the quad count.
 #[inline(always)]
-fn pack(x: &[i8], zero_point: i32, words: &mut Words) -> usize {
-    let steps = x.len().div_ceil(8);
+fn pack(x: &[i8], words: &mut Words) -> usize {
     let (quads, tail) = x.as_chunks::<4>();
     let pairs = words.as_chunks_mut::<2>().0;
     if !quads.is_empty() && quads.len() <= pairs.len() {
-        let zz = (zero_point as u32 & 0xFFFF) * 0x0001_0001;
         // SAFETY: reads the `4 · quads.len()` bytes of `quads` (any alignment: `ldr` takes
         // unaligned words on the M4) and writes `quads.len()` word pairs into `pairs` (word
         // aligned, long enough: checked above); nothing else.
@@ -63,298 +59,275 @@ fn pack(x: &[i8], zero_point: i32, words: &mut Words) -> usize {
                 "ldr {e}, [{src}], #4",
                 "sxtb16 {o}, {e}, ror #8",
                 "sxtb16 {e}, {e}",
-                "ssub16 {e}, {e}, {zz}",
-                "ssub16 {o}, {o}, {zz}",
                 "strd {e}, {o}, [{dst}], #8",
                 "subs {n}, {n}, #1",
                 "bne 7b",
                 src = inout(reg) quads.as_ptr() => _,
                 dst = inout(reg) pairs.as_mut_ptr() => _,
                 n = inout(reg) quads.len() => _,
-                zz = in(reg) zz,
                 e = out(reg) _,
                 o = out(reg) _,
                 options(nostack),
             );
         }
     }
-    // The partial quad, then a zero quad if the last step still lacks one.
-    let off = |v: i8| u32::from((i32::from(v) - zero_point) as i16 as u16);
-    let mut last = [0u32; 4];
-    for (l, v) in last.iter_mut().zip(tail) {
-        *l = off(*v);
+    if let (false, Some(w)) = (tail.is_empty(), pairs.get_mut(quads.len())) {
+        let lane = |k: usize| tail.get(k).map_or(0, |v| u32::from(*v as i16 as u16));
+        w[0].write(lane(0) | lane(2) << 16);
+        w[1].write(lane(1));
     }
-    for (k, w) in pairs
-        .iter_mut()
-        .enumerate()
-        .take(2 * steps)
-        .skip(quads.len())
-    {
-        let q = if k == quads.len() { last } else { [0; 4] };
-        w[0].write(q[0] | q[2] << 16);
-        w[1].write(q[1] | q[3] << 16);
-    }
-    steps
+    int8_weights::quads(x.len())
 }
 
-/// One 8-input step of two rows: `ldm` of 4 activation words into r0–r3, then per row 8
-/// weights into r4/r5 (`$load0` / `$load1`), extended by `sxtb16` (`{t}` holds the spare
-/// lanes) and accumulated by `smlad`. 19 instructions for 16 MACs with the `ldrd` loads.
-macro_rules! step {
-    ($load0:expr, $load1:expr) => {
+/// One input quad of the pair at `{pa}` (and, with `second`, of the pair at `{pb}` into
+/// `{sb}`, `{eb}`): the activation words into `$x0`, `$x1`, each pair's 8 bytes into `$w0`,
+/// `$w1`, then per word `SMLAD` of the raw lanes into `S` (`$sa`), `SXTB16`, `SMLAD` into
+/// `A_even` (`$ea`). The registers are spelled out by the caller: an operand in a fixed
+/// register has no name in `asm!`.
+macro_rules! quad {
+    ($x0:literal, $x1:literal, $w0:literal, $w1:literal, $sa:literal, $ea:literal) => {
         concat!(
-            "ldm {px}!, {{r0, r1, r2, r3}}\n",
-            $load0,
-            "sxtb16 {t}, r4\n",
-            "sxtb16 r4, r4, ror #8\n",
-            "smlad {a0}, {t}, r0, {a0}\n",
-            "smlad {a0}, r4, r1, {a0}\n",
-            "sxtb16 {t}, r5\n",
-            "sxtb16 r5, r5, ror #8\n",
-            "smlad {a0}, {t}, r2, {a0}\n",
-            "smlad {a0}, r5, r3, {a0}\n",
-            $load1,
-            "sxtb16 {t}, r4\n",
-            "sxtb16 r4, r4, ror #8\n",
-            "smlad {a1}, {t}, r0, {a1}\n",
-            "smlad {a1}, r4, r1, {a1}\n",
-            "sxtb16 {t}, r5\n",
-            "sxtb16 r5, r5, ror #8\n",
-            "smlad {a1}, {t}, r2, {a1}\n",
-            "smlad {a1}, r5, r3, {a1}\n",
+            "ldrd ",
+            $x0,
+            ", ",
+            $x1,
+            ", [{px}], #8\n",
+            "ldrd ",
+            $w0,
+            ", ",
+            $w1,
+            ", [{pa}], #8\n",
+            "smlad ",
+            $sa,
+            ", ",
+            $w0,
+            ", ",
+            $x0,
+            ", ",
+            $sa,
+            "\n",
+            "sxtb16 ",
+            $w0,
+            ", ",
+            $w0,
+            "\n",
+            "smlad ",
+            $ea,
+            ", ",
+            $w0,
+            ", ",
+            $x0,
+            ", ",
+            $ea,
+            "\n",
+            "smlad ",
+            $sa,
+            ", ",
+            $w1,
+            ", ",
+            $x1,
+            ", ",
+            $sa,
+            "\n",
+            "sxtb16 ",
+            $w1,
+            ", ",
+            $w1,
+            "\n",
+            "smlad ",
+            $ea,
+            ", ",
+            $w1,
+            ", ",
+            $x1,
+            ", ",
+            $ea,
+            "\n",
+        )
+    };
+    (second, $x0:literal, $x1:literal, $w0:literal, $w1:literal, $sa:literal, $ea:literal) => {
+        concat!(
+            quad!($x0, $x1, $w0, $w1, $sa, $ea),
+            "ldrd ",
+            $w0,
+            ", ",
+            $w1,
+            ", [{pb}], #8\n",
+            "smlad {sb}, ",
+            $w0,
+            ", ",
+            $x0,
+            ", {sb}\n",
+            "sxtb16 ",
+            $w0,
+            ", ",
+            $w0,
+            "\n",
+            "smlad {eb}, ",
+            $w0,
+            ", ",
+            $x0,
+            ", {eb}\n",
+            "smlad {sb}, ",
+            $w1,
+            ", ",
+            $x1,
+            ", {sb}\n",
+            "sxtb16 ",
+            $w1,
+            ", ",
+            $w1,
+            "\n",
+            "smlad {eb}, ",
+            $w1,
+            ", ",
+            $x1,
+            ", {eb}\n",
         )
     };
 }
 
-/// The step loop, 4 steps per turn, entered Duff-style by `tbb` on r4 = `steps % 4` so that the
-/// odd steps run first. Thirteen registers are live in a step and the allocator has twelve to
-/// give, so the end of the activations lives at `[sp]` (checked once per turn: `ldr`, `cmp`,
-/// `bne`) and the register that brought the step count serves as the spare `{t}`.
-macro_rules! step_loop {
-    ($load0:expr, $load1:expr) => {
-        concat!(
-            "tbb [pc, r4]\n",
-            "6:\n",
-            ".byte (22f - 6b) / 2\n",
-            ".byte (25f - 6b) / 2\n",
-            ".byte (24f - 6b) / 2\n",
-            ".byte (23f - 6b) / 2\n",
-            "22:\n",
-            step!($load0, $load1),
-            "23:\n",
-            step!($load0, $load1),
-            "24:\n",
-            step!($load0, $load1),
-            "25:\n",
-            step!($load0, $load1),
-            "ldr r4, [sp]\n",
-            "cmp {px}, r4\n",
-            "bne 22b\n",
-        )
-    };
-}
-
-/// Loads of 8 weights per row: one `ldrd` (rows word aligned) or two unaligned `ldr`.
-macro_rules! load_aligned {
-    ($p:literal) => {
-        concat!("ldrd r4, r5, [{", $p, "}], #8\n")
-    };
-}
-macro_rules! load_unaligned {
-    ($p:literal) => {
-        concat!("ldr r4, [{", $p, "}], #4\nldr r5, [{", $p, "}], #4\n")
-    };
-}
-
-/// One pair of rows: `(a0 + Σ w0·x, a1 + Σ w1·x)` (mod 2^32) over `steps` 8-input steps, the
-/// rows at any address (the rows near the end of `weights`, see [`Layer::run`]).
-///
-/// Callers guarantee `steps` ≥ 1, `8 · steps` readable bytes at `p0` and at `p1` and
-/// `4 · steps` initialised words at `x`.
-#[inline(never)]
-fn dot2(
-    p0: *const u8,
-    p1: *const u8,
+/// What the 4-row loop reads: `passes` ≥ 1 passes of two row pairs from `weights` (each pair
+/// `8 · quads` bytes, word aligned), `quads` ≥ 1 quads of packed activations at `x`, 4 bias
+/// words per pass at `bias` (any alignment), 4 accumulators per pass out at `accs`.
+struct Job {
+    weights: *const u8,
     x: *const MaybeUninit<u32>,
-    steps: usize,
-    a0: i32,
-    a1: i32,
-) -> (i32, i32) {
-    let (mut a0, mut a1) = (a0, a1);
-    // SAFETY: as the caller guarantees above; the asm reads nothing else, writes only its
-    // operands, the clobbered registers and one stack word below `sp`, and restores `sp`.
+    quads: usize,
+    bias: *const u8,
+    accs: *mut MaybeUninit<i32>,
+    passes: usize,
+}
+
+/// Rows `0..4 · passes` of a layer in one `asm!` block: `accs[o] = bias[o] + Σ w[o, i]·x[i]`.
+/// Per pass, on top of the quads: zeroing the four sums, the odd-count entry (3), the two odd
+/// rows out of `S − A_even` (4), the four biases (10), the accumulators out (4), the pointers
+/// moved on and the loop test (8). The activation base, bias and accumulator pointers and the
+/// weights' end live in a 16-byte stack frame: twelve registers are all the allocator has.
+#[inline(never)]
+fn rows4(job: &Job) {
+    let stride = 8 * job.quads;
+    // SAFETY: `Layer::run` checked that `weights` holds `2 · passes` pairs of `stride` bytes
+    // from a word-aligned start, that `x` holds `2 · quads` initialised words, `bias`
+    // `4 · passes` words and `accs` room for `4 · passes`. The asm reads and writes only
+    // there, its operands, the clobbered registers and its stack frame, and restores `sp`.
     unsafe {
         asm!(
-            "and r4, {t}, #3",
-            "add {t}, {px}, {t}, lsl #4",
-            "push {{{t}}}",
-            step_loop!(load_unaligned!("p0"), load_unaligned!("p1")),
-            "add sp, sp, #4",
-            p0 = inout(reg) p0 => _,
-            p1 = inout(reg) p1 => _,
-            px = inout(reg) x => _,
-            t = inout(reg) steps => _,
-            a0 = inout(reg) a0,
-            a1 = inout(reg) a1,
-            out("r0") _,
-            out("r1") _,
-            out("r2") _,
+            "sub sp, sp, #16",
+            "str {px}, [sp]",
+            "str r0, [sp, #4]",
+            "str r1, [sp, #8]",
+            "str r2, [sp, #12]",
+            "30:",
+            "mov r4, #0",
+            "mov r5, #0",
+            "mov {sb}, #0",
+            "mov {eb}, #0",
+            "sub r2, {xend}, {px}",
+            "tst r2, #8",
+            "bne 32f",
+            "31:",
+            quad!(second, "r0", "r1", "r2", "r3", "r4", "r5"),
+            "32:",
+            quad!(second, "r0", "r1", "r2", "r3", "r4", "r5"),
+            "cmp {px}, {xend}",
+            "bne 31b",
+            "sub r4, r4, r5",
+            "asr r4, r4, #8",
+            "sub {sb}, {sb}, {eb}",
+            "asr {sb}, {sb}, #8",
+            "ldr r0, [sp, #4]",
+            "ldr r1, [r0], #4",
+            "add r5, r5, r1",
+            "ldr r1, [r0], #4",
+            "add r4, r4, r1",
+            "ldr r1, [r0], #4",
+            "add {eb}, {eb}, r1",
+            "ldr r1, [r0], #4",
+            "add {sb}, {sb}, r1",
+            "str r0, [sp, #4]",
+            "ldr r0, [sp, #8]",
+            "strd r5, r4, [r0], #8",
+            "strd {eb}, {sb}, [r0], #8",
+            "str r0, [sp, #8]",
+            "ldr {px}, [sp]",
+            "sub r1, {xend}, {px}",
+            "mov {pa}, {pb}",
+            "add {pb}, {pb}, r1",
+            "ldr r1, [sp, #12]",
+            "cmp {pa}, r1",
+            "bne 30b",
+            "add sp, sp, #16",
+            pa = inout(reg) job.weights => _,
+            pb = inout(reg) job.weights.wrapping_add(stride) => _,
+            px = inout(reg) job.x => _,
+            xend = in(reg) job.x.wrapping_add(2 * job.quads),
+            sb = out(reg) _,
+            eb = out(reg) _,
+            inout("r0") job.bias => _,
+            inout("r1") job.accs => _,
+            inout("r2") job.weights.wrapping_add(2 * stride * job.passes) => _,
             out("r3") _,
             out("r4") _,
             out("r5") _,
-            options(readonly),
         );
     }
-    (a0, a1)
 }
 
-/// The row pairs `0..fast` of a layer in one `asm!` block: `accs[o] = bias[o] + Σ w[o, i]·x[i]`.
-/// Per pair, on top of the steps: the two biases (unaligned `ldr`), the two accumulators out
-/// (`strd`), the rows' pointers moved on, the loop test: 16 instructions; the loop state lives
-/// in a 32-byte stack frame.
-macro_rules! layer_rows {
-    ($name:ident, $load:ident, $half:expr) => {
-        /// See [`layer_rows`]: `job` is in bounds as [`Layer::new`] checked.
-        #[inline(never)]
-        fn $name(job: &Job) {
-            // SAFETY: for pairs k < fast, `Layer::new` checked `(2k + 1)·n + 8·steps ≤
-            // weights.len()`, so both rows' reads (8·steps bytes from 2k·n and (2k + 1)·n) are
-            // in `weights`; `x` holds 4·steps initialised words, `bias` 2·fast words (any
-            // alignment), `accs` room for 2·fast (word aligned). The asm writes only there, its
-            // operands, the clobbered registers and its stack frame, and restores `sp`.
-            unsafe {
-                asm!(
-                    "sub sp, sp, #32",
-                    "and r4, {t}, #3",
-                    "str r4, [sp, #20]",
-                    "add {t}, {px}, {t}, lsl #4",
-                    "str {t}, [sp]",
-                    "str r3, [sp, #4]",
-                    "str {px}, [sp, #8]",
-                    "str r0, [sp, #12]",
-                    "str r1, [sp, #16]",
-                    "str r2, [sp, #24]",
-                    "30:",
-                    "ldr r4, [sp, #12]",
-                    "ldr {a0}, [r4], #4",
-                    "ldr {a1}, [r4], #4",
-                    "str r4, [sp, #12]",
-                    "ldr r4, [sp, #20]",
-                    step_loop!($load!("p0"), $load!("p1")),
-                    $half,
-                    "ldr r4, [sp, #16]",
-                    "strd {a0}, {a1}, [r4], #8",
-                    "str r4, [sp, #16]",
-                    "ldr r4, [sp, #4]",
-                    "add {p0}, {p0}, r4",
-                    "add {p1}, {p1}, r4",
-                    "ldr {px}, [sp, #8]",
-                    "ldr r4, [sp, #24]",
-                    "cmp {p0}, r4",
-                    "bne 30b",
-                    "add sp, sp, #32",
-                    p0 = inout(reg) job.p0 => _,
-                    p1 = inout(reg) job.p0.wrapping_add(job.n) => _,
-                    px = inout(reg) job.x => _,
-                    t = inout(reg) job.steps => _,
-                    a0 = out(reg) _,
-                    a1 = out(reg) _,
-                    inout("r0") job.bias => _,
-                    inout("r1") job.accs => _,
-                    inout("r2") job.p0.wrapping_add(2 * job.n * job.pairs) => _,
-                    inout("r3") (2 * job.n).wrapping_sub(job.span) => _,
-                    out("r4") _,
-                    out("r5") _,
-                );
-            }
-        }
-    };
-}
-
-/// What the layer loop reads: `pairs` ≥ 1 row pairs from `p0` (row stride `n`), `steps` ≥ 1
-/// whole steps of activations at `x` (and a half step for `rows_unaligned_half`: `span` bytes of
-/// each row in all), a bias word per row at `bias`, accumulators out at `accs`.
-struct Job {
-    p0: *const u8,
-    n: usize,
-    x: *const MaybeUninit<u32>,
-    steps: usize,
-    span: usize,
-    bias: *const [u8; 4],
-    accs: *mut MaybeUninit<i32>,
-    pairs: usize,
-}
-
-/// A half step after the whole ones: 4 more inputs (`px` is at the end of the whole steps' words),
-/// one unaligned `ldr` per row, 11 instructions; for widths 8k + 1 ..= 8k + 4 (the 19-input
-/// layer: 2.5 steps, not 3).
-macro_rules! half_step {
-    () => {
-        concat!(
-            "ldrd r0, r1, [{px}]\n",
-            "ldr r4, [{p0}], #4\n",
-            "sxtb16 {t}, r4\n",
-            "sxtb16 r4, r4, ror #8\n",
-            "smlad {a0}, {t}, r0, {a0}\n",
-            "smlad {a0}, r4, r1, {a0}\n",
-            "ldr r4, [{p1}], #4\n",
-            "sxtb16 {t}, r4\n",
-            "sxtb16 r4, r4, ror #8\n",
-            "smlad {a1}, {t}, r0, {a1}\n",
-            "smlad {a1}, r4, r1, {a1}\n",
-        )
-    };
-}
-
-layer_rows!(rows_aligned, load_aligned, "");
-layer_rows!(rows_unaligned, load_unaligned, "");
-layer_rows!(rows_unaligned_half, load_unaligned, half_step!());
-
-/// The last `1..=8` weights of a row from `from`, zero-padded to one 8-input step.
-#[inline(always)]
-fn last_step(row: Option<&[u8]>, from: usize) -> [u32; 2] {
-    let mut b = [0u8; 8];
-    for (d, s) in b
-        .iter_mut()
-        .zip(row.and_then(|r| r.get(from..)).unwrap_or(&[]))
-    {
-        *d = *s;
+/// One row pair from `p` (`8 · quads` readable bytes, word aligned) over `quads` ≥ 1 quads of
+/// packed activations at `x`: `(S, A_even)` as the module header says.
+#[inline(never)]
+fn pair(p: *const u8, x: *const MaybeUninit<u32>, quads: usize) -> (i32, i32) {
+    let (mut sa, mut ea) = (0i32, 0i32);
+    // SAFETY: as the caller guarantees above; the asm reads nothing else and writes only its
+    // operands and the clobbered registers.
+    unsafe {
+        asm!(
+            "33:",
+            quad!("{x0}", "{x1}", "{w0}", "{w1}", "{sa}", "{ea}"),
+            "cmp {px}, {xend}",
+            "bne 33b",
+            pa = inout(reg) p => _,
+            px = inout(reg) x => _,
+            xend = in(reg) x.wrapping_add(2 * quads),
+            sa = inout(reg) sa,
+            ea = inout(reg) ea,
+            x0 = out(reg) _,
+            x1 = out(reg) _,
+            w0 = out(reg) _,
+            w1 = out(reg) _,
+            options(readonly, nostack),
+        );
     }
-    [
-        u32::from_le_bytes([b[0], b[1], b[2], b[3]]),
-        u32::from_le_bytes([b[4], b[5], b[6], b[7]]),
-    ]
+    (sa, ea)
 }
 
-/// One layer: its weights and its packed activations.
+/// One layer: its packed weights and its packed activations.
 struct Layer<'a> {
     weights: &'a [u8],
-    n: usize,
     x: &'a Words,
-    steps: usize,
+    quads: usize,
 }
 
 impl<'a> Layer<'a> {
-    /// Packs `x − zero_point` into `words`; `None` unless `1 ≤ x.len() ≤ MAX_LAYER_WIDTH`,
-    /// `n_out ≤ MAX_LAYER_WIDTH` and `weights` holds `n_out` rows.
+    /// Packs `x` into `words`; `None` unless `1 ≤ x.len() ≤ MAX_LAYER_WIDTH`,
+    /// `n_out ≤ MAX_LAYER_WIDTH` and `weights` holds the layer's packed weights from a
+    /// word-aligned address.
     #[inline(always)]
-    fn new(
-        weights: &'a [u8],
-        x: &[i8],
-        zero_point: i32,
-        n_out: usize,
-        words: &'a mut Words,
-    ) -> Option<Self> {
+    fn new(weights: &'a [u8], x: &[i8], n_out: usize, words: &'a mut Words) -> Option<Self> {
         let n = x.len();
-        if n == 0 || n > MAX_LAYER_WIDTH || n_out > MAX_LAYER_WIDTH || weights.len() / n < n_out {
+        let fits = (1..=MAX_LAYER_WIDTH).contains(&n)
+            && n_out <= MAX_LAYER_WIDTH
+            && weights.len() >= int8_weights::packed_len(n, n_out)
+            && (weights.as_ptr() as usize).is_multiple_of(4);
+        if !fits {
             return None;
         }
-        let steps = pack(x, zero_point, words);
+        let quads = pack(x, words);
         Some(Self {
             weights,
-            n,
             x: words,
-            steps,
+            quads,
         })
     }
 
@@ -362,56 +335,31 @@ impl<'a> Layer<'a> {
     /// (`bias.len() ≥ n_out`, `n_out ≤ MAX_LAYER_WIDTH`: checked by the callers).
     #[inline(always)]
     fn run(&self, bias: &[[u8; 4]], n_out: usize, accs: &mut Accs) {
-        let (n, span) = (self.n, 8 * self.steps);
-        // Pairs k < fast read their rows in place: (2k + 1)·n + span ≤ weights.len().
-        let fast = match self.weights.len().checked_sub(span + n) {
-            Some(room) => (room / (2 * n) + 1).min(n_out / 2),
-            None => 0,
-        };
-        if fast > 0 && bias.len() >= 2 * fast {
-            // Widths 8k + 1 ..= 8k + 4 (k ≥ 1) end on a half step; the packed words hold whole
-            // steps either way (the last one zero-padded).
-            let half = n > 8 && (1..=4).contains(&(n % 8));
-            let job = Job {
-                p0: self.weights.as_ptr(),
-                n,
+        let stride = 8 * self.quads;
+        // Passes of 4 real rows; the last 1..=3 rows (one or two pairs) after them.
+        let passes = n_out / 4;
+        if passes > 0 && bias.len() >= 4 * passes {
+            rows4(&Job {
+                weights: self.weights.as_ptr(),
                 x: self.x.as_ptr(),
-                steps: if half { n / 8 } else { self.steps },
-                span: if half { 8 * (n / 8) + 4 } else { span },
-                bias: bias.as_ptr(),
+                quads: self.quads,
+                bias: bias.as_ptr().cast(),
                 accs: accs.as_mut_ptr(),
-                pairs: fast,
-            };
-            // Every row starts on a word when the first does and rows are whole words long.
-            if half {
-                rows_unaligned_half(&job);
-            } else if (self.weights.as_ptr() as usize).is_multiple_of(4) && n.is_multiple_of(4) {
-                rows_aligned(&job);
-            } else {
-                rows_unaligned(&job);
-            }
+                passes,
+            });
         }
-        // The rest (the last pair or few, and an odd last row): all but the last step in place
-        // (8·(steps − 1) ≤ n bytes of each row), the last one from a zero-padded copy.
         let le = |o: usize| bias.get(o).map_or(0, |b| i32::from_le_bytes(*b));
-        let row = |r: usize| self.weights.get(r * n..r * n + n);
-        let head = self.steps - 1;
-        for r in (2 * fast..n_out).step_by(2) {
-            let r1 = (r + 1).min(n_out - 1);
-            let (mut a0, mut a1) = (le(r), le(r1));
-            if let (Some(w0), Some(w1)) = (row(r), row(r1)) {
-                if head > 0 {
-                    (a0, a1) = dot2(w0.as_ptr(), w1.as_ptr(), self.x.as_ptr(), head, a0, a1);
-                }
+        for p in 2 * passes..int8_weights::pairs(n_out) {
+            let Some(w) = self.weights.get(p * stride..(p + 1) * stride) else {
+                continue;
+            };
+            let (s, even) = pair(w.as_ptr(), self.x.as_ptr(), self.quads);
+            let odd = s.wrapping_sub(even) >> 8;
+            if let Some(a) = accs.get_mut(2 * p) {
+                a.write(even.wrapping_add(le(2 * p)));
             }
-            let (c0, c1) = (last_step(row(r), 8 * head), last_step(row(r1), 8 * head));
-            let x_last = self.x.as_ptr().wrapping_add(4 * head);
-            (a0, a1) = dot2(c0.as_ptr().cast(), c1.as_ptr().cast(), x_last, 1, a0, a1);
-            if let Some(a) = accs.get_mut(r) {
-                a.write(a0);
-            }
-            if let Some(a) = accs.get_mut(r + 1).filter(|_| r + 1 < n_out) {
-                a.write(a1);
+            if let Some(a) = accs.get_mut(2 * p + 1).filter(|_| 2 * p + 1 < n_out) {
+                a.write(odd.wrapping_add(le(2 * p + 1)));
             }
         }
     }
@@ -623,16 +571,10 @@ fn requantize_layer(
     }
 }
 
-/// int8 fully connected on the DSP extension: [`super::fully_connected_i8`] of `x − zp`
-/// (`zp` = `input_zero_point`), bit-identical outputs.
-pub fn fully_connected_i8(
-    weights: &[u8],
-    x: &[i8],
-    input_zero_point: i32,
-    rq: &Requant<'_>,
-    out: &mut [i8],
-) {
-    fully_connected_i8_lut(weights, x, input_zero_point, rq, None, out);
+/// int8 fully connected on the DSP extension: [`super::fully_connected_i8`], bit-identical
+/// outputs.
+pub fn fully_connected_i8(weights: &[u8], x: &[i8], rq: &Requant<'_>, out: &mut [i8]) {
+    fully_connected_i8_lut(weights, x, rq, None, out);
 }
 
 /// [`fully_connected_i8`], then the activation table `lut` (`out[o] = lut[out[o] + 128]`) when
@@ -641,7 +583,6 @@ pub fn fully_connected_i8(
 pub fn fully_connected_i8_lut(
     weights: &[u8],
     x: &[i8],
-    input_zero_point: i32,
     rq: &Requant<'_>,
     lut: Option<&[u8; LUT_LEN]>,
     out: &mut [i8],
@@ -651,12 +592,11 @@ pub fn fully_connected_i8_lut(
     let mult = rq.multiplier.as_chunks::<4>().0.get(..n_out);
     let shift = rq.shift.get(..n_out);
     let in_range = |v: i32| (-128..=127).contains(&v);
-    let ok =
-        in_range(input_zero_point) && in_range(rq.output_zero_point) && in_range(rq.output_min);
+    let ok = in_range(rq.output_zero_point) && in_range(rq.output_min);
     let mut words = [const { MaybeUninit::uninit() }; WORDS];
-    let layer = Layer::new(weights, x, input_zero_point, n_out, &mut words).filter(|_| ok);
+    let layer = Layer::new(weights, x, n_out, &mut words).filter(|_| ok);
     let (Some(layer), Some(bias), Some(mult), Some(shift)) = (layer, bias, mult, shift) else {
-        super::fully_connected_i8_offset(weights, x, input_zero_point, rq, out);
+        super::fully_connected_i8(weights, x, rq, out);
         return super::apply_lut(lut, out);
     };
     let mut accs = [const { MaybeUninit::uninit() }; MAX_LAYER_WIDTH];
@@ -675,16 +615,14 @@ pub fn fully_connected_i8_lut(
     super::apply_lut(lut, out);
 }
 
-/// The int32 accumulators on the DSP extension: [`super::accumulate`] of `x − zp`
-/// (`zp` = `input_zero_point`), bit-identical.
-pub fn accumulate(weights: &[u8], bias: &[u8], x: &[i8], input_zero_point: i32, out: &mut [i32]) {
+/// The int32 accumulators on the DSP extension: [`super::accumulate_i8`], bit-identical.
+pub fn accumulate(weights: &[u8], bias: &[u8], x: &[i8], out: &mut [i32]) {
     let n_out = out.len();
     let init = bias.as_chunks::<4>().0.get(..n_out);
     let mut words = [const { MaybeUninit::uninit() }; WORDS];
-    let layer = Layer::new(weights, x, input_zero_point, n_out, &mut words)
-        .filter(|_| (-128..=127).contains(&input_zero_point));
+    let layer = Layer::new(weights, x, n_out, &mut words);
     let (Some(layer), Some(init)) = (layer, init) else {
-        return super::accumulate_offset(weights, bias, x, input_zero_point, out);
+        return super::accumulate_i8(weights, bias, x, out);
     };
     let mut accs = [const { MaybeUninit::uninit() }; MAX_LAYER_WIDTH];
     layer.run(init, n_out, &mut accs);

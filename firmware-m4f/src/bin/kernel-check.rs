@@ -2,12 +2,19 @@
 //!
 //! Holds the kernel the int8 encoder runs on this target (`kernels::*_on_target`: the DSP
 //! extension's SXTB16/SMLAD kernel on the Cortex-M4F, the portable one on a Cortex-M0) to the
-//! portable kernel (`*_offset`) and to the plain `i64` reference (`*_reference`), output for
-//! output, on
+//! portable kernel (`fully_connected_i8`, `accumulate_i8`) and to the plain `i64` references,
+//! output for output. The kernels read the blob's layout (`detector_core::int8_weights`: row
+//! pairs in 16-bit lanes, the input zero point folded into the bias); the reference of a
+//! random layer reads it as calibrated (row-major weights, the plain bias and zero point), so
+//! the layout and the folding (done here by `int8_weights::pack` and `folded_bias`) are
+//! checked with the kernels; a shipped layer's reference decodes its lanes one by one
+//! (`fully_connected_i8_packed_reference`). The cases:
 //! - random layers from a xorshift RNG: 1..=128 inputs (odd widths, fewer than 4, every
-//!   remainder mod 8), 1..=70 outputs, weight slices at every alignment with and without bytes
-//!   after the last row, any input zero point, biases small or anywhere in `i32`, multipliers
-//!   and shifts in the blob loader's range or anywhere in `i32` / `i8`, ReLU or not;
+//!   remainder mod 4 and 8), 1..=70 outputs (every remainder mod 4: the DSP kernel's 4-row
+//!   passes and its last 1–3 rows), weights in [-127, 127] packed at every alignment (a
+//!   misaligned one takes the portable path) with and without bytes after the last pair, any
+//!   input zero point, biases small or anywhere in `i32`, multipliers and shifts in the blob
+//!   loader's range or anywhere in `i32` / `i8`, ReLU or not;
 //! - edge layers whose accumulator is a chosen value (`i32::MIN`, `−1`, `2^30`, …) against edge
 //!   multipliers and shifts (the requantization's saturation and rounding corners);
 //! - every layer of the shipped int8 blobs, on random inputs;
@@ -28,10 +35,11 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::hio;
 use detector_core::blob::LUT_LEN;
 use detector_core::encoder::requant_of;
+use detector_core::int8_weights;
 use detector_core::kernels::{
-    accumulate_offset, accumulate_on_target, accumulate_reference, apply_lut,
-    fully_connected_i8_lut_on_target, fully_connected_i8_offset, fully_connected_i8_on_target,
-    fully_connected_i8_reference, Requant, DSP_KERNELS,
+    accumulate_i8, accumulate_i8_on_target, accumulate_reference, apply_lut, fully_connected_i8,
+    fully_connected_i8_lut_on_target, fully_connected_i8_on_target,
+    fully_connected_i8_packed_reference, fully_connected_i8_reference, Requant, DSP_KERNELS,
 };
 use detector_core::{ModelBlob, RewardEncoder};
 
@@ -68,8 +76,8 @@ const RANDOM_LAYERS: u32 = 1500;
 const INPUTS_PER_BLOB_LAYER: u32 = 40;
 const MAX_IN: usize = 128;
 const MAX_OUT: usize = 70;
-/// Room for the largest layer, 3 bytes of misalignment and 16 bytes after the last row.
-const WEIGHT_BYTES: usize = MAX_IN * MAX_OUT + 3 + 16;
+/// Room for the largest packed layer, 3 bytes of misalignment and 16 bytes after the last pair.
+const WEIGHT_BYTES: usize = int8_weights::packed_len(MAX_IN, MAX_OUT) + 3 + 16;
 
 /// xorshift32.
 struct Rng(u32);
@@ -98,9 +106,18 @@ struct Tally {
     mismatches: u32,
 }
 
-/// One layer through the three kernels, compared output for output; and with the activation
-/// table `lut`, the on-target kernel that applies it in its requantization loop against the
-/// portable kernel and the reference followed by the table.
+/// A layer as calibrated, for the reference: row-major weights, the plain bias (in `rq`) and
+/// the input zero point.
+struct Calibrated<'a> {
+    weights: &'a [u8],
+    zero_point: i32,
+    rq: Requant<'a>,
+}
+
+/// One stored layer (packed `weights`, folded bias in `rq`) through the on-target kernel, the
+/// portable kernel and the reference (of `calibrated` when given, else of the packed lanes),
+/// compared output for output; and with the activation table `lut`, the on-target kernel that
+/// applies it in its requantization loop against the reference followed by the table.
 #[allow(clippy::too_many_arguments)]
 fn check(
     out: &mut hio::HostStream,
@@ -108,36 +125,58 @@ fn check(
     what: &str,
     weights: &[u8],
     x: &[i8],
-    zp: i32,
     rq: &Requant<'_>,
+    calibrated: Option<&Calibrated<'_>>,
     n_out: usize,
     lut: &[u8; LUT_LEN],
 ) {
+    let n_in = x.len();
     let mut target = [0i8; MAX_IN];
     let mut portable = [0i8; MAX_IN];
     let mut reference = [0i8; MAX_IN];
-    fully_connected_i8_on_target(weights, x, zp, rq, &mut target[..n_out]);
-    fully_connected_i8_offset(weights, x, zp, rq, &mut portable[..n_out]);
-    fully_connected_i8_reference(weights, x, zp, rq, &mut reference[..n_out]);
-    let mut target_lut = [0i8; MAX_IN];
-    let mut reference_lut = reference;
-    fully_connected_i8_lut_on_target(weights, x, zp, rq, Some(lut), &mut target_lut[..n_out]);
-    apply_lut(Some(lut), &mut reference_lut[..n_out]);
+    fully_connected_i8_on_target(weights, x, rq, &mut target[..n_out]);
+    fully_connected_i8(weights, x, rq, &mut portable[..n_out]);
     let mut acc_target = [0i32; MAX_IN];
     let mut acc_portable = [0i32; MAX_IN];
     let mut acc_reference = [0i32; MAX_IN];
-    accumulate_on_target(weights, rq.bias, x, zp, &mut acc_target[..n_out]);
-    accumulate_offset(weights, rq.bias, x, zp, &mut acc_portable[..n_out]);
-    let mut x_off = [0i16; MAX_IN];
-    for (o, v) in x_off.iter_mut().zip(x) {
-        *o = (i32::from(*v) - zp) as i16;
+    accumulate_i8_on_target(weights, rq.bias, x, &mut acc_target[..n_out]);
+    accumulate_i8(weights, rq.bias, x, &mut acc_portable[..n_out]);
+    match calibrated {
+        Some(c) => {
+            fully_connected_i8_reference(
+                c.weights,
+                x,
+                c.zero_point,
+                &c.rq,
+                &mut reference[..n_out],
+            );
+            let mut x_off = [0i16; MAX_IN];
+            for (o, v) in x_off.iter_mut().zip(x) {
+                *o = (i32::from(*v) - c.zero_point) as i16;
+            }
+            accumulate_reference(
+                c.weights,
+                c.rq.bias,
+                &x_off[..n_in],
+                &mut acc_reference[..n_out],
+            );
+        }
+        None => {
+            fully_connected_i8_packed_reference(weights, x, rq, &mut reference[..n_out]);
+            for (o, a) in acc_reference.iter_mut().enumerate().take(n_out) {
+                let mut acc = i64::from(word(rq.bias, o));
+                for (i, xi) in x.iter().enumerate() {
+                    let w = int8_weights::weight(weights, n_in, n_out, o, i);
+                    acc += i64::from(w) * i64::from(*xi);
+                }
+                *a = acc as i32;
+            }
+        }
     }
-    accumulate_reference(
-        weights,
-        rq.bias,
-        &x_off[..x.len()],
-        &mut acc_reference[..n_out],
-    );
+    let mut target_lut = [0i8; MAX_IN];
+    let mut reference_lut = reference;
+    fully_connected_i8_lut_on_target(weights, x, rq, Some(lut), &mut target_lut[..n_out]);
+    apply_lut(Some(lut), &mut reference_lut[..n_out]);
     tally.cases += 1;
     for o in 0..n_out {
         tally.outputs += 1;
@@ -149,11 +188,18 @@ fn check(
             if tally.mismatches <= 10 {
                 let _ = writeln!(
                     out,
-                    "#mismatch {what} n_in={} n_out={n_out} o={o} out={t}/{p}/{r} acc={at}/{ap}/{ar} lut={lt}/{lr}",
-                    x.len()
+                    "#mismatch {what} n_in={n_in} n_out={n_out} o={o} out={t}/{p}/{r} acc={at}/{ap}/{ar} lut={lt}/{lr}"
                 );
             }
         }
+    }
+}
+
+/// The little-endian `i32` at element `i` of a byte slice (0 past its end).
+fn word(bytes: &[u8], i: usize) -> i32 {
+    match bytes.get(4 * i..4 * i + 4) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
     }
 }
 
@@ -168,8 +214,12 @@ fn put_words(dst: &mut [u8], words: impl Iterator<Item = i32>) -> usize {
 }
 
 fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
-    let mut wbuf = [0u8; WEIGHT_BYTES];
+    // Word-aligned, so that offset 0 takes the DSP path (the others test the fallback).
+    let mut wbuf = Aligned([0u8; WEIGHT_BYTES]);
+    let wbuf = &mut wbuf.0;
+    let mut row_major = [0u8; MAX_IN * MAX_OUT];
     let mut bias = [0u8; 4 * MAX_OUT];
+    let mut folded = [0u8; 4 * MAX_OUT];
     let mut mult = [0u8; 4 * MAX_OUT];
     let mut shift = [0u8; MAX_OUT];
     let mut x = [0i8; MAX_IN];
@@ -191,8 +241,20 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
         } else {
             rng.range(1, 16) as usize
         };
-        let len = n_in * n_out + extra;
-        for b in wbuf.iter_mut().skip(misalign).take(len) {
+        let packed = int8_weights::packed_len(n_in, n_out);
+        let len = packed + extra;
+        let rm = &mut row_major[..n_in * n_out];
+        for b in rm.iter_mut() {
+            // [-127, 127]: the symmetric int8 weights `int8_weights::pack` takes.
+            *b = (rng.next() as i8).max(-127) as u8;
+        }
+        let rm = &row_major[..n_in * n_out];
+        if int8_weights::pack(rm, n_in, n_out, &mut wbuf[misalign..misalign + packed]).is_err() {
+            let _ = writeln!(out, "#error pack refused a random layer");
+            tally.mismatches += 1;
+            continue;
+        }
+        for b in wbuf.iter_mut().skip(misalign + packed).take(extra) {
             *b = rng.next() as u8;
         }
         for v in x.iter_mut().take(n_in) {
@@ -228,13 +290,29 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
                 rng.range(-31, 0) as i8 as u8
             };
         }
+        put_words(
+            &mut folded,
+            (0..n_out).map(|o| {
+                let row = &rm[o * n_in..(o + 1) * n_in];
+                int8_weights::folded_bias(word(&bias, o), row, zp)
+            }),
+        );
         let out_zp = rng.range(-128, 127);
-        let rq = Requant {
+        let plain = Requant {
             bias: &bias[..4 * n_out],
             multiplier: &mult[..4 * n_out],
             shift: &shift[..n_out],
             output_zero_point: out_zp,
             output_min: if rng.coin() { out_zp } else { -128 },
+        };
+        let stored = Requant {
+            bias: &folded[..4 * n_out],
+            ..plain
+        };
+        let calibrated = Calibrated {
+            weights: rm,
+            zero_point: zp,
+            rq: plain,
         };
         check(
             out,
@@ -242,8 +320,8 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
             "random",
             &wbuf[misalign..misalign + len],
             &x[..n_in],
-            zp,
-            &rq,
+            &stored,
+            Some(&calibrated),
             n_out,
             &lut,
         );
@@ -295,15 +373,21 @@ fn edge_layers(out: &mut hio::HostStream, tally: &mut Tally) {
                     output_zero_point: zp_out,
                     output_min: min,
                 };
-                // One input and zero weights (one byte per row): the bias is the accumulator.
+                // One input and zero weights: the bias is the accumulator (zero point 0, so the
+                // folded bias is the plain one).
+                let calibrated = Calibrated {
+                    weights: &[0; ACCS.len()],
+                    zero_point: 0,
+                    rq,
+                };
                 check(
                     out,
                     tally,
                     "edge",
-                    &[0; ACCS.len()],
+                    &Aligned([0u8; int8_weights::packed_len(1, ACCS.len())]).0,
                     &[3],
-                    0,
                     &rq,
+                    Some(&calibrated),
                     ACCS.len(),
                     &REVERSED,
                 );
@@ -351,8 +435,8 @@ fn blob_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) -> b
                     name,
                     layer.weights,
                     &x[..n_in],
-                    layer.input_zero_point,
                     &rq,
+                    None,
                     n_out,
                     lut,
                 );

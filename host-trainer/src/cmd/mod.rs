@@ -5,6 +5,7 @@ pub mod export;
 pub mod pipeline;
 pub mod record;
 pub mod sac;
+pub mod upgrade;
 
 /// A count that must be at least 1 (rounds, episodes, threads).
 pub fn at_least_one(s: &str) -> Result<usize, String> {

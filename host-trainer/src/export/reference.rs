@@ -1,7 +1,8 @@
 //! Reference integer forward passes over a stored int8 or int16x8 model, written from the
 //! TFLite reference kernels' definition and independent of detector-core's kernels: plain
-//! indexed loops, i64 accumulators, their own requantization and table interpolation. Tests
-//! hold detector-core's device kernels to them bit for bit.
+//! indexed loops, i64 accumulators, their own requantization, table interpolation and decoding
+//! of the int8 weight layout (blob format 4: row pairs in 16-bit lanes, the input zero point
+//! folded into the bias). Tests hold detector-core's device kernels to them bit for bit.
 
 use detector_core::blob::Activation;
 use detector_core::owned::OwnedLayer;
@@ -46,16 +47,38 @@ fn requantize(acc: i32, multiplier: i32, shift: i32) -> i32 {
     rdbpot(srdhm(acc.wrapping_mul(1 << left), multiplier), right)
 }
 
+/// `w[o, i]` of an int8 layer as blob format 4 stores it: rows `2p` and `2p + 1` share a
+/// 16-bit lane `w_even + 256 · w_odd`; pair `p`'s lanes fill `8 · ⌈in/4⌉` bytes, 8 per input
+/// quad, whose lanes hold inputs `4q, 4q + 2, 4q + 1, 4q + 3` in that order.
+fn int8_weight(l: &OwnedLayer, o: usize, i: usize) -> i64 {
+    let quads = usize::from(l.in_dim).div_ceil(4);
+    let position = [0, 2, 1, 3][i % 4];
+    let at = 8 * quads * (o / 2) + 8 * (i / 4) + 2 * position;
+    let lane = i64::from(i16::from_le_bytes([l.weights[at], l.weights[at + 1]]));
+    let even = i64::from(l.weights[at] as i8);
+    if o % 2 == 0 {
+        even
+    } else {
+        (lane - even) / 256
+    }
+}
+
+/// An int8 layer's accumulator: the stored bias (the input zero point folded in) plus the
+/// weights times the raw int8 input.
+fn int8_accumulator(l: &OwnedLayer, x: &[i8], o: usize) -> i64 {
+    let mut acc: i64 = i64::from(i32_le(&l.bias, o));
+    for (i, xi) in x.iter().enumerate() {
+        acc += int8_weight(l, o, i) * i64::from(*xi);
+    }
+    acc
+}
+
 #[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
 fn layer(l: &OwnedLayer, x: &[i8]) -> Vec<i8> {
-    let (n_in, n_out) = (usize::from(l.in_dim), usize::from(l.out_dim));
+    let n_out = usize::from(l.out_dim);
     let mut out = vec![0i8; n_out];
     for o in 0..n_out {
-        let mut acc: i64 = i64::from(i32_le(&l.bias, o));
-        for i in 0..n_in {
-            let w = i64::from(l.weights[o * n_in + i] as i8);
-            acc += w * (i64::from(x[i]) - i64::from(l.input_zero_point));
-        }
+        let acc = int8_accumulator(l, x, o);
         let shift = i32::from(l.shift[o] as i8);
         let mut v = requantize(acc as i32, i32_le(&l.multiplier, o), shift) + l.output_zero_point;
         let lo = if l.activation == Activation::Relu {
@@ -73,8 +96,8 @@ fn layer(l: &OwnedLayer, x: &[i8]) -> Vec<i8> {
     out
 }
 
-/// The last layer's int32 accumulators, which an integer blob scales to its outputs instead of
-/// requantizing them; `x` is the layer's input with its zero point already subtracted.
+/// The last layer's int32 accumulators of an int16x8 blob, which it scales to its outputs
+/// instead of requantizing them.
 #[allow(clippy::needless_range_loop)] // plain indexed loops are the point of a reference
 fn accumulators(l: &OwnedLayer, x: &[i64]) -> [i32; 2] {
     let n_in = usize::from(l.in_dim);
@@ -107,11 +130,7 @@ pub fn forward_int8(model: &OwnedModel, observation: &[f32]) -> [i32; 2] {
     for l in hidden {
         x = layer(l, &x);
     }
-    let offset: Vec<i64> = x
-        .iter()
-        .map(|v| i64::from(*v) - i64::from(last.input_zero_point))
-        .collect();
-    accumulators(last, &offset)
+    [0, 1].map(|o| int8_accumulator(last, &x, o) as i32)
 }
 
 /// The int16 value of a 513-entry table at `x`: entries every 128 codes from −32768, linear
