@@ -872,8 +872,9 @@ impl<'a> ModelBlob<'a> {
         self.emit_unvalidated(buf)
     }
 
-    /// Writes the blob without validating it (tests craft invalid blobs with this).
-    fn emit_unvalidated(&self, buf: &mut [u8]) -> Result<usize, EmitError> {
+    /// Writes the blob without validating it, weights padding included: what tests and the
+    /// fuzz campaign use to craft invalid blobs that still have the format's layout.
+    pub fn emit_unvalidated(&self, buf: &mut [u8]) -> Result<usize, EmitError> {
         if buf.len() < HEADER_LEN {
             return Err(EmitError::BufferTooSmall);
         }

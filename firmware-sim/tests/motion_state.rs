@@ -132,8 +132,8 @@ fn inspect_prints_the_input_kind() {
     assert!(out(&[]).contains("input observation+delta (38 values), int8 MLP [38, 64, 64, 2]"));
 
     // A format-2 blob (the same payload without the input kind byte) is refused by version.
-    let v3 = delta_blob();
-    let payload = &v3[17..];
+    let v4 = delta_blob();
+    let payload = &v4[17..];
     let mut v2 = b"AVRD\x02\x00\x00\x00".to_vec();
     v2.extend_from_slice(&(payload.len() as u32).to_le_bytes());
     v2.extend_from_slice(&detector_core::blob::crc32(payload).to_le_bytes());
@@ -148,7 +148,7 @@ fn inspect_prints_the_input_kind() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("blob format version 2 is not supported (this build reads 3)"),
+        err.contains("blob format version 2 is not supported (this build reads 4)"),
         "{err}"
     );
 }

@@ -124,19 +124,13 @@ impl Editable {
         if let Some(c) = self.layer_count {
             view.meta.layer_count = c;
         }
+        // The blob's own writer, unvalidated: the weights padding it computes keeps the
+        // edited blob's layers word-aligned, so the checks after the alignment one see it.
         let mut buf = vec![0u8; view.max_emitted_len() + 64];
-        let mut used = match postcard::to_slice(&view.meta, &mut buf) {
-            Ok(s) => s.len(),
-            Err(_) => return Vec::new(),
-        };
-        for layer in &view.layers {
-            match postcard::to_slice(layer, &mut buf[used..]) {
-                Ok(s) => used += s.len(),
-                Err(_) => break,
-            }
+        match view.emit_unvalidated(&mut buf) {
+            Ok(n) => buf[HEADER_LEN..n].to_vec(),
+            Err(_) => Vec::new(),
         }
-        buf.truncate(used);
-        buf
     }
 }
 
