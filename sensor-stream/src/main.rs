@@ -11,7 +11,7 @@ use can_link::socketcan_bus::SocketCanBus;
 use can_link::socketcand::client::SocketcandClient;
 use clap::Parser;
 
-use sim_host::cli::{at_least_one, exit_code, EnvArgs, FaultArg, FaultArgs};
+use sim_host::cli::{at_least_one, exit_code, EnvArgs, FaultArgs, FaultChoice};
 use sim_host::dataset::{read_episodes, record_episode, EpisodeRecord};
 use sim_host::scripted::Scripted;
 use sim_host::{Env, Task};
@@ -36,8 +36,8 @@ struct StreamArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Fault injected into the live episodes.
-    #[arg(long, value_enum, default_value_t = FaultArg::None)]
-    fault: FaultArg,
+    #[arg(long, value_enum, default_value_t = FaultChoice::NONE)]
+    fault: FaultChoice,
     #[command(flatten)]
     fault_args: FaultArgs,
     #[command(flatten)]

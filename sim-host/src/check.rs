@@ -277,7 +277,7 @@ pub struct CheckReport {
 /// those of the check before the fault library; every other kind has its own stream per task.
 pub fn check_jobs(s: &CheckSettings) -> Vec<Job> {
     let mut jobs = Vec::new();
-    for task in [Task::Door, Task::Lift] {
+    for task in Task::ALL {
         for i in 0..s.episodes {
             jobs.push(Job {
                 task,
@@ -291,7 +291,7 @@ pub fn check_jobs(s: &CheckSettings) -> Vec<Job> {
         hi: s.fault_start.1,
     };
     let mut paper_rng = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed0 ^ 0x5eed_fa17);
-    for (ti, task) in [Task::Door, Task::Lift].into_iter().enumerate() {
+    for (ti, task) in Task::ALL.into_iter().enumerate() {
         for &kind in &s.kinds {
             let paper = matches!(kind, FaultKind::StuckAtZero | FaultKind::StuckAtConstant);
             let mut own = rand_chacha::ChaCha8Rng::seed_from_u64(s.seed0 ^ 0x5eed_fa17);
@@ -365,7 +365,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
         }
         (stops, ratio)
     };
-    for task in [Task::Door, Task::Lift] {
+    for task in Task::ALL {
         let normal = |j: &Job| j.task == task && j.fault.is_none();
         let (n, ok, rate, prog) = summarize(&normal);
         let (protective_stops, max_speed_ratio) = speeds(&normal);
@@ -488,7 +488,7 @@ mod tests {
         s.kinds = vec![FaultKind::StuckAtZero, FaultKind::StuckAtConstant];
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7 ^ 0x5eed_fa17);
         let mut old = Vec::new();
-        for task in [Task::Door, Task::Lift] {
+        for task in Task::ALL {
             for kind in [FaultKind::StuckAtZero, FaultKind::StuckAtConstant] {
                 for j in 0..N_JOINTS {
                     for i in 0..4u64 {

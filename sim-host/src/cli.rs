@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use clap::builder::{PossibleValue, StringValueParser, TypedValueParser};
 use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 
@@ -12,53 +13,78 @@ use crate::fault::{FaultDraw, ParamRanges, ValueRange};
 use crate::sensor::{NoiseConfig, QuantConfig};
 use crate::{EnvConfig, EnvPreset, FaultKind, FaultSpec, Task};
 
-/// A fault kind on the command line (`none` = fault-free episodes).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum FaultArg {
-    /// No fault.
-    None,
-    /// Torque command forced to 0 (the paper's).
-    StuckAtZero,
-    /// Torque command stuck at a random value within the joint's limit, drawn at injection
-    /// (the paper's).
-    StuckAtConstant,
-    /// Applied torque = g × command (--gain, default 0.5).
-    PartialTorqueLoss,
-    /// Applied torque = command + b, clipped to the joint's limit (--offset, default 5 N·m).
-    TorqueOffset,
-    /// Torque 0 for k control steps, then the command for k, repeating from the start step
-    /// (--period, default 5).
-    IntermittentStuck,
-    /// The joint receives the command of d physics steps earlier, 0 before the episode has d
-    /// (--delay, default 5 = 10 ms).
-    ActuationDelay,
-    /// Extra torque −(c·q̇ + F·tanh(q̇/0.1)) opposing the joint velocity (--viscous, default
-    /// 5 N·m·s/rad; --coulomb, default 0 N·m).
-    JointFriction,
-    /// Sensor: the IMU node's reading freezes at its last healthy value (frames keep coming).
-    SensorFreeze,
-    /// Sensor: the IMU node's 4 channels drift by r per control step, before quantization
-    /// (--drift, default 0.002).
-    SensorDrift,
-    /// Sensor: the IMU node stops sending (NaN in the episode file, no CAN frames).
-    SensorDropout,
+/// `--fault` on the command line: one of [`FaultKind::ALL`] by its `ValueEnum` name, or `none`
+/// (fault-free episodes).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FaultChoice(pub Option<FaultKind>);
+
+impl FaultChoice {
+    /// Fault-free episodes.
+    pub const NONE: FaultChoice = FaultChoice(None);
+
+    /// The fault kind, `None` for fault-free episodes.
+    pub fn kind(self) -> Option<FaultKind> {
+        self.0
+    }
 }
 
-impl FaultArg {
-    pub fn kind(self) -> Option<FaultKind> {
-        match self {
-            FaultArg::None => None,
-            FaultArg::StuckAtZero => Some(FaultKind::StuckAtZero),
-            FaultArg::StuckAtConstant => Some(FaultKind::StuckAtConstant),
-            FaultArg::PartialTorqueLoss => Some(FaultKind::PartialTorqueLoss),
-            FaultArg::TorqueOffset => Some(FaultKind::TorqueOffset),
-            FaultArg::IntermittentStuck => Some(FaultKind::IntermittentStuck),
-            FaultArg::ActuationDelay => Some(FaultKind::ActuationDelay),
-            FaultArg::JointFriction => Some(FaultKind::JointFriction),
-            FaultArg::SensorFreeze => Some(FaultKind::SensorFreeze),
-            FaultArg::SensorDrift => Some(FaultKind::SensorDrift),
-            FaultArg::SensorDropout => Some(FaultKind::SensorDropout),
+impl From<FaultKind> for FaultChoice {
+    fn from(kind: FaultKind) -> Self {
+        FaultChoice(Some(kind))
+    }
+}
+
+/// `none`, then every kind in [`FaultKind::ALL`] order: the values `--help` lists.
+const FAULT_CHOICES: [FaultChoice; FaultKind::ALL.len() + 1] = {
+    let mut choices = [FaultChoice::NONE; FaultKind::ALL.len() + 1];
+    let mut i = 0;
+    while i < FaultKind::ALL.len() {
+        choices[i + 1] = FaultChoice(Some(FaultKind::ALL[i]));
+        i += 1;
+    }
+    choices
+};
+
+impl ValueEnum for FaultChoice {
+    fn value_variants<'a>() -> &'a [Self] {
+        &FAULT_CHOICES
+    }
+
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        match self.0 {
+            None => Some(PossibleValue::new("none").help("No fault")),
+            Some(kind) => kind.to_possible_value(),
         }
+    }
+}
+
+/// A [`FaultKind`] argument parsed with the kind's `FromStr`: any case, `-` or `_`, the
+/// `zero`/`constant` short forms, as host-trainer's `--fault` and `--faults` took them before
+/// the kind derived `ValueEnum` (which clap would otherwise pick: kebab-case names only);
+/// `--help` lists the `ValueEnum` names. Use it as `#[arg(value_parser = FaultKindParser)]`.
+#[derive(Clone, Copy, Debug)]
+pub struct FaultKindParser;
+
+impl TypedValueParser for FaultKindParser {
+    type Value = FaultKind;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<FaultKind, clap::Error> {
+        StringValueParser::new()
+            .try_map(|s| s.parse::<FaultKind>())
+            .parse_ref(cmd, arg, value)
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = PossibleValue> + '_>> {
+        Some(Box::new(
+            FaultKind::value_variants()
+                .iter()
+                .filter_map(ValueEnum::to_possible_value),
+        ))
     }
 }
 
@@ -239,7 +265,7 @@ impl FaultArgs {
     }
 
     /// One fault spec per episode, drawn in episode order from a seeded RNG.
-    pub fn specs(&self, fault: FaultArg, seed: u64, n: usize) -> Result<Vec<Option<FaultSpec>>> {
+    pub fn specs(&self, fault: FaultChoice, seed: u64, n: usize) -> Result<Vec<Option<FaultSpec>>> {
         let Some(kind) = fault.kind() else {
             if self.any() {
                 bail!("--joints/--start-step and the fault parameters need a --fault kind");
@@ -285,17 +311,45 @@ mod tests {
 
     #[test]
     fn every_kind_has_a_cli_name_that_parses_back() {
-        assert_eq!(FaultArg::value_variants().len(), FaultKind::ALL.len() + 1);
+        assert_eq!(
+            FaultChoice::value_variants().len(),
+            FaultKind::ALL.len() + 1
+        );
+        assert_eq!(FaultChoice::from_str("none", false), Ok(FaultChoice::NONE));
         for kind in FaultKind::ALL {
-            let arg = FaultArg::value_variants()
-                .iter()
-                .find(|a| a.kind() == Some(kind))
-                .unwrap_or_else(|| panic!("{kind} has no --fault value"));
-            let value = arg.to_possible_value().unwrap();
+            let value = kind.to_possible_value().unwrap();
             let name = value.get_name();
             assert_eq!(name.parse::<FaultKind>(), Ok(kind));
-            assert_eq!(FaultArg::from_str(name, false), Ok(*arg));
+            assert_eq!(FaultChoice::from_str(name, false), Ok(kind.into()));
             assert!(value.get_help().is_some(), "{kind} is documented in --help");
         }
+    }
+
+    /// A `FaultKindParser` argument takes every spelling `FromStr` takes.
+    #[test]
+    fn a_fault_kind_parser_argument_parses_like_from_str() {
+        #[derive(clap::Parser, Debug)]
+        struct Cli {
+            #[arg(long, value_delimiter = ',', value_parser = FaultKindParser)]
+            faults: Vec<FaultKind>,
+        }
+        use clap::Parser;
+        let cli = Cli::try_parse_from([
+            "x",
+            "--faults",
+            "stuck-at-zero,stuck_at_constant,ZERO,constant,Sensor-Drift",
+        ])
+        .unwrap();
+        assert_eq!(
+            cli.faults,
+            vec![
+                FaultKind::StuckAtZero,
+                FaultKind::StuckAtConstant,
+                FaultKind::StuckAtZero,
+                FaultKind::StuckAtConstant,
+                FaultKind::SensorDrift,
+            ]
+        );
+        assert!(Cli::try_parse_from(["x", "--faults", "none"]).is_err());
     }
 }

@@ -823,7 +823,7 @@ mod tests {
             vec![1, 5],
             3,
         ));
-        for task in [Task::Door, Task::Lift] {
+        for task in Task::ALL {
             let a = scripted_trace(task, 11, fault.clone(), true);
             let b = scripted_trace(task, 11, fault.clone(), true);
             assert_eq!(a, b, "{task:?}: same seed must give identical bits");
@@ -835,7 +835,7 @@ mod tests {
     #[test]
     fn every_kind_gives_bit_identical_episodes_per_seed() {
         use crate::fault::FaultKind;
-        for task in [Task::Door, Task::Lift] {
+        for task in Task::ALL {
             let normal = scripted_trace(task, 11, None, true);
             for kind in FaultKind::ALL {
                 let j = kind.joint_choices().start + 1;

@@ -52,34 +52,73 @@ pub const COULOMB_SMOOTHING: f64 = 0.1;
 pub const MAX_DELAY_PHYSICS_STEPS: u32 = 1000;
 
 /// Fault kinds: the paper's two, five more actuator faults and three sensor faults.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+///
+/// On the command line (`clap::ValueEnum`) each kind is its kebab-case name
+/// (`stuck-at-zero`, …); the `help` texts are what `--help` lists, with the parameter flags.
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    Eq,
+    Hash,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    clap::ValueEnum,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum FaultKind {
     /// The joint's torque command becomes zero.
+    #[value(help = "Torque command forced to 0 (the paper's)")]
     StuckAtZero,
     /// The joint's torque command sticks at a random value within its limit, drawn at injection.
+    #[value(
+        help = "Torque command stuck at a random value within the joint's limit, drawn at injection (the paper's)"
+    )]
     StuckAtConstant,
     /// The joint delivers g × its command, g ∈ (0, 1) ([`FaultParams::Gain`]).
+    #[value(help = "Applied torque = g × command (--gain, default 0.5)")]
     PartialTorqueLoss,
     /// The joint delivers its command + b N·m, clipped to the joint's limit
     /// ([`FaultParams::OffsetNm`]).
+    #[value(
+        help = "Applied torque = command + b, clipped to the joint's limit (--offset, default 5 N·m)"
+    )]
     TorqueOffset,
     /// The joint's torque is zero for k control steps, then the command for k, repeating:
     /// stuck on steps t with ⌊(t − start_step) / k⌋ even ([`FaultParams::PeriodSteps`]).
+    #[value(
+        help = "Torque 0 for k control steps, then the command for k, repeating from the start step (--period, default 5)"
+    )]
     IntermittentStuck,
     /// The joint receives the command of d physics steps earlier; zero while fewer than d
     /// commands exist in the episode ([`FaultParams::DelayPhysicsSteps`]).
+    #[value(
+        help = "The joint receives the command of d physics steps earlier, 0 before the episode has d (--delay, default 5 = 10 ms)"
+    )]
     ActuationDelay,
     /// Added friction opposing the joint velocity: −(c·q̇ + F·tanh(q̇ / 0.1 rad/s)) N·m on top of
     /// the command, not clipped ([`FaultParams::Friction`]).
+    #[value(
+        help = "Extra torque −(c·q̇ + F·tanh(q̇/0.1)) opposing the joint velocity (--viscous, default 5 N·m·s/rad; --coulomb, default 0 N·m)"
+    )]
     JointFriction,
     /// The IMU node's reading (position and rate) freezes at its last healthy value; its frames
     /// keep coming with current step counters.
+    #[value(
+        help = "Sensor: the IMU node's reading freezes at its last healthy value (frames keep coming)"
+    )]
     SensorFreeze,
     /// The IMU node's four channels gain a bias r·n after n faulty steps, added before
     /// quantization ([`FaultParams::DriftPerStep`]).
+    #[value(
+        help = "Sensor: the IMU node's 4 channels drift by r per control step, before quantization (--drift, default 0.002)"
+    )]
     SensorDrift,
     /// The IMU node goes silent: no frames on the bus, NaN in the recorded observation.
+    #[value(help = "Sensor: the IMU node stops sending (NaN in the episode file, no CAN frames)")]
     SensorDropout,
 }
 

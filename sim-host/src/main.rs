@@ -9,7 +9,7 @@ use rand::SeedableRng;
 
 use sim_host::bench::{bench_task, BenchPolicy};
 use sim_host::check::{par_map, run_check, CheckSettings, EnvCache};
-use sim_host::cli::{at_least_one, exit_code, EnvArgs, FaultArg, FaultArgs, ParamArgs};
+use sim_host::cli::{at_least_one, exit_code, EnvArgs, FaultArgs, FaultChoice, ParamArgs};
 use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
 use sim_host::fault::ValueRange;
 use sim_host::plot::{load_font, render_comparison, Signals};
@@ -49,8 +49,8 @@ struct RunArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Fault kind injected into every episode.
-    #[arg(long, value_enum, default_value_t = FaultArg::None)]
-    fault: FaultArg,
+    #[arg(long, value_enum, default_value_t = FaultChoice::NONE)]
+    fault: FaultChoice,
     #[command(flatten)]
     fault_args: FaultArgs,
     #[command(flatten)]
@@ -88,7 +88,7 @@ struct CheckArgs {
     preset: EnvPreset,
     /// Fault kinds to check, comma separated (default: all ten).
     #[arg(long, value_enum, value_delimiter = ',')]
-    kinds: Option<Vec<FaultArg>>,
+    kinds: Option<Vec<FaultChoice>>,
     /// Injection step, or a range LO..HI drawn per episode (default: 1..5, the paper's).
     #[arg(long, value_name = "S|LO..HI", default_value = "1..5")]
     start_step: ValueRange<usize>,
@@ -143,8 +143,8 @@ struct RenderArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Fault kind of the faulty episode.
-    #[arg(long, value_enum, default_value_t = FaultArg::StuckAtZero)]
-    fault: FaultArg,
+    #[arg(long, value_enum, default_value_t = FaultChoice(Some(FaultKind::StuckAtZero)))]
+    fault: FaultChoice,
     /// Faulty joints (1-indexed, comma separated).
     #[arg(long, value_delimiter = ',', default_value = "2")]
     joints: Vec<usize>,
@@ -296,7 +296,7 @@ fn cmd_run(a: RunArgs) -> Result<()> {
 fn cmd_check(a: CheckArgs) -> Result<()> {
     let kinds: Vec<FaultKind> = match &a.kinds {
         Some(k) => {
-            if k.contains(&FaultArg::None) {
+            if k.contains(&FaultChoice::NONE) {
                 bail!(
                     "--kinds lists fault kinds; `none` is not one (fault-free episodes always run)"
                 );
@@ -421,7 +421,7 @@ fn cmd_bench(a: BenchArgs) -> Result<()> {
     };
     let mut rows = Vec::new();
     for p in policies {
-        for task in [Task::Door, Task::Lift] {
+        for task in Task::ALL {
             rows.push(bench_task(task, a.steps, p, a.preset).map_err(anyhow::Error::msg)?);
         }
     }
@@ -644,7 +644,10 @@ mod tests {
         };
         assert_eq!(
             a.kinds,
-            Some(vec![FaultArg::StuckAtZero, FaultArg::ActuationDelay])
+            Some(vec![
+                FaultChoice(Some(FaultKind::StuckAtZero)),
+                FaultChoice(Some(FaultKind::ActuationDelay))
+            ])
         );
         assert_eq!(a.start_step, ValueRange { lo: 10, hi: 30 });
         assert_eq!(

@@ -24,6 +24,9 @@ pub enum Task {
 }
 
 impl Task {
+    /// Every task, in report order.
+    pub const ALL: [Task; 2] = [Task::Door, Task::Lift];
+
     /// Lower-case name ("door" / "lift").
     pub fn name(self) -> &'static str {
         match self {
@@ -36,11 +39,14 @@ impl Task {
 impl std::str::FromStr for Task {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s.to_ascii_lowercase().as_str() {
-            "door" => Ok(Task::Door),
-            "lift" => Ok(Task::Lift),
-            other => Err(format!("unknown task '{other}' (expected door or lift)")),
-        }
+        let key = s.to_ascii_lowercase();
+        Task::ALL
+            .into_iter()
+            .find(|t| t.name() == key)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Task::ALL.iter().map(|t| t.name()).collect();
+                format!("unknown task '{key}' (expected {})", names.join(" or "))
+            })
     }
 }
 
@@ -465,6 +471,12 @@ mod tests {
     #[test]
     fn task_parse() {
         assert_eq!("Door".parse::<Task>(), Ok(Task::Door));
-        assert!("x".parse::<Task>().is_err());
+        assert_eq!(
+            "x".parse::<Task>(),
+            Err("unknown task 'x' (expected door or lift)".to_string())
+        );
+        for task in Task::ALL {
+            assert_eq!(task.name().parse::<Task>(), Ok(task));
+        }
     }
 }

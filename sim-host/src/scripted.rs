@@ -297,7 +297,7 @@ mod tests {
     #[test]
     #[ignore = "long: 200 episodes; run with --release -- --ignored"]
     fn scripted_success_over_100_seeds() {
-        for task in [Task::Door, Task::Lift] {
+        for task in Task::ALL {
             let r = success_rate(task, 0..100, None);
             assert!(r >= 0.95, "{task:?}: {r}");
         }

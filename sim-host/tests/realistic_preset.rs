@@ -76,7 +76,7 @@ fn realistic_episodes_stay_within_the_dbc_ranges() {
     // torque limit, the violent end of the library.
     let mut jobs: Vec<(Task, u64, Option<FaultSpec>)> = Vec::new();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
-    for task in [Task::Door, Task::Lift] {
+    for task in Task::ALL {
         for seed in 0..3 {
             jobs.push((task, seed, None));
         }
@@ -172,7 +172,7 @@ fn realistic_episodes_stay_within_the_dbc_ranges() {
 
 #[test]
 fn a_violent_fault_trips_the_stop_and_the_arm_comes_to_rest() {
-    for task in [Task::Door, Task::Lift] {
+    for task in Task::ALL {
         let mut env = Env::new(realistic(task)).unwrap();
         let spec = FaultSpec::new(FaultKind::StuckAtConstant, vec![1], 2);
         env.reset_with_fault(7, Some(spec)).unwrap();

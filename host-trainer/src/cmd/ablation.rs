@@ -71,7 +71,7 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
         );
     }
     let tasks: Vec<Task> = if args.task.is_empty() {
-        vec![Task::Door, Task::Lift]
+        Task::ALL.to_vec()
     } else {
         args.task.clone()
     };

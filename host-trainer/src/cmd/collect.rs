@@ -62,7 +62,7 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
         anyhow::bail!("--threads must be at least 1");
     }
     let tasks: Vec<Task> = if args.task.is_empty() {
-        vec![Task::Door, Task::Lift]
+        Task::ALL.to_vec()
     } else {
         args.task.clone()
     };

@@ -52,7 +52,7 @@ pub struct PipelineArgs {
     env_preset: Option<sim_host::EnvPreset>,
     /// Fault kinds to collect and evaluate, one faulty set each (default: the config's, the
     /// paper's two); `sim-host run --help` lists the library.
-    #[arg(long, num_args = 1.., value_delimiter = ',')]
+    #[arg(long, num_args = 1.., value_delimiter = ',', value_parser = sim_host::cli::FaultKindParser)]
     faults: Vec<sim_host::FaultKind>,
     /// Set the input of AVRIL and every per-step baseline (k-NN, Mahalanobis, both OC-SVMs):
     /// the observation, or the Markov state (o_t, o_t − o_{t−1}).
@@ -136,7 +136,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let tasks: Vec<Task> = if args.task.is_empty() {
-        vec![Task::Door, Task::Lift]
+        Task::ALL.to_vec()
     } else {
         args.task.clone()
     };

@@ -30,7 +30,7 @@ pub struct RecordArgs {
     episodes: usize,
     /// Fault kind injected into every episode (`sim-host run --help` lists the kinds), with
     /// the kind's default parameters.
-    #[arg(long)]
+    #[arg(long, value_parser = sim_host::cli::FaultKindParser)]
     fault: Option<FaultKind>,
     /// Faulty joints as 1-indexed Panda joint numbers, comma separated (1–3 distinct of 1..7).
     #[arg(long, value_delimiter = ',', requires = "fault")]

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
-use sim_host::FaultKind;
+use sim_host::{FaultKind, Task};
 
 use super::evaluate::{
     AlarmEntry, AucEntry, EpisodeAlarmEntry, Method, MethodScores, Split, TaskData, EPISODE_FAR,
@@ -416,7 +416,7 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
     s.push_str("   AUC_a, mean ± std over rounds\n");
     let present = |t: &str| rows.iter().any(|r| r.task == t);
     let kinds = kinds_in(rows.iter().map(|r| r.fault));
-    for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
+    for t in Task::ALL.map(Task::name).into_iter().filter(|t| present(t)) {
         for &f in &kinds {
             let _ = write!(s, "{t:<6} {:<18}", f.name());
             for &m in &methods {
@@ -436,7 +436,7 @@ pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
         s,
         "\ndetected within {horizon} steps at the per-step threshold (realised false-alarm rate)"
     );
-    for t in ["door", "lift"].into_iter().filter(|t| present(t)) {
+    for t in Task::ALL.map(Task::name).into_iter().filter(|t| present(t)) {
         for &f in &kinds {
             let _ = write!(s, "{t:<6} {:<18}", f.name());
             for &m in &methods {
@@ -487,7 +487,7 @@ pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
     };
     let mut out = Vec::new();
     let kinds = kinds_in(rows.iter().map(|r| r.fault));
-    for t in ["door", "lift"] {
+    for t in Task::ALL.map(Task::name) {
         for &f in &kinds {
             let best = Method::BASELINES
                 .into_iter()
@@ -509,7 +509,7 @@ pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
             }
         }
     }
-    for t in ["door", "lift"] {
+    for t in Task::ALL.map(Task::name) {
         for &f in &kinds {
             if let (Some(a), Some(c)) = (
                 mean(t, f, Method::AvrilBeta),

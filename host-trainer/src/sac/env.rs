@@ -72,11 +72,7 @@ pub struct SimEnv {
 
 /// Parses `door` / `lift`.
 pub fn parse_task(s: &str) -> Result<Task> {
-    match s.to_ascii_lowercase().as_str() {
-        "door" => Ok(Task::Door),
-        "lift" => Ok(Task::Lift),
-        other => Err(anyhow!("unknown task {other:?} (expected door or lift)")),
-    }
+    s.parse::<Task>().map_err(|e| anyhow!(e))
 }
 
 /// The sim-host configuration SAC uses for `task` (`EnvConfig::new` with the horizon override).
