@@ -7,8 +7,8 @@ use serde::Serialize;
 
 use crate::env::{Env, EnvConfig};
 use crate::reflex::EnvPreset;
-use crate::scene::Task;
 use crate::scripted::Scripted;
+use crate::tasks::Task;
 
 /// Which actions drive the benchmark episodes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

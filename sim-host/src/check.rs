@@ -11,8 +11,8 @@ use crate::env::{Env, EnvConfig};
 use crate::fault::{FaultKind, FaultSpec, ParamRanges, ValueRange};
 use crate::reflex::EnvPreset;
 use crate::robot::N_JOINTS;
-use crate::scene::Task;
 use crate::scripted::run_episode;
+use crate::tasks::Task;
 
 /// One unit of work: an episode of `task` from `seed` with an optional fault.
 #[derive(Clone, Debug)]

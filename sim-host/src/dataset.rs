@@ -514,7 +514,7 @@ pub fn read_episodes(bytes: &[u8]) -> Result<(EnvConfig, Vec<EpisodeRecord>), Da
 mod tests {
     use super::*;
     use crate::fault::FaultKind;
-    use crate::scene::Task;
+    use crate::tasks::Task;
 
     #[test]
     fn roundtrip_short_episodes() {

@@ -11,20 +11,18 @@ use crate::fault::{FaultError, FaultSpec, FaultState};
 use crate::osc::{Osc, OscConfig};
 use crate::reflex::{limit_joint_speeds, EnvPreset, ProtectiveStop, Reflex};
 use crate::robot::{ArmState, Robot, INIT_QPOS, N_JOINTS, TORQUE_LIMITS};
-use crate::scene::{
-    build_floor, build_table, Cube, CubePlacement, Door, DoorPlacement, Task, ROBOT_BASE,
-    TABLE_TOP_Z,
-};
+use crate::scene::{build_floor, build_table, ROBOT_BASE, TABLE_TOP_Z};
 use crate::sensor::{
     discretize, exo_observation, Sensor, SensorConfig, DEFAULT_DEAD_BAND, EXO_DIM,
 };
+pub use crate::tasks::door::DOOR_SUCCESS_ANGLE;
+pub use crate::tasks::lift::LIFT_SUCCESS_HEIGHT;
+use crate::tasks::{door, lift, Objects, Task};
 
 /// Length of an action: 6-D pose delta + gripper (+1 closes).
 pub const ACTION_DIM: usize = 7;
-/// Door success bar (rad), the paper's 17°.
-pub const DOOR_SUCCESS_ANGLE: f32 = 0.3;
-/// Lift success bar (m above the cube's rest height), the paper's 15 cm.
-pub const LIFT_SUCCESS_HEIGHT: f32 = 0.15;
+/// Length of the robot's part of the controller observation (see [`Env::observation`]).
+pub const ROBOT_OBS_DIM: usize = 32;
 
 /// Environment configuration. `EnvConfig::new(task)` gives the documented defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -181,11 +179,6 @@ pub struct Privileged {
     pub t: usize,
 }
 
-enum Objects {
-    Lift(Cube),
-    Door(Door),
-}
-
 struct World {
     pipeline: PhysicsPipeline,
     params: IntegrationParameters,
@@ -262,32 +255,14 @@ fn build_world(cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> World {
         &q,
     );
     let objects = match cfg.task {
-        Task::Lift => {
-            let mut p = CubePlacement::sample(rng);
-            if !cfg.randomize_placement {
-                p = CubePlacement {
-                    xy: [0.0, 0.0],
-                    yaw: 0.0,
-                    half: 0.021,
-                };
-            }
-            Objects::Lift(Cube::build(&mut bodies, &mut colliders, p))
-        }
-        Task::Door => {
-            let mut p = DoorPlacement::sample(rng);
-            if !cfg.randomize_placement {
-                p = DoorPlacement {
-                    hinge_xy: [0.0, 0.25],
-                };
-            }
-            Objects::Door(Door::build(
-                &mut bodies,
-                &mut colliders,
-                &mut multibodies,
-                p,
-                cfg.door_latch,
-            ))
-        }
+        Task::Lift => Objects::Lift(lift::build_objects(cfg, rng, &mut bodies, &mut colliders)),
+        Task::Door => Objects::Door(door::build_objects(
+            cfg,
+            rng,
+            &mut bodies,
+            &mut colliders,
+            &mut multibodies,
+        )),
     };
     let params = IntegrationParameters {
         dt: cfg.physics_dt,
@@ -365,10 +340,7 @@ impl Env {
 
     /// Length of the controller observation: 32 robot values + 10 (Lift) or 15 (Door).
     pub fn obs_dim(&self) -> usize {
-        match self.cfg.task {
-            Task::Lift => 42,
-            Task::Door => 47,
-        }
+        ROBOT_OBS_DIM + self.cfg.task.object_obs_dim()
     }
 
     /// Starts a fault-free episode.
@@ -529,10 +501,7 @@ impl Env {
     }
 
     fn target_pos(&self) -> Vector {
-        match &self.world.objects {
-            Objects::Lift(c) => c.position(&self.world.bodies),
-            Objects::Door(d) => d.handle_position(&self.world.bodies),
-        }
+        self.world.objects.target(&self.world.bodies)
     }
 
     fn measure_exo(&mut self) -> [f32; EXO_DIM] {
@@ -560,90 +529,28 @@ impl Env {
 
     /// (success, progress) by the paper's bars.
     fn success(&self) -> (bool, f32) {
-        match &self.world.objects {
-            Objects::Lift(c) => {
-                let h = c.position(&self.world.bodies).z - c.rest_z;
-                (h > LIFT_SUCCESS_HEIGHT, h)
-            }
-            Objects::Door(d) => {
-                let a = d.hinge_angle(&self.world.multibodies);
-                (a > DOOR_SUCCESS_ANGLE, a)
-            }
-        }
-    }
-
-    /// Both fingers touch the cube.
-    fn grasping_cube(&self) -> bool {
-        let Objects::Lift(c) = &self.world.objects else {
-            return false;
-        };
         let w = &self.world;
-        let mut touch = [false; 2];
-        for &ch in w.bodies[c.body].colliders() {
-            for pair in w.narrow_phase.contact_pairs_with(ch) {
-                if !pair.has_any_active_contact() {
-                    continue;
-                }
-                let other = if pair.collider1 == ch {
-                    pair.collider2
-                } else {
-                    pair.collider1
-                };
-                if let Some(parent) = w.colliders.get(other).and_then(|co| co.parent()) {
-                    for (t, f) in touch.iter_mut().zip(w.robot.fingers) {
-                        *t |= parent == f;
-                    }
-                }
-            }
-        }
-        touch[0] && touch[1]
+        w.objects.success(&w.bodies, &w.multibodies)
     }
 
-    /// robosuite-style shaped reward, normalised so success gives 1.
+    /// The task's shaped reward (robosuite's), normalised so success gives 1.
     fn reward(&self) -> f32 {
         let d = (self.target_pos() - self.eef_pos()).length();
         let reach = 1.0 - (10.0 * d).tanh();
         let (success, progress) = self.success();
-        match self.cfg.task {
-            Task::Lift => {
-                // robosuite Lift: reach + 0.25 grasp, 2.25 on success; plus a lift term up to
-                // the paper's 15 cm bar (so the shaped maximum meets the success value).
-                let r = if success {
-                    2.25
-                } else {
-                    let grasp = self.grasping_cube();
-                    let lift = if grasp {
-                        (progress / LIFT_SUCCESS_HEIGHT).clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    };
-                    reach + if grasp { 0.25 } else { 0.0 } + lift
-                };
-                r / 2.25
-            }
-            Task::Door => {
-                // robosuite Door: 1 on success, else 0.25 reach + 0.25 handle turn (latch);
-                // plus hinge progress up to 0.5.
-                if success {
-                    1.0
-                } else {
-                    let handle = match &self.world.objects {
-                        Objects::Door(d) if d.latch => d.handle_angle(&self.world.multibodies),
-                        _ => 0.0,
-                    };
-                    0.25 * reach
-                        + 0.25 * (handle / std::f32::consts::FRAC_PI_2).clamp(-1.0, 1.0)
-                        + 0.5 * (progress / DOOR_SUCCESS_ANGLE).clamp(0.0, 1.0)
-                }
-            }
+        let w = &self.world;
+        match &w.objects {
+            Objects::Lift(c) => lift::reward(reach, success, progress, || {
+                lift::grasping(c, &w.bodies, &w.colliders, &w.narrow_phase, w.robot.fingers)
+            }),
+            Objects::Door(d) => door::reward(d, &w.multibodies, reach, success, progress),
         }
     }
 
-    /// Controller observation (robosuite-like). Robot part (32): cos q (7), sin q (7), q̇ (7),
-    /// TCP position (3), hand quaternion x,y,z,w (4), finger positions (2), finger velocities (2).
-    /// Lift (+10): cube position (3), cube quaternion x,y,z,w (4), cube − TCP (3).
-    /// Door (+15): panel centre (3), handle (3), panel − TCP (3), handle − TCP (3), hinge angle,
-    /// hinge velocity, handle angle.
+    /// Controller observation (robosuite-like). Robot part ([`ROBOT_OBS_DIM`]): cos q (7),
+    /// sin q (7), q̇ (7), TCP position (3), hand quaternion x,y,z,w (4), finger positions (2),
+    /// finger velocities (2). Then the task's part: [`lift::OBJECT_OBS_DIM`] (+10) or
+    /// [`door::OBJECT_OBS_DIM`] (+15), listed there.
     pub fn observation(&self) -> Vec<f32> {
         let s = &self.state;
         let mut o = Vec::with_capacity(self.obs_dim());
@@ -657,24 +564,8 @@ impl Env {
         o.extend([l7.x, l7.y, l7.z, l7.w]);
         o.extend(s.fingers.iter().map(|v| *v as f32));
         match &w.objects {
-            Objects::Lift(c) => {
-                let p = c.position(&w.bodies);
-                let r = c.rotation(&w.bodies);
-                o.extend(p.to_array());
-                o.extend([r.x, r.y, r.z, r.w]);
-                o.extend((p - eef).to_array());
-            }
-            Objects::Door(d) => {
-                let panel = d.panel_position(&w.bodies);
-                let handle = d.handle_position(&w.bodies);
-                o.extend(panel.to_array());
-                o.extend(handle.to_array());
-                o.extend((panel - eef).to_array());
-                o.extend((handle - eef).to_array());
-                o.push(d.hinge_angle(&w.multibodies));
-                o.push(d.hinge_velocity(&w.multibodies));
-                o.push(d.handle_angle(&w.multibodies));
-            }
+            Objects::Lift(c) => lift::observe(c, &w.bodies, eef, &mut o),
+            Objects::Door(d) => door::observe(d, &w.bodies, &w.multibodies, eef, &mut o),
         }
         debug_assert_eq!(o.len(), self.obs_dim());
         o
@@ -685,11 +576,7 @@ impl Env {
         let w = &self.world;
         let t = self.target_pos();
         let (cube_yaw, hinge, hinge_xy, handle, latch) = match &w.objects {
-            Objects::Lift(c) => {
-                let r = c.rotation(&w.bodies);
-                let x = r * Vector::X;
-                ((x.y as f64).atan2(x.x as f64), 0.0, [0.0, 0.0], 0.0, false)
-            }
+            Objects::Lift(c) => (c.yaw(&w.bodies), 0.0, [0.0, 0.0], 0.0, false),
             Objects::Door(d) => (
                 0.0,
                 d.hinge_angle(&w.multibodies) as f64,

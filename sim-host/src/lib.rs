@@ -17,9 +17,10 @@ pub mod robot;
 pub mod scene;
 pub mod scripted;
 pub mod sensor;
+pub mod tasks;
 
 pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
 pub use fault::{FaultError, FaultKind, FaultParams, FaultSpec, ParamRanges};
 pub use reflex::{EnvPreset, EpisodeEvent, ProtectiveStop};
-pub use scene::Task;
 pub use sensor::EXO_DIM;
+pub use tasks::Task;

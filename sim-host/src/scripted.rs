@@ -1,14 +1,17 @@
 //! Scripted waypoint controllers (through the OSC action interface) that solve Door and Lift.
-//! They read the privileged scene state ([`Privileged`]) and emit ordinary 7-D actions.
+//! They read the privileged scene state ([`Privileged`]) and emit ordinary 7-D actions. The
+//! phases and the helpers are here; each task's waypoints are in its file under
+//! [`crate::tasks`].
 
 use rapier3d::na;
 
 use crate::env::{Env, Privileged};
 use crate::osc::orientation_error;
-use crate::scene::{Task, HANDLE_IN_HINGE, LATCH_RELEASE, TABLE_TOP_Z};
+use crate::tasks::Task;
 
+/// Phases of the waypoint state machine (Lift never turns).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Phase {
+pub(crate) enum Phase {
     Above,
     Descend,
     Grasp,
@@ -20,29 +23,27 @@ enum Phase {
 #[derive(Clone, Debug)]
 pub struct Scripted {
     task: Task,
-    phase: Phase,
-    phase_steps: usize,
-    lift_origin: Option<na::Vector3<f64>>,
-    yaw_lock: Option<f64>,
+    pub(crate) phase: Phase,
+    /// Actions taken in the current phase, this one included.
+    pub(crate) phase_steps: usize,
+    /// Lift: the TCP position when the grasp closed.
+    pub(crate) lift_origin: Option<na::Vector3<f64>>,
+    /// Lift: the hand's yaw, fixed once the hand is down at the cube.
+    pub(crate) yaw_lock: Option<f64>,
 }
 
 /// Hand orientation with the palm down and the fingers closing along world y.
-fn palm_down() -> na::Matrix3<f64> {
+pub(crate) fn palm_down() -> na::Matrix3<f64> {
     na::Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)
 }
 
-fn rot_z(a: f64) -> na::Matrix3<f64> {
+/// Rotation about the world z axis by `a` (rad).
+pub(crate) fn rot_z(a: f64) -> na::Matrix3<f64> {
     *na::Rotation3::from_axis_angle(&na::Vector3::z_axis(), a).matrix()
 }
 
-/// Wraps an angle to [−π/4, π/4] (a cube looks the same every quarter turn).
-fn wrap_quarter(a: f64) -> f64 {
-    let q = std::f64::consts::FRAC_PI_2;
-    a - q * (a / q).round()
-}
-
 /// Position and orientation action towards a waypoint (gain 1 on the step-size scale).
-fn toward(
+pub(crate) fn toward(
     p: &Privileged,
     wp: na::Vector3<f64>,
     rot: &na::Matrix3<f64>,
@@ -65,27 +66,6 @@ fn toward(
     a
 }
 
-/// Wrist roll used to turn the door handle (rad).
-const TURN_ANGLE: f64 = 0.7;
-
-/// Yaw following the door at `hinge`, then a roll `roll` about the handle's stick axis.
-fn turned(hinge: f64, roll: f64) -> na::Matrix3<f64> {
-    let yaw = rot_z(-hinge);
-    let axis = na::Unit::new_normalize(yaw * na::Vector3::new(-1.0, 0.0, 0.0));
-    na::Rotation3::from_axis_angle(&axis, roll).matrix() * yaw
-}
-
-/// World position of the door's handle grasp point at hinge angle `angle`.
-fn handle_at(p: &Privileged, angle: f64) -> na::Vector3<f64> {
-    let h = HANDLE_IN_HINGE.map(|v| v as f64);
-    let (s, c) = (-angle).sin_cos();
-    na::Vector3::new(
-        p.hinge_xy[0] + c * h[0] - s * h[1],
-        p.hinge_xy[1] + s * h[0] + c * h[1],
-        TABLE_TOP_Z as f64 + h[2],
-    )
-}
-
 impl Scripted {
     /// A fresh controller for `task` (call [`Scripted::reset`] between episodes, or make a new one).
     pub fn new(task: Task) -> Scripted {
@@ -103,7 +83,8 @@ impl Scripted {
         *self = Scripted::new(self.task);
     }
 
-    fn next(&mut self, phase: Phase) {
+    /// Enters `phase`, its step count from 0.
+    pub(crate) fn next(&mut self, phase: Phase) {
         self.phase = phase;
         self.phase_steps = 0;
     }
@@ -114,91 +95,6 @@ impl Scripted {
         match self.task {
             Task::Lift => self.act_lift(p),
             Task::Door => self.act_door(p),
-        }
-    }
-
-    fn act_lift(&mut self, p: &Privileged) -> [f32; 7] {
-        let yaw = self.yaw_lock.unwrap_or(wrap_quarter(p.cube_yaw));
-        let rot = rot_z(yaw) * palm_down();
-        let above = p.target + na::Vector3::new(0.0, 0.0, 0.10);
-        match self.phase {
-            Phase::Above => {
-                let e = (above - p.eef_pos).norm();
-                let ang = orientation_error(&rot, &p.eef_rot).norm();
-                if (e < 0.01 && ang < 0.05) || self.phase_steps > 40 {
-                    self.next(Phase::Descend);
-                }
-                toward(p, above, &rot, -1.0, 0.08)
-            }
-            Phase::Descend => {
-                let e = (p.target - p.eef_pos).norm();
-                if e < 0.006 || self.phase_steps > 30 {
-                    self.yaw_lock = Some(yaw);
-                    self.next(Phase::Grasp);
-                }
-                toward(p, p.target, &rot, -1.0, 0.04)
-            }
-            Phase::Grasp => {
-                if self.phase_steps > 6 {
-                    self.lift_origin = Some(p.eef_pos);
-                    self.next(Phase::Move);
-                }
-                toward(p, p.target, &rot, 1.0, 0.04)
-            }
-            Phase::Turn | Phase::Move => {
-                let o = self.lift_origin.unwrap_or(p.eef_pos);
-                let wp = o + na::Vector3::new(0.0, 0.0, 0.25);
-                toward(p, wp, &rot, 1.0, 0.05)
-            }
-        }
-    }
-
-    fn act_door(&mut self, p: &Privileged) -> [f32; 7] {
-        let rot = rot_z(-p.hinge) * palm_down();
-        let handle = handle_at(p, p.hinge);
-        let above = handle + na::Vector3::new(0.0, 0.0, 0.08);
-        match self.phase {
-            Phase::Above => {
-                let e = (above - p.eef_pos).norm();
-                if e < 0.01 || self.phase_steps > 40 {
-                    self.next(Phase::Descend);
-                }
-                // Rise first, so the fingers clear the handle's end cap.
-                let wp = if p.eef_pos.z < above.z - 0.03 {
-                    na::Vector3::new(p.eef_pos.x, p.eef_pos.y, above.z)
-                } else {
-                    above
-                };
-                toward(p, wp, &rot, -1.0, 0.08)
-            }
-            Phase::Descend => {
-                let e = (handle - p.eef_pos).norm();
-                if e < 0.006 || self.phase_steps > 30 {
-                    self.next(Phase::Grasp);
-                }
-                toward(p, handle, &rot, -1.0, 0.04)
-            }
-            Phase::Grasp => {
-                if self.phase_steps > 6 {
-                    self.next(if p.latch { Phase::Turn } else { Phase::Move });
-                }
-                toward(p, handle, &rot, 1.0, 0.04)
-            }
-            Phase::Turn => {
-                // Roll the wrist about the stick axis to turn the handle past the latch.
-                if p.handle > LATCH_RELEASE as f64 + 0.15 || self.phase_steps > 20 {
-                    self.next(Phase::Move);
-                }
-                let rot = turned(p.hinge, TURN_ANGLE) * palm_down();
-                toward(p, handle, &rot, 1.0, 0.04)
-            }
-            Phase::Move => {
-                let goal = (p.hinge + 0.2).min(0.6);
-                let wp = handle_at(p, goal);
-                let roll = if p.latch { TURN_ANGLE } else { 0.0 };
-                let rot = turned((p.hinge + 0.1).min(0.6), roll) * palm_down();
-                toward(p, wp, &rot, 1.0, 0.04)
-            }
         }
     }
 }
@@ -324,11 +220,5 @@ mod tests {
     fn latch_holds_the_door_until_the_handle_turns() {
         assert!(door_without_turning(true) < 0.02);
         assert!(door_without_turning(false) > 0.3);
-    }
-
-    #[test]
-    fn quarter_wrap() {
-        assert!((wrap_quarter(1.0) - (1.0 - std::f64::consts::FRAC_PI_2)).abs() < 1e-12);
-        assert!((wrap_quarter(0.3) - 0.3).abs() < 1e-12);
     }
 }
