@@ -1,112 +1,32 @@
 //! Gym-like environment: `reset(seed)` / `step(action)` over a Rapier world holding the Panda
 //! and one task scene, driven through the OSC at 20 Hz with physics at 500 Hz.
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::na;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::fault::{FaultError, FaultSpec, FaultState};
-use crate::osc::{Osc, OscConfig};
+use crate::osc::Osc;
 use crate::reflex::{limit_joint_speeds, EnvPreset, ProtectiveStop, Reflex};
-use crate::robot::{ArmState, Robot, INIT_QPOS, N_JOINTS, TORQUE_LIMITS};
-use crate::scene::{build_floor, build_table, ROBOT_BASE, TABLE_TOP_Z};
-use crate::sensor::{
-    discretize, exo_observation, Sensor, SensorConfig, DEFAULT_DEAD_BAND, EXO_DIM,
-};
+use crate::robot::{ArmState, Robot, N_JOINTS, TORQUE_LIMITS};
+use crate::scene::TABLE_TOP_Z;
+use crate::sensor::{discretize, exo_observation, Sensor, EXO_DIM};
 pub use crate::tasks::door::DOOR_SUCCESS_ANGLE;
 pub use crate::tasks::lift::LIFT_SUCCESS_HEIGHT;
 use crate::tasks::{door, lift, Objects, Task};
+
+mod config;
+mod world;
+
+pub use config::EnvConfig;
+use world::build_world;
 
 /// Length of an action: 6-D pose delta + gripper (+1 closes).
 pub const ACTION_DIM: usize = 7;
 /// Length of the robot's part of the controller observation (see [`Env::observation`]).
 pub const ROBOT_OBS_DIM: usize = 32;
-
-/// Environment configuration. `EnvConfig::new(task)` gives the documented defaults.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EnvConfig {
-    /// Task scene.
-    pub task: Task,
-    /// Control steps per episode.
-    pub horizon: usize,
-    /// Physics time step (s).
-    pub physics_dt: f32,
-    /// Physics steps per control step (25 → 20 Hz control at 2 ms physics).
-    pub substeps: usize,
-    /// Rapier solver iterations (substeps) per physics step.
-    pub solver_iterations: usize,
-    /// OSC gains and limits.
-    pub osc: OscConfig,
-    /// External sensor (noise, quantization).
-    pub sensor: SensorConfig,
-    /// Dead band (Nm) of the torque-direction discretization, per joint.
-    pub dead_band: [f32; N_JOINTS],
-    /// Uniform noise amplitude (rad) on the initial joint angles (robosuite: 0.02).
-    pub init_qpos_noise: f32,
-    /// Randomise the object placement from the seed.
-    pub randomize_placement: bool,
-    /// Door only: the hinge stays latched until the handle is turned (robosuite's `use_latch`).
-    pub door_latch: bool,
-    /// Environment preset: the paper's world (default), or `realistic`: the Panda's joint
-    /// velocity limits enforced by a protective stop, and a floor ([`crate::reflex`]). Left out
-    /// of the JSON when `paper`, so paper-preset configs (and their hash) are what they were,
-    /// and configs without the key read as `paper`.
-    #[serde(default, skip_serializing_if = "EnvPreset::is_paper")]
-    pub preset: EnvPreset,
-}
-
-impl EnvConfig {
-    /// Defaults: horizon 100 control steps (5 s), dt 2 ms, 25 substeps, robosuite OSC gains.
-    pub fn new(task: Task) -> EnvConfig {
-        EnvConfig {
-            task,
-            horizon: 100,
-            physics_dt: 0.002,
-            substeps: 25,
-            solver_iterations: 1,
-            osc: OscConfig::default(),
-            sensor: SensorConfig::default(),
-            dead_band: DEFAULT_DEAD_BAND,
-            init_qpos_noise: 0.02,
-            randomize_placement: true,
-            door_latch: true,
-            preset: EnvPreset::Paper,
-        }
-    }
-
-    /// The defaults of `task` in `preset` (`EnvConfig::new` is the paper preset).
-    pub fn with_preset(task: Task, preset: EnvPreset) -> EnvConfig {
-        EnvConfig {
-            preset,
-            ..EnvConfig::new(task)
-        }
-    }
-
-    /// Checks the numbers make sense.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.horizon == 0 {
-            return Err("horizon must be at least 1".into());
-        }
-        if !(self.physics_dt > 0.0 && self.physics_dt <= 0.01) {
-            return Err(format!(
-                "physics_dt {} outside (0, 0.01] s",
-                self.physics_dt
-            ));
-        }
-        if self.substeps == 0 || self.solver_iterations == 0 {
-            return Err("substeps and solver_iterations must be at least 1".into());
-        }
-        if self.dead_band.iter().any(|b| !(b.is_finite() && *b >= 0.0)) {
-            return Err("dead_band must be finite and non-negative".into());
-        }
-        if !(self.init_qpos_noise.is_finite() && self.init_qpos_noise >= 0.0) {
-            return Err("init_qpos_noise must be non-negative".into());
-        }
-        Ok(())
-    }
-}
 
 /// Extra information of one control step.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -179,6 +99,7 @@ pub struct Privileged {
     pub t: usize,
 }
 
+/// A Rapier world: the physics pipeline and sets, the robot and the task's objects.
 struct World {
     pipeline: PhysicsPipeline,
     params: IntegrationParameters,
@@ -195,26 +116,6 @@ struct World {
     objects: Objects,
 }
 
-impl World {
-    fn step_physics(&mut self) {
-        self.pipeline.step(
-            Vector::new(0.0, 0.0, -crate::robot::GRAVITY as f32),
-            &self.params,
-            &mut self.islands,
-            &mut self.broad_phase,
-            &mut self.narrow_phase,
-            &mut self.bodies,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibodies,
-            &mut self.soft_bodies,
-            &mut self.ccd,
-            &(),
-            &(),
-        );
-    }
-}
-
 /// The environment. `Send`, so episodes can run on worker threads (one `Env` per thread).
 pub struct Env {
     cfg: EnvConfig,
@@ -229,63 +130,6 @@ pub struct Env {
     state: ArmState,
     exo: [f32; EXO_DIM],
     reflex: Reflex,
-}
-
-fn build_world(cfg: &EnvConfig, rng: &mut ChaCha8Rng) -> World {
-    let mut bodies = RigidBodySet::new();
-    let mut colliders = ColliderSet::new();
-    let mut multibodies = MultibodyJointSet::new();
-    let mut impulse_joints = ImpulseJointSet::new();
-    build_table(&mut bodies, &mut colliders);
-    if cfg.preset == EnvPreset::Realistic {
-        build_floor(&mut bodies, &mut colliders);
-    }
-    let mut q = INIT_QPOS;
-    for v in q.iter_mut() {
-        if cfg.init_qpos_noise > 0.0 {
-            *v += rng.random_range(-cfg.init_qpos_noise..=cfg.init_qpos_noise);
-        }
-    }
-    let robot = Robot::build(
-        &mut bodies,
-        &mut colliders,
-        &mut multibodies,
-        &mut impulse_joints,
-        Pose::from_translation(Vector::from(ROBOT_BASE)),
-        &q,
-    );
-    let objects = match cfg.task {
-        Task::Lift => Objects::Lift(lift::build_objects(cfg, rng, &mut bodies, &mut colliders)),
-        Task::Door => Objects::Door(door::build_objects(
-            cfg,
-            rng,
-            &mut bodies,
-            &mut colliders,
-            &mut multibodies,
-        )),
-    };
-    let params = IntegrationParameters {
-        dt: cfg.physics_dt,
-        num_solver_iterations: cfg.solver_iterations,
-        // Stiff contacts (300 Hz): the default 30 Hz lets the fingers sink into the cube.
-        contact_softness: SpringCoefficients::new(300.0, 10.0),
-        ..IntegrationParameters::default()
-    };
-    World {
-        pipeline: PhysicsPipeline::new(),
-        params,
-        islands: IslandManager::new(),
-        broad_phase: BroadPhaseBvh::new(),
-        narrow_phase: NarrowPhase::new(),
-        bodies,
-        colliders,
-        impulse_joints,
-        multibodies,
-        soft_bodies: SoftBodySet::new(),
-        ccd: CCDSolver::new(),
-        robot,
-        objects,
-    }
 }
 
 fn rng_streams(seed: u64) -> [ChaCha8Rng; 3] {

@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod env;
 pub mod fault;
 pub mod osc;
+pub mod panda;
 pub mod plot;
 pub mod reflex;
 pub mod robot;

@@ -7,7 +7,7 @@ use rapier3d::na;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvConfig, Privileged};
+use crate::env::Privileged;
 use crate::scene::{object_groups, TABLE_TOP_Z};
 use crate::scripted::{palm_down, rot_z, toward, Phase, Scripted};
 
@@ -273,24 +273,6 @@ impl Door {
             0.3,
         ))
     }
-}
-
-/// The door of a world from the episode's placement stream: sampled, or the nominal hinge when
-/// `cfg.randomize_placement` is off (the placement is drawn either way).
-pub(crate) fn build_objects(
-    cfg: &EnvConfig,
-    rng: &mut impl Rng,
-    bodies: &mut RigidBodySet,
-    colliders: &mut ColliderSet,
-    multibodies: &mut MultibodyJointSet,
-) -> Door {
-    let mut p = DoorPlacement::sample(rng);
-    if !cfg.randomize_placement {
-        p = DoorPlacement {
-            hinge_xy: [0.0, 0.25],
-        };
-    }
-    Door::build(bodies, colliders, multibodies, p, cfg.door_latch)
 }
 
 /// (success, progress): the hinge angle against the paper's bar.

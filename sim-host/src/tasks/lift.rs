@@ -6,7 +6,7 @@ use rapier3d::na;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvConfig, Privileged};
+use crate::env::Privileged;
 use crate::osc::orientation_error;
 use crate::scene::{object_groups, TABLE_TOP_Z};
 use crate::scripted::{palm_down, rot_z, toward, Phase, Scripted};
@@ -100,25 +100,6 @@ impl Cube {
         let x = self.rotation(bodies) * Vector::X;
         (x.y as f64).atan2(x.x as f64)
     }
-}
-
-/// The cube of a world from the episode's placement stream: sampled, or the nominal placement
-/// when `cfg.randomize_placement` is off (the placement is drawn either way).
-pub(crate) fn build_objects(
-    cfg: &EnvConfig,
-    rng: &mut impl Rng,
-    bodies: &mut RigidBodySet,
-    colliders: &mut ColliderSet,
-) -> Cube {
-    let mut p = CubePlacement::sample(rng);
-    if !cfg.randomize_placement {
-        p = CubePlacement {
-            xy: [0.0, 0.0],
-            yaw: 0.0,
-            half: 0.021,
-        };
-    }
-    Cube::build(bodies, colliders, p)
 }
 
 /// (success, progress): the cube's height above its rest height against the paper's bar.
