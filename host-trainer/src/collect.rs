@@ -4,8 +4,8 @@
 //! joints from a control step uniform in [1, 5] (`FaultSpec::sample`). Faulty episodes are kept
 //! whatever their outcome.
 //!
-//! Episodes run in parallel (`sim_host::check::par_map`, one `Env` and one controller per
-//! worker thread), are recorded by `sim_host::dataset::record_episode` and written in
+//! Episodes run in parallel (a local rayon pool of `threads` workers, one `Env` and one
+//! controller per worker task), are recorded by `sim_host::dataset::record_episode` and written in
 //! sim-host's episode format, one file per task × set, with the controller, the collection seed
 //! and the counts in the file's metadata.
 //!
@@ -21,8 +21,8 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use sim_host::check::par_map;
 use sim_host::dataset::{record_episode, EpisodeRecord};
 use sim_host::{Env, EnvConfig, EnvPreset, FaultKind, FaultSpec, ParamRanges, Task};
 
@@ -227,6 +227,14 @@ pub fn default_threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
+/// A local rayon pool of `threads` workers (at least 1), what a `threads` setting means.
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .map_err(|e| format!("cannot start {threads} worker threads: {e}"))
+}
+
 /// The name of a set: `normal` or the fault kind's (`stuck_at_zero`, `stuck_at_constant`).
 pub fn set_name(kind: Option<FaultKind>) -> &'static str {
     kind.map_or("normal", FaultKind::name)
@@ -323,16 +331,16 @@ fn run_jobs(
             controller: make_controller(cfg.controller, cfg.task, &cfg.models_dir)?,
         })
     };
-    par_map(
-        jobs,
-        cfg.threads,
-        &init,
-        &|w: &mut Result<Worker, String>, (seed, fault): &(u64, Option<FaultSpec>)| {
-            let w = w.as_mut().map_err(|e| e.clone())?;
-            run_one(&mut w.env, w.controller.as_mut(), *seed, fault.clone())
-        },
-        &|| pb.inc(1),
-    )
+    thread_pool(cfg.threads)?.install(|| {
+        jobs.par_iter()
+            .map_init(init, |w, (seed, fault)| {
+                let w = w.as_mut().map_err(|e| e.clone())?;
+                let r = run_one(&mut w.env, w.controller.as_mut(), *seed, fault.clone())?;
+                pb.inc(1);
+                Ok(r)
+            })
+            .collect()
+    })
 }
 
 /// Records one episode of `controller` on `env` from `seed` with an optional fault.

@@ -1,10 +1,9 @@
 //! Scripted-controller checks: success rate per task, and how each fault kind on each joint
-//! changes it. Episodes run in parallel on std threads, one `Env` per thread and task.
-
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+//! changes it. Episodes run in parallel on a local rayon pool, results in job order, one `Env`
+//! per worker and task.
 
 use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::env::{Env, EnvConfig};
@@ -41,58 +40,16 @@ pub struct JobResult {
     pub peak_speed_ratio: f32,
 }
 
-/// Maps `f` over `items` on `threads` worker threads. Each thread owns a state made by `init`
-/// (e.g. its `Env`s). `tick` is called after each item. Results keep the input order.
-pub fn par_map<T: Sync, R: Send, S>(
-    items: &[T],
-    threads: usize,
-    init: &(dyn Fn() -> S + Sync),
-    f: &(dyn Fn(&mut S, &T) -> Result<R, String> + Sync),
-    tick: &(dyn Fn() + Sync),
-) -> Result<Vec<R>, String> {
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<R>>> = Mutex::new((0..items.len()).map(|_| None).collect());
-    let error: Mutex<Option<String>> = Mutex::new(None);
-    std::thread::scope(|s| {
-        for _ in 0..threads.max(1) {
-            s.spawn(|| {
-                let mut state = init();
-                loop {
-                    if error.lock().map(|e| e.is_some()).unwrap_or(true) {
-                        break;
-                    }
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(item) = items.get(i) else { break };
-                    match f(&mut state, item) {
-                        Ok(r) => {
-                            if let Ok(mut v) = results.lock() {
-                                v[i] = Some(r);
-                            }
-                            tick();
-                        }
-                        Err(e) => {
-                            if let Ok(mut slot) = error.lock() {
-                                *slot = Some(e);
-                            }
-                            break;
-                        }
-                    }
-                }
-            });
-        }
-    });
-    if let Some(e) = error.into_inner().unwrap_or_else(|p| p.into_inner()) {
-        return Err(e);
-    }
-    results
-        .into_inner()
-        .unwrap_or_else(|p| p.into_inner())
-        .into_iter()
-        .map(|r| r.ok_or_else(|| "an item did not run".to_string()))
-        .collect()
+/// A local rayon pool of `threads` worker threads (at least 1): what `--threads` means for
+/// the commands that run episodes in parallel.
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.max(1))
+        .build()
+        .map_err(|e| format!("cannot start {threads} worker threads: {e}"))
 }
 
-/// Per-thread cache of one `Env` per task.
+/// Per-worker cache of one `Env` per task (rayon's `map_init` state).
 pub struct EnvCache<'a> {
     make_cfg: &'a (dyn Fn(Task) -> EnvConfig + Sync),
     envs: Vec<(Task, Env)>,
@@ -128,24 +85,26 @@ pub fn run_jobs(
     make_cfg: &(dyn Fn(Task) -> EnvConfig + Sync),
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<JobResult>, String> {
-    par_map(
-        jobs,
-        threads,
-        &|| EnvCache::new(make_cfg),
-        &|cache: &mut EnvCache<'_>, job: &Job| {
-            let env = cache.get(job.task)?;
-            let o = run_episode(env, job.seed, job.fault.clone(), |_, _| {})
-                .map_err(|e| e.to_string())?;
-            Ok(JobResult {
-                success: o.success,
-                progress: o.progress,
-                ret: o.ret,
-                stopped: o.protective_stop.is_some(),
-                peak_speed_ratio: o.peak_speed.0,
-            })
-        },
-        tick,
-    )
+    thread_pool(threads)?.install(|| {
+        jobs.par_iter()
+            .map_init(
+                || EnvCache::new(make_cfg),
+                |cache, job| {
+                    let env = cache.get(job.task)?;
+                    let o = run_episode(env, job.seed, job.fault.clone(), |_, _| {})
+                        .map_err(|e| e.to_string())?;
+                    tick();
+                    Ok(JobResult {
+                        success: o.success,
+                        progress: o.progress,
+                        ret: o.ret,
+                        stopped: o.protective_stop.is_some(),
+                        peak_speed_ratio: o.peak_speed.0,
+                    })
+                },
+            )
+            .collect()
+    })
 }
 
 /// Settings of a check run.

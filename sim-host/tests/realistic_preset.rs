@@ -8,7 +8,8 @@
 
 use can_dbc::{Dbc, NumericValue};
 use rand::SeedableRng;
-use sim_host::check::par_map;
+use rayon::prelude::*;
+use sim_host::check::thread_pool;
 use sim_host::dataset::{record_episode, EpisodeRecord};
 use sim_host::reflex::{StopReason, VELOCITY_LIMITS};
 use sim_host::scripted::Scripted;
@@ -98,17 +99,20 @@ fn realistic_episodes_stay_within_the_dbc_ranges() {
         }
     }
     let make = |t: Task| realistic(t);
-    let records = par_map(
-        &jobs,
-        2,
-        &|| sim_host::check::EnvCache::new(&make),
-        &|cache, (task, seed, fault): &(Task, u64, Option<FaultSpec>)| {
-            let env = cache.get(*task)?;
-            Ok(scripted(env, *seed, fault.clone()))
-        },
-        &|| {},
-    )
-    .unwrap();
+    let records: Vec<EpisodeRecord> = thread_pool(2)
+        .unwrap()
+        .install(|| {
+            jobs.par_iter()
+                .map_init(
+                    || sim_host::check::EnvCache::new(&make),
+                    |cache, (task, seed, fault)| {
+                        let env = cache.get(*task)?;
+                        Ok::<_, String>(scripted(env, *seed, fault.clone()))
+                    },
+                )
+                .collect::<Result<_, _>>()
+        })
+        .unwrap();
     let mut worst = [0.0f64; EXO_DIM];
     let mut stops: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
     for ((task, _, fault), rec) in jobs.iter().zip(&records) {

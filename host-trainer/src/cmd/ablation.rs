@@ -9,6 +9,7 @@ use host_trainer::experiment::ablation::{self, AblationEntry, VariantFile};
 use host_trainer::experiment::run::prepare_task;
 use host_trainer::experiment::Profile;
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use sim_host::Task;
 
 /// Arguments of `ablation`.
@@ -94,16 +95,19 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
         bar.set_style(s);
     }
     bar.set_prefix("ablation");
-    let entries: Vec<AblationEntry> = sim_host::check::par_map(
-        &jobs,
-        cfg.protocol.threads,
-        &|| (),
-        &|_: &mut (), &(r, t, v): &(usize, usize, usize)| {
-            ablation::run_variant(&cfg, &file.variant[v], &data[t], r)
-        },
-        &|| bar.inc(1),
-    )
-    .map_err(anyhow::Error::msg)?;
+    let entries: Vec<AblationEntry> = host_trainer::collect::thread_pool(cfg.protocol.threads)
+        .and_then(|pool| {
+            pool.install(|| {
+                jobs.par_iter()
+                    .map(|&(r, t, v)| {
+                        let e = ablation::run_variant(&cfg, &file.variant[v], &data[t], r)?;
+                        bar.inc(1);
+                        Ok(e)
+                    })
+                    .collect::<Result<_, String>>()
+            })
+        })
+        .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     let rows = ablation::summarise(&entries, &file.variant);
     let md = ablation::markdown(&rows);

@@ -23,6 +23,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim_host::{Env, Task};
 
@@ -529,22 +530,23 @@ pub fn run_experiment_resuming(
             .iter()
             .map(|d| split(cfg, d.normal.len(), round))
             .collect::<Result<_, _>>()?;
-        let results: Vec<(MethodScores, Option<AvrilArtifacts>)> = sim_host::check::par_map(
-            &jobs,
-            cfg.protocol.threads,
-            &|| (),
-            &|_: &mut (), &(t, m): &(usize, Method)| {
-                run_method(
-                    config_of(t, m),
-                    &data[t],
-                    &splits[t],
-                    m,
-                    round,
-                    round == first,
-                )
-            },
-            &|| bar.inc(1),
-        )?;
+        let results: Vec<(MethodScores, Option<AvrilArtifacts>)> =
+            crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
+                jobs.par_iter()
+                    .map(|&(t, m)| {
+                        let r = run_method(
+                            config_of(t, m),
+                            &data[t],
+                            &splits[t],
+                            m,
+                            round,
+                            round == first,
+                        )?;
+                        bar.inc(1);
+                        Ok::<_, String>(r)
+                    })
+                    .collect::<Result<_, _>>()
+            })?;
         let mut per_task: Vec<Vec<(Method, MethodScores)>> = vec![Vec::new(); data.len()];
         for (&(t, m), (scores, art)) in jobs.iter().zip(results) {
             let r = assess(config_of(t, m), &data[t], round, m, &scores)?;

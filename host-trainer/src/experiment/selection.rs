@@ -22,6 +22,7 @@
 //! `holdout_episodes` of round 0's training episodes; the rounds' held-out normal sets may
 //! overlap them (normal data only; the same for every method).
 
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
@@ -631,15 +632,12 @@ pub fn select_task(
         .iter()
         .flat_map(|&m| candidates(cfg, task, m).into_iter().map(move |c| (m, c)))
         .collect();
-    let results = sim_host::check::par_map(
-        &jobs,
-        cfg.protocol.threads,
-        &|| (),
-        &|_: &mut (), (m, c): &(Method, Choice)| {
-            Ok::<_, String>(assess_candidate(cfg, task, *m, c, &fit, val, &hold))
-        },
-        &|| {},
-    )?;
+    let results: Vec<CandidateResult> =
+        crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
+            jobs.par_iter()
+                .map(|(m, c)| assess_candidate(cfg, task, *m, c, &fit, val, &hold))
+                .collect()
+        });
     let mut out = Vec::new();
     for &m in methods {
         let candidates: Vec<CandidateResult> = jobs

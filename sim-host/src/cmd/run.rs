@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 
-use sim_host::check::{par_map, EnvCache};
+use rayon::prelude::*;
+use sim_host::check::{thread_pool, EnvCache};
 use sim_host::cli::{at_least_one, EnvArgs, FaultArgs, FaultChoice};
 use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
 use sim_host::scripted::Scripted;
@@ -111,19 +112,27 @@ pub fn run(a: RunArgs) -> Result<()> {
         .collect();
     let pb = bar(jobs.len(), "run");
     let make = |_t: Task| cfg.clone();
-    let records = par_map(
-        &jobs,
-        threads(a.threads),
-        &|| EnvCache::new(&make),
-        &|cache: &mut EnvCache<'_>, (seed, fault): &(u64, Option<FaultSpec>)| {
-            let env = cache.get(task)?;
-            let mut ctl = Scripted::new(task);
-            record_episode(env, *seed, fault.clone(), |e| ctl.act(&e.privileged()))
-                .map_err(|e| e.to_string())
-        },
-        &|| pb.inc(1),
-    )
-    .map_err(anyhow::Error::msg)?;
+    let records = thread_pool(threads(a.threads))
+        .and_then(|pool| {
+            pool.install(|| {
+                jobs.par_iter()
+                    .map_init(
+                        || EnvCache::new(&make),
+                        |cache, (seed, fault)| {
+                            let env = cache.get(task)?;
+                            let mut ctl = Scripted::new(task);
+                            let r = record_episode(env, *seed, fault.clone(), |e| {
+                                ctl.act(&e.privileged())
+                            })
+                            .map_err(|e| e.to_string())?;
+                            pb.inc(1);
+                            Ok(r)
+                        },
+                    )
+                    .collect::<Result<Vec<_>, String>>()
+            })
+        })
+        .map_err(anyhow::Error::msg)?;
     pb.finish_and_clear();
     let total = records.len();
     let ok = records.iter().filter(|r| r.final_success()).count();
