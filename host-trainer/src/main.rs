@@ -27,6 +27,9 @@ enum Command {
     Pipeline(cmd::pipeline::PipelineArgs),
     /// Join pipeline runs that are slices of one protocol into one run folder.
     Merge(cmd::pipeline::MergeArgs),
+    /// Severity sweeps over a finished pipeline run: AUC_a against a fault parameter (g, b, d,
+    /// c), one line per method, the run's methods refitted on its normal episodes.
+    Sweep(cmd::sweep::SweepArgs),
     /// AVRIL alone under variants of its configuration (the paper's open readings).
     Ablation(cmd::ablation::AblationArgs),
     /// Record SAC-driven (or scripted) episodes, optionally faulty, as an episode file and a
@@ -56,6 +59,7 @@ fn main() {
         Command::Collect(a) => cmd::collect::run(a),
         Command::Pipeline(a) => cmd::pipeline::run(a),
         Command::Merge(a) => cmd::pipeline::merge(a),
+        Command::Sweep(a) => cmd::sweep::run(a),
         Command::Ablation(a) => cmd::ablation::run(a),
         Command::Record(a) => cmd::record::run(a),
         Command::Export(a) => cmd::export::run(a),

@@ -7,32 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-const CONFIG: &str = r#"
-[collect]
-episodes = 12
-controller = "scripted"
-[protocol]
-rounds = 3
-train_episodes = 6
-val_episodes = 2
-eval_episodes = 6
-threads = 1
-[avril.train]
-max_epochs = 4
-[lstm_ae]
-max_epochs = 2
-hidden = 16
-[ocsvm]
-max_points = 150
-[ocsvm_rbf]
-max_points = 150
-[selection]
-holdout_episodes = 2
-lstm_hidden = [16]
-# Small AVRIL grids keep the test quick; the resume logic does not depend on their size.
-avril_contrast_weights = [1.0]
-avril_contrast_noise_min = [0.1]
-"#;
+const CONFIG: &str = include_str!("data/tiny-pipeline.toml");
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));

@@ -5,6 +5,7 @@ pub mod export;
 pub mod pipeline;
 pub mod record;
 pub mod sac;
+pub mod sweep;
 pub mod upgrade;
 
 /// A count that must be at least 1 (rounds, episodes, threads).

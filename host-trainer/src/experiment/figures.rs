@@ -219,16 +219,24 @@ fn boxes_panel<DB: DrawingBackend>(
         }
     }
     if legend {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK.mix(0.4))
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(e2s)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight)?;
     }
     Ok(())
+}
+
+/// The figures' legend box: white, framed, 13 px labels.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    at: SeriesLabelPosition,
+) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(at)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK.mix(0.4))
+        .label_font(("sans-serif", 13))
+        .draw()
+        .map_err(e2s)
 }
 
 /// The tasks present in `v`, in key order.
@@ -388,14 +396,7 @@ fn fig3<DB: DrawingBackend>(
             .map_err(e2s)?
             .label("injection")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK.mix(0.6)));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK.mix(0.4))
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(e2s)?;
+        draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     }
     Ok(())
 }
@@ -430,5 +431,102 @@ pub fn write_fig3(dir: &Path, traces: &[(String, RewardTrace)]) -> Result<Vec<Pa
         (600 * traces.len() as u32, 420),
         &|r| fig3(r, traces),
         &|r| fig3(r, traces),
+    )
+}
+
+/// One task's curves of a severity figure: per method, (severity value, mean AUC_a) points.
+#[derive(Debug, Clone, Default)]
+pub struct SeverityPanel {
+    /// Task.
+    pub task: String,
+    /// Per method, its points in value order.
+    pub curves: Vec<(Method, Vec<(f64, f64)>)>,
+}
+
+/// A colour per method (plotters' 99-colour palette, in `Method::ALL` order), so a method keeps
+/// its colour across figures.
+fn method_colour(m: Method) -> RGBColor {
+    let i = Method::ALL.iter().position(|&x| x == m).unwrap_or(0);
+    let (r, g, b) = Palette99::pick(i).rgb();
+    RGBColor(r, g, b)
+}
+
+fn severity<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    x_desc: &str,
+    panels: &[SeverityPanel],
+) -> Result<(), String> {
+    let points = || {
+        panels
+            .iter()
+            .flat_map(|p| p.curves.iter().flat_map(|c| &c.1))
+    };
+    let y = y_range(points().map(|p| p.1));
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for p in points() {
+        lo = lo.min(p.0);
+        hi = hi.max(p.0);
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    let areas = root.split_evenly((1, panels.len().max(1)));
+    for (i, (p, area)) in panels.iter().zip(areas.iter()).enumerate() {
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("{}, {title}", p.task), ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(44)
+            .build_cartesian_2d((lo - pad)..(hi + pad), y.0..y.1)
+            .map_err(e2s)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc("AUC_a")
+            .draw()
+            .map_err(e2s)?;
+        chart
+            .draw_series(LineSeries::new(
+                [(lo - pad, 0.5f32), (hi + pad, 0.5f32)],
+                BLACK.mix(0.3),
+            ))
+            .map_err(e2s)?;
+        for (m, pts) in &p.curves {
+            let colour = method_colour(*m);
+            let xy: Vec<(f64, f32)> = pts.iter().map(|&(x, a)| (x, a as f32)).collect();
+            let series = chart
+                .draw_series(LineSeries::new(xy.iter().copied(), colour.stroke_width(2)))
+                .map_err(e2s)?;
+            if i == 0 {
+                series.label(m.label()).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+            }
+            chart
+                .draw_series(xy.iter().map(|&c| Circle::new(c, 3, colour.filled())))
+                .map_err(e2s)?;
+        }
+        if i == 0 {
+            draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
+        }
+    }
+    Ok(())
+}
+
+/// A severity sweep's figure into `<stem>.{svg,png}`: AUC_a against the swept value, a line
+/// per method, a panel per task, chance (0.5) marked.
+pub fn write_severity(
+    stem: &Path,
+    title: &str,
+    x_desc: &str,
+    panels: &[SeverityPanel],
+) -> Result<Vec<PathBuf>, String> {
+    both(
+        stem,
+        (600 * panels.len().max(1) as u32, 450),
+        &|r| severity(r, title, x_desc, panels),
+        &|r| severity(r, title, x_desc, panels),
     )
 }

@@ -9,7 +9,8 @@
 //! - [`tables`]: JSON and CSV tables, the per-window score files and the summary table;
 //! - [`figures`]: Fig. 5-style box plots, the Fig. 6 prior ablation and the Fig. 3 reward trace
 //!   (plotters, SVG and PNG);
-//! - [`run`]: the whole pipeline into a run folder (its layout is documented there).
+//! - [`run`]: the whole pipeline into a run folder (its layout is documented there);
+//! - [`sweep`]: severity sweeps over a finished run (AUC_a against a fault parameter).
 
 pub mod ablation;
 pub mod config;
@@ -17,6 +18,7 @@ pub mod evaluate;
 pub mod figures;
 pub mod run;
 pub mod selection;
+pub mod sweep;
 pub mod tables;
 
 pub use config::{PipelineConfig, Profile};

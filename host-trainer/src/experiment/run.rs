@@ -17,6 +17,7 @@
 //! <run>/episode_alarm.csv                             per-episode operating points (1 %, 5 %)
 //! <run>/summary.txt                                   the printed table
 //! <run>/fig5_auc_boxplot.{svg,png}, fig6_prior_ablation.{svg,png}, fig3_reward_trace.{svg,png}
+//! <run>/sweep.csv, sweep_<kind>.{svg,png}, sweep_data/   `host-trainer sweep` ([`super::sweep`])
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -60,7 +61,8 @@ fn err(e: impl std::fmt::Display) -> String {
     e.to_string()
 }
 
-fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
+/// The collection configuration of `task` in a run of `cfg`.
+pub(crate) fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
     let models = PathBuf::from(&cfg.collect.models_dir);
     CollectConfig {
         controller: resolve_controller(cfg.collect.controller, task, &models),
@@ -77,7 +79,7 @@ fn collect_config(cfg: &PipelineConfig, task: Task) -> CollectConfig {
 }
 
 /// Why an episode set on disk is not what `ccfg` would collect, if it is not.
-fn mismatch(
+pub(crate) fn mismatch(
     ccfg: &CollectConfig,
     kind: Option<sim_host::FaultKind>,
     set: &crate::dataset::EpisodeSet,
@@ -170,6 +172,22 @@ pub fn prepare_task(
 /// naming the folder when the files do not match `cfg`.
 pub fn load_task(cfg: &PipelineConfig, task: Task, data_dir: &Path) -> Result<TaskData, String> {
     task_data(cfg, task, data_dir, false, false).map(|(d, _)| d)
+}
+
+/// A task's normal episodes from `data_dir` as a finished run wrote them (as the detector
+/// receives them); refused, naming the file, when they are not what `cfg` collects.
+pub fn load_normal(
+    cfg: &PipelineConfig,
+    task: Task,
+    data_dir: &Path,
+) -> Result<Vec<Episode>, String> {
+    let ccfg = collect_config(cfg, task);
+    let path = set_path(data_dir, task, None);
+    let set = read_episodes(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    match mismatch(&ccfg, None, &set) {
+        Some(why) => Err(format!("{}: {why}", path.display())),
+        None => Ok(cfg.collect.sensor.received(set.episodes())),
+    }
 }
 
 fn task_data(
@@ -385,6 +403,101 @@ fn selection_stage(
     Ok(selection)
 }
 
+/// The (task, method) trainings of a run, each with its selected configuration (the
+/// selection's choice applied to the shared protocol): what the pipeline fits every round, and
+/// what a severity sweep refits from a finished run's records.
+pub struct Fits {
+    /// (index into the tasks' data, method), in fitting order.
+    pub jobs: Vec<(usize, Method)>,
+    configs: Vec<PipelineConfig>,
+}
+
+/// A round's splits (one per task) and every job's scores (with round-0 AVRIL artefacts when
+/// asked for), in job order.
+pub type RoundFits = (Vec<Split>, Vec<(MethodScores, Option<AvrilArtifacts>)>);
+
+impl Fits {
+    /// Every task × `methods`, configured by `selection` (no record: `cfg` as it is).
+    pub fn new(
+        cfg: &PipelineConfig,
+        data: &[TaskData],
+        methods: &[Method],
+        selection: &[SelectionRecord],
+    ) -> Fits {
+        let jobs: Vec<(usize, Method)> = (0..data.len())
+            .flat_map(|t| methods.iter().map(move |&m| (t, m)))
+            .collect();
+        let configs = jobs
+            .iter()
+            .map(|&(t, m)| selection::configured(cfg, data[t].task, m, selection))
+            .collect();
+        Fits { jobs, configs }
+    }
+
+    /// The configuration task `t` × `m` runs with (`cfg` for a job not in the list).
+    pub fn config_of<'a>(
+        &'a self,
+        cfg: &'a PipelineConfig,
+        t: usize,
+        m: Method,
+    ) -> &'a PipelineConfig {
+        self.jobs
+            .iter()
+            .position(|&j| j == (t, m))
+            .map_or(cfg, |i| &self.configs[i])
+    }
+
+    /// Round `round`: every job fitted on the round's normal split and scored on every episode
+    /// of its task (`protocol.threads` workers); `done` is called after each job.
+    pub fn round(
+        &self,
+        cfg: &PipelineConfig,
+        data: &[TaskData],
+        round: usize,
+        keep_artifacts: bool,
+        done: &(dyn Fn() + Sync),
+    ) -> Result<RoundFits, String> {
+        let splits: Vec<Split> = data
+            .iter()
+            .map(|d| split(cfg, d.normal.len(), round))
+            .collect::<Result<_, _>>()?;
+        let results: Vec<(MethodScores, Option<AvrilArtifacts>)> =
+            crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
+                self.jobs
+                    .par_iter()
+                    .map(|&(t, m)| {
+                        let r = run_method(
+                            self.config_of(cfg, t, m),
+                            &data[t],
+                            &splits[t],
+                            m,
+                            round,
+                            keep_artifacts,
+                        )?;
+                        done();
+                        Ok::<_, String>(r)
+                    })
+                    .collect::<Result<_, _>>()
+            })?;
+        Ok((splits, results))
+    }
+}
+
+/// The progress bar of `len` trainings (hidden without `progress`).
+pub(crate) fn trainings_bar(len: usize, prefix: &'static str, progress: bool) -> ProgressBar {
+    if !progress {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(len as u64);
+    if let Ok(s) = ProgressStyle::with_template(
+        "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta} {msg}",
+    ) {
+        b.set_style(s);
+    }
+    b.set_prefix(prefix);
+    b
+}
+
 /// Runs the rounds on prepared data and writes everything into `run_dir`.
 pub fn run_experiment(
     cfg: &PipelineConfig,
@@ -469,32 +582,11 @@ pub fn run_experiment_resuming(
     for sub in ["windows", "detector"] {
         std::fs::create_dir_all(run_dir.join(sub)).map_err(err)?;
     }
-    let jobs: Vec<(usize, Method)> = (0..data.len())
-        .flat_map(|t| cfg.protocol.methods.iter().map(move |&m| (t, m)))
-        .collect();
     let selection = selection_stage(cfg, data, run_dir, progress, resume)?;
-    // Each (task, method) runs with its selected configuration; the protocol is shared.
-    let configs: Vec<PipelineConfig> = jobs
-        .iter()
-        .map(|&(t, m)| selection::configured(cfg, data[t].task, m, &selection))
-        .collect();
-    let config_of = |t: usize, m: Method| -> &PipelineConfig {
-        jobs.iter()
-            .position(|&j| j == (t, m))
-            .map_or(cfg, |i| &configs[i])
-    };
-    let bar = if progress {
-        let b = ProgressBar::new((cfg.protocol.rounds * jobs.len()) as u64);
-        if let Ok(s) = ProgressStyle::with_template(
-            "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta} {msg}",
-        ) {
-            b.set_style(s);
-        }
-        b.set_prefix("evaluate");
-        b
-    } else {
-        ProgressBar::hidden()
-    };
+    let fits = Fits::new(cfg, data, &cfg.protocol.methods, &selection);
+    let jobs = &fits.jobs;
+    let config_of = |t: usize, m: Method| fits.config_of(cfg, t, m);
+    let bar = trainings_bar(cfg.protocol.rounds * jobs.len(), "evaluate", progress);
     let mut auc = Vec::new();
     let mut alarm = Vec::new();
     let mut episode_alarm = Vec::new();
@@ -526,27 +618,7 @@ pub fn run_experiment_resuming(
             thresholds.len(),
             traces.len(),
         );
-        let splits: Vec<Split> = data
-            .iter()
-            .map(|d| split(cfg, d.normal.len(), round))
-            .collect::<Result<_, _>>()?;
-        let results: Vec<(MethodScores, Option<AvrilArtifacts>)> =
-            crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
-                jobs.par_iter()
-                    .map(|&(t, m)| {
-                        let r = run_method(
-                            config_of(t, m),
-                            &data[t],
-                            &splits[t],
-                            m,
-                            round,
-                            round == first,
-                        )?;
-                        bar.inc(1);
-                        Ok::<_, String>(r)
-                    })
-                    .collect::<Result<_, _>>()
-            })?;
+        let (splits, results) = fits.round(cfg, data, round, round == first, &|| bar.inc(1))?;
         let mut per_task: Vec<Vec<(Method, MethodScores)>> = vec![Vec::new(); data.len()];
         for (&(t, m), (scores, art)) in jobs.iter().zip(results) {
             let r = assess(config_of(t, m), &data[t], round, m, &scores)?;
