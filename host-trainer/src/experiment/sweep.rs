@@ -775,8 +775,10 @@ mod tests {
 
     #[test]
     fn the_shipped_sweep_config_is_valid() {
-        let path =
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/sweep-fault-library.toml");
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
+        let short = dir.join("sweep-fault-library-short.toml");
+        SweepConfig::from_toml(&std::fs::read_to_string(short).unwrap()).unwrap();
+        let path = dir.join("sweep-fault-library.toml");
         let c = SweepConfig::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
         let kinds: Vec<FaultKind> = c.axis.iter().map(|a| a.kind).collect();
         for k in [
