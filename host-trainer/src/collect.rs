@@ -235,6 +235,26 @@ pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
         .map_err(|e| format!("cannot start {threads} worker threads: {e}"))
 }
 
+/// `f` over `items` on a local pool of `threads` workers that take the items in list order, as
+/// from one queue (a long job early in the list starts early, as the list was ordered for), with
+/// the results in list order. rayon's `par_iter` would instead split the list in halves.
+pub fn map_in_order<T: Sync, R: Send>(
+    threads: usize,
+    items: &[T],
+    f: impl Fn(&T) -> R + Sync,
+) -> Result<Vec<R>, String> {
+    let mut out: Vec<(usize, R)> = thread_pool(threads)?.install(|| {
+        items
+            .iter()
+            .enumerate()
+            .par_bridge()
+            .map(|(i, t)| (i, f(t)))
+            .collect()
+    });
+    out.sort_unstable_by_key(|&(i, _)| i);
+    Ok(out.into_iter().map(|(_, r)| r).collect())
+}
+
 /// The name of a set: `normal` or the fault kind's (`stuck_at_zero`, `stuck_at_constant`).
 pub fn set_name(kind: Option<FaultKind>) -> &'static str {
     kind.map_or("normal", FaultKind::name)
@@ -578,6 +598,19 @@ pub fn set_name_of(kind: ControllerKind) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn map_in_order_keeps_list_order_whatever_finishes_first() {
+        let items: Vec<u64> = (0..40).collect();
+        // Early items take longest, so they finish last.
+        let out = map_in_order(2, &items, |&i| {
+            std::thread::sleep(std::time::Duration::from_millis((40 - i) / 4));
+            i * 10
+        })
+        .unwrap();
+        assert_eq!(out, items.iter().map(|i| i * 10).collect::<Vec<_>>());
+        assert!(map_in_order(1, &[] as &[u8], |&x| x).unwrap().is_empty());
+    }
 
     #[test]
     fn a_policy_of_another_observation_length_is_refused() {

@@ -22,7 +22,6 @@
 //! `holdout_episodes` of round 0's training episodes; the rounds' held-out normal sets may
 //! overlap them (normal data only; the same for every method).
 
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
@@ -633,11 +632,9 @@ pub fn select_task(
         .flat_map(|&m| candidates(cfg, task, m).into_iter().map(move |c| (m, c)))
         .collect();
     let results: Vec<CandidateResult> =
-        crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
-            jobs.par_iter()
-                .map(|(m, c)| assess_candidate(cfg, task, *m, c, &fit, val, &hold))
-                .collect()
-        });
+        crate::collect::map_in_order(cfg.protocol.threads, &jobs, |(m, c)| {
+            assess_candidate(cfg, task, *m, c, &fit, val, &hold)
+        })?;
     let mut out = Vec::new();
     for &m in methods {
         let candidates: Vec<CandidateResult> = jobs
