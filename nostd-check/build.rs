@@ -5,7 +5,7 @@ use detector_core::owned::{random_inputs, FloatMlp, OwnedModel};
 
 fn main() {
     let mlp = FloatMlp::random(38, &[64, 64], Activation::Elu, 7);
-    let model = OwnedModel::quantize_int8(&mlp, 7, OutputHead::Beta, &random_inputs(38, 128, 8))
+    let model = OwnedModel::quantize_int8(&mlp, 7, OutputHead::Beta, &random_inputs(38, 128, 8)).unwrap()
         .with_input_kind(InputKind::ObservationDelta);
     let bytes = match model.with_alarm(3, 0.3).to_bytes() {
         Ok(b) => b,

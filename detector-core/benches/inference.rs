@@ -19,6 +19,7 @@ fn all_models() -> (Vec<u8>, Vec<u8>, Vec<u8>) {
         .to_bytes()
         .expect("valid");
     let q = OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12))
+        .unwrap()
         .to_bytes()
         .expect("valid");
     let w = OwnedModel::quantize_int16x8(
@@ -29,6 +30,7 @@ fn all_models() -> (Vec<u8>, Vec<u8>, Vec<u8>) {
         WeightScales::PerChannel,
         1.0,
     )
+    .unwrap()
     .to_bytes()
     .expect("valid");
     (f, q, w)

@@ -38,6 +38,7 @@ fn main() {
             "f32" => OwnedModel::from_f32(&mlp, 1, OutputHead::Beta),
             "int8" => {
                 OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &random_inputs(19, 256, 12))
+                    .unwrap()
             }
             "int16x8" => OwnedModel::quantize_int16x8(
                 &mlp,
@@ -46,7 +47,8 @@ fn main() {
                 &random_inputs(19, 256, 12),
                 detector_core::owned::WeightScales::PerChannel,
                 1.0,
-            ),
+            )
+            .unwrap(),
             other => {
                 eprintln!("numeric must be f32, int8 or int16x8, got {other:?}");
                 std::process::exit(2);

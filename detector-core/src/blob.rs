@@ -1084,7 +1084,8 @@ mod tests {
                 0xA11CE,
                 OutputHead::Beta,
                 &random_inputs(19, 64, 1),
-            ),
+            )
+            .unwrap(),
             Numeric::Int16x8 => OwnedModel::quantize_int16x8(
                 &mlp,
                 0xA11CE,
@@ -1092,7 +1093,8 @@ mod tests {
                 &random_inputs(19, 64, 1),
                 crate::owned::WeightScales::PerChannel,
                 1.0,
-            ),
+            )
+            .unwrap(),
         }
         .with_alarm(3, 0.42)
     }
@@ -1103,7 +1105,9 @@ mod tests {
         let calib = random_inputs(38, 64, 1);
         match numeric {
             Numeric::F32 => OwnedModel::from_f32(&mlp, 0xA11CE, OutputHead::Beta),
-            Numeric::Int8 => OwnedModel::quantize_int8(&mlp, 0xA11CE, OutputHead::Beta, &calib),
+            Numeric::Int8 => {
+                OwnedModel::quantize_int8(&mlp, 0xA11CE, OutputHead::Beta, &calib).unwrap()
+            }
             Numeric::Int16x8 => OwnedModel::quantize_int16x8(
                 &mlp,
                 0xA11CE,
@@ -1111,7 +1115,8 @@ mod tests {
                 &calib,
                 crate::owned::WeightScales::PerChannel,
                 1.0,
-            ),
+            )
+            .unwrap(),
         }
         .with_input_kind(InputKind::ObservationDelta)
         .with_alarm(3, 0.42)

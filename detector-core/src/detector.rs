@@ -577,7 +577,7 @@ mod tests {
         let ep = episode(99);
         [
             OwnedModel::from_f32(&mlp, 3, OutputHead::Beta),
-            OwnedModel::quantize_int8(&mlp, 3, OutputHead::Beta, &calib),
+            OwnedModel::quantize_int8(&mlp, 3, OutputHead::Beta, &calib).unwrap(),
             OwnedModel::quantize_int16x8(
                 &mlp,
                 3,
@@ -585,7 +585,8 @@ mod tests {
                 &calib,
                 WeightScales::PerChannel,
                 4.0,
-            ),
+            )
+            .unwrap(),
         ]
         .into_iter()
         .map(|m| {

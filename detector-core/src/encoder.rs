@@ -439,6 +439,7 @@ mod tests {
                 .to_bytes()
                 .unwrap();
             let qb = OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib)
+                .unwrap()
                 .to_bytes()
                 .unwrap();
             let (fe, qe) = (
@@ -468,15 +469,18 @@ mod tests {
             let calib = crate::owned::random_inputs(19, 512, seed ^ 0x5eed);
             let bytes = |m: OwnedModel| m.to_bytes().unwrap();
             let fb = bytes(OwnedModel::from_f32(&mlp, 1, OutputHead::Beta));
-            let qb = bytes(OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib));
-            let wb = bytes(OwnedModel::quantize_int16x8(
-                &mlp,
-                1,
-                OutputHead::Beta,
-                &calib,
-                crate::owned::WeightScales::PerChannel,
-                1.0,
-            ));
+            let qb = bytes(OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib).unwrap());
+            let wb = bytes(
+                OwnedModel::quantize_int16x8(
+                    &mlp,
+                    1,
+                    OutputHead::Beta,
+                    &calib,
+                    crate::owned::WeightScales::PerChannel,
+                    1.0,
+                )
+                .unwrap(),
+            );
             let (fe, qe, we) = (
                 RewardEncoder::from_bytes(&fb).unwrap(),
                 RewardEncoder::from_bytes(&qb).unwrap(),

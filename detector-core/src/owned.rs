@@ -133,7 +133,74 @@ impl FloatMlp {
             .map(|((o, m), s)| (o - m) / s)
             .collect()
     }
+
+    /// Checks that the normalisation and every layer agree in size, as quantization needs
+    /// (the fields are public, so nothing else guarantees it).
+    pub fn check_shape(&self) -> Result<(), QuantizeError> {
+        if self.norm_std.len() != self.norm_mean.len() {
+            return Err(QuantizeError::Normalisation {
+                mean: self.norm_mean.len(),
+                std: self.norm_std.len(),
+            });
+        }
+        let mut inputs = self.input_dim();
+        for (i, l) in self.layers.iter().enumerate() {
+            let shape = |what, expected, found| QuantizeError::Shape {
+                layer: i,
+                what,
+                expected,
+                found,
+            };
+            if l.in_dim != inputs {
+                return Err(shape("inputs", inputs, l.in_dim));
+            }
+            if l.weights.len() != l.in_dim * l.out_dim {
+                return Err(shape("weights", l.in_dim * l.out_dim, l.weights.len()));
+            }
+            if l.bias.len() != l.out_dim {
+                return Err(shape("biases", l.out_dim, l.bias.len()));
+            }
+            inputs = l.out_dim;
+        }
+        Ok(())
+    }
 }
+
+/// Why an MLP could not be quantized.
+#[derive(Debug, Clone, PartialEq)]
+pub enum QuantizeError {
+    /// `norm_mean` and `norm_std` differ in length.
+    Normalisation { mean: usize, std: usize },
+    /// A layer's size disagrees with its neighbours or with its own dimensions.
+    Shape {
+        layer: usize,
+        what: &'static str,
+        expected: usize,
+        found: usize,
+    },
+    /// A layer's int8 weights could not be laid out as the blob stores them.
+    Layout { layer: usize, error: PackError },
+}
+
+impl std::fmt::Display for QuantizeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            QuantizeError::Normalisation { mean, std } => write!(
+                f,
+                "the normalisation has {mean} means but {std} standard deviations"
+            ),
+            QuantizeError::Shape {
+                layer,
+                what,
+                expected,
+                found,
+            } => write!(f, "layer {layer}: {found} {what}, expected {expected}"),
+            QuantizeError::Layout { layer, error } => write!(f, "layer {layer}: {error}"),
+        }
+    }
+}
+
+impl std::error::Error for QuantizeError {}
 
 /// How int8 weight scales are shared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -263,7 +330,7 @@ impl OwnedModel {
         model_id: u32,
         head: OutputHead,
         calibration: &[f32],
-    ) -> Self {
+    ) -> Result<Self, QuantizeError> {
         Self::quantize_int8_with(mlp, model_id, head, calibration, WeightScales::PerChannel)
     }
 
@@ -274,7 +341,8 @@ impl OwnedModel {
         head: OutputHead,
         calibration: &[f32],
         scales: WeightScales,
-    ) -> Self {
+    ) -> Result<Self, QuantizeError> {
+        mlp.check_shape()?;
         let dim = mlp.input_dim().max(1);
         let mut xs: Vec<Vec<f32>> = calibration
             .chunks_exact(dim)
@@ -285,9 +353,9 @@ impl OwnedModel {
         let mut in_q = input_quant;
         let mut layers = Vec::with_capacity(mlp.layers.len());
         let Some((last, hidden)) = mlp.layers.split_last() else {
-            return Self::new(model_id, Numeric::Int8, head, mlp, layers);
+            return Ok(Self::new(model_id, Numeric::Int8, head, mlp, layers));
         };
-        for layer in hidden {
+        for (i, layer) in hidden.iter().enumerate() {
             let (pre, post) = pre_and_post(layer, &xs);
             let (plo, phi) = min_max(pre.iter().flatten().copied());
             let (alo, ahi) = min_max(post.iter().flatten().copied());
@@ -317,17 +385,23 @@ impl OwnedModel {
             } else {
                 Vec::new()
             };
-            let parts = parts.in_int8_layout(layer, in_q.zero_point);
+            let parts = parts
+                .in_int8_layout(layer, in_q.zero_point)
+                .map_err(|error| QuantizeError::Layout { layer: i, error })?;
             layers.push(parts.stored(layer, (in_q.zero_point, pre_q.zero_point), lut));
             in_q = post_q;
             xs = post;
         }
-        let (output, output_scale) = output_layer(last, scales, in_q, true);
+        let (output, output_scale) =
+            output_layer(last, scales, in_q, true).map_err(|error| QuantizeError::Layout {
+                layer: hidden.len(),
+                error,
+            })?;
         layers.push(output);
         let mut m = Self::new(model_id, Numeric::Int8, head, mlp, layers);
         m.input_quant = input_quant;
         m.output_scale = output_scale;
-        m
+        Ok(m)
     }
 
     /// Sets what the encoder reads (the default is [`InputKind::Observation`]). The MLP and
@@ -406,19 +480,19 @@ fn output_layer(
     scales: WeightScales,
     input: QuantParams,
     int8: bool,
-) -> (OwnedLayer, [f32; OUTPUT_DIM]) {
+) -> Result<(OwnedLayer, [f32; OUTPUT_DIM]), PackError> {
     let mut parts = integer_layer(layer, scales, input.scale, None);
     if int8 {
-        parts = parts.in_int8_layout(layer, input.zero_point);
+        parts = parts.in_int8_layout(layer, input.zero_point)?;
     }
     let mut output_scale = [1.0; OUTPUT_DIM];
     for (o, s) in output_scale.iter_mut().zip(&parts.accumulator_scales) {
         *o = *s as f32;
     }
-    (
+    Ok((
         parts.stored(layer, (input.zero_point, 0), Vec::new()),
         output_scale,
-    )
+    ))
 }
 
 /// The quantized parts of one layer.
@@ -438,17 +512,19 @@ struct IntegerLayer {
 impl IntegerLayer {
     /// The layer as an int8 blob stores it: the input zero point folded into the bias and the
     /// weights in the layout of [`crate::int8_weights`].
-    fn in_int8_layout(mut self, layer: &FloatLayer, input_zero_point: i32) -> Self {
+    fn in_int8_layout(
+        mut self,
+        layer: &FloatLayer,
+        input_zero_point: i32,
+    ) -> Result<Self, PackError> {
         let n = layer.in_dim.max(1);
         for (b, row) in self.bias.iter_mut().zip(self.weights.chunks_exact(n)) {
             *b = crate::int8_weights::folded_bias(*b, row, input_zero_point);
         }
         let mut packed = vec![0u8; crate::int8_weights::packed_len(layer.in_dim, layer.out_dim)];
-        // `integer_layer` clamps every weight to [-127, 127] and sizes the rows from the layer.
-        crate::int8_weights::pack(&self.weights, layer.in_dim, layer.out_dim, &mut packed)
-            .expect("calibrated int8 weights are in [-127, 127], in_dim × out_dim of them");
+        crate::int8_weights::pack(&self.weights, layer.in_dim, layer.out_dim, &mut packed)?;
         self.weights = packed;
-        self
+        Ok(self)
     }
 
     /// The stored layer, with its (input, output) zero points and activation table.
@@ -536,7 +612,8 @@ impl OwnedModel {
         calibration: &[f32],
         scales: WeightScales,
         headroom: f32,
-    ) -> Self {
+    ) -> Result<Self, QuantizeError> {
+        mlp.check_shape()?;
         let headroom = if headroom.is_finite() && headroom >= 1.0 {
             headroom
         } else {
@@ -552,7 +629,7 @@ impl OwnedModel {
         let mut s_in = input_scale;
         let mut layers = Vec::with_capacity(mlp.layers.len());
         let Some((last, hidden)) = mlp.layers.split_last() else {
-            return Self::new(model_id, Numeric::Int16x8, head, mlp, layers);
+            return Ok(Self::new(model_id, Numeric::Int16x8, head, mlp, layers));
         };
         for layer in hidden {
             let (pre, post) = pre_and_post(layer, &xs);
@@ -582,7 +659,13 @@ impl OwnedModel {
             scale: s_in,
             zero_point: 0,
         };
-        let (output, output_scale) = output_layer(last, scales, symmetric, false);
+        let (output, output_scale) =
+            output_layer(last, scales, symmetric, false).map_err(|error| {
+                QuantizeError::Layout {
+                    layer: hidden.len(),
+                    error,
+                }
+            })?;
         layers.push(output);
         let mut m = Self::new(model_id, Numeric::Int16x8, head, mlp, layers);
         m.input_quant = QuantParams {
@@ -590,7 +673,7 @@ impl OwnedModel {
             zero_point: 0,
         };
         m.output_scale = output_scale;
-        m
+        Ok(m)
     }
 }
 
@@ -836,19 +919,59 @@ mod upgrade_tests {
     }
 
     #[test]
+    fn a_malformed_mlp_is_refused_naming_the_layer() {
+        let good = FloatMlp::random(19, &[8], Activation::Elu, 3);
+        let calib = random_inputs(19, 16, 4);
+        let mut short_bias = good.clone();
+        short_bias.layers[1].bias.pop();
+        let mut wrong_inputs = good.clone();
+        wrong_inputs.layers[1].in_dim = 9;
+        let mut short_std = good.clone();
+        short_std.norm_std.pop();
+        for (mlp, want) in [
+            (&short_bias, "layer 1: 1 biases, expected 2"),
+            (&wrong_inputs, "layer 1: 9 inputs, expected 8"),
+            (
+                &short_std,
+                "the normalisation has 19 means but 18 standard deviations",
+            ),
+        ] {
+            let int8 = OwnedModel::quantize_int8(mlp, 1, OutputHead::Beta, &calib);
+            assert_eq!(
+                int8.map(|_| ()).map_err(|e| e.to_string()),
+                Err(want.into())
+            );
+            let int16 = OwnedModel::quantize_int16x8(
+                mlp,
+                1,
+                OutputHead::Beta,
+                &calib,
+                WeightScales::PerChannel,
+                1.0,
+            );
+            assert_eq!(
+                int16.map(|_| ()).map_err(|e| e.to_string()),
+                Err(want.into())
+            );
+        }
+        assert!(OwnedModel::quantize_int8(&good, 1, OutputHead::Beta, &calib).is_ok());
+    }
+
+    #[test]
     fn upgrading_format_3_gives_what_export_writes() {
         let mlp = FloatMlp::random(19, &[64, 64], Activation::Elu, 42);
         let calib = random_inputs(19, 64, 1);
         let models = [
             OwnedModel::from_f32(&mlp, 7, OutputHead::Beta),
-            OwnedModel::quantize_int8(&mlp, 7, OutputHead::Beta, &calib),
+            OwnedModel::quantize_int8(&mlp, 7, OutputHead::Beta, &calib).unwrap(),
             OwnedModel::quantize_int8_with(
                 &mlp,
                 7,
                 OutputHead::Beta,
                 &calib,
                 WeightScales::PerTensor,
-            ),
+            )
+            .unwrap(),
             OwnedModel::quantize_int16x8(
                 &mlp,
                 7,
@@ -856,7 +979,8 @@ mod upgrade_tests {
                 &calib,
                 WeightScales::PerChannel,
                 4.0,
-            ),
+            )
+            .unwrap(),
         ];
         for m in models {
             let v4 = m.to_bytes().unwrap();

@@ -23,15 +23,18 @@ fn blobs(input: usize, kind: InputKind) -> [Vec<u8>; 3] {
     let bytes = |m: OwnedModel| m.with_input_kind(kind).to_bytes().unwrap();
     [
         bytes(OwnedModel::from_f32(&mlp, 1, OutputHead::Beta)),
-        bytes(OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib)),
-        bytes(OwnedModel::quantize_int16x8(
-            &mlp,
-            1,
-            OutputHead::Beta,
-            &calib,
-            WeightScales::PerChannel,
-            1.0,
-        )),
+        bytes(OwnedModel::quantize_int8(&mlp, 1, OutputHead::Beta, &calib).unwrap()),
+        bytes(
+            OwnedModel::quantize_int16x8(
+                &mlp,
+                1,
+                OutputHead::Beta,
+                &calib,
+                WeightScales::PerChannel,
+                1.0,
+            )
+            .unwrap(),
+        ),
     ]
 }
 

@@ -26,6 +26,7 @@ fn delta_blob() -> Vec<u8> {
         .flat_map(|k| episode_states(InputKind::ObservationDelta, &episode(30, k as f32)))
         .collect();
     OwnedModel::quantize_int8(&mlp, 0xD17A, OutputHead::Beta, &calib)
+        .unwrap()
         .with_input_kind(InputKind::ObservationDelta)
         .with_alarm(3, 0.5)
         .to_bytes()

@@ -123,7 +123,7 @@ fn synthetic_models() -> Vec<(String, OwnedModel)> {
                 let window = 1 + (seed % 8) as u8;
                 let threshold = if head == OutputHead::Beta { 0.5 } else { 0.0 };
                 let models = [
-                    ("f32", OwnedModel::from_f32(&mlp, seed as u32, head)),
+                    ("f32", Ok(OwnedModel::from_f32(&mlp, seed as u32, head))),
                     (
                         "int8",
                         OwnedModel::quantize_int8(&mlp, seed as u32, head, &calib),
@@ -155,6 +155,10 @@ fn synthetic_models() -> Vec<(String, OwnedModel)> {
                     if scheme == "int8pt" && !seed.is_multiple_of(3) {
                         continue;
                     }
+                    // A random MLP is well formed; one that is not is simply no seed.
+                    let Ok(m) = m else {
+                        continue;
+                    };
                     out.push((
                         format!("synthetic-{scheme}-{tag}"),
                         m.with_input_kind(kind).with_alarm(window, threshold),
@@ -170,12 +174,12 @@ fn synthetic_models() -> Vec<(String, OwnedModel)> {
         .map(|t| std::array::from_fn(|i| 0.01 * (t * (i + 1)) as f32 - 0.3))
         .collect();
     let calib = episode_states(kind, &episode);
-    out.push((
-        "synthetic-int8-delta-episode".into(),
-        OwnedModel::quantize_int8(&mlp, 99, OutputHead::Beta, &calib)
-            .with_input_kind(kind)
-            .with_alarm(3, 0.5),
-    ));
+    if let Ok(m) = OwnedModel::quantize_int8(&mlp, 99, OutputHead::Beta, &calib) {
+        out.push((
+            "synthetic-int8-delta-episode".into(),
+            m.with_input_kind(kind).with_alarm(3, 0.5),
+        ));
+    }
     out
 }
 

@@ -18,6 +18,7 @@ pub fn int8_blob() -> Vec<u8> {
         OutputHead::Beta,
         &random_inputs(OBS_DIM, 256, 22),
     )
+    .unwrap()
     .with_alarm(3, 0.5)
     .to_bytes()
     .expect("valid synthetic blob")

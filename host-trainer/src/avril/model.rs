@@ -350,13 +350,14 @@ impl AvrilModel {
             .iter()
             .flat_map(|r| r.as_ref().iter().copied())
             .collect();
-        Ok(OwnedModel::quantize_int8(
+        let model = OwnedModel::quantize_int8(
             &self.export_float_mlp()?,
             model_id,
             self.prior.head(),
             &flat,
         )
-        .with_input_kind(self.state.input_kind()))
+        .map_err(|e| candle_core::Error::Msg(format!("int8 quantization: {e}")))?;
+        Ok(model.with_input_kind(self.state.input_kind()))
     }
 
     /// Copies of every variable's current value, for [`AvrilModel::restore`].

@@ -98,6 +98,7 @@ pub fn int16_headroom(
     let mut base = None;
     for h in INT16_HEADROOMS {
         let blob = OwnedModel::quantize_int16x8(mlp, 0, head, flat, WeightScales::PerChannel, h)
+            .map_err(|e| anyhow::anyhow!("int16x8 quantization: {e}"))?
             .with_input_kind(kind)
             .to_bytes()
             .map_err(|e| anyhow::anyhow!("int16x8 blob: {e}"))?;
@@ -143,7 +144,7 @@ pub fn quantize(
         anyhow::bail!("int8 calibration needs normal observations, got none");
     }
     let owned = match scheme {
-        Scheme::F32 => OwnedModel::from_f32(&mlp, model_id, head),
+        Scheme::F32 => Ok(OwnedModel::from_f32(&mlp, model_id, head)),
         Scheme::Int8 => {
             OwnedModel::quantize_int8_with(&mlp, model_id, head, &flat, WeightScales::PerChannel)
         }
@@ -154,7 +155,8 @@ pub fn quantize(
             let h = int16_headroom(&mlp, head, &flat, &calibration, kind)?;
             OwnedModel::quantize_int16x8(&mlp, model_id, head, &flat, WeightScales::PerChannel, h)
         }
-    };
+    }
+    .map_err(|e| anyhow::anyhow!("{} quantization: {e}", scheme.name()))?;
     Ok(owned
         .with_input_kind(kind)
         .with_alarm(window_len, threshold))
