@@ -35,6 +35,14 @@ use crate::quant::{multiply_by_quantized_multiplier, I16_MAX};
 #[allow(unsafe_code)] // inline assembly; the module's header states what it reads
 pub mod dsp;
 
+// SSE2 is in every x86-64 target's baseline; the `cfg` states what the module relies on.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+#[allow(unsafe_code)] // calls into `#[target_feature(enable = "sse2")]` functions only
+pub mod x86;
+
+/// Whether this build's int8 encoder runs the x86-64 SSE2 kernels (module `x86`).
+pub const SSE2_KERNELS: bool = cfg!(all(target_arch = "x86_64", target_feature = "sse2"));
+
 /// Whether this build's int8 encoder runs the Cortex-M DSP kernels (module `dsp`).
 pub const DSP_KERNELS: bool = cfg!(all(
     target_arch = "arm",
@@ -51,6 +59,8 @@ pub fn fully_connected_i8_on_target(weights: &[u8], x: &[i8], rq: &Requant<'_>, 
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
     return dsp::fully_connected_i8(weights, x, rq, out);
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    return x86::fully_connected_i8_lut(weights, x, rq, None, out);
     #[allow(unreachable_code)]
     fully_connected_i8(weights, x, rq, out)
 }
@@ -71,6 +81,8 @@ pub fn fully_connected_i8_lut_on_target(
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
     return dsp::fully_connected_i8_lut(weights, x, rq, lut, out);
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    return x86::fully_connected_i8_lut(weights, x, rq, lut, out);
     #[allow(unreachable_code)]
     {
         fully_connected_i8(weights, x, rq, out);
@@ -97,6 +109,8 @@ pub fn accumulate_i8_on_target(weights: &[u8], bias: &[u8], x: &[i8], out: &mut 
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
     return dsp::accumulate(weights, bias, x, out);
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    return x86::accumulate(weights, bias, x, out);
     #[allow(unreachable_code)]
     accumulate_i8(weights, bias, x, out)
 }

@@ -13,18 +13,25 @@
 //! Memory is bounded by the constants of [`capacity`]. The `std` feature adds [`owned`]: host-side
 //! model construction and int8 quantization for the trainer and the tests.
 #![cfg_attr(not(test), no_std)]
-// `unsafe` is forbidden except in the Cortex-M DSP kernels' inline assembly (`kernels::dsp`).
+// `unsafe` is forbidden except in the Cortex-M DSP kernels' inline assembly (`kernels::dsp`)
+// and the x86-64 kernels' calls into SSE2 functions (`kernels::x86`).
 #![cfg_attr(
-    not(all(
-        target_arch = "arm",
-        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    not(any(
+        all(
+            target_arch = "arm",
+            any(target_feature = "dsp", feature = "cortex-m-dsp")
+        ),
+        all(target_arch = "x86_64", target_feature = "sse2")
     )),
     forbid(unsafe_code)
 )]
 #![cfg_attr(
-    all(
-        target_arch = "arm",
-        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    any(
+        all(
+            target_arch = "arm",
+            any(target_feature = "dsp", feature = "cortex-m-dsp")
+        ),
+        all(target_arch = "x86_64", target_feature = "sse2")
     ),
     deny(unsafe_code)
 )]
