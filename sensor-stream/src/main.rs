@@ -11,7 +11,7 @@ use can_link::socketcan_bus::SocketCanBus;
 use can_link::socketcand::client::SocketcandClient;
 use clap::Parser;
 
-use sim_host::cli::{at_least_one, exit_code, EnvArgs, FaultArgs, FaultChoice};
+use sim_host::cli::{at_least_one, exit_code, EpisodeArgs};
 use sim_host::dataset::{read_episodes, record_episode, EpisodeRecord};
 use sim_host::scripted::Scripted;
 use sim_host::{Env, Task};
@@ -19,6 +19,9 @@ use sim_host::{Env, Task};
 /// Play episodes onto a CAN bus as the sensor nodes would (live simulation or a file).
 #[derive(Parser, Debug)]
 #[command(name = "sensor-stream", long_about = None)]
+// The shared episode options, worded for the live episodes they apply to here.
+#[command(mut_arg("seed", |a| a.help("First seed of the live episodes")))]
+#[command(mut_arg("fault", |a| a.help("Fault injected into the live episodes")))]
 struct StreamArgs {
     /// `socketcand://HOST:PORT` (e.g. firmware-sim's server) or a SocketCAN interface (`vcan0`).
     #[arg(long, default_value = "socketcand://127.0.0.1:29536")]
@@ -32,16 +35,8 @@ struct StreamArgs {
     /// Live episodes to simulate.
     #[arg(long, value_parser = at_least_one, default_value_t = 1)]
     count: usize,
-    /// First seed of the live episodes.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Fault injected into the live episodes.
-    #[arg(long, value_enum, default_value_t = FaultChoice::NONE)]
-    fault: FaultChoice,
     #[command(flatten)]
-    fault_args: FaultArgs,
-    #[command(flatten)]
-    env: EnvArgs,
+    episode: EpisodeArgs,
     /// Send as fast as a saturated 1 Mbit/s classic CAN bus carries frames (~7.7k frames/s)
     /// instead of at the 20 Hz control rate.
     #[arg(long)]
@@ -59,18 +54,16 @@ fn cmd_stream(a: StreamArgs) -> Result<()> {
         }
         None => {
             let task: Task = a.task;
-            let cfg = a.env.build(task)?;
-            a.fault_args.check_fits(cfg.horizon)?;
+            let cfg = a.episode.env.build(task)?;
+            // Before the world is built: `Env::new` only re-checks what `build` validated.
+            let jobs = a.episode.jobs(cfg.horizon, a.count)?;
             let mut env = Env::new(cfg).map_err(anyhow::Error::msg)?;
-            let specs = a.fault_args.specs(a.fault, a.seed, a.count)?;
             let mut out = Vec::with_capacity(a.count);
-            for (i, fault) in specs.into_iter().enumerate() {
+            for (seed, fault) in jobs {
                 let mut ctl = Scripted::new(task);
                 out.push(
-                    record_episode(&mut env, a.seed + i as u64, fault, |e| {
-                        ctl.act(&e.privileged())
-                    })
-                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+                    record_episode(&mut env, seed, fault, |e| ctl.act(&e.privileged()))
+                        .map_err(|e| anyhow::anyhow!("{e}"))?,
                 );
             }
             out

@@ -284,6 +284,40 @@ impl FaultArgs {
     }
 }
 
+/// The scripted episodes a command records (`sim-host run`) or simulates live
+/// (`sensor-stream`): the first seed, the fault injected and its options, the environment.
+/// The help wording is `sim-host run`'s; a binary that words `--seed` or `--fault` for itself
+/// does so with `mut_arg`.
+#[derive(Args, Debug, Clone)]
+pub struct EpisodeArgs {
+    /// First seed (episode i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Fault kind injected into every episode.
+    #[arg(long, value_enum, default_value_t = FaultChoice::NONE)]
+    pub fault: FaultChoice,
+    #[command(flatten)]
+    pub fault_args: FaultArgs,
+    #[command(flatten)]
+    pub env: EnvArgs,
+}
+
+impl EpisodeArgs {
+    /// The seed and fault spec of each of `n` episodes, once a fault start at or past
+    /// `horizon` is refused. The specs are drawn up front from a seeded RNG, so a run is
+    /// reproducible.
+    pub fn jobs(&self, horizon: usize, n: usize) -> Result<Vec<(u64, Option<FaultSpec>)>> {
+        self.fault_args.check_fits(horizon)?;
+        Ok(self
+            .fault_args
+            .specs(self.fault, self.seed, n)?
+            .into_iter()
+            .enumerate()
+            .map(|(i, f)| (self.seed + i as u64, f))
+            .collect())
+    }
+}
+
 /// A command's result as the process's: `Ok` exits 0; an error is one `error: …` line on stderr
 /// (with its causes) and exit code 1.
 pub fn exit_code(r: Result<()>) -> std::process::ExitCode {

@@ -8,10 +8,10 @@ use clap::Args;
 
 use rayon::prelude::*;
 use sim_host::check::{thread_pool, EnvCache};
-use sim_host::cli::{at_least_one, EnvArgs, FaultArgs, FaultChoice};
+use sim_host::cli::{at_least_one, EpisodeArgs};
 use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
 use sim_host::scripted::Scripted;
-use sim_host::{EnvConfig, FaultSpec, Task};
+use sim_host::{EnvConfig, Task};
 
 use super::{bar, ensure_parent, threads};
 
@@ -23,16 +23,8 @@ pub struct RunArgs {
     /// Number of episodes.
     #[arg(long, value_parser = at_least_one, default_value_t = 10)]
     episodes: usize,
-    /// First seed (episode i uses seed + i).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Fault kind injected into every episode.
-    #[arg(long, value_enum, default_value_t = FaultChoice::NONE)]
-    fault: FaultChoice,
     #[command(flatten)]
-    fault_args: FaultArgs,
-    #[command(flatten)]
-    env: EnvArgs,
+    episode: EpisodeArgs,
     /// Keep only episodes that succeed (the paper's normal-operation data).
     #[arg(long)]
     only_success: bool,
@@ -96,20 +88,12 @@ impl EpisodeSink for CandumpSink {
 /// Runs `sim-host run`.
 pub fn run(a: RunArgs) -> Result<()> {
     let task: Task = a.task;
-    let cfg = a.env.build(task)?;
+    let cfg = a.episode.env.build(task)?;
     ensure_parent(&a.out)?;
     if a.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    a.fault_args.check_fits(cfg.horizon)?;
-    // Fault specs are drawn up front from a seeded RNG, so a run is reproducible.
-    let jobs: Vec<(u64, Option<FaultSpec>)> = a
-        .fault_args
-        .specs(a.fault, a.seed, a.episodes)?
-        .into_iter()
-        .enumerate()
-        .map(|(i, f)| (a.seed + i as u64, f))
-        .collect();
+    let jobs = a.episode.jobs(cfg.horizon, a.episodes)?;
     let pb = bar(jobs.len(), "run");
     let make = |_t: Task| cfg.clone();
     let records = thread_pool(threads(a.threads))
@@ -166,7 +150,8 @@ mod tests {
     use sim_host::fault::FaultParams;
     use sim_host::FaultKind;
 
-    fn run_args(extra: &[&str]) -> Result<RunArgs, clap::Error> {
+    /// The episode options of `sim-host run --task door --out x.safetensors EXTRA…`.
+    fn run_args(extra: &[&str]) -> Result<EpisodeArgs, clap::Error> {
         let mut argv = vec![
             "sim-host",
             "run",
@@ -177,7 +162,7 @@ mod tests {
         ];
         argv.extend_from_slice(extra);
         match Cli::try_parse_from(argv)?.cmd {
-            Cmd::Run(a) => Ok(a),
+            Cmd::Run(a) => Ok(a.episode),
             _ => unreachable!(),
         }
     }
