@@ -6,8 +6,8 @@
 use crate::observation::OBS_DIM;
 
 /// Longest encoder input (the state of [`InputKind`](crate::blob::InputKind)): the
-/// observation and its difference to the previous one, 2 × [`OBS_DIM`] = 38 values.
-pub const MAX_INPUT_DIM: usize = 2 * OBS_DIM;
+/// observation, its difference and its second difference, 3 × [`OBS_DIM`] = 57 values.
+pub const MAX_INPUT_DIM: usize = 3 * OBS_DIM;
 /// Widest layer (hidden or output).
 pub const MAX_LAYER_WIDTH: usize = 128;
 /// Most layers in one encoder.

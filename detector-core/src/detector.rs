@@ -26,6 +26,9 @@
 //!   step too (zero difference): a difference across a lost step would span two control
 //!   periods and read as a jump twice the normal motion. An observation whose reward is not
 //!   finite was still received whole and is kept as the next step's previous one;
+//!   [`InputKind::ObservationDelta2`](crate::blob::InputKind::ObservationDelta2) keeps the
+//!   observation before it too, and its second difference is zero until two consecutive
+//!   complete steps precede the current one;
 //! - the alarm latches ([`StepReport::alarm_latched`]) until [`Detector::reset`] (a new episode or
 //!   an operator acknowledging it), while the per-step state keeps following r_a.
 //!   [`Detector::reset_episode`] starts a new episode and keeps the latch: the monitor's
@@ -136,6 +139,9 @@ pub struct Detector<'a> {
     window: RewardWindow,
     /// The last step's observation, when that step was complete and finite (the motion state).
     previous: Option<Observation>,
+    /// The observation before `previous`, when both were (the second difference); `Some` only
+    /// while `previous` is.
+    before_previous: Option<Observation>,
     threshold: f32,
     degraded_run: usize,
     latched: bool,
@@ -150,6 +156,7 @@ impl<'a> Detector<'a> {
             window: RewardWindow::new(usize::from(meta.window_len)),
             threshold: meta.alarm_threshold,
             previous: None,
+            before_previous: None,
             encoder,
             degraded_run: 0,
             latched: false,
@@ -184,6 +191,7 @@ impl<'a> Detector<'a> {
     pub fn reset(&mut self) {
         self.window.clear();
         self.previous = None;
+        self.before_previous = None;
         self.degraded_run = 0;
         self.latched = false;
     }
@@ -193,6 +201,7 @@ impl<'a> Detector<'a> {
     pub fn reset_episode(&mut self) {
         self.window.clear();
         self.previous = None;
+        self.before_previous = None;
         self.degraded_run = 0;
     }
 
@@ -217,12 +226,18 @@ impl<'a> Detector<'a> {
     /// values decoded from CAN) when complete, `None` when degraded.
     pub fn step(&mut self, observation: Option<&[f32]>) -> StepReport {
         let previous = self.previous.take();
+        let before_previous = self.before_previous.take();
         let inferred = observation.map(|o| {
-            // The next step's previous observation: this one, if whole and finite.
+            // The next step's previous observation: this one, if whole and finite; the one
+            // before it is then this step's previous (consecutive, or unknown).
             self.previous = Observation::try_from(o)
                 .ok()
                 .filter(|o| o.iter().all(|v| v.is_finite()));
-            self.encoder.infer_observation(o, previous.as_ref())
+            if self.previous.is_some() {
+                self.before_previous = previous;
+            }
+            self.encoder
+                .infer_history(o, previous.as_ref(), before_previous.as_ref())
         });
         let reward = match inferred {
             Some(Ok(p)) if p.reward.is_finite() => p.reward,
@@ -549,6 +564,67 @@ mod tests {
         );
         // The observation itself was whole: it is the next step's previous one.
         assert_eq!(d.step(Some(&obs(f32::MAX))).reward, Some(-0.125));
+    }
+
+    #[test]
+    fn second_difference_state_follows_the_trainer_and_warms_up_after_a_lost_step() {
+        let kind = InputKind::ObservationDelta2;
+        let mlp = FloatMlp::random(57, &[16], Activation::Elu, 8);
+        let mut ep: Vec<Observation> = Vec::new();
+        for (t, o) in random_inputs(19, 12, 3).chunks_exact(19).enumerate() {
+            let mut x: Observation = o.try_into().unwrap();
+            x[0] = (t * t) as f32 * 0.01;
+            ep.push(x);
+        }
+        let calib = episode_states(kind, &ep);
+        assert_eq!(calib.len(), 12 * 57);
+        // Steps 0 and 1 have no second difference; step 2 has o_2 − 2·o_1 + o_0.
+        assert!(calib[38..57]
+            .iter()
+            .chain(&calib[57 + 38..114])
+            .all(|v| *v == 0.0));
+        assert_eq!(
+            calib[114 + 38],
+            (ep[2][0] - ep[1][0]) - (ep[1][0] - ep[0][0])
+        );
+        for m in [
+            OwnedModel::from_f32(&mlp, 4, OutputHead::Beta),
+            OwnedModel::quantize_int8(&mlp, 4, OutputHead::Beta, &calib).unwrap(),
+        ] {
+            let bytes = m
+                .with_input_kind(kind)
+                .with_alarm(3, 0.0)
+                .to_bytes()
+                .unwrap();
+            let enc = RewardEncoder::from_bytes(&bytes).unwrap();
+            assert_eq!(enc.input_kind(), kind);
+            let want: Vec<f32> = calib
+                .chunks_exact(57)
+                .map(|s| enc.infer(s).unwrap().reward)
+                .collect();
+            let mut d = Detector::new(enc.clone());
+            let got: Vec<f32> = ep
+                .iter()
+                .map(|o| d.step(Some(&o[..])).reward.unwrap())
+                .collect();
+            assert_eq!(got, want);
+            // A lost step: the next two complete steps are warm-up again, as at an episode
+            // start (the trainer's states of the episode that restarts there).
+            d.reset();
+            for o in &ep[..5] {
+                d.step(Some(&o[..]));
+            }
+            assert!(d.step(None).degraded.is_some());
+            let after: Vec<f32> = ep[6..]
+                .iter()
+                .map(|o| d.step(Some(&o[..])).reward.unwrap())
+                .collect();
+            let restart: Vec<f32> = episode_states(kind, &ep[6..])
+                .chunks_exact(57)
+                .map(|s| enc.infer(s).unwrap().reward)
+                .collect();
+            assert_eq!(after, restart);
+        }
     }
 
     /// A random 38-64-64-2 model in each scheme, calibrated on episode states as the trainer

@@ -90,13 +90,33 @@ impl EncoderInput {
         observation: &Observation,
         previous: Option<&Observation>,
     ) -> Self {
+        Self::from_history(kind, observation, previous, None)
+    }
+
+    /// [`EncoderInput::from_observation`] with o_{t−2} as well (`before_previous`), which
+    /// [`InputKind::ObservationDelta2`] reads: its second difference
+    /// `(o_t[i] − o_{t−1}[i]) − (o_{t−1}[i] − o_{t−2}[i])`, in f32 in that order as the
+    /// trainer computes it, is zero unless both previous observations are known.
+    pub fn from_history(
+        kind: InputKind,
+        observation: &Observation,
+        previous: Option<&Observation>,
+        before_previous: Option<&Observation>,
+    ) -> Self {
         let mut values = [0.0f32; MAX_INPUT_DIM];
-        let (head, tail) = values.split_at_mut(OBS_DIM);
+        let (head, rest) = values.split_at_mut(OBS_DIM);
         head.copy_from_slice(observation);
-        if kind == InputKind::ObservationDelta {
-            let previous = previous.unwrap_or(observation);
-            for ((d, o), p) in tail.iter_mut().zip(observation).zip(previous) {
+        if kind.uses_previous() {
+            let (delta, rest) = rest.split_at_mut(OBS_DIM);
+            let p = previous.unwrap_or(observation);
+            for ((d, o), p) in delta.iter_mut().zip(observation).zip(p) {
                 *d = o - p;
+            }
+            if let (true, Some(p), Some(pp)) = (kind.uses_two_previous(), previous, before_previous)
+            {
+                for (((d, o), p), pp) in rest.iter_mut().zip(observation).zip(p).zip(pp) {
+                    *d = (o - p) - (p - pp);
+                }
             }
         }
         Self {
@@ -112,6 +132,17 @@ impl EncoderInput {
         observation: &[f32],
         previous: Option<&Observation>,
     ) -> Result<Self, InferenceError> {
+        Self::with_history(kind, observation, previous, None)
+    }
+
+    /// [`EncoderInput::from_history`] for an observation as a slice; refused unless it holds
+    /// [`OBS_DIM`] values.
+    pub fn with_history(
+        kind: InputKind,
+        observation: &[f32],
+        previous: Option<&Observation>,
+        before_previous: Option<&Observation>,
+    ) -> Result<Self, InferenceError> {
         let observation: &Observation =
             observation
                 .try_into()
@@ -119,7 +150,12 @@ impl EncoderInput {
                     expected: OBS_DIM,
                     found: observation.len(),
                 })?;
-        Ok(Self::from_observation(kind, observation, previous))
+        Ok(Self::from_history(
+            kind,
+            observation,
+            previous,
+            before_previous,
+        ))
     }
 
     /// The state's values.
@@ -170,10 +206,24 @@ impl<'a> RewardEncoder<'a> {
         observation: &[f32],
         previous: Option<&Observation>,
     ) -> Result<Posterior, InferenceError> {
+        self.infer_history(observation, previous, None)
+    }
+
+    /// [`RewardEncoder::infer_observation`] with o_{t−2} as well, for an
+    /// [`InputKind::ObservationDelta2`] encoder (the other kinds ignore it).
+    pub fn infer_history(
+        &self,
+        observation: &[f32],
+        previous: Option<&Observation>,
+        before_previous: Option<&Observation>,
+    ) -> Result<Posterior, InferenceError> {
         match self.input_kind() {
             // The state is the observation: no copy.
             InputKind::Observation => self.infer(observation),
-            kind => self.infer(EncoderInput::new(kind, observation, previous)?.as_slice()),
+            kind => self.infer(
+                EncoderInput::with_history(kind, observation, previous, before_previous)?
+                    .as_slice(),
+            ),
         }
     }
 

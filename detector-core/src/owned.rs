@@ -73,9 +73,12 @@ impl SplitMix {
 /// call it once per episode (the difference never spans two episodes).
 pub fn episode_states(kind: InputKind, episode: &[Observation]) -> Vec<f32> {
     let mut out = Vec::with_capacity(episode.len() * kind.state_len());
-    let mut previous = None;
+    let (mut previous, mut before_previous) = (None, None);
     for o in episode {
-        out.extend_from_slice(EncoderInput::from_observation(kind, o, previous).as_slice());
+        out.extend_from_slice(
+            EncoderInput::from_history(kind, o, previous, before_previous).as_slice(),
+        );
+        before_previous = previous;
         previous = Some(o);
     }
     out

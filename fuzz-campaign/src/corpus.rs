@@ -109,7 +109,11 @@ fn synthetic_models() -> Vec<(String, OwnedModel)> {
     let mut seed = 7u64;
     for (si, hidden) in shapes.iter().enumerate() {
         for (ai, act) in activations.iter().enumerate() {
-            for kind in [InputKind::Observation, InputKind::ObservationDelta] {
+            for kind in [
+                InputKind::Observation,
+                InputKind::ObservationDelta,
+                InputKind::ObservationDelta2,
+            ] {
                 seed += 1;
                 let head = if (si + ai) % 2 == 0 {
                     OutputHead::Beta

@@ -118,7 +118,7 @@ impl fmt::Display for LoadError {
             LoadError::UnknownInputKind { code } => write!(
                 f,
                 "blob input kind code {code} is unknown (this build reads 0 = observation, \
-                 1 = observation+delta)"
+                 1 = observation+delta, 2 = observation+delta2)"
             ),
             LoadError::Malformed { what } => write!(f, "blob payload malformed: {what}"),
             LoadError::TrailingBytes { count } => {

@@ -9,19 +9,24 @@ use crate::observation::OBS_DIM;
 /// What the reward encoder reads: the state built from the step's observation.
 ///
 /// One observation is not a Markov state: it says where the arm is, not where it is going.
-/// [`InputKind::ObservationDelta`] adds the motion since the previous control step. Stored as
-/// one byte, the payload's first (codes below); [`crate::encoder::EncoderInput`] builds the
-/// state, and [`crate::Detector`] keeps the previous observation for it.
+/// [`InputKind::ObservationDelta`] adds the motion since the previous control step, and
+/// [`InputKind::ObservationDelta2`] the change of that motion too (a torque acts on
+/// accelerations first). Stored as one byte, the payload's first (codes below);
+/// [`crate::encoder::EncoderInput`] builds the state, and [`crate::Detector`] keeps the
+/// previous observations for it.
 ///
 /// | kind               | code | state                                   | values |
 /// |--------------------|------|-----------------------------------------|--------|
 /// | `Observation`      | 0    | o_t                                     | 19     |
 /// | `ObservationDelta` | 1    | [o_t, o_t − o_{t−1}] (element-wise, f32) | 38     |
+/// | `ObservationDelta2` | 2   | [o_t, Δo_t, Δo_t − Δo_{t−1}], Δo_t = o_t − o_{t−1} | 57 |
 ///
 /// The difference is taken on the raw (un-normalised) observation as the device receives it;
 /// the blob's normalisation then covers the whole state. With no previous observation (the
 /// first step of an episode, or the first complete step after a degraded one) the difference
-/// is zero: o_{t−1} := o_t.
+/// is zero: o_{t−1} := o_t. The second difference is zero unless o_{t−1} and o_{t−2} are both
+/// known (steps 0 and 1 of an episode, and the two complete steps after a degraded one). Code 2
+/// is new in format 4's readers; an older reader refuses it by its code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u8)]
 pub enum InputKind {
@@ -29,6 +34,9 @@ pub enum InputKind {
     Observation = 0,
     /// The observation and its difference to the previous step's, [o_t, o_t − o_{t−1}].
     ObservationDelta = 1,
+    /// The observation, its difference and its second difference,
+    /// [o_t, o_t − o_{t−1}, (o_t − o_{t−1}) − (o_{t−1} − o_{t−2})].
+    ObservationDelta2 = 2,
 }
 
 impl InputKind {
@@ -42,6 +50,7 @@ impl InputKind {
         match code {
             0 => Some(Self::Observation),
             1 => Some(Self::ObservationDelta),
+            2 => Some(Self::ObservationDelta2),
             _ => None,
         }
     }
@@ -51,19 +60,26 @@ impl InputKind {
         match self {
             Self::Observation => OBS_DIM,
             Self::ObservationDelta => 2 * OBS_DIM,
+            Self::ObservationDelta2 => 3 * OBS_DIM,
         }
     }
 
     /// Whether the state needs the previous observation.
     pub const fn uses_previous(self) -> bool {
-        matches!(self, Self::ObservationDelta)
+        matches!(self, Self::ObservationDelta | Self::ObservationDelta2)
     }
 
-    /// A short name: `observation`, `observation+delta`.
+    /// Whether the state needs the observation before the previous one too.
+    pub const fn uses_two_previous(self) -> bool {
+        matches!(self, Self::ObservationDelta2)
+    }
+
+    /// A short name: `observation`, `observation+delta`, `observation+delta2`.
     pub const fn name(self) -> &'static str {
         match self {
             Self::Observation => "observation",
             Self::ObservationDelta => "observation+delta",
+            Self::ObservationDelta2 => "observation+delta2",
         }
     }
 }
@@ -88,7 +104,7 @@ impl<'de> Deserialize<'de> for InputKind {
         Self::from_code(code).ok_or_else(|| {
             serde::de::Error::invalid_value(
                 serde::de::Unexpected::Unsigned(u64::from(code)),
-                &"an input kind code (0 or 1)",
+                &"an input kind code (0, 1 or 2)",
             )
         })
     }

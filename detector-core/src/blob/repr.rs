@@ -390,7 +390,7 @@ mod tests {
     #[test]
     fn unknown_input_kind_is_refused_naming_it() {
         let bytes = model(Numeric::F32).to_bytes().unwrap();
-        for code in [2u8, 0x7F, 0x80, 0xFF] {
+        for code in [3u8, 0x7F, 0x80, 0xFF] {
             let mut payload = bytes[HEADER_LEN..].to_vec();
             payload[0] = code;
             let err = ModelBlob::parse(&reseal(&payload)).unwrap_err();
@@ -402,12 +402,16 @@ mod tests {
         }
         // The serde path refuses it too (for callers that deserialise the meta themselves).
         let mut payload = bytes[HEADER_LEN..].to_vec();
-        payload[0] = 2;
+        payload[0] = 3;
         assert!(postcard::take_from_bytes::<ModelMeta<'_>>(&payload).is_err());
-        for kind in [InputKind::Observation, InputKind::ObservationDelta] {
+        for kind in [
+            InputKind::Observation,
+            InputKind::ObservationDelta,
+            InputKind::ObservationDelta2,
+        ] {
             assert_eq!(InputKind::from_code(kind.code()), Some(kind));
         }
-        assert_eq!(InputKind::from_code(2), None);
+        assert_eq!(InputKind::from_code(3), None);
     }
 
     #[test]

@@ -38,6 +38,7 @@ impl ModelBlob<'_> {
             match m.input_kind {
                 InputKind::Observation => "input dimension (input kind observation)",
                 InputKind::ObservationDelta => "input dimension (input kind observation+delta)",
+                InputKind::ObservationDelta2 => "input dimension (input kind observation+delta2)",
             },
             None,
             m.input_kind.state_len(),
@@ -420,6 +421,17 @@ mod tests {
                 }
             );
             assert!(matches!(wrong.to_bytes(), Err(EmitError::Invalid(e)) if e == err));
+            // A 19-input one that says it reads the second difference as well…
+            let wrong = model(numeric).with_input_kind(InputKind::ObservationDelta2);
+            assert_eq!(
+                ModelBlob::parse(&craft(&wrong)),
+                Err(LoadError::DimensionMismatch {
+                    what: "input dimension (input kind observation+delta2)",
+                    layer: None,
+                    expected: 57,
+                    found: 19
+                })
+            );
             // … and a 19-input one that says it reads the difference too.
             let wrong = model(numeric).with_input_kind(InputKind::ObservationDelta);
             assert_eq!(

@@ -107,14 +107,15 @@ pub fn device_rewards(blob: &[u8], episodes: &[Episode]) -> anyhow::Result<Vec<V
     let mut out = Vec::with_capacity(episodes.len());
     for ep in episodes {
         let mut r = Vec::with_capacity(ep.exo.len());
-        // The device's difference is taken between CAN-quantized observations.
-        let mut prev: Option<[f32; OBS_DIM]> = None;
+        // The device's differences are taken between CAN-quantized observations.
+        let (mut prev, mut before): (Option<[f32; OBS_DIM]>, Option<[f32; OBS_DIM]>) = (None, None);
         for o in &ep.exo {
             let q: [f32; OBS_DIM] = quantize_observation(o);
             let p = enc
-                .infer_observation(&q, prev.as_ref())
+                .infer_history(&q, prev.as_ref(), before.as_ref())
                 .map_err(|e| anyhow::anyhow!("inference: {e}"))?;
             r.push(f64::from(p.reward));
+            before = prev;
             prev = Some(q);
         }
         out.push(r);

@@ -1,10 +1,14 @@
-//! What a per-step detector reads at step t: the observation o_t alone, or a Markov state that
-//! adds its motion, (o_t, o_t − o_{t−1}).
+//! What a per-step detector reads at step t: the observation o_t alone, a Markov state that
+//! adds its motion, (o_t, o_t − o_{t−1}), or one that adds its acceleration too,
+//! (o_t, Δo_t, Δo_t − Δo_{t−1}).
 //!
 //! One observation is not a state: a joint that has stopped and one that moves through the
 //! same pose look alike. The difference to the previous observation carries the velocity the
 //! IRL model assumes a state has. At an episode's first step there is no previous observation;
 //! its difference is zero (o_{−1} := o_0), which is what the device does while it warms up.
+//! A torque acts on accelerations first; the second difference is zero until two previous
+//! observations exist (steps 0 and 1), so warm-up never reads as a jolt; the device builds
+//! the same state (detector-core's `InputKind::ObservationDelta2`).
 
 use serde::{Deserialize, Serialize};
 
@@ -21,6 +25,8 @@ pub enum StateKind {
     Observation,
     /// (o_t, o_t − o_{t−1}), the difference zero at step 0.
     ObservationDelta,
+    /// (o_t, Δo_t, Δo_t − Δo_{t−1}): the second difference zero at steps 0 and 1.
+    ObservationDelta2,
 }
 
 impl StateKind {
@@ -29,6 +35,7 @@ impl StateKind {
         match self {
             StateKind::Observation => OBS_DIM,
             StateKind::ObservationDelta => 2 * OBS_DIM,
+            StateKind::ObservationDelta2 => 3 * OBS_DIM,
         }
     }
 
@@ -37,6 +44,7 @@ impl StateKind {
         match self {
             StateKind::Observation => detector_core::InputKind::Observation,
             StateKind::ObservationDelta => detector_core::InputKind::ObservationDelta,
+            StateKind::ObservationDelta2 => detector_core::InputKind::ObservationDelta2,
         }
     }
 
@@ -45,6 +53,7 @@ impl StateKind {
         match self {
             StateKind::Observation => "observation",
             StateKind::ObservationDelta => "observation_delta",
+            StateKind::ObservationDelta2 => "observation_delta2",
         }
     }
 
@@ -55,9 +64,21 @@ impl StateKind {
             return;
         };
         out.extend_from_slice(o);
-        if self == StateKind::ObservationDelta {
-            let prev = t.checked_sub(1).and_then(|p| obs.get(p)).unwrap_or(o);
-            out.extend(o.iter().zip(prev).map(|(a, b)| a - b));
+        if self == StateKind::Observation {
+            return;
+        }
+        let prev = t.checked_sub(1).and_then(|p| obs.get(p)).unwrap_or(o);
+        out.extend(o.iter().zip(prev).map(|(a, b)| a - b));
+        if self == StateKind::ObservationDelta2 {
+            match t.checked_sub(2).and_then(|p| obs.get(p)) {
+                Some(prev2) => out.extend(
+                    o.iter()
+                        .zip(prev)
+                        .zip(prev2)
+                        .map(|((a, b), c)| (a - b) - (b - c)),
+                ),
+                None => out.extend([0.0; OBS_DIM]),
+            }
         }
     }
 
@@ -174,6 +195,41 @@ mod tests {
         assert_eq!(s.as_slice(), &o[1][..]);
         StateKind::Observation.state_at(&o, 7, &mut s);
         assert!(s.is_empty());
+    }
+
+    #[test]
+    fn second_difference_waits_for_two_previous_observations() {
+        let mut o = [[0f32; OBS_DIM]; 4];
+        for (t, v) in [1.0, 1.5, 3.0, 3.0].into_iter().enumerate() {
+            o[t][2] = v;
+        }
+        let mut s = Vec::new();
+        let k = StateKind::ObservationDelta2;
+        let at = |t: usize, s: &mut Vec<f32>| {
+            k.state_at(&o, t, s);
+            assert_eq!(s.len(), 3 * OBS_DIM);
+            (s[2], s[OBS_DIM + 2], s[2 * OBS_DIM + 2])
+        };
+        assert_eq!(at(0, &mut s), (1.0, 0.0, 0.0));
+        assert_eq!(at(1, &mut s), (1.5, 0.5, 0.0));
+        assert_eq!(at(2, &mut s), (3.0, 1.5, 1.0));
+        assert_eq!(at(3, &mut s), (3.0, 0.0, -1.5));
+        // The first two parts are the Markov state's.
+        let mut d = Vec::new();
+        StateKind::ObservationDelta.state_at(&o, 3, &mut d);
+        k.state_at(&o, 3, &mut s);
+        assert_eq!(&s[..2 * OBS_DIM], d.as_slice());
+        assert_eq!(k.input_kind(), detector_core::InputKind::ObservationDelta2);
+        // The device builds the same state from the same observations.
+        let device =
+            detector_core::owned::episode_states(detector_core::InputKind::ObservationDelta2, &o);
+        let host: Vec<f32> = (0..o.len())
+            .flat_map(|t| {
+                k.state_at(&o, t, &mut s);
+                s.clone()
+            })
+            .collect();
+        assert_eq!(host, device);
     }
 
     #[test]

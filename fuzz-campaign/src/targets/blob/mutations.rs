@@ -218,7 +218,8 @@ fn field_edit(rng: &mut ChaCha8Rng, e: &mut Editable) {
             // length whose first layer disagrees) or not.
             m.input_kind = match m.input_kind {
                 InputKind::Observation => InputKind::ObservationDelta,
-                InputKind::ObservationDelta => InputKind::Observation,
+                InputKind::ObservationDelta => InputKind::ObservationDelta2,
+                InputKind::ObservationDelta2 => InputKind::Observation,
             };
             if rng.random_bool(0.5) {
                 let n = m.input_kind.state_len();
