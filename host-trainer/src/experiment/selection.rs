@@ -70,7 +70,11 @@ impl Default for SelectionSection {
         Self {
             enabled: true,
             holdout_episodes: 100,
-            states: vec![StateKind::Observation, StateKind::ObservationDelta],
+            states: vec![
+                StateKind::Observation,
+                StateKind::ObservationDelta,
+                StateKind::ObservationDelta2,
+            ],
             avril_beta_priors: vec![(5.0, 1.5), (15.0, 1.5), (1.0, 1.0)],
             avril_contrast_weights: vec![1.0, 10.0, 30.0],
             avril_contrast_noise_min: vec![0.1, 0.03],
@@ -774,7 +778,7 @@ mod tests {
             candidates(&cfg, Task::Door, Method::AvrilBetaPaper).len(),
             1
         );
-        assert_eq!(candidates(&cfg, Task::Door, Method::Knn).len(), 2 * 3);
+        assert_eq!(candidates(&cfg, Task::Door, Method::Knn).len(), 3 * 3);
         let k1 = Choice {
             k: Some(1),
             state: Some(StateKind::ObservationDelta),
@@ -872,7 +876,7 @@ mod tests {
             assert!(r.candidates.iter().all(|c| c.criterion.unwrap() <= v));
         }
         let csv = selection_csv(&rec, &cfg.selection.edits);
-        assert_eq!(csv.lines().count(), 1 + 6 + 2);
+        assert_eq!(csv.lines().count(), 1 + 9 + 3);
         assert_eq!(csv.matches(",true,").count(), 2);
     }
 }
