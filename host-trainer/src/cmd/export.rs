@@ -107,11 +107,13 @@ pub fn run(a: ExportArgs) -> Result<()> {
     let calib = &normal;
     // The firmware's alarm latches for the rest of the episode, so the rate that matters to an
     // operator is per episode: calibrate on each normal episode's lowest window mean, so that at
-    // most `far` of the normal episodes ever alarm. The f32 model's rewards set it for every scheme.
-    let traces = normal
-        .iter()
-        .map(|ep| model.reward_trace(ep))
-        .collect::<candle_core::Result<Vec<_>>>()?;
+    // most `far` of the normal episodes ever alarm. The f32 blob's rewards on the CAN-quantized
+    // observations, what the device computes, set it for every scheme: the clean observations'
+    // rewards sit higher, and a state that differences positions feels the 0.25 mm steps.
+    let f32_blob = quantize(&model, Scheme::F32, a.model_id, calib, a.window, 0.0)?
+        .to_bytes()
+        .map_err(|e| anyhow!("f32: {e}"))?;
+    let traces = report::device_rewards(&f32_blob, &normal)?;
     let threshold = ThresholdPolicy::EpisodeMinimum
         .calibrate(&traces, usize::from(a.window), a.far)
         .map_err(|e| anyhow!("{e}"))? as f32;
