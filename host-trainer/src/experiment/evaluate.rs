@@ -265,10 +265,7 @@ pub fn run_method(
     let artifacts = match scorer.avril() {
         Some(out) if keep_artifacts && method == Method::AvrilBeta => {
             let acfg = avril_config(cfg, data.task, method, seed);
-            Some(
-                avril_artifacts(cfg, data, &train, &scores, out, &acfg, round)
-                    .map_err(|e| err(&e))?,
-            )
+            Some(avril_artifacts(cfg, data, &train, &val, out, &acfg, round).map_err(|e| err(&e))?)
         }
         _ => None,
     };
@@ -277,22 +274,29 @@ pub fn run_method(
 
 /// Round 0's AVRIL-Beta detector: checkpoint, device blobs, loss curves and the Fig. 3 trace.
 /// The blobs' threshold is a deployable operating point: at most [`EPISODE_FAR`]`[0]` of the
-/// validation episodes raise the (latching) alarm, as `export` calibrates it. A pooled-window
-/// threshold at 5 % would alarm on most normal episodes of 100 windows.
+/// validation episodes raise the (latching) alarm on the device's rewards (the f32 blob on
+/// CAN-quantized observations), as `export` calibrates it. A pooled-window threshold at 5 %
+/// would alarm on most normal episodes of 100 windows.
 fn avril_artifacts(
     cfg: &PipelineConfig,
     data: &TaskData,
     train: &[Episode],
-    scores: &MethodScores,
+    val: &[Episode],
     out: &crate::avril::TrainOutcome,
     acfg: &AvrilConfig,
     round: usize,
 ) -> Result<AvrilArtifacts, String> {
     let model = &out.model;
-    let thr = ThresholdPolicy::EpisodeMinimum
-        .calibrate(&scores.val, cfg.protocol.window, EPISODE_FAR[0])
-        .map_err(|e| e.to_string())?;
     let window = cfg.protocol.window.min(255) as u8;
+    let uncalibrated = quantize(model, Scheme::F32, data.task as u32 + 1, train, window, 0.0)
+        .map_err(|e| e.to_string())?
+        .to_bytes()
+        .map_err(|e| format!("{e:?}"))?;
+    let device =
+        crate::export::report::device_rewards(&uncalibrated, val).map_err(|e| e.to_string())?;
+    let thr = ThresholdPolicy::EpisodeMinimum
+        .calibrate(&device, cfg.protocol.window, EPISODE_FAR[0])
+        .map_err(|e| e.to_string())?;
     let blob = model
         .export_f32_blob(data.task as u32 + 1)
         .map_err(|e| e.to_string())?
