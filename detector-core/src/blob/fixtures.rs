@@ -1,4 +1,5 @@
 //! Models and byte edits the blob tests share.
+#![cfg(test)]
 
 use super::*;
 use crate::owned::{random_inputs, FloatMlp, OwnedModel};

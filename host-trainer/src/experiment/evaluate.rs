@@ -288,18 +288,17 @@ fn avril_artifacts(
 ) -> Result<AvrilArtifacts, String> {
     let model = &out.model;
     let window = cfg.protocol.window.min(255) as u8;
-    let uncalibrated = quantize(model, Scheme::F32, data.task as u32 + 1, train, window, 0.0)
-        .map_err(|e| e.to_string())?
-        .to_bytes()
-        .map_err(|e| format!("{e:?}"))?;
+    // One f32 model: its device rewards set the threshold it is then written with.
+    let f32_model = model
+        .export_f32_blob(data.task as u32 + 1)
+        .map_err(|e| e.to_string())?;
+    let uncalibrated = f32_model.to_bytes().map_err(|e| format!("{e:?}"))?;
     let device =
         crate::export::report::device_rewards(&uncalibrated, val).map_err(|e| e.to_string())?;
     let thr = ThresholdPolicy::EpisodeMinimum
         .calibrate(&device, cfg.protocol.window, EPISODE_FAR[0])
         .map_err(|e| e.to_string())?;
-    let blob = model
-        .export_f32_blob(data.task as u32 + 1)
-        .map_err(|e| e.to_string())?
+    let blob = f32_model
         .with_alarm(window, thr as f32)
         .to_bytes()
         .map_err(|e| format!("{e:?}"))?;
