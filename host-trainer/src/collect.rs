@@ -165,6 +165,16 @@ impl SensorProfile {
         }
     }
 
+    /// Sets `cfg`'s sensor noise for this profile (`Clean` leaves it as it is).
+    pub fn configure(self, cfg: &mut EnvConfig) {
+        if self == SensorProfile::Realistic {
+            cfg.sensor.noise = Some(sim_host::sensor::NoiseConfig {
+                bias_std: 0.002,
+                ..sim_host::sensor::NoiseConfig::default()
+            });
+        }
+    }
+
     /// The episodes as the detector receives them: CAN-quantized for `Realistic`.
     pub fn received(
         self,
@@ -208,12 +218,7 @@ impl CollectConfig {
         if let Some(h) = self.horizon {
             cfg.horizon = h;
         }
-        if self.sensor == SensorProfile::Realistic {
-            cfg.sensor.noise = Some(sim_host::sensor::NoiseConfig {
-                bias_std: 0.002,
-                ..sim_host::sensor::NoiseConfig::default()
-            });
-        }
+        self.sensor.configure(&mut cfg);
         cfg
     }
 

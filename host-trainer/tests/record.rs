@@ -120,3 +120,43 @@ fn bad_arguments_are_refused_with_the_reason() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown fault kind"));
 }
+
+#[test]
+fn realistic_sensor_adds_noise_to_what_the_sensor_sends_not_to_the_motion() {
+    let dir = std::env::temp_dir().join(format!("ht-record-sensor-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let episode = |sensor: &str| {
+        let path = dir.join(format!("{sensor}.safetensors"));
+        let args = ["--task", "lift", "--seed", "11", "--horizon", "20"];
+        let out = record(
+            &[
+                &args[..],
+                &["--sensor", sensor, "--out", path.to_str().unwrap()],
+            ]
+            .concat(),
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let set = host_trainer::dataset::read_episodes(&path).unwrap();
+        set.episodes()[0].clone()
+    };
+    let clean = episode("clean");
+    let noisy = episode("realistic");
+    // The controller does not read the external sensor: the same seed moves the same way.
+    assert_eq!(clean.actions, noisy.actions);
+    assert_eq!(clean.exo.len(), noisy.exo.len());
+    let diffs: Vec<f32> = clean
+        .exo
+        .iter()
+        .zip(&noisy.exo)
+        .flat_map(|(c, n)| c.iter().zip(n).map(|(c, n)| (c - n).abs()))
+        .collect();
+    let mean = diffs.iter().sum::<f32>() / diffs.len() as f32;
+    // White noise of 2 mm / 0.01 rad/s plus a per-episode bias of σ 0.002: millimetres, not
+    // zero and not metres.
+    assert!(mean > 1e-4 && mean < 2e-2, "mean |noise| {mean}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

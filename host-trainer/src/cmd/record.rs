@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use host_trainer::collect::{make_controller, run_one, ControllerKind};
+use host_trainer::collect::{make_controller, run_one, ControllerKind, SensorProfile};
 use sim_host::fault::{FaultKind, FaultSpec};
 use sim_host::{Env, EnvConfig, Task};
 
@@ -45,6 +45,10 @@ pub struct RecordArgs {
     /// with a protective stop (recorded in the episode file).
     #[arg(long, value_enum, default_value_t = sim_host::EnvPreset::Paper)]
     env_preset: sim_host::EnvPreset,
+    /// The exogenous sensor: `realistic` adds the pipeline's IMU-like noise and per-episode
+    /// bias (`pipeline --sensor realistic`), what a real sensor node would send.
+    #[arg(long, value_enum, default_value_t = SensorProfile::Clean)]
+    sensor: SensorProfile,
     /// Write the episodes here (safetensors, the layout `sim-host run` writes).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -86,6 +90,7 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
     if let Some(h) = a.horizon {
         env_cfg.horizon = h;
     }
+    a.sensor.configure(&mut env_cfg);
     env_cfg.validate().map_err(anyhow::Error::msg)?;
     let mut env = Env::new(env_cfg.clone()).map_err(anyhow::Error::msg)?;
     let mut controller =
