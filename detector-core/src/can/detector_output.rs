@@ -15,6 +15,7 @@
 //! 1/8192 gives ±4 with 1.2e-4 resolution: the Beta reward's [0, 1] and the Normal ablation's
 //! usual range both fit.
 
+use super::field::{le_u16, Payload};
 use super::{to_raw, FrameError, Truncated};
 use crate::detector::DetectorState;
 
@@ -27,60 +28,58 @@ const FLAG_LATCHED: u8 = 1 << 2;
 const FLAG_REWARD_VALID: u8 = 1 << 3;
 const FLAG_WINDOW_VALID: u8 = 1 << 4;
 
+/// Byte positions of the fields (the u16s little-endian from there; byte 7 is reserved, 0).
+mod field {
+    pub const COUNTER: usize = 0;
+    pub const REWARD: usize = 1;
+    pub const WINDOW_MEAN: usize = 3;
+    pub const FLAGS: usize = 5;
+    pub const MISSING: usize = 6;
+}
+
 /// Byte view of a detector output frame.
 #[derive(Debug, Clone, Copy)]
 pub struct DetectorOutputFrame<T: AsRef<[u8]>> {
-    buffer: T,
+    payload: Payload<T, LEN>,
 }
 
 impl<T: AsRef<[u8]>> DetectorOutputFrame<T> {
-    /// Wraps a buffer without checking it.
-    pub const fn new_unchecked(buffer: T) -> Self {
-        Self { buffer }
-    }
     /// Wraps a buffer of at least [`LEN`] bytes.
     pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        if buffer.as_ref().len() < LEN {
-            return Err(Truncated);
-        }
-        Ok(Self { buffer })
-    }
-    fn byte(&self, i: usize) -> u8 {
-        self.buffer.as_ref().get(i).copied().unwrap_or(0)
+        Payload::new_checked(buffer).map(|payload| Self { payload })
     }
     /// Step counter.
     pub fn counter(&self) -> u8 {
-        self.byte(0)
+        self.payload.bytes()[field::COUNTER]
     }
     /// Raw reward.
     pub fn reward_raw(&self) -> i16 {
-        i16::from_le_bytes([self.byte(1), self.byte(2)])
+        le_u16(&self.payload.bytes(), field::REWARD) as i16
     }
     /// Raw window mean.
     pub fn window_mean_raw(&self) -> i16 {
-        i16::from_le_bytes([self.byte(3), self.byte(4)])
+        le_u16(&self.payload.bytes(), field::WINDOW_MEAN) as i16
     }
     /// Flag byte.
     pub fn flags(&self) -> u8 {
-        self.byte(5)
+        self.payload.bytes()[field::FLAGS]
     }
     /// Missing-frame mask.
     pub fn missing(&self) -> u8 {
-        self.byte(6)
+        self.payload.bytes()[field::MISSING]
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> DetectorOutputFrame<T> {
     /// Writes every field from raw values.
     pub fn set_raw(&mut self, counter: u8, reward: i16, window_mean: i16, flags: u8, missing: u8) {
-        if let [c, r0, r1, w0, w1, f, m, z, ..] = self.buffer.as_mut() {
-            *c = counter;
-            [*r0, *r1] = reward.to_le_bytes();
-            [*w0, *w1] = window_mean.to_le_bytes();
-            *f = flags;
-            *m = missing;
-            *z = 0;
-        }
+        let mut b = [0u8; LEN];
+        b[field::COUNTER] = counter;
+        [b[field::REWARD], b[field::REWARD + 1]] = reward.to_le_bytes();
+        [b[field::WINDOW_MEAN], b[field::WINDOW_MEAN + 1]] = window_mean.to_le_bytes();
+        b[field::FLAGS] = flags;
+        b[field::MISSING] = missing;
+        self.payload.set_bytes(b);
     }
 }
 
@@ -148,6 +147,15 @@ impl DetectorOutputRepr {
             self.missing,
         );
     }
+
+    /// The frame's [`LEN`] data bytes.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut b = [0u8; LEN];
+        self.emit(&mut DetectorOutputFrame {
+            payload: Payload::over_array(&mut b),
+        });
+        b
+    }
 }
 
 #[cfg(test)]
@@ -168,12 +176,14 @@ mod tests {
             missing: 0,
         };
         let mut b = [0u8; 8];
-        repr.emit(&mut DetectorOutputFrame::new_unchecked(&mut b[..]));
+        repr.emit(&mut DetectorOutputFrame::new_checked(&mut b[..]).unwrap());
         assert_eq!(b, GOLDEN);
         assert_eq!(
             DetectorOutputRepr::parse(&DetectorOutputFrame::new_checked(&GOLDEN[..]).unwrap()),
             Ok(repr)
         );
+        assert_eq!(repr.to_bytes(), GOLDEN);
+        assert!(DetectorOutputFrame::new_checked(&GOLDEN[..7]).is_err());
     }
 
     #[test]
@@ -187,10 +197,10 @@ mod tests {
             missing: 0b10_0001,
         };
         let mut b = [0u8; 8];
-        repr.emit(&mut DetectorOutputFrame::new_unchecked(&mut b[..]));
+        repr.emit(&mut DetectorOutputFrame::new_checked(&mut b[..]).unwrap());
         assert_eq!(b, [0x09, 0, 0, 0, 0, 0x03, 0x21, 0]);
         assert_eq!(
-            DetectorOutputRepr::parse(&DetectorOutputFrame::new_unchecked(&b[..])),
+            DetectorOutputRepr::parse(&DetectorOutputFrame::new_checked(&b[..]).unwrap()),
             Ok(repr)
         );
     }

@@ -14,10 +14,11 @@
 //! use detector_core::can::imu::{ImuFrame, ImuRepr};
 //! let repr = ImuRepr { counter: 7, position: [0.5, -0.25, 1.0], angular_velocity: -0.5 };
 //! let mut bytes = [0u8; 8];
-//! repr.emit(&mut ImuFrame::new_unchecked(&mut bytes[..]));
+//! repr.emit(&mut ImuFrame::new_checked(&mut bytes[..]).unwrap());
 //! assert_eq!(ImuRepr::parse(&ImuFrame::new_checked(&bytes[..]).unwrap()), repr);
 //! ```
 
+use super::field::Payload;
 use super::{get_signed, set_bits, to_raw, Truncated};
 
 /// Data length.
@@ -33,53 +34,31 @@ const VELOCITY_START: u32 = 50;
 /// Byte view of an IMU frame.
 #[derive(Debug, Clone, Copy)]
 pub struct ImuFrame<T: AsRef<[u8]>> {
-    buffer: T,
+    payload: Payload<T, LEN>,
 }
 
 impl<T: AsRef<[u8]>> ImuFrame<T> {
-    /// Wraps a buffer without checking it (emit into a buffer of at least [`LEN`] bytes).
-    pub const fn new_unchecked(buffer: T) -> Self {
-        Self { buffer }
-    }
-
     /// Wraps a buffer of at least [`LEN`] bytes.
     pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        if buffer.as_ref().len() < LEN {
-            return Err(Truncated);
-        }
-        Ok(Self { buffer })
-    }
-
-    fn word(&self) -> u64 {
-        let b = self.buffer.as_ref();
-        let mut w = [0u8; 8];
-        let n = b.len().min(8);
-        w[..n].copy_from_slice(&b[..n]);
-        u64::from_le_bytes(w)
+        Payload::new_checked(buffer).map(|payload| Self { payload })
     }
 
     /// Step counter.
     pub fn counter(&self) -> u8 {
-        self.word() as u8
+        self.payload.word() as u8
     }
-    /// Raw position component (`axis` 0..3; others read 0).
-    pub fn position_raw(&self, axis: usize) -> i32 {
-        POSITION_START
-            .get(axis)
-            .map_or(0, |s| get_signed(self.word(), *s, FIELD_BITS))
+    /// Raw position (x, y, z).
+    pub fn position_raw(&self) -> [i32; 3] {
+        let w = self.payload.word();
+        POSITION_START.map(|s| get_signed(w, s, FIELD_BITS))
     }
     /// Raw angular velocity.
     pub fn angular_velocity_raw(&self) -> i32 {
-        get_signed(self.word(), VELOCITY_START, FIELD_BITS)
+        get_signed(self.payload.word(), VELOCITY_START, FIELD_BITS)
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> ImuFrame<T> {
-    fn set_word(&mut self, w: u64) {
-        let b = self.buffer.as_mut();
-        let n = b.len().min(8);
-        b[..n].copy_from_slice(&w.to_le_bytes()[..n]);
-    }
     /// Writes every field from raw values.
     pub fn set_raw(&mut self, counter: u8, position: [i32; 3], angular_velocity: i32) {
         let mut w = u64::from(counter);
@@ -87,7 +66,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> ImuFrame<T> {
             set_bits(&mut w, *s, FIELD_BITS, v);
         }
         set_bits(&mut w, VELOCITY_START, FIELD_BITS, angular_velocity);
-        self.set_word(w);
+        self.payload.set_bytes(w.to_le_bytes());
     }
 }
 
@@ -107,7 +86,7 @@ impl ImuRepr {
     pub fn parse<T: AsRef<[u8]>>(frame: &ImuFrame<T>) -> Self {
         Self {
             counter: frame.counter(),
-            position: [0, 1, 2].map(|a| frame.position_raw(a) as f32 * POSITION_FACTOR),
+            position: frame.position_raw().map(|p| p as f32 * POSITION_FACTOR),
             angular_velocity: frame.angular_velocity_raw() as f32 * ANGULAR_VELOCITY_FACTOR,
         }
     }
@@ -122,11 +101,21 @@ impl ImuRepr {
         );
     }
 
+    /// The frame's [`LEN`] data bytes.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut b = [0u8; LEN];
+        self.emit(&mut ImuFrame {
+            payload: Payload::over_array(&mut b),
+        });
+        b
+    }
+
     /// The reading as the receiver will see it (after the frame's quantization).
     pub fn quantized(&self) -> Self {
-        let mut b = [0u8; LEN];
-        self.emit(&mut ImuFrame::new_unchecked(&mut b[..]));
-        Self::parse(&ImuFrame::new_unchecked(&b[..]))
+        let mut b = self.to_bytes();
+        Self::parse(&ImuFrame {
+            payload: Payload::over_array(&mut b),
+        })
     }
 }
 
@@ -146,7 +135,7 @@ mod tests {
             angular_velocity: -0.5,
         };
         let mut b = [0u8; 8];
-        repr.emit(&mut ImuFrame::new_unchecked(&mut b[..]));
+        repr.emit(&mut ImuFrame::new_checked(&mut b[..]).unwrap());
         assert_eq!(b, GOLDEN, "{b:02X?}");
     }
 
@@ -154,10 +143,7 @@ mod tests {
     fn parses_golden_bytes() {
         let f = ImuFrame::new_checked(&GOLDEN[..]).unwrap();
         assert_eq!(f.counter(), 0x2A);
-        assert_eq!(
-            [f.position_raw(0), f.position_raw(1), f.position_raw(2)],
-            [2000, -1000, 4000]
-        );
+        assert_eq!(f.position_raw(), [2000, -1000, 4000]);
         assert_eq!(f.angular_velocity_raw(), -250);
         let r = ImuRepr::parse(&f);
         assert_eq!(r.position, [0.5, -0.25, 1.0]);

@@ -11,15 +11,17 @@
 //! | `0x090` | detector output        | monitor         | [`detector_output`]|
 //! | `0x7A0` | detector status        | monitor         | [`status`]         |
 //!
-//! Each frame module follows smoltcp: a byte view (`…Frame<T: AsRef<[u8]>>`) whose accessors
-//! cannot panic once `new_checked` accepted the buffer, and a parsed representation (`…Repr`)
-//! with `parse` and `emit`. [`Message`] dispatches on the id; [`StepAssembler`] gathers the six
+//! Each frame module follows smoltcp: a byte view (`…Frame<T: AsRef<[u8]>>`) over a
+//! [`field::Payload`] that `new_checked` accepted (its only constructor), with the fields named
+//! as constant positions in a `mod field`, so no accessor can read out of range; and a parsed
+//! representation (`…Repr`) with `parse`, `emit` and `to_bytes`. [`Message`] dispatches on the id; [`StepAssembler`] gathers the six
 //! frames of a step; [`Monitor`] runs the assembler, the detector, the step and silence timers
 //! and the alarm-reset policy as one unit (frames in, detector frames out).
 
 pub mod assembler;
 pub mod candump;
 pub mod detector_output;
+pub mod field;
 pub mod imu;
 pub mod monitor;
 pub mod raw;
@@ -55,6 +57,15 @@ pub mod ids {
     pub const TARGET: u16 = 0x185;
     /// Detector status, periodic (low priority).
     pub const STATUS: u16 = 0x7A0;
+}
+
+/// Copies a frame's `N` bytes to the front of a classic frame's data; returns `N`.
+fn put<const N: usize>(data: &mut [u8; 8], bytes: [u8; N]) -> usize {
+    const { assert!(N <= 8, "a classic CAN frame carries at most 8 bytes") };
+    for (d, s) in data.iter_mut().zip(bytes) {
+        *d = s;
+    }
+    N
 }
 
 /// A buffer shorter than the frame layout it was checked against.
@@ -163,30 +174,11 @@ impl Message {
     pub fn emit(&self, data: &mut [u8; 8]) -> (u16, usize) {
         *data = [0; 8];
         let len = match self {
-            Message::StepMarker(r) => {
-                r.emit(&mut step_marker::StepMarkerFrame::new_unchecked(
-                    &mut data[..],
-                ));
-                step_marker::LEN
-            }
-            Message::Imu { repr, .. } => {
-                repr.emit(&mut imu::ImuFrame::new_unchecked(&mut data[..]));
-                imu::LEN
-            }
-            Message::Target(r) => {
-                r.emit(&mut target::TargetFrame::new_unchecked(&mut data[..]));
-                target::LEN
-            }
-            Message::DetectorOutput(r) => {
-                r.emit(&mut detector_output::DetectorOutputFrame::new_unchecked(
-                    &mut data[..],
-                ));
-                detector_output::LEN
-            }
-            Message::Status(r) => {
-                r.emit(&mut status::StatusFrame::new_unchecked(&mut data[..]));
-                status::LEN
-            }
+            Message::StepMarker(r) => put(data, r.to_bytes()),
+            Message::Imu { repr, .. } => put(data, repr.to_bytes()),
+            Message::Target(r) => put(data, r.to_bytes()),
+            Message::DetectorOutput(r) => put(data, r.to_bytes()),
+            Message::Status(r) => put(data, r.to_bytes()),
         };
         (self.id(), len)
     }

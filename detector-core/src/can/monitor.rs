@@ -606,9 +606,7 @@ mod tests {
         assert!(m.tick(10_249).is_none());
         let o = m.tick(10_250).unwrap();
         assert_eq!(o.source, StepSource::Silence);
-        let mut b = [0u8; 8];
-        o.frame
-            .emit(&mut crate::can::detector_output::DetectorOutputFrame::new_unchecked(&mut b[..]));
+        let b = o.frame.to_bytes();
         // Step 8, degraded (state 3), every frame missing.
         assert_eq!(b, [0x08, 0, 0, 0, 0, 0x03, 0x3F, 0]);
         assert!(m.tick(10_499).is_none());
@@ -716,11 +714,7 @@ mod tests {
             }),
             2,
         ); // late
-        let mut b = [0u8; 8];
-        m.status()
-            .emit(&mut crate::can::status::StatusFrame::new_unchecked(
-                &mut b[..],
-            ));
+        let b = m.status().to_bytes();
         assert_eq!(b, [0xA2, 0xA1, 0x01, 0x00, 0x00, 0x00, 0x01, 0x00]);
     }
 

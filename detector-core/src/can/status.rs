@@ -8,48 +8,62 @@
 //!  6–7  late      u16   frames that arrived after their step closed (saturating)
 //! ```
 
+use super::field::{le_u16, Payload};
 use super::Truncated;
 
 /// Data length.
 pub const LEN: usize = 8;
 
+/// Byte positions of the fields (each a little-endian u16 from there).
+mod field {
+    pub const MODEL_ID: usize = 0;
+    pub const BAD: usize = 2;
+    pub const MISSING: usize = 4;
+    pub const LATE: usize = 6;
+}
+
 /// Byte view of a status frame.
 #[derive(Debug, Clone, Copy)]
 pub struct StatusFrame<T: AsRef<[u8]>> {
-    buffer: T,
+    payload: Payload<T, LEN>,
 }
 
 impl<T: AsRef<[u8]>> StatusFrame<T> {
-    /// Wraps a buffer without checking it.
-    pub const fn new_unchecked(buffer: T) -> Self {
-        Self { buffer }
-    }
     /// Wraps a buffer of at least [`LEN`] bytes.
     pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        if buffer.as_ref().len() < LEN {
-            return Err(Truncated);
-        }
-        Ok(Self { buffer })
+        Payload::new_checked(buffer).map(|payload| Self { payload })
     }
-    /// The `i`-th little-endian u16 (0..4).
-    pub fn field(&self, i: usize) -> u16 {
-        let b = self.buffer.as_ref();
-        match b.get(2 * i..2 * i + 2) {
-            Some(&[lo, hi]) => u16::from_le_bytes([lo, hi]),
-            _ => 0,
-        }
+    /// Low 16 bits of the model id.
+    pub fn model_id(&self) -> u16 {
+        le_u16(&self.payload.bytes(), field::MODEL_ID)
+    }
+    /// Bad frames.
+    pub fn bad(&self) -> u16 {
+        le_u16(&self.payload.bytes(), field::BAD)
+    }
+    /// Missing frames.
+    pub fn missing(&self) -> u16 {
+        le_u16(&self.payload.bytes(), field::MISSING)
+    }
+    /// Late frames.
+    pub fn late(&self) -> u16 {
+        le_u16(&self.payload.bytes(), field::LATE)
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> StatusFrame<T> {
-    /// Writes the four fields.
-    pub fn set_fields(&mut self, fields: [u16; 4]) {
-        let b = self.buffer.as_mut();
-        for (i, v) in fields.iter().enumerate() {
-            if let Some(dst) = b.get_mut(2 * i..2 * i + 2) {
-                dst.copy_from_slice(&v.to_le_bytes());
-            }
+    /// Writes the four fields: model id, bad, missing, late.
+    pub fn set_fields(&mut self, [model_id, bad, missing, late]: [u16; 4]) {
+        let mut b = [0u8; LEN];
+        for (at, v) in [
+            (field::MODEL_ID, model_id),
+            (field::BAD, bad),
+            (field::MISSING, missing),
+            (field::LATE, late),
+        ] {
+            [b[at], b[at + 1]] = v.to_le_bytes();
         }
+        self.payload.set_bytes(b);
     }
 }
 
@@ -70,15 +84,24 @@ impl StatusRepr {
     /// Reads the fields.
     pub fn parse<T: AsRef<[u8]>>(frame: &StatusFrame<T>) -> Self {
         Self {
-            model_id: frame.field(0),
-            bad: frame.field(1),
-            missing: frame.field(2),
-            late: frame.field(3),
+            model_id: frame.model_id(),
+            bad: frame.bad(),
+            missing: frame.missing(),
+            late: frame.late(),
         }
     }
     /// Writes the frame.
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, frame: &mut StatusFrame<T>) {
         frame.set_fields([self.model_id, self.bad, self.missing, self.late]);
+    }
+
+    /// The frame's [`LEN`] data bytes.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut b = [0u8; LEN];
+        self.emit(&mut StatusFrame {
+            payload: Payload::over_array(&mut b),
+        });
+        b
     }
     /// From wide counters, saturating each at `u16::MAX`.
     pub fn saturating(model_id: u32, bad: u32, missing: u32, late: u32) -> Self {
@@ -110,7 +133,7 @@ mod tests {
             }
         );
         let mut b = [0u8; 8];
-        repr.emit(&mut StatusFrame::new_unchecked(&mut b[..]));
+        repr.emit(&mut StatusFrame::new_checked(&mut b[..]).unwrap());
         assert_eq!(b, golden);
         assert_eq!(
             StatusRepr::parse(&StatusFrame::new_checked(&golden[..]).unwrap()),

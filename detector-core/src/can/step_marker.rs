@@ -6,50 +6,47 @@
 //!    1  flags    u8    bit 0: first step of an episode (the monitor resets its window)
 //! ```
 
+use super::field::Payload;
 use super::Truncated;
 
 /// Data length.
 pub const LEN: usize = 2;
 const FLAG_EPISODE_START: u8 = 0x01;
 
+/// Byte positions of the fields.
+mod field {
+    pub const COUNTER: usize = 0;
+    pub const FLAGS: usize = 1;
+}
+
 /// Byte view of a step marker.
 #[derive(Debug, Clone, Copy)]
 pub struct StepMarkerFrame<T: AsRef<[u8]>> {
-    buffer: T,
+    payload: Payload<T, LEN>,
 }
 
 impl<T: AsRef<[u8]>> StepMarkerFrame<T> {
-    /// Wraps a buffer without checking it.
-    pub const fn new_unchecked(buffer: T) -> Self {
-        Self { buffer }
-    }
     /// Wraps a buffer of at least [`LEN`] bytes.
     pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        if buffer.as_ref().len() < LEN {
-            return Err(Truncated);
-        }
-        Ok(Self { buffer })
+        Payload::new_checked(buffer).map(|payload| Self { payload })
     }
     /// Step counter.
     pub fn counter(&self) -> u8 {
-        self.buffer.as_ref().first().copied().unwrap_or(0)
+        self.payload.bytes()[field::COUNTER]
     }
     /// Whether this step starts an episode.
     pub fn episode_start(&self) -> bool {
-        self.buffer
-            .as_ref()
-            .get(1)
-            .is_some_and(|f| f & FLAG_EPISODE_START != 0)
+        self.payload.bytes()[field::FLAGS] & FLAG_EPISODE_START != 0
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> StepMarkerFrame<T> {
     /// Writes both fields.
     pub fn set(&mut self, counter: u8, episode_start: bool) {
-        if let [c, f, ..] = self.buffer.as_mut() {
-            *c = counter;
-            *f = if episode_start { FLAG_EPISODE_START } else { 0 };
-        }
+        let mut b = [0u8; LEN];
+        b[field::COUNTER] = counter;
+        b[field::FLAGS] = if episode_start { FLAG_EPISODE_START } else { 0 };
+        self.payload.set_bytes(b);
     }
 }
 
@@ -74,6 +71,15 @@ impl StepMarkerRepr {
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, frame: &mut StepMarkerFrame<T>) {
         frame.set(self.counter, self.episode_start);
     }
+
+    /// The frame's [`LEN`] data bytes.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut b = [0u8; LEN];
+        self.emit(&mut StepMarkerFrame {
+            payload: Payload::over_array(&mut b),
+        });
+        b
+    }
 }
 
 #[cfg(test)]
@@ -88,7 +94,7 @@ mod tests {
             counter: 255,
             episode_start: true,
         }
-        .emit(&mut StepMarkerFrame::new_unchecked(&mut b[..]));
+        .emit(&mut StepMarkerFrame::new_checked(&mut b[..]).unwrap());
         assert_eq!(b, golden);
         let r = StepMarkerRepr::parse(&StepMarkerFrame::new_checked(&[0x07, 0x00][..]).unwrap());
         assert_eq!(

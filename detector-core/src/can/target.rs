@@ -9,6 +9,7 @@
 //!    7  flags         u8    bit 0: target tracked (0 = lost; the step is then degraded)
 //! ```
 
+use super::field::{le_u16, Payload};
 use super::{to_raw, Truncated};
 
 /// Data length.
@@ -17,54 +18,49 @@ pub const LEN: usize = 8;
 pub const POSITION_FACTOR: f32 = 0.0001;
 const FLAG_TRACKED: u8 = 0x01;
 
+/// Byte positions of the fields (dx, dy, dz little-endian i16s from `POSITION[axis]`).
+mod field {
+    pub const COUNTER: usize = 0;
+    pub const POSITION: [usize; 3] = [1, 3, 5];
+    pub const FLAGS: usize = 7;
+}
+
 /// Byte view of a target frame.
 #[derive(Debug, Clone, Copy)]
 pub struct TargetFrame<T: AsRef<[u8]>> {
-    buffer: T,
+    payload: Payload<T, LEN>,
 }
 
 impl<T: AsRef<[u8]>> TargetFrame<T> {
-    /// Wraps a buffer without checking it.
-    pub const fn new_unchecked(buffer: T) -> Self {
-        Self { buffer }
-    }
     /// Wraps a buffer of at least [`LEN`] bytes.
     pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        if buffer.as_ref().len() < LEN {
-            return Err(Truncated);
-        }
-        Ok(Self { buffer })
-    }
-    fn byte(&self, i: usize) -> u8 {
-        self.buffer.as_ref().get(i).copied().unwrap_or(0)
+        Payload::new_checked(buffer).map(|payload| Self { payload })
     }
     /// Step counter.
     pub fn counter(&self) -> u8 {
-        self.byte(0)
+        self.payload.bytes()[field::COUNTER]
     }
-    /// Raw relative position component (`axis` 0..3).
-    pub fn position_raw(&self, axis: usize) -> i16 {
-        let i = 1 + 2 * axis.min(2);
-        i16::from_le_bytes([self.byte(i), self.byte(i + 1)])
+    /// Raw relative position (dx, dy, dz).
+    pub fn position_raw(&self) -> [i16; 3] {
+        let b = self.payload.bytes();
+        field::POSITION.map(|at| le_u16(&b, at) as i16)
     }
     /// Whether the tracker sees the target.
     pub fn tracked(&self) -> bool {
-        self.byte(7) & FLAG_TRACKED != 0
+        self.payload.bytes()[field::FLAGS] & FLAG_TRACKED != 0
     }
 }
 
 impl<T: AsRef<[u8]> + AsMut<[u8]>> TargetFrame<T> {
     /// Writes every field from raw values.
     pub fn set_raw(&mut self, counter: u8, position: [i16; 3], tracked: bool) {
-        let b = self.buffer.as_mut();
-        if b.len() < LEN {
-            return;
+        let mut b = [0u8; LEN];
+        b[field::COUNTER] = counter;
+        for (at, v) in field::POSITION.into_iter().zip(position) {
+            [b[at], b[at + 1]] = v.to_le_bytes();
         }
-        b[0] = counter;
-        for (axis, v) in position.iter().enumerate() {
-            b[1 + 2 * axis..3 + 2 * axis].copy_from_slice(&v.to_le_bytes());
-        }
-        b[7] = if tracked { FLAG_TRACKED } else { 0 };
+        b[field::FLAGS] = if tracked { FLAG_TRACKED } else { 0 };
+        self.payload.set_bytes(b);
     }
 }
 
@@ -84,8 +80,7 @@ impl TargetRepr {
     pub fn parse<T: AsRef<[u8]>>(frame: &TargetFrame<T>) -> Self {
         Self {
             counter: frame.counter(),
-            relative_position: [0, 1, 2]
-                .map(|a| f32::from(frame.position_raw(a)) * POSITION_FACTOR),
+            relative_position: frame.position_raw().map(|p| f32::from(p) * POSITION_FACTOR),
             tracked: frame.tracked(),
         }
     }
@@ -95,6 +90,15 @@ impl TargetRepr {
             .relative_position
             .map(|p| to_raw(p, POSITION_FACTOR, 16) as i16);
         frame.set_raw(self.counter, raw, self.tracked);
+    }
+
+    /// The frame's [`LEN`] data bytes.
+    pub fn to_bytes(&self) -> [u8; LEN] {
+        let mut b = [0u8; LEN];
+        self.emit(&mut TargetFrame {
+            payload: Payload::over_array(&mut b),
+        });
+        b
     }
 }
 
@@ -113,7 +117,7 @@ mod tests {
             tracked: true,
         };
         let mut b = [0u8; 8];
-        repr.emit(&mut TargetFrame::new_unchecked(&mut b[..]));
+        repr.emit(&mut TargetFrame::new_checked(&mut b[..]).unwrap());
         assert_eq!(b, GOLDEN);
         let back = TargetRepr::parse(&TargetFrame::new_checked(&GOLDEN[..]).unwrap());
         assert_eq!(back.counter, 0x11);
