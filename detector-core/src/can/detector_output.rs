@@ -15,8 +15,8 @@
 //! 1/8192 gives ±4 with 1.2e-4 resolution: the Beta reward's [0, 1] and the Normal ablation's
 //! usual range both fit.
 
-use super::field::{le_u16, Payload};
-use super::{to_raw, FrameError, Truncated};
+use super::field::{frame_view, le_u16};
+use super::{to_raw, FrameError};
 use crate::detector::DetectorState;
 
 /// Data length.
@@ -37,17 +37,13 @@ mod field {
     pub const MISSING: usize = 6;
 }
 
-/// Byte view of a detector output frame.
-#[derive(Debug, Clone, Copy)]
-pub struct DetectorOutputFrame<T: AsRef<[u8]>> {
-    payload: Payload<T, LEN>,
-}
+frame_view!(
+    /// Byte view of a detector output frame.
+    DetectorOutputFrame,
+    DetectorOutputRepr
+);
 
 impl<T: AsRef<[u8]>> DetectorOutputFrame<T> {
-    /// Wraps a buffer of at least [`LEN`] bytes.
-    pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        Payload::new_checked(buffer).map(|payload| Self { payload })
-    }
     /// Step counter.
     pub fn counter(&self) -> u8 {
         self.payload.bytes()[field::COUNTER]
@@ -146,15 +142,6 @@ impl DetectorOutputRepr {
             flags,
             self.missing,
         );
-    }
-
-    /// The frame's [`LEN`] data bytes.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut b = [0u8; LEN];
-        self.emit(&mut DetectorOutputFrame {
-            payload: Payload::over_array(&mut b),
-        });
-        b
     }
 }
 

@@ -68,6 +68,38 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>, const LEN: usize> Payload<T, LEN> {
     }
 }
 
+/// The parts every frame module shares, for a module with a `LEN` constant: the byte view
+/// `$frame<T>` over a [`Payload`] (its one constructor `new_checked`), and `$repr::to_bytes`
+/// through the repr's own `emit`.
+macro_rules! frame_view {
+    ($(#[$doc:meta])* $frame:ident, $repr:ident) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, Copy)]
+        pub struct $frame<T: AsRef<[u8]>> {
+            payload: $crate::can::field::Payload<T, LEN>,
+        }
+
+        impl<T: AsRef<[u8]>> $frame<T> {
+            /// Wraps a buffer of at least [`LEN`] bytes.
+            pub fn new_checked(buffer: T) -> Result<Self, $crate::can::Truncated> {
+                $crate::can::field::Payload::new_checked(buffer).map(|payload| Self { payload })
+            }
+        }
+
+        impl $repr {
+            /// The frame's [`LEN`] data bytes.
+            pub fn to_bytes(&self) -> [u8; LEN] {
+                let mut b = [0u8; LEN];
+                self.emit(&mut $frame {
+                    payload: $crate::can::field::Payload::over_array(&mut b),
+                });
+                b
+            }
+        }
+    };
+}
+pub(crate) use frame_view;
+
 /// The little-endian `u16` at bytes `at`, `at + 1` of `b` (`at` a field constant).
 pub(crate) const fn le_u16<const LEN: usize>(b: &[u8; LEN], at: usize) -> u16 {
     u16::from_le_bytes([b[at], b[at + 1]])

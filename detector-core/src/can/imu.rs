@@ -18,8 +18,8 @@
 //! assert_eq!(ImuRepr::parse(&ImuFrame::new_checked(&bytes[..]).unwrap()), repr);
 //! ```
 
-use super::field::Payload;
-use super::{get_signed, set_bits, to_raw, Truncated};
+use super::field::{frame_view, Payload};
+use super::{get_signed, set_bits, to_raw};
 
 /// Data length.
 pub const LEN: usize = 8;
@@ -31,18 +31,13 @@ const FIELD_BITS: u32 = 14;
 const POSITION_START: [u32; 3] = [8, 22, 36];
 const VELOCITY_START: u32 = 50;
 
-/// Byte view of an IMU frame.
-#[derive(Debug, Clone, Copy)]
-pub struct ImuFrame<T: AsRef<[u8]>> {
-    payload: Payload<T, LEN>,
-}
+frame_view!(
+    /// Byte view of an IMU frame.
+    ImuFrame,
+    ImuRepr
+);
 
 impl<T: AsRef<[u8]>> ImuFrame<T> {
-    /// Wraps a buffer of at least [`LEN`] bytes.
-    pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        Payload::new_checked(buffer).map(|payload| Self { payload })
-    }
-
     /// Step counter.
     pub fn counter(&self) -> u8 {
         self.payload.word() as u8
@@ -101,15 +96,6 @@ impl ImuRepr {
         );
     }
 
-    /// The frame's [`LEN`] data bytes.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut b = [0u8; LEN];
-        self.emit(&mut ImuFrame {
-            payload: Payload::over_array(&mut b),
-        });
-        b
-    }
-
     /// The reading as the receiver will see it (after the frame's quantization).
     pub fn quantized(&self) -> Self {
         let mut b = self.to_bytes();
@@ -122,6 +108,7 @@ impl ImuRepr {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::can::Truncated;
 
     /// Golden bytes: counter 0x2A, x = 0.5 m (raw 2000), y = −0.25 m (raw −1000),
     /// z = 1.0 m (raw 4000), ω = −0.5 rad/s (raw −250).

@@ -8,8 +8,7 @@
 //!  6–7  late      u16   frames that arrived after their step closed (saturating)
 //! ```
 
-use super::field::{le_u16, Payload};
-use super::Truncated;
+use super::field::{frame_view, le_u16};
 
 /// Data length.
 pub const LEN: usize = 8;
@@ -22,17 +21,13 @@ mod field {
     pub const LATE: usize = 6;
 }
 
-/// Byte view of a status frame.
-#[derive(Debug, Clone, Copy)]
-pub struct StatusFrame<T: AsRef<[u8]>> {
-    payload: Payload<T, LEN>,
-}
+frame_view!(
+    /// Byte view of a status frame.
+    StatusFrame,
+    StatusRepr
+);
 
 impl<T: AsRef<[u8]>> StatusFrame<T> {
-    /// Wraps a buffer of at least [`LEN`] bytes.
-    pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        Payload::new_checked(buffer).map(|payload| Self { payload })
-    }
     /// Low 16 bits of the model id.
     pub fn model_id(&self) -> u16 {
         le_u16(&self.payload.bytes(), field::MODEL_ID)
@@ -93,15 +88,6 @@ impl StatusRepr {
     /// Writes the frame.
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, frame: &mut StatusFrame<T>) {
         frame.set_fields([self.model_id, self.bad, self.missing, self.late]);
-    }
-
-    /// The frame's [`LEN`] data bytes.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut b = [0u8; LEN];
-        self.emit(&mut StatusFrame {
-            payload: Payload::over_array(&mut b),
-        });
-        b
     }
     /// From wide counters, saturating each at `u16::MAX`.
     pub fn saturating(model_id: u32, bad: u32, missing: u32, late: u32) -> Self {

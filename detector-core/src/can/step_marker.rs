@@ -6,8 +6,7 @@
 //!    1  flags    u8    bit 0: first step of an episode (the monitor resets its window)
 //! ```
 
-use super::field::Payload;
-use super::Truncated;
+use super::field::frame_view;
 
 /// Data length.
 pub const LEN: usize = 2;
@@ -19,17 +18,13 @@ mod field {
     pub const FLAGS: usize = 1;
 }
 
-/// Byte view of a step marker.
-#[derive(Debug, Clone, Copy)]
-pub struct StepMarkerFrame<T: AsRef<[u8]>> {
-    payload: Payload<T, LEN>,
-}
+frame_view!(
+    /// Byte view of a step marker.
+    StepMarkerFrame,
+    StepMarkerRepr
+);
 
 impl<T: AsRef<[u8]>> StepMarkerFrame<T> {
-    /// Wraps a buffer of at least [`LEN`] bytes.
-    pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        Payload::new_checked(buffer).map(|payload| Self { payload })
-    }
     /// Step counter.
     pub fn counter(&self) -> u8 {
         self.payload.bytes()[field::COUNTER]
@@ -70,15 +65,6 @@ impl StepMarkerRepr {
     /// Writes the frame.
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, frame: &mut StepMarkerFrame<T>) {
         frame.set(self.counter, self.episode_start);
-    }
-
-    /// The frame's [`LEN`] data bytes.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut b = [0u8; LEN];
-        self.emit(&mut StepMarkerFrame {
-            payload: Payload::over_array(&mut b),
-        });
-        b
     }
 }
 

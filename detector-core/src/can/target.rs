@@ -9,8 +9,8 @@
 //!    7  flags         u8    bit 0: target tracked (0 = lost; the step is then degraded)
 //! ```
 
-use super::field::{le_u16, Payload};
-use super::{to_raw, Truncated};
+use super::field::{frame_view, le_u16};
+use super::to_raw;
 
 /// Data length.
 pub const LEN: usize = 8;
@@ -25,17 +25,13 @@ mod field {
     pub const FLAGS: usize = 7;
 }
 
-/// Byte view of a target frame.
-#[derive(Debug, Clone, Copy)]
-pub struct TargetFrame<T: AsRef<[u8]>> {
-    payload: Payload<T, LEN>,
-}
+frame_view!(
+    /// Byte view of a target frame.
+    TargetFrame,
+    TargetRepr
+);
 
 impl<T: AsRef<[u8]>> TargetFrame<T> {
-    /// Wraps a buffer of at least [`LEN`] bytes.
-    pub fn new_checked(buffer: T) -> Result<Self, Truncated> {
-        Payload::new_checked(buffer).map(|payload| Self { payload })
-    }
     /// Step counter.
     pub fn counter(&self) -> u8 {
         self.payload.bytes()[field::COUNTER]
@@ -90,15 +86,6 @@ impl TargetRepr {
             .relative_position
             .map(|p| to_raw(p, POSITION_FACTOR, 16) as i16);
         frame.set_raw(self.counter, raw, self.tracked);
-    }
-
-    /// The frame's [`LEN`] data bytes.
-    pub fn to_bytes(&self) -> [u8; LEN] {
-        let mut b = [0u8; LEN];
-        self.emit(&mut TargetFrame {
-            payload: Payload::over_array(&mut b),
-        });
-        b
     }
 }
 
