@@ -1,0 +1,106 @@
+//! The (task, method) trainings of a run, each with its selected configuration, fitted round
+//! by round; and the trainings' progress bar.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+
+use crate::experiment::config::PipelineConfig;
+use crate::experiment::evaluate::{
+    run_method, split, AvrilArtifacts, Method, MethodScores, Split, TaskData,
+};
+use crate::experiment::selection::{self, SelectionRecord};
+
+/// The (task, method) trainings of a run, each with its selected configuration (the
+/// selection's choice applied to the shared protocol): what the pipeline fits every round, and
+/// what a severity sweep refits from a finished run's records.
+pub struct Fits {
+    /// (index into the tasks' data, method), in fitting order.
+    pub jobs: Vec<(usize, Method)>,
+    configs: Vec<PipelineConfig>,
+}
+
+/// A round's splits (one per task) and every job's scores (with round-0 AVRIL artefacts when
+/// asked for), in job order.
+pub type RoundFits = (Vec<Split>, Vec<(MethodScores, Option<AvrilArtifacts>)>);
+
+impl Fits {
+    /// Every task × `methods`, configured by `selection` (no record: `cfg` as it is).
+    pub fn new(
+        cfg: &PipelineConfig,
+        data: &[TaskData],
+        methods: &[Method],
+        selection: &[SelectionRecord],
+    ) -> Fits {
+        let jobs: Vec<(usize, Method)> = (0..data.len())
+            .flat_map(|t| methods.iter().map(move |&m| (t, m)))
+            .collect();
+        let configs = jobs
+            .iter()
+            .map(|&(t, m)| selection::configured(cfg, data[t].task, m, selection))
+            .collect();
+        Fits { jobs, configs }
+    }
+
+    /// The configuration task `t` × `m` runs with (`cfg` for a job not in the list).
+    pub fn config_of<'a>(
+        &'a self,
+        cfg: &'a PipelineConfig,
+        t: usize,
+        m: Method,
+    ) -> &'a PipelineConfig {
+        self.jobs
+            .iter()
+            .position(|&j| j == (t, m))
+            .map_or(cfg, |i| &self.configs[i])
+    }
+
+    /// Round `round`: every job fitted on the round's normal split and scored on every episode
+    /// of its task (`protocol.threads` workers); `done` is called after each job.
+    pub fn round(
+        &self,
+        cfg: &PipelineConfig,
+        data: &[TaskData],
+        round: usize,
+        keep_artifacts: bool,
+        done: &(dyn Fn() + Sync),
+    ) -> Result<RoundFits, String> {
+        let splits: Vec<Split> = data
+            .iter()
+            .map(|d| split(cfg, d.normal.len(), round))
+            .collect::<Result<_, _>>()?;
+        let results: Vec<(MethodScores, Option<AvrilArtifacts>)> =
+            crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
+                self.jobs
+                    .par_iter()
+                    .map(|&(t, m)| {
+                        let r = run_method(
+                            self.config_of(cfg, t, m),
+                            &data[t],
+                            &splits[t],
+                            m,
+                            round,
+                            keep_artifacts,
+                        )?;
+                        done();
+                        Ok::<_, String>(r)
+                    })
+                    .collect::<Result<_, _>>()
+            })?;
+        Ok((splits, results))
+    }
+}
+
+/// The progress bar of `len` trainings (hidden without `progress`).
+pub(crate) fn trainings_bar(len: usize, prefix: &'static str, progress: bool) -> ProgressBar {
+    if !progress {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(len as u64);
+    if let Ok(s) = ProgressStyle::with_template(
+        "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta} {msg}",
+    ) {
+        b.set_style(s);
+    }
+    b.set_prefix(prefix);
+    b
+}
