@@ -29,15 +29,22 @@ use serde::{Deserialize, Serialize};
 use sim_host::{FaultKind, Task};
 
 use super::config::PipelineConfig;
-use crate::alarm::{calibrate_threshold, Detection};
-use crate::avril::{checkpoint, AvrilConfig};
+use crate::alarm::Detection;
+use crate::avril::AvrilConfig;
 use crate::dataset::Episode;
-use crate::export::{quantize, Scheme, ThresholdPolicy};
 use crate::lstm_ae::LstmAeConfig;
 use crate::method::knn::KnnConfig;
 use crate::method::ocsvm::{OcSvmSection, Reading};
 use crate::method::{DetectionMethod, NormalEpisodes};
-use crate::metrics::{auc_a, window_scores, AucAtStep, FaultyScores};
+use crate::metrics::{auc_a, AucAtStep, FaultyScores};
+
+mod alarm_study;
+mod artifacts;
+
+use alarm_study::{alarms, episode_operating_points};
+pub use alarm_study::{detect, per_step_thresholds, AlarmEntry, EpisodeAlarmEntry, EPISODE_FAR};
+use artifacts::avril_artifacts;
+pub use artifacts::{AvrilArtifacts, RewardTrace};
 
 pub use crate::method::Method;
 
@@ -107,44 +114,6 @@ pub struct MethodScores {
     pub score_seconds: f64,
     /// Training notes (epochs, early stop, support vectors).
     pub note: String,
-}
-
-/// What round 0 keeps of AVRIL-Beta: the detector and its training record.
-#[derive(Debug, Clone, Default)]
-pub struct AvrilArtifacts {
-    /// Checkpoint (safetensors, `avril::checkpoint`).
-    pub checkpoint: Vec<u8>,
-    /// f32 device blob (postcard, `AvrilModel::export_f32_blob`), with a single alarm
-    /// threshold calibrated on all validation windows at the target rate.
-    pub blob: Vec<u8>,
-    /// The blob's threshold.
-    pub blob_threshold: f64,
-    /// The same detector quantized (scheme name, blob), calibrated on the round's normal
-    /// training observations, with the same window and threshold.
-    pub quantized: Vec<(String, Vec<u8>)>,
-    /// Loss history (CSV).
-    pub loss_csv: String,
-    /// Loss curves (SVG).
-    pub loss_svg: String,
-    /// Fig. 3: (normal trace, faulty trace, injection step, faulty joints, kind, seed).
-    pub trace: Option<RewardTrace>,
-}
-
-/// R_AVRIL over the steps of a normal and a faulty episode from the same seed.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RewardTrace {
-    /// Seed of both episodes.
-    pub seed: u64,
-    /// Fault kind.
-    pub kind: FaultKind,
-    /// Faulty joints (0-based).
-    pub joints: Vec<u8>,
-    /// Injection step.
-    pub injection_step: u32,
-    /// Reward per step, normal episode.
-    pub normal: Vec<f64>,
-    /// Reward per step, faulty episode.
-    pub faulty: Vec<f64>,
 }
 
 pub(crate) fn pick(eps: &[Episode], idx: &[usize]) -> Vec<Episode> {
@@ -272,78 +241,6 @@ pub fn run_method(
     Ok((scores, artifacts))
 }
 
-/// Round 0's AVRIL-Beta detector: checkpoint, device blobs, loss curves and the Fig. 3 trace.
-/// The blobs' threshold is a deployable operating point: at most [`EPISODE_FAR`]`[0]` of the
-/// validation episodes raise the (latching) alarm on the device's rewards (the f32 blob on
-/// CAN-quantized observations), as `export` calibrates it. A pooled-window threshold at 5 %
-/// would alarm on most normal episodes of 100 windows.
-fn avril_artifacts(
-    cfg: &PipelineConfig,
-    data: &TaskData,
-    train: &[Episode],
-    val: &[Episode],
-    out: &crate::avril::TrainOutcome,
-    acfg: &AvrilConfig,
-    round: usize,
-) -> Result<AvrilArtifacts, String> {
-    let model = &out.model;
-    let window = cfg.protocol.window.min(255) as u8;
-    // One f32 model: its device rewards set the threshold it is then written with.
-    let f32_model = model
-        .export_f32_blob(data.task as u32 + 1)
-        .map_err(|e| e.to_string())?;
-    let uncalibrated = f32_model.to_bytes().map_err(|e| format!("{e:?}"))?;
-    let device =
-        crate::export::report::device_rewards(&uncalibrated, val).map_err(|e| e.to_string())?;
-    let thr = ThresholdPolicy::EpisodeMinimum
-        .calibrate(&device, cfg.protocol.window, EPISODE_FAR[0])
-        .map_err(|e| e.to_string())?;
-    let blob = f32_model
-        .with_alarm(window, thr as f32)
-        .to_bytes()
-        .map_err(|e| format!("{e:?}"))?;
-    let mut quantized = Vec::new();
-    for scheme in [Scheme::Int8, Scheme::Int16x8] {
-        let q = quantize(
-            model,
-            scheme,
-            data.task as u32 + 1,
-            train,
-            window,
-            thr as f32,
-        )
-        .map_err(|e| e.to_string())?
-        .to_bytes()
-        .map_err(|e| format!("{e:?}"))?;
-        quantized.push((scheme.name().to_string(), q));
-    }
-    let trace = match &data.trace_pair {
-        Some((n, f)) => {
-            let fi = f.fault.clone().ok_or("trace pair without a fault")?;
-            Some(RewardTrace {
-                seed: f.seed,
-                kind: fi.kind,
-                joints: fi.joints,
-                injection_step: fi.injection_step,
-                normal: model.reward_trace(n).map_err(|e| e.to_string())?,
-                faulty: model.reward_trace(f).map_err(|e| e.to_string())?,
-            })
-        }
-        None => None,
-    };
-    Ok(AvrilArtifacts {
-        checkpoint: checkpoint::to_bytes(model, acfg).map_err(|e| e.to_string())?,
-        blob,
-        blob_threshold: thr,
-        quantized,
-        loss_csv: out.history.to_csv(),
-        loss_svg: out
-            .history
-            .to_svg(&format!("AVRIL {} loss, round {round}", data.task.name())),
-        trace,
-    })
-}
-
 /// Which faulty episodes an entry covers: a number of faulty joints, or all.
 pub const JOINT_GROUPS: [Option<usize>; 4] = [Some(1), Some(2), Some(3), None];
 
@@ -371,71 +268,6 @@ pub struct AucEntry {
     pub per_step: Vec<AucAtStep>,
 }
 
-/// The alarm study of one round × task × method × fault kind × joint group.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct AlarmEntry {
-    /// Round.
-    pub round: usize,
-    /// Task.
-    pub task: String,
-    /// Method key.
-    pub method: Method,
-    /// Fault kind.
-    pub fault: FaultKind,
-    /// `1`, `2`, `3` or `all`.
-    pub joints: String,
-    /// Target false-alarm rate per window (per-step calibration on validation normals).
-    pub target_far: f64,
-    /// Realised false-alarm rate over all windows of the held-out normal episodes.
-    pub realised_far: f64,
-    /// Share of faulty episodes whose first alarm at or after injection comes < horizon steps
-    /// after it.
-    pub detected_within_horizon: f64,
-    /// Share of faulty episodes with an alarm before injection.
-    pub early_alarm: f64,
-    /// Share never alarming at or after injection.
-    pub never: f64,
-    /// Delays (steps from injection to first alarm at or after it; `None`: never).
-    pub delays: Vec<Option<usize>>,
-    /// Faulty episodes.
-    pub n: usize,
-}
-
-/// The deployable operating point of one round × task × method × fault kind (all faulty
-/// joints): one threshold θ for every step, calibrated on the validation normal episodes so
-/// that at most `target_episode_far` of them alarm at all (an episode alarms when any of its
-/// windows is below θ; the device's alarm latches).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct EpisodeAlarmEntry {
-    /// Round.
-    pub round: usize,
-    /// Task.
-    pub task: String,
-    /// Method key.
-    pub method: Method,
-    /// Fault kind.
-    pub fault: FaultKind,
-    /// Target per-episode false-alarm rate.
-    pub target_episode_far: f64,
-    /// θ.
-    pub threshold: f64,
-    /// Share of held-out normal episodes that alarm.
-    pub realised_episode_far: f64,
-    /// Share of faulty episodes with no alarm before injection and a first alarm < horizon
-    /// steps after it.
-    pub detected_within_horizon: f64,
-    /// Share of faulty episodes alarming before injection (a false alarm: the fault is not
-    /// detected, the alarm was already up).
-    pub early_alarm: f64,
-    /// Median delay (steps) over the faulty episodes detected after injection.
-    pub median_delay: Option<f64>,
-    /// Faulty episodes.
-    pub n: usize,
-}
-
-/// The per-episode false-alarm rates the operating points are calibrated for.
-pub const EPISODE_FAR: [f64; 2] = [0.01, 0.05];
-
 /// Everything a round produced for one task.
 #[derive(Debug, Clone, Default)]
 pub struct TaskRound {
@@ -445,107 +277,6 @@ pub struct TaskRound {
     pub alarm: Vec<AlarmEntry>,
     /// Per-episode operating points.
     pub episode_alarm: Vec<EpisodeAlarmEntry>,
-}
-
-/// The lowest window score of an episode (+∞ when it has no full window).
-fn min_window(scores: &[f64], window: usize) -> f64 {
-    window_scores(scores, window)
-        .into_iter()
-        .fold(f64::INFINITY, f64::min)
-}
-
-/// The per-episode operating points of one method's scores on one task.
-fn episode_operating_points(
-    cfg: &PipelineConfig,
-    data: &TaskData,
-    round: usize,
-    method: Method,
-    s: &MethodScores,
-) -> Result<Vec<EpisodeAlarmEntry>, String> {
-    let w = cfg.protocol.window;
-    let h = cfg.alarm.horizon;
-    let mut out = Vec::new();
-    for far in EPISODE_FAR {
-        let thr = ThresholdPolicy::EpisodeMinimum
-            .calibrate(&s.val, w, far)
-            .map_err(|e| e.to_string())?;
-        let alarmed = s.eval.iter().filter(|e| min_window(e, w) < thr).count();
-        let realised = alarmed as f64 / s.eval.len().max(1) as f64;
-        for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {
-            let dets: Vec<Detection> = eps
-                .iter()
-                .zip(scores)
-                .filter_map(|(ep, sc)| {
-                    let f = ep.fault.as_ref()?;
-                    Some(detect(sc, f.injection_step, &vec![thr; sc.len()], w))
-                })
-                .collect();
-            let n = dets.len();
-            let detected: Vec<usize> = dets
-                .iter()
-                .filter(|d| !d.early_alarm)
-                .filter_map(|d| d.delay)
-                .collect();
-            let mut delays: Vec<f64> = detected.iter().map(|&d| d as f64).collect();
-            delays.sort_by(f64::total_cmp);
-            let median = (!delays.is_empty()).then(|| {
-                let m = delays.len() / 2;
-                if delays.len() % 2 == 1 {
-                    delays[m]
-                } else {
-                    (delays[m - 1] + delays[m]) / 2.0
-                }
-            });
-            out.push(EpisodeAlarmEntry {
-                round,
-                task: data.task.name().into(),
-                method,
-                fault: *kind,
-                target_episode_far: far,
-                threshold: thr,
-                realised_episode_far: realised,
-                detected_within_horizon: detected.iter().filter(|&&d| d < h).count() as f64
-                    / n.max(1) as f64,
-                early_alarm: dets.iter().filter(|d| d.early_alarm).count() as f64 / n.max(1) as f64,
-                median_delay: median,
-                n,
-            });
-        }
-    }
-    Ok(out)
-}
-
-/// Per-step thresholds θ_e (index e = window end step), from validation normal scores.
-pub fn per_step_thresholds(val: &[Vec<f64>], window: usize, far: f64) -> Result<Vec<f64>, String> {
-    let online: Vec<Vec<f64>> = val.iter().map(|s| window_scores(s, window)).collect();
-    let n = online.iter().map(Vec::len).max().unwrap_or(0);
-    let mut thr = vec![f64::NEG_INFINITY; window.saturating_sub(1)];
-    for i in 0..n {
-        let at: Vec<f64> = online.iter().filter_map(|w| w.get(i).copied()).collect();
-        thr.push(calibrate_threshold(&at, far).map_err(|e| e.to_string())?);
-    }
-    Ok(thr)
-}
-
-/// Online alarms of an episode with per-step thresholds: `alarm[e]` for window end e.
-fn alarms(scores: &[f64], thr: &[f64], window: usize) -> Vec<bool> {
-    let mut a = vec![false; window.saturating_sub(1)];
-    for (i, w) in window_scores(scores, window).iter().enumerate() {
-        let e = i + window - 1;
-        a.push(thr.get(e).is_some_and(|t| *w < *t));
-    }
-    a
-}
-
-/// Detection of one faulty episode with per-step thresholds.
-pub fn detect(scores: &[f64], injection_step: u32, thr: &[f64], window: usize) -> Detection {
-    let a = alarms(scores, thr, window);
-    let t0 = injection_step as usize;
-    Detection {
-        injection_step,
-        early_alarm: a.iter().take(t0).any(|&x| x),
-        delay: a.iter().skip(t0).position(|&x| x),
-    }
 }
 
 /// AUC_a and the alarm study of one task's scores.
@@ -665,69 +396,5 @@ mod tests {
         assert_eq!(a, split(&cfg, 120, 0).unwrap());
         assert_ne!(a, split(&cfg, 120, 1).unwrap());
         assert!(split(&cfg, used - 1, 0).is_err());
-    }
-
-    #[test]
-    fn episode_operating_point_by_hand() {
-        let cfg = super::super::PipelineConfig::quick();
-        let task = crate::synthetic::SyntheticTask::default();
-        let mut faulty = task.faulty(2, 3..=3, 0);
-        for ep in &mut faulty {
-            ep.fault.as_mut().unwrap().injection_step = 3;
-        }
-        let data = TaskData {
-            task: Task::Door,
-            normal: Vec::new(),
-            faulty: vec![(FaultKind::StuckAtZero, faulty)],
-            trace_pair: None,
-        };
-        // 20 validation episodes: 19 constant 1.0 and one low → θ = 1.0 at 5 %, 0.0 at 1 %.
-        let mut val = vec![vec![1.0; 10]; 19];
-        val.push(vec![0.0; 10]);
-        let mut drop = vec![1.0; 10];
-        drop.iter_mut().skip(4).for_each(|v| *v = 0.5);
-        let s = MethodScores {
-            val,
-            eval: vec![vec![1.0; 10], vec![0.9; 10]],
-            faulty: vec![vec![drop, vec![1.0; 10]]],
-            ..MethodScores::default()
-        };
-        let e = episode_operating_points(&cfg, &data, 0, Method::Knn, &s).unwrap();
-        assert_eq!(e.len(), 2);
-        let (one, five) = (&e[0], &e[1]);
-        assert_eq!((one.target_episode_far, one.threshold), (0.01, 0.0));
-        assert_eq!(
-            (one.realised_episode_far, one.detected_within_horizon),
-            (0.0, 0.0)
-        );
-        assert_eq!((five.threshold, five.realised_episode_far), (1.0, 0.5));
-        // The first faulty episode's window (2, 3, 4) dips at step 4: delay 1; the second never.
-        assert_eq!(
-            (five.detected_within_horizon, five.median_delay),
-            (0.5, Some(1.0))
-        );
-        assert_eq!((five.early_alarm, five.n), (0.0, 2));
-    }
-
-    #[test]
-    fn per_step_thresholds_and_detection() {
-        // Validation: 20 episodes of constant 1.0 except one low episode → θ_e = 1.0 at 5 %.
-        let mut val = vec![vec![1.0; 10]; 19];
-        val.push(vec![0.0; 10]);
-        let thr = per_step_thresholds(&val, 3, 0.05).unwrap();
-        assert_eq!(thr.len(), 10);
-        assert!(thr[..2].iter().all(|t| t.is_infinite()));
-        assert!(thr[2..].iter().all(|&t| t == 1.0));
-        // A faulty episode dropping at step 4 with injection at 3: the window ending at 4
-        // (steps 2, 3, 4) is below 1 → delay 1; nothing before.
-        let mut s = vec![1.0; 10];
-        for v in s.iter_mut().skip(4) {
-            *v = 0.5;
-        }
-        let d = detect(&s, 3, &thr, 3);
-        assert_eq!(d.delay, Some(1));
-        assert!(!d.early_alarm);
-        let d = detect(&[1.0; 10], 3, &thr, 3);
-        assert_eq!(d.delay, None);
     }
 }
