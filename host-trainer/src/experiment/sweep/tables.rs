@@ -1,0 +1,181 @@
+//! A sweep's rows over rounds, `sweep.csv` and the printed tables.
+
+use super::{param_label, Axis, PointSet, SeverityPoint, SweepEntry, SweepOutcome, SweepRow};
+use crate::experiment::evaluate::{Method, EPISODE_FAR};
+use crate::experiment::tables::Stats;
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// The rows over rounds, in point, task and method order.
+pub fn summarise(
+    points: &[SeverityPoint],
+    sets: &[PointSet],
+    entries: &[SweepEntry],
+) -> Vec<SweepRow> {
+    let mut rows = Vec::new();
+    for set in sets {
+        let Some(point) = points.get(set.point) else {
+            continue;
+        };
+        let mine: Vec<&SweepEntry> = entries
+            .iter()
+            .filter(|e| e.point == set.point && e.task == set.task)
+            .collect();
+        let mut methods: Vec<Method> = Vec::new();
+        for e in &mine {
+            if !methods.contains(&e.method) {
+                methods.push(e.method);
+            }
+        }
+        for m in methods {
+            let of: Vec<&SweepEntry> = mine.iter().copied().filter(|e| e.method == m).collect();
+            let aucs: Vec<f64> = of.iter().filter_map(|e| e.auc_a).collect();
+            let detected = EPISODE_FAR
+                .iter()
+                .map(|&far| {
+                    let v: Vec<f64> = of
+                        .iter()
+                        .filter_map(|e| {
+                            e.detected_at_episode_far
+                                .iter()
+                                .find(|d| d.0 == far)
+                                .map(|d| d.1)
+                        })
+                        .collect();
+                    (far, mean(&v))
+                })
+                .collect();
+            let per_step: Vec<f64> = of.iter().map(|e| e.detected_per_step).collect();
+            rows.push(SweepRow {
+                kind: point.kind,
+                param: point.param.clone(),
+                value: point.value,
+                task: set.task.clone(),
+                method: m,
+                auc_a: Stats::of(&aucs),
+                detected_at_episode_far: detected,
+                detected_per_step: mean(&per_step),
+                task_success: set.task_success,
+                episodes: set.episodes,
+            });
+        }
+    }
+    rows
+}
+
+/// `sweep.csv`: one row per kind × value × task × method; empty AUC_a where no injection step
+/// had both normal and faulty windows.
+pub fn sweep_csv(rows: &[SweepRow]) -> String {
+    use std::fmt::Write;
+    let mut s = String::from("kind,param,value,task,method,rounds,auc_a,auc_a_std");
+    for far in EPISODE_FAR {
+        let _ = write!(s, ",detected_at_{}pct_episode_far", far * 100.0);
+    }
+    s.push_str(",detected_per_step,task_success,episodes\n");
+    for r in rows {
+        let (n, mean, std) = r.auc_a.map_or((0, String::new(), String::new()), |a| {
+            (a.n, format!("{:.6}", a.mean), format!("{:.6}", a.std))
+        });
+        let _ = write!(
+            s,
+            "{},{},{},{},{},{n},{mean},{std}",
+            r.kind.name(),
+            r.param,
+            r.value,
+            r.task,
+            r.method.key()
+        );
+        for (_, d) in &r.detected_at_episode_far {
+            let _ = write!(s, ",{d:.4}");
+        }
+        let _ = writeln!(
+            s,
+            ",{:.4},{:.4},{}",
+            r.detected_per_step, r.task_success, r.episodes
+        );
+    }
+    s
+}
+
+/// The printed tables: per task and axis, AUC_a (mean over rounds) per value and method, the
+/// controller's success, and the detection at 1 % per-episode false alarms of the best method.
+pub fn report(o: &SweepOutcome) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let mut methods: Vec<Method> = Vec::new();
+    for r in &o.rows {
+        if !methods.contains(&r.method) {
+            methods.push(r.method);
+        }
+    }
+    let mut tasks: Vec<&str> = Vec::new();
+    for set in &o.sets {
+        if !tasks.contains(&set.task.as_str()) {
+            tasks.push(&set.task);
+        }
+    }
+    for axis in &o.config.axis {
+        for task in &tasks {
+            let _ = writeln!(
+                s,
+                "\n{task}, {} ({}): AUC_a, mean over {} rounds",
+                axis.kind.name(),
+                param_label(&axis.param),
+                o.rounds.len()
+            );
+            let _ = write!(s, "{:>8} {:>8}", axis.param_short(), "success");
+            for m in &methods {
+                let _ = write!(s, " {:>13}", m.label());
+            }
+            let _ = writeln!(s, " {:>13}", "det. 1 % AVRIL");
+            for &v in &axis.values {
+                let rows: Vec<&SweepRow> = o
+                    .rows
+                    .iter()
+                    .filter(|r| r.kind == axis.kind && r.param == axis.param && r.value == v)
+                    .filter(|r| r.task == *task)
+                    .collect();
+                let Some(first) = rows.first() else { continue };
+                let _ = write!(s, "{v:>8} {:>7.0}%", 100.0 * first.task_success);
+                for m in &methods {
+                    let a = rows.iter().find(|r| r.method == *m).and_then(|r| r.auc_a);
+                    let _ = write!(
+                        s,
+                        " {:>13}",
+                        a.map_or("-".into(), |a| format!("{:.3}", a.mean))
+                    );
+                }
+                let det = rows
+                    .iter()
+                    .find(|r| r.method == Method::AvrilBeta)
+                    .and_then(|r| r.detected_at_episode_far.first())
+                    .map_or("-".into(), |d| format!("{:.2}", d.1));
+                let _ = writeln!(s, " {det:>13}");
+            }
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\nrounds {:?}; collect {:.0} s, fit and score {:.0} s",
+        o.rounds, o.seconds.0, o.seconds.1
+    );
+    s
+}
+
+impl Axis {
+    /// A column header for the swept key.
+    fn param_short(&self) -> &str {
+        match self.param.as_str() {
+            "gain" => "g",
+            "offset_nm" => "b",
+            "delay_physics_steps" => "d",
+            "viscous" => "c",
+            "coulomb_nm" => "F",
+            "period_steps" => "k",
+            "drift_per_step" => "r",
+            other => other,
+        }
+    }
+}
