@@ -14,7 +14,8 @@
 //!   demonstrations;
 //! - [`train`]: the loop (progress bar, deterministic evaluation, best-policy tracking,
 //!   learning curve SVG, checkpoint/resume of weights, optimiser moments, replay buffer and RNG
-//!   positions every `checkpoint_every` steps, written atomically);
+//!   positions every `checkpoint_every` steps, written atomically); the checkpoint file itself
+//!   is in `checkpoint`, the learning curve ([`train::plot_curve`]) in `curve`;
 //! - [`controller`]: [`SacController`], a loaded policy as a [`crate::controller::Controller`].
 //!
 //! Determinism: every random number (init, exploration, replay sampling, policy noise) comes from
@@ -32,8 +33,10 @@
 
 pub mod agent;
 pub mod buffer;
+mod checkpoint;
 pub mod config;
 pub mod controller;
+mod curve;
 pub mod env;
 pub mod io;
 pub mod nets;

@@ -2,7 +2,7 @@
 //! deterministic evaluation, progress bar, learning curve, checkpoint and resume.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -13,9 +13,10 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::{Sac, UpdateStats};
 use super::buffer::{Batch, ReplayBuffer};
+use super::checkpoint::{checkpoint_path, load_checkpoint, parse_pos, save_checkpoint};
 use super::config::SacConfig;
+pub use super::curve::plot_curve;
 use super::env::SacEnv;
-use super::io;
 
 /// First seed of the fixed evaluation episodes run during training.
 pub const TRAIN_EVAL_SEED_BASE: u64 = 2_000_000_000;
@@ -183,202 +184,6 @@ pub struct TrainReport {
     pub demo_kept: usize,
     /// Whether `total_steps` was reached.
     pub finished: bool,
-}
-
-fn checkpoint_path(dir: &Path) -> PathBuf {
-    dir.join("checkpoint.safetensors")
-}
-
-fn save_checkpoint(dir: &Path, sac: &Sac, buf: &ReplayBuffer, st: &TrainState) -> Result<()> {
-    let mut meta = sac.meta();
-    meta.insert("format".into(), "sac-checkpoint".into());
-    meta.insert("state".into(), serde_json::to_string(st)?);
-    meta.insert("config".into(), sac.cfg.to_toml_string());
-    meta.insert("buffer.len".into(), buf.len.to_string());
-    meta.insert("buffer.pos".into(), buf.pos.to_string());
-    let mut raw: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (name, t) in sac.named_tensors() {
-        let v = t.flatten_all()?.to_vec1::<f32>()?;
-        raw.push((name, t.dims().to_vec(), io::le_bytes(&v)));
-    }
-    let n = buf.len;
-    raw.push((
-        "buffer.obs".into(),
-        vec![n, buf.obs_dim],
-        io::le_bytes(&buf.obs),
-    ));
-    raw.push((
-        "buffer.act".into(),
-        vec![n, buf.act_dim],
-        io::le_bytes(&buf.act),
-    ));
-    raw.push(("buffer.rew".into(), vec![n], io::le_bytes(&buf.rew)));
-    raw.push((
-        "buffer.next_obs".into(),
-        vec![n, buf.obs_dim],
-        io::le_bytes(&buf.next_obs),
-    ));
-    raw.push((
-        "buffer.terminal".into(),
-        vec![n],
-        io::le_bytes(&buf.terminal),
-    ));
-    io::save_raw(&checkpoint_path(dir), &raw, meta)?;
-    sim_host::atomic_file::write_atomic(
-        dir.join("curve.json"),
-        serde_json::to_string_pretty(&(&st.curve, &st.evals))?,
-    )?;
-    if let Err(e) = plot_curve(&dir.join("curve.svg"), &sac.cfg, st) {
-        eprintln!("warning: learning curve not drawn: {e}");
-    }
-    Ok(())
-}
-
-fn load_checkpoint(dir: &Path, sac: &mut Sac, buf: &mut ReplayBuffer) -> Result<TrainState> {
-    let p = checkpoint_path(dir);
-    let (arrays, meta) = io::load(&p)?;
-    let ctx = || format!("checkpoint {}", p.display());
-    if meta.get("format").map(String::as_str) != Some("sac-checkpoint") {
-        bail!("{} is not a SAC checkpoint", p.display());
-    }
-    sac.restore(&arrays, &meta).with_context(ctx)?;
-    let len: usize = io::meta_get(&meta, "buffer.len")?
-        .parse()
-        .with_context(ctx)?;
-    let pos: usize = io::meta_get(&meta, "buffer.pos")?
-        .parse()
-        .with_context(ctx)?;
-    let get = |name: &str, shape: &[usize]| -> Result<Vec<f32>> {
-        let (s, v) = arrays
-            .get(name)
-            .with_context(|| format!("{}: '{name}' missing", ctx()))?;
-        if s != shape {
-            bail!("{}: '{name}' has shape {s:?}, expected {shape:?}", ctx());
-        }
-        Ok(v.clone())
-    };
-    buf.obs = get("buffer.obs", &[len, buf.obs_dim])?;
-    buf.act = get("buffer.act", &[len, buf.act_dim])?;
-    buf.rew = get("buffer.rew", &[len])?;
-    buf.next_obs = get("buffer.next_obs", &[len, buf.obs_dim])?;
-    buf.terminal = get("buffer.terminal", &[len])?;
-    buf.len = len;
-    buf.pos = pos % buf.capacity;
-    let st: TrainState = serde_json::from_str(io::meta_get(&meta, "state")?).with_context(ctx)?;
-    Ok(st)
-}
-
-fn parse_pos(s: &str) -> u128 {
-    s.parse().unwrap_or(0)
-}
-
-/// Moving average over the last `w` values.
-fn moving(v: &[f32], w: usize) -> Vec<f32> {
-    (0..v.len())
-        .map(|i| {
-            let lo = (i + 1).saturating_sub(w);
-            v[lo..=i].iter().sum::<f32>() / (i + 1 - lo) as f32
-        })
-        .collect()
-}
-
-/// Draws the learning curve (training return, evaluation return, success rates) as an SVG.
-pub fn plot_curve(path: &Path, cfg: &SacConfig, st: &TrainState) -> Result<()> {
-    use plotters::prelude::*;
-    let _ = sim_host::plot::load_font(None);
-    let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (top, bottom) = root.split_vertically(380);
-    let xmax = (st.step.max(cfg.total_steps.min(st.step.max(1) * 2))).max(1) as f32;
-    let rets: Vec<f32> = st.curve.iter().map(|r| r.ret).collect();
-    let sm = moving(&rets, 10);
-    let all: Vec<f32> = rets
-        .iter()
-        .copied()
-        .chain(st.evals.iter().map(|e| e.mean_return))
-        .collect();
-    let (mut lo, mut hi) = all
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), v| {
-            (l.min(*v), h.max(*v))
-        });
-    if !lo.is_finite() || !hi.is_finite() || lo == hi {
-        lo -= 1.0;
-        hi += 1.0;
-    }
-    let e = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("{e}");
-    let mut c = ChartBuilder::on(&top)
-        .caption("SAC return", ("sans-serif", 20))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0f32..xmax, lo..hi)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("environment steps")
-        .draw()
-        .map_err(e)?;
-    c.draw_series(LineSeries::new(
-        st.curve.iter().zip(&sm).map(|(r, v)| (r.step as f32, *v)),
-        BLUE.stroke_width(2),
-    ))
-    .map_err(e)?
-    .label("training episodes (mean of 10)")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
-    c.draw_series(LineSeries::new(
-        st.evals.iter().map(|r| (r.step as f32, r.mean_return)),
-        RED.stroke_width(2),
-    ))
-    .map_err(e)?
-    .label("deterministic evaluation")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
-    c.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(e)?;
-    let succ: Vec<f32> = st
-        .curve
-        .iter()
-        .map(|r| r.success.unwrap_or(false) as u8 as f32)
-        .collect();
-    if st.curve.iter().any(|r| r.success.is_some()) {
-        let ss = moving(&succ, 20);
-        let mut c = ChartBuilder::on(&bottom)
-            .caption("success rate", ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(30)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0f32..xmax, 0f32..1.05f32)
-            .map_err(e)?;
-        c.configure_mesh()
-            .x_desc("environment steps")
-            .draw()
-            .map_err(e)?;
-        c.draw_series(LineSeries::new(
-            st.curve.iter().zip(&ss).map(|(r, v)| (r.step as f32, *v)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(e)?
-        .label("training episodes (mean of 20)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(
-            st.evals
-                .iter()
-                .map(|r| (r.step as f32, r.success_rate.unwrap_or(0.0))),
-            RED.stroke_width(2),
-        ))
-        .map_err(e)?
-        .label("deterministic evaluation")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
-        c.configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(e)?;
-    }
-    root.present().map_err(e)?;
-    Ok(())
 }
 
 fn better(a: &EvalRow, b: Option<&EvalRow>) -> bool {
