@@ -34,27 +34,15 @@ pub(super) fn save_checkpoint(
         raw.push((name, t.dims().to_vec(), io::le_bytes(&v)));
     }
     let n = buf.len;
-    raw.push((
-        "buffer.obs".into(),
-        vec![n, buf.obs_dim],
-        io::le_bytes(&buf.obs),
-    ));
-    raw.push((
-        "buffer.act".into(),
-        vec![n, buf.act_dim],
-        io::le_bytes(&buf.act),
-    ));
-    raw.push(("buffer.rew".into(), vec![n], io::le_bytes(&buf.rew)));
-    raw.push((
-        "buffer.next_obs".into(),
-        vec![n, buf.obs_dim],
-        io::le_bytes(&buf.next_obs),
-    ));
-    raw.push((
-        "buffer.terminal".into(),
-        vec![n],
-        io::le_bytes(&buf.terminal),
-    ));
+    for (name, dims, values) in [
+        ("buffer.obs", vec![n, buf.obs_dim], &buf.obs),
+        ("buffer.act", vec![n, buf.act_dim], &buf.act),
+        ("buffer.rew", vec![n], &buf.rew),
+        ("buffer.next_obs", vec![n, buf.obs_dim], &buf.next_obs),
+        ("buffer.terminal", vec![n], &buf.terminal),
+    ] {
+        raw.push((name.into(), dims, io::le_bytes(values)));
+    }
     io::save_raw(&checkpoint_path(dir), &raw, meta)?;
     sim_host::atomic_file::write_atomic(
         dir.join("curve.json"),

@@ -42,37 +42,23 @@ pub fn plot_curve(path: &Path, cfg: &SacConfig, st: &TrainState) -> Result<()> {
         lo -= 1.0;
         hi += 1.0;
     }
-    let e = |e: DrawingAreaErrorKind<std::io::Error>| anyhow::anyhow!("{e}");
-    let mut c = ChartBuilder::on(&top)
-        .caption("SAC return", ("sans-serif", 20))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0f32..xmax, lo..hi)
-        .map_err(e)?;
-    c.configure_mesh()
-        .x_desc("environment steps")
-        .draw()
-        .map_err(e)?;
-    c.draw_series(LineSeries::new(
-        st.curve.iter().zip(&sm).map(|(r, v)| (r.step as f32, *v)),
-        BLUE.stroke_width(2),
-    ))
-    .map_err(e)?
-    .label("training episodes (mean of 10)")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
-    c.draw_series(LineSeries::new(
-        st.evals.iter().map(|r| (r.step as f32, r.mean_return)),
-        RED.stroke_width(2),
-    ))
-    .map_err(e)?
-    .label("deterministic evaluation")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
-    c.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(e)?;
+    let return_panel = Panel {
+        caption: "SAC return",
+        y: lo..hi,
+        training: st
+            .curve
+            .iter()
+            .zip(&sm)
+            .map(|(r, v)| (r.step as f32, *v))
+            .collect(),
+        training_label: "training episodes (mean of 10)",
+        evaluation: st
+            .evals
+            .iter()
+            .map(|r| (r.step as f32, r.mean_return))
+            .collect(),
+    };
+    return_panel.draw(&top, xmax)?;
     let succ: Vec<f32> = st
         .curve
         .iter()
@@ -80,39 +66,116 @@ pub fn plot_curve(path: &Path, cfg: &SacConfig, st: &TrainState) -> Result<()> {
         .collect();
     if st.curve.iter().any(|r| r.success.is_some()) {
         let ss = moving(&succ, 20);
-        let mut c = ChartBuilder::on(&bottom)
-            .caption("success rate", ("sans-serif", 20))
+        let success_panel = Panel {
+            caption: "success rate",
+            y: 0f32..1.05f32,
+            training: st
+                .curve
+                .iter()
+                .zip(&ss)
+                .map(|(r, v)| (r.step as f32, *v))
+                .collect(),
+            training_label: "training episodes (mean of 20)",
+            evaluation: st
+                .evals
+                .iter()
+                .map(|r| (r.step as f32, r.success_rate.unwrap_or(0.0)))
+                .collect(),
+        };
+        success_panel.draw(&bottom, xmax)?;
+    }
+    root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// One chart of the curve: a training series (blue) and the evaluations (red) against steps.
+struct Panel {
+    caption: &'static str,
+    y: std::ops::Range<f32>,
+    training: Vec<(f32, f32)>,
+    training_label: &'static str,
+    evaluation: Vec<(f32, f32)>,
+}
+
+impl Panel {
+    fn draw<DB: plotters::prelude::DrawingBackend>(
+        self,
+        area: &plotters::prelude::DrawingArea<DB, plotters::coord::Shift>,
+        xmax: f32,
+    ) -> Result<()> {
+        use plotters::prelude::*;
+        let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+        let mut c = ChartBuilder::on(area)
+            .caption(self.caption, ("sans-serif", 20))
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(60)
-            .build_cartesian_2d(0f32..xmax, 0f32..1.05f32)
+            .build_cartesian_2d(0f32..xmax, self.y)
             .map_err(e)?;
         c.configure_mesh()
             .x_desc("environment steps")
             .draw()
             .map_err(e)?;
-        c.draw_series(LineSeries::new(
-            st.curve.iter().zip(&ss).map(|(r, v)| (r.step as f32, *v)),
-            BLUE.stroke_width(2),
-        ))
-        .map_err(e)?
-        .label("training episodes (mean of 20)")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(
-            st.evals
-                .iter()
-                .map(|r| (r.step as f32, r.success_rate.unwrap_or(0.0))),
-            RED.stroke_width(2),
-        ))
-        .map_err(e)?
-        .label("deterministic evaluation")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+        for (points, colour, label) in [
+            (self.training, BLUE, self.training_label),
+            (self.evaluation, RED, "deterministic evaluation"),
+        ] {
+            c.draw_series(LineSeries::new(points, colour.stroke_width(2)))
+                .map_err(e)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+        }
         c.configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()
             .map_err(e)?;
+        Ok(())
     }
-    root.present().map_err(e)?;
-    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sac::train::{EpisodeRow, EvalRow};
+
+    #[test]
+    fn draws_both_panels_with_their_labels() {
+        let mut st = TrainState {
+            step: 3000,
+            ..TrainState::default()
+        };
+        for i in 0..30 {
+            st.curve.push(EpisodeRow {
+                step: 100 * (i + 1),
+                ret: (i as f32).sin() * 10.0 + i as f32,
+                success: Some(i % 3 == 0),
+            });
+        }
+        for i in 0..3 {
+            st.evals.push(EvalRow {
+                step: 1000 * (i + 1),
+                mean_return: 5.0 * i as f32,
+                success_rate: Some(0.25 * i as f32),
+            });
+        }
+        let path = std::env::temp_dir().join(format!("sac-curve-{}.svg", std::process::id()));
+        plot_curve(&path, &SacConfig::default(), &st).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        if let Ok(keep) = std::env::var("SAC_CURVE_KEEP") {
+            std::fs::copy(&path, keep).unwrap();
+        }
+        std::fs::remove_file(&path).unwrap();
+        for text in [
+            "SAC return",
+            "success rate",
+            "training episodes (mean of 10)",
+            "training episodes (mean of 20)",
+            "deterministic evaluation",
+        ] {
+            assert!(svg.contains(text), "{text}");
+        }
+    }
 }
