@@ -29,6 +29,9 @@ use sim_host::{Env, EnvConfig, EnvPreset, FaultKind, FaultSpec, ParamRanges, Tas
 use crate::controller::{Controller, ScriptedController};
 use crate::dataset::{write_episodes, EpisodeSet};
 
+mod sensor;
+pub use sensor::SensorProfile;
+
 /// Both fault kinds, in the order sets are collected and reported.
 pub const FAULT_KINDS: [FaultKind; 2] = [FaultKind::StuckAtZero, FaultKind::StuckAtConstant];
 
@@ -131,64 +134,6 @@ pub struct CollectConfig {
     pub env_preset: EnvPreset,
     /// Show progress bars.
     pub progress: bool,
-}
-
-/// What the external sensor delivers to the detector.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    Default,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-)]
-#[serde(rename_all = "snake_case")]
-pub enum SensorProfile {
-    /// Exact observations (the paper's simulation).
-    #[default]
-    Clean,
-    /// IMU-like white noise (2 mm positions, 0.01 rad/s rates, 2 mm target) plus a per-episode
-    /// bias (σ 2 mm or 0.002 rad/s on every channel), and the CAN frames' quantization applied
-    /// when the episodes are read (what the monitor actually receives).
-    Realistic,
-}
-
-impl SensorProfile {
-    /// Name in configs and tables.
-    pub fn name(self) -> &'static str {
-        match self {
-            SensorProfile::Clean => "clean",
-            SensorProfile::Realistic => "realistic",
-        }
-    }
-
-    /// Sets `cfg`'s sensor noise for this profile (`Clean` leaves it as it is).
-    pub fn configure(self, cfg: &mut EnvConfig) {
-        if self == SensorProfile::Realistic {
-            cfg.sensor.noise = Some(sim_host::sensor::NoiseConfig {
-                bias_std: 0.002,
-                ..sim_host::sensor::NoiseConfig::default()
-            });
-        }
-    }
-
-    /// The episodes as the detector receives them: CAN-quantized for `Realistic`.
-    pub fn received(
-        self,
-        mut episodes: Vec<crate::dataset::Episode>,
-    ) -> Vec<crate::dataset::Episode> {
-        if self == SensorProfile::Realistic {
-            for ep in &mut episodes {
-                for o in &mut ep.exo {
-                    *o = detector_core::can::quantize_observation(o);
-                }
-            }
-        }
-        episodes
-    }
 }
 
 impl CollectConfig {
