@@ -181,6 +181,7 @@ def kernel_check_report(work, name):
         "dsp_kernel_cases": int(line["cases"]),
         "dsp_kernel_outputs_checked": int(line["outputs"]),
         "dsp_kernel_mismatches": mismatches,
+        "dsp_kernel_fused_cases": int(line.get("fused", 0)),
     }
     return report, problems
 

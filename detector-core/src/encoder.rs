@@ -24,10 +24,10 @@ use core::fmt;
 use crate::blob::{
     Activation, InputKind, LayerRecord, LoadError, ModelBlob, Numeric, OutputHead, LUT16_LEN,
 };
-use crate::capacity::{MAX_INPUT_DIM, MAX_LAYER_WIDTH};
+use crate::capacity::{MAX_INPUT_DIM, MAX_LAYERS, MAX_LAYER_WIDTH};
 use crate::kernels::{
     accumulate, accumulate_i8_on_target, f32_at, fully_connected_f32, fully_connected_i16x8,
-    fully_connected_i8_lut_on_target, Requant,
+    fully_connected_i8_fused_on_target, fully_connected_i8_lut_on_target, FusedRequant, Requant,
 };
 use crate::observation::{Observation, OBS_DIM};
 use crate::quant::{lut16_lookup, quantize_i16, quantize_i8, I16_MAX};
@@ -168,12 +168,21 @@ impl EncoderInput {
 #[derive(Debug, Clone)]
 pub struct RewardEncoder<'a> {
     blob: ModelBlob<'a>,
+    /// Per int8 hidden layer, whether its requantization parameters are in the fused DSP
+    /// loop's range ([`FusedRequant::check`]), checked here once rather than per inference.
+    fused: [Option<FusedRequant>; MAX_LAYERS],
 }
 
 impl<'a> RewardEncoder<'a> {
     /// Wraps an already validated blob.
     pub fn new(blob: ModelBlob<'a>) -> Self {
-        Self { blob }
+        let mut fused = [None; MAX_LAYERS];
+        if blob.meta.numeric == Numeric::Int8 {
+            for (f, layer) in fused.iter_mut().zip(blob.layers.iter()) {
+                *f = FusedRequant::check(&requant_of(layer), usize::from(layer.out_dim));
+            }
+        }
+        Self { blob, fused }
     }
 
     /// Parses and validates blob bytes.
@@ -357,18 +366,18 @@ impl<'a> RewardEncoder<'a> {
         let Some((last, hidden)) = self.blob.layers.split_last() else {
             return ([0; 2], [0.0; 2]);
         };
-        for layer in hidden {
+        for (layer, fused) in hidden.iter().zip(self.fused) {
             let out = usize::from(layer.out_dim);
             // The kernel takes the raw int8 input: the blob's bias has its zero point folded in.
             // The activation table, when the layer has one, goes with it (the DSP path applies
             // it in its requantization loop).
-            fully_connected_i8_lut_on_target(
-                layer.weights,
-                &a[..width],
-                &requant_of(layer),
-                layer.lut.try_into().ok(),
-                &mut b[..out],
-            );
+            let (x, rq, lut) = (&a[..width], &requant_of(layer), layer.lut.try_into().ok());
+            match fused {
+                Some(f) => {
+                    fully_connected_i8_fused_on_target(layer.weights, x, rq, lut, &mut b[..out], f)
+                }
+                None => fully_connected_i8_lut_on_target(layer.weights, x, rq, lut, &mut b[..out]),
+            }
             core::mem::swap(&mut a, &mut b);
             width = out;
         }
@@ -443,6 +452,28 @@ mod tests {
     use super::*;
     use crate::owned::{FloatMlp, OwnedModel};
     use proptest::prelude::*;
+
+    /// Every hidden layer of the shipped int8 blobs is in the fused DSP loop's range, so the
+    /// Cortex-M4 runs them all through it (kernel-check compares that loop on the target).
+    #[test]
+    fn shipped_int8_blobs_take_the_fused_loop() {
+        for name in ["door", "lift"] {
+            for scheme in ["int8", "int8_per_tensor"] {
+                let path = std::format!(
+                    "{}/../models/detector/{name}_{scheme}.blob",
+                    env!("CARGO_MANIFEST_DIR")
+                );
+                let bytes = std::fs::read(&path).unwrap();
+                let encoder = RewardEncoder::from_bytes(&bytes).unwrap();
+                let hidden = encoder.blob().layers.len() - 1;
+                assert!(
+                    encoder.fused[..hidden].iter().all(Option::is_some),
+                    "{path}: a hidden layer outside the fused loop's range"
+                );
+                assert!(encoder.fused[hidden..].iter().all(Option::is_none));
+            }
+        }
+    }
 
     /// A plain float MLP forward pass written independently of the blob byte layout.
     fn reference_forward(mlp: &FloatMlp, mean: &[f32], std: &[f32], obs: &[f32]) -> [f32; 2] {

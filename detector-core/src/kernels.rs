@@ -90,6 +90,57 @@ pub fn fully_connected_i8_lut_on_target(
     }
 }
 
+/// The largest bias magnitude the DSP path's fused loop takes: with |Σ w·x| ≤ 2^21 (see the
+/// module header) the odd row's `256·acc` stays below 2^31 and `2·acc` below 2^24.
+pub const FUSED_BIAS_LIMIT: i32 = 1 << 22;
+
+/// A layer's requantization parameters checked, once, for the DSP path's fused loop
+/// (`dsp::fully_connected_i8_fused`): every shift in `[-31, -1]` and every bias within
+/// ±[`FUSED_BIAS_LIMIT`], so that loop's doubled accumulators cannot wrap. Calibrated layers pass (their
+/// multipliers are below ½, their biases far smaller); the encoder checks each layer when it
+/// is built, not per inference. Only the results depend on it, never memory safety.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FusedRequant(());
+
+impl FusedRequant {
+    /// The check, over the first `n_out` channels; `None` when a parameter is outside the
+    /// range or missing.
+    pub fn check(rq: &Requant<'_>, n_out: usize) -> Option<Self> {
+        let bias = rq.bias.as_chunks::<4>().0.get(..n_out)?;
+        let shift = rq.shift.get(..n_out)?;
+        let limit = FUSED_BIAS_LIMIT;
+        let biases_fit = bias
+            .iter()
+            .all(|b| (-limit..=limit).contains(&i32::from_le_bytes(*b)));
+        let shifts_fit = shift.iter().all(|s| (-31..=-1).contains(&(*s as i8)));
+        (biases_fit && shifts_fit).then_some(Self(()))
+    }
+}
+
+/// [`fully_connected_i8_lut_on_target`] for a layer checked by [`FusedRequant::check`]: on the
+/// DSP extension the fused loop (`dsp::fully_connected_i8_fused`), elsewhere the same as
+/// [`fully_connected_i8_lut_on_target`]; the same bits either way.
+#[inline(always)]
+pub fn fully_connected_i8_fused_on_target(
+    weights: &[u8],
+    x: &[i8],
+    rq: &Requant<'_>,
+    lut: Option<&[u8; LUT_LEN]>,
+    out: &mut [i8],
+    checked: FusedRequant,
+) {
+    #[cfg(all(
+        target_arch = "arm",
+        any(target_feature = "dsp", feature = "cortex-m-dsp")
+    ))]
+    return dsp::fully_connected_i8_fused(weights, x, rq, lut, out, checked);
+    #[allow(unreachable_code)]
+    {
+        let _ = checked;
+        fully_connected_i8_lut_on_target(weights, x, rq, lut, out)
+    }
+}
+
 /// An int8 activation by table: `v ← lut[v + 128]` for every output, when there is a table.
 #[inline(always)]
 pub fn apply_lut(lut: Option<&[u8; LUT_LEN]>, out: &mut [i8]) {
@@ -583,6 +634,39 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn fused_requant_check_takes_exactly_its_range() {
+        let limit = FUSED_BIAS_LIMIT;
+        let ok = |bias: &[i32], shift: &[i8]| {
+            let (b, m) = (le_i32(bias), le_i32(&std::vec![1 << 30; bias.len()]));
+            let s: std::vec::Vec<u8> = shift.iter().map(|v| *v as u8).collect();
+            let rq = Requant {
+                bias: &b,
+                multiplier: &m,
+                shift: &s,
+                output_zero_point: 0,
+                output_min: -128,
+            };
+            FusedRequant::check(&rq, bias.len()).is_some()
+        };
+        assert!(ok(&[-limit, limit, 0], &[-31, -1, -8]));
+        assert!(!ok(&[-limit - 1, 0, 0], &[-8, -8, -8]));
+        assert!(!ok(&[0, limit + 1, 0], &[-8, -8, -8]));
+        assert!(!ok(&[0, 0, 0], &[-8, 0, -8]));
+        assert!(!ok(&[0, 0, 0], &[-32, -8, -8]));
+        assert!(!ok(&[0, 0, 0], &[-8, -8, 3]));
+        // Fewer parameters than outputs: refused, not read past.
+        let rq = Requant {
+            bias: &[0; 8],
+            multiplier: &[0; 8],
+            shift: &[0xF8; 2],
+            output_zero_point: 0,
+            output_min: -128,
+        };
+        assert!(FusedRequant::check(&rq, 2).is_some());
+        assert!(FusedRequant::check(&rq, 3).is_none());
     }
 
     #[test]

@@ -38,8 +38,9 @@ use detector_core::encoder::requant_of;
 use detector_core::int8_weights;
 use detector_core::kernels::{
     accumulate_i8, accumulate_i8_on_target, accumulate_reference, apply_lut, fully_connected_i8,
-    fully_connected_i8_lut_on_target, fully_connected_i8_on_target,
-    fully_connected_i8_packed_reference, fully_connected_i8_reference, Requant, DSP_KERNELS,
+    fully_connected_i8_fused_on_target, fully_connected_i8_lut_on_target,
+    fully_connected_i8_on_target, fully_connected_i8_packed_reference,
+    fully_connected_i8_reference, FusedRequant, Requant, DSP_KERNELS, FUSED_BIAS_LIMIT,
 };
 use detector_core::{ModelBlob, RewardEncoder};
 
@@ -104,6 +105,8 @@ struct Tally {
     cases: u32,
     outputs: u32,
     mismatches: u32,
+    /// Cases whose parameters pass `FusedRequant::check`, so also run through the fused loop.
+    fused: u32,
 }
 
 /// A layer as calibrated, for the reference: row-major weights, the plain bias (in `rq`) and
@@ -177,18 +180,31 @@ fn check(
     let mut reference_lut = reference;
     fully_connected_i8_lut_on_target(weights, x, rq, Some(lut), &mut target_lut[..n_out]);
     apply_lut(Some(lut), &mut reference_lut[..n_out]);
+    // The fused loop, where the encoder would take it: with and without the table, into
+    // buffers that hold the complement of the expected outputs, so an output left unwritten
+    // is a mismatch.
+    let mut fused = reference.map(|v| !v);
+    let mut fused_lut = reference_lut.map(|v| !v);
+    if let Some(f) = FusedRequant::check(rq, n_out) {
+        tally.fused += 1;
+        fully_connected_i8_fused_on_target(weights, x, rq, None, &mut fused[..n_out], f);
+        fully_connected_i8_fused_on_target(weights, x, rq, Some(lut), &mut fused_lut[..n_out], f);
+    } else {
+        fused = reference;
+        fused_lut = reference_lut;
+    }
     tally.cases += 1;
     for o in 0..n_out {
         tally.outputs += 1;
-        let (t, p, r) = (target[o], portable[o], reference[o]);
+        let (t, p, r, f) = (target[o], portable[o], reference[o], fused[o]);
         let (at, ap, ar) = (acc_target[o], acc_portable[o], acc_reference[o]);
-        let (lt, lr) = (target_lut[o], reference_lut[o]);
-        if t != p || t != r || at != ap || at != ar || lt != lr {
+        let (lt, lr, lf) = (target_lut[o], reference_lut[o], fused_lut[o]);
+        if t != p || t != r || f != r || at != ap || at != ar || lt != lr || lf != lr {
             tally.mismatches += 1;
             if tally.mismatches <= 10 {
                 let _ = writeln!(
                     out,
-                    "#mismatch {what} n_in={n_in} n_out={n_out} o={o} out={t}/{p}/{r} acc={at}/{ap}/{ar} lut={lt}/{lr}"
+                    "#mismatch {what} n_in={n_in} n_out={n_out} o={o} out={t}/{p}/{r} fused={f} acc={at}/{ap}/{ar} lut={lt}/{lr} fused_lut={lf}"
                 );
             }
         }
@@ -261,15 +277,15 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
             *v = rng.next() as i8;
         }
         let zp = rng.range(-128, 127);
-        let wide_bias = rng.coin();
+        // Anywhere in i32, small, or up to the fused loop's limit (which the folding of the
+        // zero point below can still push past).
+        let bias_kind = rng.next() % 3;
         put_words(
             &mut bias,
-            (0..n_out).map(|_| {
-                if wide_bias {
-                    rng.next() as i32
-                } else {
-                    rng.range(-100_000, 100_000)
-                }
+            (0..n_out).map(|_| match bias_kind {
+                0 => rng.next() as i32,
+                1 => rng.range(-100_000, 100_000),
+                _ => rng.range(-FUSED_BIAS_LIMIT, FUSED_BIAS_LIMIT),
             }),
         );
         let wild = case % 5 == 0;
@@ -283,11 +299,13 @@ fn random_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
                 }
             }),
         );
+        // Shift 0 in a third of the tame layers (the fused loop's check refuses it).
+        let top_shift = if case % 3 == 0 { 0 } else { -1 };
         for s in shift.iter_mut().take(n_out) {
             *s = if wild {
                 rng.next() as u8
             } else {
-                rng.range(-31, 0) as i8 as u8
+                rng.range(-31, top_shift) as i8 as u8
             };
         }
         put_words(
@@ -396,6 +414,141 @@ fn edge_layers(out: &mut hio::HostStream, tally: &mut Tally) {
     }
 }
 
+/// The fused loop's corners: accumulators at its limits (biases at ±`FUSED_BIAS_LIMIT` plus
+/// the largest sums, 128 inputs of ±128 against weights of ±127), every shift it takes,
+/// edge multipliers, with and without the table, every output zero point corner.
+fn fused_edge_layers(out: &mut hio::HostStream, tally: &mut Tally) {
+    const N_IN: usize = 128;
+    const BIASES: [i32; 8] = [
+        -FUSED_BIAS_LIMIT,
+        FUSED_BIAS_LIMIT,
+        -FUSED_BIAS_LIMIT + 1,
+        FUSED_BIAS_LIMIT - 1,
+        -1,
+        0,
+        1,
+        -(1 << 21),
+    ];
+    const MULTS: [i32; 6] = [i32::MIN, -1, 0, 1 << 30, 1_690_499_128, i32::MAX];
+    let n_out = BIASES.len();
+    let mut row_major = [0u8; N_IN * BIASES.len()];
+    let mut packed = Aligned([0u8; int8_weights::packed_len(N_IN, BIASES.len())]);
+    let mut bias = [0u8; 4 * BIASES.len()];
+    put_words(&mut bias, BIASES.iter().copied());
+    for (sign, x) in [(1i8, -128i8), (-1, -128), (1, 127), (0, 0)] {
+        // Rows alternate the sign so both rows of a pair reach the extremes.
+        for (k, w) in row_major.iter_mut().enumerate() {
+            let row_sign = if (k / N_IN).is_multiple_of(2) {
+                sign
+            } else {
+                -sign
+            };
+            *w = (127 * row_sign) as u8;
+        }
+        if int8_weights::pack(&row_major, N_IN, n_out, &mut packed.0).is_err() {
+            let _ = writeln!(out, "#error pack refused a fused edge layer");
+            tally.mismatches += 1;
+            return;
+        }
+        let xs = [x; N_IN];
+        for m in MULTS {
+            let mut mult = [0u8; 4 * BIASES.len()];
+            put_words(&mut mult, core::iter::repeat_n(m, n_out));
+            for s in -31i8..=-1 {
+                let shift = [s as u8; BIASES.len()];
+                for zp_out in [0, -128, 127, 5] {
+                    let rq = Requant {
+                        bias: &bias,
+                        multiplier: &mult,
+                        shift: &shift,
+                        output_zero_point: zp_out,
+                        output_min: -128,
+                    };
+                    // Zero point 0: the folded bias is the plain one.
+                    let calibrated = Calibrated {
+                        weights: &row_major,
+                        zero_point: 0,
+                        rq,
+                    };
+                    check(
+                        out,
+                        tally,
+                        "fused-edge",
+                        &packed.0,
+                        &xs,
+                        &rq,
+                        Some(&calibrated),
+                        n_out,
+                        &REVERSED,
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The whole int8 forward pass: the encoder as it runs on this target (its layers through
+/// `*_on_target`, the fused loop where `FusedRequant` admits them) against the same pass
+/// through the portable kernels, on random observations: the last layer's accumulators must
+/// be equal.
+fn blob_encoders(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) {
+    for (name, blob) in BLOBS.iter() {
+        let Ok(encoder) = RewardEncoder::from_bytes(&blob.0) else {
+            let _ = writeln!(out, "#error blob {name} refused");
+            tally.mismatches += 1;
+            return;
+        };
+        let b: &ModelBlob<'_> = encoder.blob();
+        let n = usize::from(b.meta.input_dim);
+        let Some((last, hidden)) = b.layers.split_last() else {
+            continue;
+        };
+        for _ in 0..INPUTS_PER_BLOB_LAYER {
+            let mut obs = [0f32; MAX_IN];
+            // Around the normal range and far outside it (inputs that quantize to the ends).
+            let spread = [3_000, 30_000, 3_000_000][rng.range(0, 2) as usize];
+            for v in obs.iter_mut().take(n) {
+                *v = (rng.range(-spread, spread) as f32) / 1000.0;
+            }
+            let Some(target) = encoder.infer_accumulators(&obs[..n]) else {
+                let _ = writeln!(out, "#error {name}: observation refused");
+                tally.mismatches += 1;
+                continue;
+            };
+            let mut a = [0i8; MAX_IN];
+            let mut c = [0i8; MAX_IN];
+            let q = b.meta.input_quant;
+            for (i, x) in a.iter_mut().enumerate().take(n) {
+                let v = (obs[i] - word_f32(b.meta.norm_mean, i)) / word_f32(b.meta.norm_std, i);
+                *x = detector_core::quant::quantize_i8(v, q.scale, q.zero_point);
+            }
+            let mut width = n;
+            for layer in hidden {
+                let o = usize::from(layer.out_dim);
+                fully_connected_i8(layer.weights, &a[..width], &requant_of(layer), &mut c[..o]);
+                apply_lut(<&[u8; LUT_LEN]>::try_from(layer.lut).ok(), &mut c[..o]);
+                a = c;
+                width = o;
+            }
+            let mut portable = [0i32; 2];
+            accumulate_i8(last.weights, last.bias, &a[..width], &mut portable);
+            tally.cases += 1;
+            tally.outputs += 2;
+            if target != portable {
+                tally.mismatches += 1;
+                if tally.mismatches <= 10 {
+                    let _ = writeln!(out, "#mismatch encoder {name} acc={target:?}/{portable:?}");
+                }
+            }
+        }
+    }
+}
+
+/// The little-endian `f32` at element `i` of a byte slice (0 past its end).
+fn word_f32(bytes: &[u8], i: usize) -> f32 {
+    f32::from_bits(word(bytes, i) as u32)
+}
+
 fn blob_layers(out: &mut hio::HostStream, tally: &mut Tally, rng: &mut Rng) -> bool {
     for (name, blob) in BLOBS.iter() {
         let Ok(encoder) = RewardEncoder::from_bytes(&blob.0) else {
@@ -454,18 +607,22 @@ fn main() -> ! {
                 cases: 0,
                 outputs: 0,
                 mismatches: 0,
+                fused: 0,
             };
             let mut rng = Rng(0x2545_F491);
             random_layers(&mut out, &mut tally, &mut rng);
             edge_layers(&mut out, &mut tally);
+            fused_edge_layers(&mut out, &mut tally);
             let blobs_ok = blob_layers(&mut out, &mut tally, &mut rng);
+            blob_encoders(&mut out, &mut tally, &mut rng);
             let _ = writeln!(
                 out,
-                "#kernel-check dsp={} cases={} outputs={} mismatches={}",
+                "#kernel-check dsp={} cases={} outputs={} mismatches={} fused={}",
                 u8::from(DSP_KERNELS),
                 tally.cases,
                 tally.outputs,
-                tally.mismatches
+                tally.mismatches,
+                tally.fused
             );
             blobs_ok && tally.mismatches == 0
         }
