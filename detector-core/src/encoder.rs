@@ -27,7 +27,7 @@ use crate::blob::{
 use crate::capacity::{MAX_INPUT_DIM, MAX_LAYERS, MAX_LAYER_WIDTH};
 use crate::kernels::{
     accumulate, accumulate_i8_on_target, f32_at, fully_connected_f32, fully_connected_i16x8,
-    fully_connected_i8_fused_on_target, fully_connected_i8_lut_on_target, FusedRequant, Requant,
+    fully_connected_i8_fused_on_target, FusedRequant, Requant,
 };
 use crate::observation::{Observation, OBS_DIM};
 use crate::quant::{lut16_lookup, quantize_i16, quantize_i8, I16_MAX};
@@ -372,12 +372,7 @@ impl<'a> RewardEncoder<'a> {
             // The activation table, when the layer has one, goes with it (the DSP path applies
             // it in its requantization loop).
             let (x, rq, lut) = (&a[..width], &requant_of(layer), layer.lut.try_into().ok());
-            match fused {
-                Some(f) => {
-                    fully_connected_i8_fused_on_target(layer.weights, x, rq, lut, &mut b[..out], f)
-                }
-                None => fully_connected_i8_lut_on_target(layer.weights, x, rq, lut, &mut b[..out]),
-            }
+            fully_connected_i8_fused_on_target(layer.weights, x, rq, lut, &mut b[..out], fused);
             core::mem::swap(&mut a, &mut b);
             width = out;
         }

@@ -117,9 +117,11 @@ impl FusedRequant {
     }
 }
 
-/// [`fully_connected_i8_lut_on_target`] for a layer checked by [`FusedRequant::check`]: on the
-/// DSP extension the fused loop (`dsp::fully_connected_i8_fused`), elsewhere the same as
-/// [`fully_connected_i8_lut_on_target`]; the same bits either way.
+/// [`fully_connected_i8_lut_on_target`], for a layer checked by [`FusedRequant::check`] when
+/// `checked` holds its token: on the DSP extension such a layer runs the fused loop
+/// (`dsp::fully_connected_i8_fused`); elsewhere, and without a token, the same as
+/// [`fully_connected_i8_lut_on_target`]; the same bits either way. One call for both cases,
+/// so the caller inlines one kernel, not two.
 #[inline(always)]
 pub fn fully_connected_i8_fused_on_target(
     weights: &[u8],
@@ -127,13 +129,16 @@ pub fn fully_connected_i8_fused_on_target(
     rq: &Requant<'_>,
     lut: Option<&[u8; LUT_LEN]>,
     out: &mut [i8],
-    checked: FusedRequant,
+    checked: Option<FusedRequant>,
 ) {
     #[cfg(all(
         target_arch = "arm",
         any(target_feature = "dsp", feature = "cortex-m-dsp")
     ))]
-    return dsp::fully_connected_i8_fused(weights, x, rq, lut, out, checked);
+    return match checked {
+        Some(c) => dsp::fully_connected_i8_fused(weights, x, rq, lut, out, c),
+        None => dsp::fully_connected_i8_lut(weights, x, rq, lut, out),
+    };
     #[allow(unreachable_code)]
     {
         let _ = checked;

@@ -187,8 +187,15 @@ fn check(
     let mut fused_lut = reference_lut.map(|v| !v);
     if let Some(f) = FusedRequant::check(rq, n_out) {
         tally.fused += 1;
-        fully_connected_i8_fused_on_target(weights, x, rq, None, &mut fused[..n_out], f);
-        fully_connected_i8_fused_on_target(weights, x, rq, Some(lut), &mut fused_lut[..n_out], f);
+        fully_connected_i8_fused_on_target(weights, x, rq, None, &mut fused[..n_out], Some(f));
+        fully_connected_i8_fused_on_target(
+            weights,
+            x,
+            rq,
+            Some(lut),
+            &mut fused_lut[..n_out],
+            Some(f),
+        );
     } else {
         fused = reference;
         fused_lut = reference_lut;
