@@ -12,7 +12,8 @@
 # The M4F images run the int8 layers on the DSP extension (SXTB16/SMLAD, detector-core's
 # kernels::dsp); firmware-m4f's second binary, kernel-check, holds that kernel to the portable
 # one and the i64 reference on the emulated M4 (random shapes, edge requantizations, the shipped
-# int8 blobs' layers) and fails the run on any difference (`dsp_kernel_*` in the JSON).
+# int8 blobs' layers, the fused loop's corners, the whole encoder) and fails the run on any
+# difference (`dsp_kernel_*` in the JSON).
 #
 #   scripts/mcu.sh                 table on stdout
 #   scripts/mcu.sh --json          one JSON line on stdout (progress on stderr)

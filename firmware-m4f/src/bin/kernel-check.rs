@@ -21,10 +21,16 @@
 //!
 //! each case also through the activation-table variant (`fully_connected_i8_lut_on_target`,
 //! whose DSP path applies the table in its requantization loop) against the reference followed
-//! by the table: a random table per random layer, the blob layers' own tables.
+//! by the table: a random table per random layer, the blob layers' own tables; and, wherever
+//! `FusedRequant::check` admits the case, through the fused loop the encoder's hidden layers
+//! take (`fully_connected_i8_fused_on_target`), with and without the table, into buffers that
+//! start as the complement of the expected outputs. Two more sets: the fused loop's corners
+//! (biases at its limit against the largest sums, every shift it takes, edge multipliers), and
+//! the whole encoder on this target (`infer_accumulators`) against the same pass through the
+//! portable kernels, on random observations of each shipped int8 blob.
 //!
-//! Prints `#kernel-check dsp=<0|1> cases=<n> outputs=<n> mismatches=<n>` (and the first
-//! mismatches) and exits through semihosting with status 0 only if there were none.
+//! Prints `#kernel-check dsp=<0|1> cases=<n> outputs=<n> mismatches=<n> fused=<n>` (and the
+//! first mismatches) and exits through semihosting with status 0 only if there were none.
 #![no_std]
 #![no_main]
 
