@@ -35,7 +35,7 @@ for a in "$@"; do
   case "$a" in
     --json) json=1 ;;
     --trace-check) trace=1 ;;
-    -h | --help) sed -n '2,26p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h | --help) sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "mcu.sh: unknown argument $a (see --help)" >&2; exit 2 ;;
   esac
 done
