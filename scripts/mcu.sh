@@ -102,10 +102,12 @@ build_and_run() { # TARGET MACHINE INSTRUCTIONS_PER_TICK TASK SCHEME IMAGE_NAME
   local target=$1 machine=$2 per_tick=$3 task=$4 scheme=$5 image=$6
   local blob=$root_dir/models/detector/${task}_$scheme.blob
   # The int8 M4F images (DSP kernels: the hot loops are inline assembly) build at the release
-  # profile's opt-level "s"; the others at 2, their layers being the portable kernels, which
-  # "s" leaves rolled (int16x8 1.65x, f32 1.11x, the Cortex-M0's int8 1.27x the instructions).
+  # profile's opt-level "z": with the 57-input blobs and the fused loop, "s" gave a 33,064 B
+  # monitor image (over 32 KiB) and 13,213 instructions, "z" 32,468 B and 13,415. The others
+  # build at 2, their layers being the portable kernels, which "s"/"z" leave rolled (int16x8
+  # 1.65x, f32 1.11x, the Cortex-M0's int8 1.27x the instructions under "s").
   local opt=2
-  if [ "$scheme" = int8 ] && [ "$target" = thumbv7em-none-eabihf ]; then opt=s; fi
+  if [ "$scheme" = int8 ] && [ "$target" = thumbv7em-none-eabihf ]; then opt=z; fi
   (cd firmware-m4f && FW_BLOB="$blob" FW_LOGS="normal=$work/$task.normal.log,faulty=$work/$task.faulty.log" \
     CARGO_PROFILE_RELEASE_OPT_LEVEL="$opt" CARGO_TARGET_DIR=target cargo build --quiet --release --target "$target" >&2)
   cp "firmware-m4f/target/$target/release/firmware-m4f" "$work/$image.elf"
