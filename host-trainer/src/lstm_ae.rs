@@ -280,10 +280,16 @@ impl LstmAe {
 
     /// Reconstruction error e_t = ‖ô_t − o_t‖² / n_o at every step of an episode.
     pub fn episode_errors(&self, episode: &Episode) -> candle_core::Result<Vec<f64>> {
-        if episode.is_empty() {
+        self.prefix_errors(episode, usize::MAX)
+    }
+
+    /// e_t at each of the first `steps` steps of an episode: the LSTM is causal and runs one
+    /// step at a time, so these are the first `steps` of [`LstmAe::episode_errors`] exactly.
+    pub fn prefix_errors(&self, episode: &Episode, steps: usize) -> candle_core::Result<Vec<f64>> {
+        if episode.is_empty() || steps == 0 {
             return Ok(Vec::new());
         }
-        let (x, _) = self.pack(&[episode], None)?;
+        let (x, _) = self.pack(&[episode], Some(steps))?;
         let e: Vec<f32> = self.errors(&x)?.squeeze(0)?.to_vec1()?;
         Ok(e.into_iter().map(f64::from).collect())
     }

@@ -6,12 +6,14 @@
 //! - [`model`]: the encoders, normalisation and export to `detector_core` ([`AvrilModel`]);
 //! - [`loss`]: the objective of Eqs. 2–5 ([`avril_loss`]);
 //! - [`train`]: mini-batch Adam with early stopping ([`train_avril`]);
+//! - [`optim`]: AdamW as candle's computes it, in one pass per variable ([`optim::FusedAdamW`]);
 //! - [`checkpoint`]: save and load a model with its configuration (safetensors).
 
 pub mod checkpoint;
 pub mod config;
 pub mod loss;
 pub mod model;
+pub mod optim;
 pub mod train;
 
 pub use config::{AvrilConfig, Prior, TdMapping};

@@ -2,7 +2,7 @@
 //! validation split, the best-validation weights kept, and the loss history returned.
 
 use candle_core::{Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use candle_nn::ParamsAdamW;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand::seq::SliceRandom;
 use rand::Rng;
@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::config::AvrilConfig;
 use super::loss::{avril_loss, Batch, LossValues};
 use super::model::{AvrilModel, Normaliser};
+use super::optim::FusedAdamW;
 use crate::dataset::{transitions, Episode, N_JOINTS};
 use crate::method::StateKind;
 
@@ -341,9 +342,33 @@ pub fn split_train_val(
     (train, val)
 }
 
+/// One optimizer step on a loss (`FusedAdamW`, or candle's AdamW in the tests).
+trait Step: Sized {
+    fn make(vars: Vec<candle_core::Var>, params: ParamsAdamW) -> candle_core::Result<Self>;
+    fn backward_step(&mut self, loss: &Tensor) -> candle_core::Result<()>;
+}
+
+impl Step for FusedAdamW {
+    fn make(vars: Vec<candle_core::Var>, params: ParamsAdamW) -> candle_core::Result<Self> {
+        FusedAdamW::new(vars, params)
+    }
+
+    fn backward_step(&mut self, loss: &Tensor) -> candle_core::Result<()> {
+        FusedAdamW::backward_step(self, loss)
+    }
+}
+
 /// Trains AVRIL on normal training episodes, early-stopping on the validation episodes.
 /// The normalisation is fitted on the training observations only.
 pub fn train_avril(
+    cfg: &AvrilConfig,
+    train: &[Episode],
+    val: &[Episode],
+) -> Result<TrainOutcome, TrainError> {
+    train_with::<FusedAdamW>(cfg, train, val)
+}
+
+fn train_with<O: Step>(
     cfg: &AvrilConfig,
     train: &[Episode],
     val: &[Episode],
@@ -372,7 +397,7 @@ pub fn train_avril(
     let mut order: Vec<usize> = (0..train_f.len()).collect();
     let mut noise_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x636f_6e74_7261_7374);
 
-    let mut opt = AdamW::new(
+    let mut opt = O::make(
         model.vars(),
         ParamsAdamW {
             lr: cfg.learning_rate,
@@ -629,6 +654,52 @@ mod tests {
             a.history.val[a.best_epoch - 1].total
         };
         assert_eq!(kept, best);
+    }
+
+    impl Step for candle_nn::AdamW {
+        fn make(vars: Vec<candle_core::Var>, params: ParamsAdamW) -> candle_core::Result<Self> {
+            <candle_nn::AdamW as candle_nn::Optimizer>::new(vars, params)
+        }
+
+        fn backward_step(&mut self, loss: &Tensor) -> candle_core::Result<()> {
+            candle_nn::Optimizer::backward_step(self, loss)
+        }
+    }
+
+    #[test]
+    fn fused_adamw_trains_the_same_model_as_candles() {
+        let eps: Vec<Episode> = (0..6).map(|s| episode(s, 20)).collect();
+        for cfg in [
+            quick_cfg(),
+            AvrilConfig {
+                state: StateKind::ObservationDelta2,
+                prior: crate::avril::Prior::Normal { mean: 0.0, sd: 1.0 },
+                contrast_weight: 10.0,
+                contrast_noise_min: Some(0.03),
+                weight_decay: 0.01,
+                batch_size: 16,
+                ..quick_cfg()
+            },
+        ] {
+            let a = train_with::<FusedAdamW>(&cfg, &eps[..4], &eps[4..]).unwrap();
+            let b = train_with::<candle_nn::AdamW>(&cfg, &eps[..4], &eps[4..]).unwrap();
+            assert_eq!(a.history, b.history);
+            assert_eq!(a.best_epoch, b.best_epoch);
+            let (fa, fb) = (
+                a.model.export_float_mlp().unwrap(),
+                b.model.export_float_mlp().unwrap(),
+            );
+            assert_eq!(fa, fb);
+            let rewards = |o: &TrainOutcome| -> Vec<u64> {
+                o.model
+                    .reward_trace(&eps[5])
+                    .unwrap()
+                    .into_iter()
+                    .map(f64::to_bits)
+                    .collect()
+            };
+            assert_eq!(rewards(&a), rewards(&b));
+        }
     }
 
     #[test]

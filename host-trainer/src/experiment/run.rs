@@ -133,22 +133,39 @@ fn select_all(
     if !cfg.selection.enabled {
         return Ok(Vec::new());
     }
-    let mut out = Vec::new();
+    let t0 = Instant::now();
+    let mut sets = Vec::new();
     for d in data {
-        let t0 = Instant::now();
         let sp = split(cfg, d.normal.len(), 0)?;
         let train = NormalEpisodes::new(pick(&d.normal, &sp.train))?;
         let val = NormalEpisodes::new(pick(&d.normal, &sp.val))?;
-        let recs = selection::select_task(cfg, d.task, &cfg.protocol.methods, &train, &val)?;
+        sets.push((d.task, train, val));
+    }
+    let tasks: Vec<selection::TaskEpisodes> = sets
+        .iter()
+        .map(|(task, train, val)| selection::TaskEpisodes {
+            task: *task,
+            train,
+            val,
+        })
+        .collect();
+    // All tasks in one work list, so the workers never wait for a task's last candidate.
+    let mut out = Vec::new();
+    for (d, (recs, worker_s)) in
+        data.iter()
+            .zip(selection::select_tasks(cfg, &cfg.protocol.methods, &tasks)?)
+    {
         if progress {
             let n: usize = recs.iter().map(|r| r.candidates.len()).sum();
             eprintln!(
-                "select {}: {n} candidates in {:.0} s",
-                d.task.name(),
-                t0.elapsed().as_secs_f64()
+                "select {}: {n} candidates, {worker_s:.0} s of worker time",
+                d.task.name()
             );
         }
         out.extend(recs);
+    }
+    if progress {
+        eprintln!("selection in {:.0} s", t0.elapsed().as_secs_f64());
     }
     Ok(out)
 }

@@ -29,7 +29,8 @@ use super::config::PipelineConfig;
 use super::evaluate::{detection_method, Method};
 use crate::avril::Prior;
 use crate::dataset::Episode;
-use crate::method::{NormalEpisodes, StateKind};
+use crate::method::ocsvm::OcSvmSection;
+use crate::method::{NormalEpisodes, Scorer, StateKind};
 use crate::metrics::{auc_a, FaultyScores};
 use crate::ocsvm::Gamma;
 
@@ -539,48 +540,76 @@ impl SelectionRecord {
     }
 }
 
-/// The criterion of one candidate: fit on `fit` (early stop on `val`), AUC_a of `holdout`
-/// against its edits.
-pub fn assess_candidate(
-    cfg: &PipelineConfig,
-    task: Task,
-    method: Method,
-    choice: &Choice,
-    fit: &NormalEpisodes,
-    val: &NormalEpisodes,
-    holdout: &NormalEpisodes,
-) -> CandidateResult {
-    let run = || -> Result<Vec<(Edit, f64)>, String> {
-        let c = choice.apply(cfg, task, method);
-        // The selection seed is the pipeline's, not a round's: every round uses this choice.
-        let seed = c.protocol.seed ^ 0x5345_4c45_4354;
-        let scorer = detection_method(&c, task, method, seed).fit(fit, val)?;
-        let normal: Vec<Vec<f64>> = holdout
-            .iter()
-            .map(|e| scorer.score(e))
-            .collect::<Result<_, _>>()?;
+/// The held-out normal episodes with their edits, made once per task and read by every
+/// candidate (an edit depends on the episodes only, not on the candidate).
+pub struct Holdout {
+    episodes: NormalEpisodes,
+    /// Per edit of `selection.edits`, in that order: every held-out episode edited from every
+    /// t₀ ∈ 1..=T (the next episode, cyclically, the donor), with its t₀.
+    edited: Vec<Vec<(u32, Episode)>>,
+}
+
+impl Holdout {
+    /// `episodes` and their edits under `cfg`'s edits and latest injection step.
+    pub fn new(cfg: &PipelineConfig, episodes: NormalEpisodes) -> Self {
         let t_max = cfg.protocol.latest_injection;
-        let mut per_edit = Vec::new();
-        for &edit in &cfg.selection.edits {
-            let mut edited = Vec::new();
-            for (i, ep) in holdout.iter().enumerate() {
-                let donor = &holdout[(i + 1) % holdout.len()];
-                for t0 in 1..=t_max {
-                    let e = edit.apply(ep, donor, t0 as usize);
-                    edited.push(FaultyScores {
-                        injection_step: t0,
-                        scores: scorer.score(&e)?,
-                    });
+        let edited = cfg
+            .selection
+            .edits
+            .iter()
+            .map(|&edit| {
+                let mut out = Vec::new();
+                for (i, ep) in episodes.iter().enumerate() {
+                    let donor = &episodes[(i + 1) % episodes.len()];
+                    for t0 in 1..=t_max {
+                        out.push((t0, edit.apply(ep, donor, t0 as usize)));
+                    }
                 }
-            }
-            let a = auc_a(&normal, &edited, 1..=t_max, cfg.protocol.window)
-                .map_err(|e| e.to_string())?;
-            per_edit.push((edit, a.mean));
-        }
-        Ok(per_edit)
-    };
+                out
+            })
+            .collect();
+        Self { episodes, edited }
+    }
+}
+
+/// AUC_a of the held-out episodes against each of their edits under a fitted scorer.
+///
+/// AUC_a reads the windows at t ∈ 1..=T only: steps up to T + window − 1 of a normal
+/// episode, t₀ .. t₀ + window − 1 of one edited from t₀. So only those prefixes are scored
+/// (`Scorer::score_prefix`, value for value the full scores' first steps).
+fn criterion(
+    cfg: &PipelineConfig,
+    scorer: &dyn Scorer,
+    holdout: &Holdout,
+) -> Result<Vec<(Edit, f64)>, String> {
+    let t_max = cfg.protocol.latest_injection;
+    let window = cfg.protocol.window;
+    let normal: Vec<Vec<f64>> = holdout
+        .episodes
+        .iter()
+        .map(|e| scorer.score_prefix(e, t_max as usize + window))
+        .collect::<Result<_, _>>()?;
+    let mut per_edit = Vec::new();
+    for (&edit, episodes) in cfg.selection.edits.iter().zip(&holdout.edited) {
+        let edited: Vec<FaultyScores> = episodes
+            .iter()
+            .map(|(t0, e)| {
+                Ok(FaultyScores {
+                    injection_step: *t0,
+                    scores: scorer.score_prefix(e, *t0 as usize + window)?,
+                })
+            })
+            .collect::<Result<_, String>>()?;
+        let a = auc_a(&normal, &edited, 1..=t_max, window).map_err(|e| e.to_string())?;
+        per_edit.push((edit, a.mean));
+    }
+    Ok(per_edit)
+}
+
+/// The record of one candidate from its criterion (or why it has none).
+fn candidate_result(choice: &Choice, run: Result<Vec<(Edit, f64)>, String>) -> CandidateResult {
     let label = choice.label();
-    match run() {
+    match run {
         Ok(per_edit) => CandidateResult {
             criterion: Some(per_edit.iter().map(|p| p.1).sum::<f64>() / per_edit.len() as f64),
             choice: choice.clone(),
@@ -598,6 +627,56 @@ pub fn assess_candidate(
     }
 }
 
+/// The selection seed: the pipeline's, not a round's (every round uses the choice).
+fn selection_seed(c: &PipelineConfig) -> u64 {
+    c.protocol.seed ^ 0x5345_4c45_4354
+}
+
+/// The criterion of one candidate: fit on `fit` (early stop on `val`), AUC_a of the held-out
+/// episodes against their edits.
+pub fn assess_candidate(
+    cfg: &PipelineConfig,
+    task: Task,
+    method: Method,
+    choice: &Choice,
+    fit: &NormalEpisodes,
+    val: &NormalEpisodes,
+    holdout: &Holdout,
+) -> CandidateResult {
+    let c = choice.apply(cfg, task, method);
+    let run = detection_method(&c, task, method, selection_seed(&c))
+        .fit(fit, val)
+        .and_then(|scorer| criterion(cfg, &*scorer, holdout));
+    candidate_result(choice, run)
+}
+
+/// The criteria of a signed poly OC-SVM candidate and of the |f| reading's candidate with the
+/// same SVM section: one SVM fit read both ways (the fit does not depend on the reading, and
+/// the SMO is most of these candidates' cost). Gives exactly what [`assess_candidate`] gives
+/// each (`detection_method` builds the same section).
+fn assess_readings(
+    cfg: &PipelineConfig,
+    task: Task,
+    choice: &Choice,
+    fit: &NormalEpisodes,
+    holdout: &Holdout,
+) -> [CandidateResult; 2] {
+    let c = choice.apply(cfg, task, Method::OcSvm);
+    let section = OcSvmSection {
+        seed: selection_seed(&c),
+        ..c.ocsvm.clone()
+    };
+    match section.fit_readings(fit) {
+        Ok([signed, absolute]) => {
+            [signed, absolute].map(|s| candidate_result(choice, criterion(cfg, &s, holdout)))
+        }
+        Err(e) => [
+            candidate_result(choice, Err(e.clone())),
+            candidate_result(choice, Err(e)),
+        ],
+    }
+}
+
 /// The index of the best candidate (highest criterion, the earliest on ties; 0 when none
 /// could be assessed).
 pub fn best(results: &[CandidateResult]) -> usize {
@@ -612,6 +691,24 @@ pub fn best(results: &[CandidateResult]) -> usize {
     best.map_or(0, |b| b.0)
 }
 
+/// One task's selection inputs: its normal training episodes (the last `holdout_episodes`
+/// held out) and its validation episodes.
+pub struct TaskEpisodes<'a> {
+    /// The task.
+    pub task: Task,
+    /// Normal training episodes.
+    pub train: &'a NormalEpisodes,
+    /// Normal validation episodes (early stopping).
+    pub val: &'a NormalEpisodes,
+}
+
+/// One unit of the selection's work list: a candidate, or a signed OC-SVM candidate with the
+/// |f| candidate that reads the same SVM (indices into the task's candidate list).
+enum Unit {
+    One(usize),
+    Readings { signed: usize, absolute: usize },
+}
+
 /// Selects every method of `methods` on one task from its normal episodes: fitted on `train`
 /// minus its last `holdout_episodes`, early-stopped on `val`, judged on those held out.
 pub fn select_task(
@@ -621,38 +718,108 @@ pub fn select_task(
     train: &NormalEpisodes,
     val: &NormalEpisodes,
 ) -> Result<Vec<SelectionRecord>, String> {
+    let mut out = select_tasks(cfg, methods, &[TaskEpisodes { task, train, val }])?;
+    Ok(out.pop().map(|(r, _)| r).unwrap_or_default())
+}
+
+/// [`select_task`] for several tasks at once, with each task's records (in `tasks`' order)
+/// and the worker seconds its candidates took. One work list over all tasks keeps both
+/// workers busy to the end (no idle tail between tasks); the results do not depend on the
+/// order (every candidate is seeded alone).
+pub fn select_tasks(
+    cfg: &PipelineConfig,
+    methods: &[Method],
+    tasks: &[TaskEpisodes],
+) -> Result<Vec<(Vec<SelectionRecord>, f64)>, String> {
     let h = cfg.selection.holdout_episodes;
-    if train.len() < h + 2 {
-        return Err(format!(
-            "selection needs more than {h} + 2 training episodes, the split has {}",
-            train.len()
-        ));
+    let mut prepared = Vec::new();
+    for t in tasks {
+        if t.train.len() < h + 2 {
+            return Err(format!(
+                "selection needs more than {h} + 2 training episodes, the split has {}",
+                t.train.len()
+            ));
+        }
+        let (fit, hold) = t.train.split_at(t.train.len() - h);
+        let fit = NormalEpisodes::new(fit.to_vec())?;
+        let hold = Holdout::new(cfg, NormalEpisodes::new(hold.to_vec())?);
+        let jobs: Vec<(Method, Choice)> = methods
+            .iter()
+            .flat_map(|&m| candidates(cfg, t.task, m).into_iter().map(move |c| (m, c)))
+            .collect();
+        prepared.push((fit, hold, jobs));
     }
-    let (fit, hold) = train.split_at(train.len() - h);
-    let fit = NormalEpisodes::new(fit.to_vec())?;
-    let hold = NormalEpisodes::new(hold.to_vec())?;
-    let jobs: Vec<(Method, Choice)> = methods
-        .iter()
-        .flat_map(|&m| candidates(cfg, task, m).into_iter().map(move |c| (m, c)))
-        .collect();
-    let results: Vec<CandidateResult> =
-        crate::collect::map_in_order(cfg.protocol.threads, &jobs, |(m, c)| {
-            assess_candidate(cfg, task, *m, c, &fit, val, &hold)
+    // The work list: tasks in order, each task's candidates in grid order, an |f| candidate
+    // folded into the signed one with the same SVM section.
+    let mut units: Vec<(usize, Unit)> = Vec::new();
+    for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
+        let task = tasks[ti].task;
+        let shared = |i: usize| -> Option<usize> {
+            let (m, c) = &jobs[i];
+            (*m == Method::OcSvm).then_some(())?;
+            jobs.iter().position(|(jm, jc)| {
+                *jm == Method::OcSvmAbs
+                    && jc == c
+                    && jc.apply(cfg, task, Method::OcSvmAbs).ocsvm
+                        == c.apply(cfg, task, Method::OcSvm).ocsvm
+            })
+        };
+        let pairs: Vec<(usize, usize)> = (0..jobs.len())
+            .filter_map(|i| shared(i).map(|j| (i, j)))
+            .collect();
+        for i in 0..jobs.len() {
+            if let Some(&(signed, absolute)) = pairs.iter().find(|p| p.0 == i) {
+                units.push((ti, Unit::Readings { signed, absolute }));
+            } else if !pairs.iter().any(|p| p.1 == i) {
+                units.push((ti, Unit::One(i)));
+            }
+        }
+    }
+    let done: Vec<(Vec<(usize, CandidateResult)>, f64)> =
+        crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, unit)| {
+            let t0 = std::time::Instant::now();
+            let (fit, hold, jobs) = &prepared[*ti];
+            let (task, val) = (tasks[*ti].task, tasks[*ti].val);
+            let results = match *unit {
+                Unit::One(i) => {
+                    let (m, c) = &jobs[i];
+                    vec![(i, assess_candidate(cfg, task, *m, c, fit, val, hold))]
+                }
+                Unit::Readings { signed, absolute } => {
+                    let [s, a] = assess_readings(cfg, task, &jobs[signed].1, fit, hold);
+                    vec![(signed, s), (absolute, a)]
+                }
+            };
+            (results, t0.elapsed().as_secs_f64())
         })?;
     let mut out = Vec::new();
-    for &m in methods {
-        let candidates: Vec<CandidateResult> = jobs
-            .iter()
-            .zip(&results)
-            .filter(|((jm, _), _)| *jm == m)
-            .map(|(_, r)| r.clone())
-            .collect();
-        out.push(SelectionRecord {
-            task: task.name().into(),
-            method: m,
-            chosen: best(&candidates),
-            candidates,
-        });
+    for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
+        let mut results: Vec<Option<CandidateResult>> = vec![None; jobs.len()];
+        let mut seconds = 0.0;
+        for ((uti, _), (rs, s)) in units.iter().zip(&done) {
+            if *uti == ti {
+                seconds += s;
+                for (i, r) in rs {
+                    results[*i] = Some(r.clone());
+                }
+            }
+        }
+        let mut records = Vec::new();
+        for &m in methods {
+            let candidates: Vec<CandidateResult> = jobs
+                .iter()
+                .zip(&results)
+                .filter(|((jm, _), _)| *jm == m)
+                .map(|(_, r)| r.clone().ok_or("a selection candidate was not assessed"))
+                .collect::<Result<_, _>>()?;
+            records.push(SelectionRecord {
+                task: tasks[ti].task.name().into(),
+                method: m,
+                chosen: best(&candidates),
+                candidates,
+            });
+        }
+        out.push((records, seconds));
     }
     Ok(out)
 }
@@ -878,5 +1045,46 @@ mod tests {
         let csv = selection_csv(&rec, &cfg.selection.edits);
         assert_eq!(csv.lines().count(), 1 + 9 + 3);
         assert_eq!(csv.matches(",true,").count(), 2);
+    }
+
+    #[test]
+    fn shared_svm_fits_and_one_work_list_give_each_candidates_own_result() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.selection.states = vec![StateKind::Observation, StateKind::ObservationDelta];
+        cfg.selection.ocsvm_nu = vec![0.1, 0.5];
+        cfg.ocsvm.max_points = 150;
+        cfg.protocol.threads = 2;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let methods = [Method::OcSvm, Method::Mahalanobis, Method::OcSvmAbs];
+        let tasks = [Task::Door, Task::Lift].map(|task| TaskEpisodes {
+            task,
+            train: &train,
+            val: &val,
+        });
+        let both = select_tasks(&cfg, &methods, &tasks).unwrap();
+        let (fit, hold) = train.split_at(train.len() - 4);
+        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
+        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        for ((records, _), t) in both.iter().zip(&tasks) {
+            assert_eq!(records.len(), methods.len());
+            for r in records {
+                let grid = candidates(&cfg, t.task, r.method);
+                assert_eq!(r.candidates.len(), grid.len());
+                for (got, choice) in r.candidates.iter().zip(&grid) {
+                    // Each candidate alone, fitted for itself.
+                    let alone = assess_candidate(&cfg, t.task, r.method, choice, &fit, &val, &hold);
+                    assert_eq!(got.label, alone.label);
+                    assert_eq!(
+                        got.criterion.map(f64::to_bits),
+                        alone.criterion.map(f64::to_bits)
+                    );
+                    assert_eq!(got.per_edit, alone.per_edit);
+                    assert!(got.criterion.is_some(), "{got:?}");
+                }
+            }
+        }
     }
 }

@@ -105,10 +105,15 @@ impl DetectionMethod for KnnConfig {
 
 impl Scorer for KnnScorer {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+        self.score_prefix(episode, usize::MAX)
+    }
+
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
         Ok(score_steps(
             self.cfg.state,
             &self.standardiser,
             episode,
+            steps,
             |x| self.index.kth_distance(x).ok(),
         ))
     }

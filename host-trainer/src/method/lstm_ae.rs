@@ -17,7 +17,14 @@ impl DetectionMethod for LstmAeConfig {
 
 impl Scorer for LstmAeScorer {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
-        let e = self.0.episode_errors(episode).map_err(|e| e.to_string())?;
+        self.score_prefix(episode, usize::MAX)
+    }
+
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+        let e = self
+            .0
+            .prefix_errors(episode, steps)
+            .map_err(|e| e.to_string())?;
         Ok(e.into_iter()
             .map(|v| if v.is_nan() { f64::NEG_INFINITY } else { -v })
             .collect())

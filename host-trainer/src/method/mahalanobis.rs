@@ -106,9 +106,17 @@ impl DetectionMethod for MahalanobisConfig {
 
 impl Scorer for MahalanobisScorer {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
-        Ok(score_steps(self.state, &self.standardiser, episode, |x| {
-            Some(self.gaussian.squared_distance(x))
-        }))
+        self.score_prefix(episode, usize::MAX)
+    }
+
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+        Ok(score_steps(
+            self.state,
+            &self.standardiser,
+            episode,
+            steps,
+            |x| Some(self.gaussian.squared_distance(x)),
+        ))
     }
 
     fn note(&self) -> String {

@@ -155,6 +155,16 @@ pub trait Scorer: Send + Sync {
     /// Normality score of every step of `episode` (higher = more normal), one per step.
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String>;
 
+    /// The scores of the first `steps` steps of `episode` (all of them if it is shorter):
+    /// value for value the first `steps` of [`Scorer::score`]. The selection reads only the
+    /// first few windows of its edited episodes, so per-step and causal methods compute those
+    /// steps alone; the default scores the whole episode.
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+        let mut s = self.score(episode)?;
+        s.truncate(steps);
+        Ok(s)
+    }
+
     /// One line on how the fit went (epochs, support vectors, shrinkage, …).
     fn note(&self) -> String;
 
@@ -197,6 +207,60 @@ mod tests {
         eps.push(task.faulty(1, 1..=1, 9).remove(0));
         let e = NormalEpisodes::new(eps).unwrap_err();
         assert!(e.contains("episode 3") && e.contains("fault"), "{e}");
+    }
+
+    #[test]
+    fn prefix_scores_are_the_full_scores_first_steps() {
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(8, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(2, 40)).unwrap();
+        let probe = task.faulty(1, 3..=3, 90).remove(0);
+        let svm = ocsvm::OcSvmSection {
+            max_points: 200,
+            ..ocsvm::OcSvmSection::default()
+        };
+        let methods: Vec<Box<dyn DetectionMethod>> = vec![
+            Box::new(knn::KnnConfig {
+                state: StateKind::ObservationDelta2,
+                ..knn::KnnConfig::default()
+            }),
+            Box::new(mahalanobis::MahalanobisConfig {
+                state: StateKind::ObservationDelta,
+            }),
+            Box::new(ocsvm::OcSvmSection {
+                reading: ocsvm::Reading::Absolute,
+                ..svm.clone()
+            }),
+            Box::new(svm),
+            Box::new(crate::lstm_ae::LstmAeConfig {
+                hidden: 8,
+                max_epochs: 2,
+                ..crate::lstm_ae::LstmAeConfig::default()
+            }),
+            Box::new(crate::avril::AvrilConfig {
+                max_epochs: 1,
+                progress: false,
+                ..crate::avril::AvrilConfig::default()
+            }),
+        ];
+        for m in methods {
+            let scorer = m.fit(&train, &val).unwrap();
+            let full: Vec<u64> = scorer
+                .score(&probe)
+                .unwrap()
+                .into_iter()
+                .map(f64::to_bits)
+                .collect();
+            for steps in [0, 1, 2, 6, full.len(), full.len() + 3] {
+                let prefix: Vec<u64> = scorer
+                    .score_prefix(&probe, steps)
+                    .unwrap()
+                    .into_iter()
+                    .map(f64::to_bits)
+                    .collect();
+                assert_eq!(prefix, full[..steps.min(full.len())], "{}", scorer.note());
+            }
+        }
     }
 
     #[test]

@@ -88,8 +88,13 @@ impl OcSvmDetector {
 
     /// The normality score of every step of an episode.
     pub fn episode_scores(&self, episode: &Episode) -> Vec<f64> {
+        self.prefix_scores(episode, usize::MAX)
+    }
+
+    /// The normality score of each of the first `steps` steps of an episode.
+    pub fn prefix_scores(&self, episode: &Episode, steps: usize) -> Vec<f64> {
         self.state
-            .states(episode)
+            .states_upto(episode, steps)
             .iter()
             .map(|s| {
                 let d = self.svm.signed_distance(&self.standardiser.apply(s));
@@ -107,6 +112,25 @@ impl OcSvmDetector {
     }
 }
 
+impl OcSvmSection {
+    /// One SVM fit read both ways: the detector under the signed reading, then under |f|
+    /// (the fit does not read `reading`, so each is what `fit` gives with that reading).
+    pub fn fit_readings(&self, train: &NormalEpisodes) -> Result<[OcSvmDetector; 2], String> {
+        let signed = OcSvmDetector::fit(self, train)?;
+        let absolute = OcSvmDetector {
+            reading: Reading::Absolute,
+            ..signed.clone()
+        };
+        Ok([
+            OcSvmDetector {
+                reading: Reading::Signed,
+                ..signed
+            },
+            absolute,
+        ])
+    }
+}
+
 impl DetectionMethod for OcSvmSection {
     fn fit(
         &self,
@@ -120,6 +144,10 @@ impl DetectionMethod for OcSvmSection {
 impl Scorer for OcSvmDetector {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
         Ok(self.episode_scores(episode))
+    }
+
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+        Ok(self.prefix_scores(episode, steps))
     }
 
     fn note(&self) -> String {

@@ -84,7 +84,13 @@ impl StateKind {
 
     /// The state of every step of an episode.
     pub fn states(self, episode: &Episode) -> Vec<Vec<f32>> {
-        (0..episode.exo.len())
+        self.states_upto(episode, usize::MAX)
+    }
+
+    /// The state of each of the first `steps` steps of an episode (a state reads only its
+    /// step and the two before, so these are the first `steps` of [`StateKind::states`]).
+    pub fn states_upto(self, episode: &Episode, steps: usize) -> Vec<Vec<f32>> {
+        (0..episode.exo.len().min(steps))
             .map(|t| {
                 let mut s = Vec::with_capacity(self.dim());
                 self.state_at(&episode.exo, t, &mut s);
@@ -145,15 +151,17 @@ impl Standardiser {
     }
 }
 
-/// The normality score of every step of `episode`: `anomaly` of its standardised state,
-/// negated; −∞ (most anomalous) where the state is not finite or `anomaly` gives no finite value.
+/// The normality score of each of the first `steps` steps of `episode` (`usize::MAX`: every
+/// step): `anomaly` of its standardised state, negated; −∞ (most anomalous) where the state is
+/// not finite or `anomaly` gives no finite value.
 pub fn score_steps(
     kind: StateKind,
     standardiser: &Standardiser,
     episode: &Episode,
+    steps: usize,
     anomaly: impl Fn(&[f64]) -> Option<f64>,
 ) -> Vec<f64> {
-    kind.states(episode)
+    kind.states_upto(episode, steps)
         .iter()
         .map(|s| {
             let x = standardiser.apply(s);
