@@ -15,7 +15,7 @@
 //! 1/8192 gives ±4 with 1.2e-4 resolution: the Beta reward's [0, 1] and the Normal ablation's
 //! usual range both fit.
 
-use super::field::{frame_view, le_u16};
+use super::field::{frame_view, le_u16, set_le_u16};
 use super::{to_raw, FrameError};
 use crate::detector::DetectorState;
 
@@ -71,8 +71,8 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> DetectorOutputFrame<T> {
     pub fn set_raw(&mut self, counter: u8, reward: i16, window_mean: i16, flags: u8, missing: u8) {
         let mut b = [0u8; LEN];
         b[field::COUNTER] = counter;
-        [b[field::REWARD], b[field::REWARD + 1]] = reward.to_le_bytes();
-        [b[field::WINDOW_MEAN], b[field::WINDOW_MEAN + 1]] = window_mean.to_le_bytes();
+        set_le_u16(&mut b, field::REWARD, reward as u16);
+        set_le_u16(&mut b, field::WINDOW_MEAN, window_mean as u16);
         b[field::FLAGS] = flags;
         b[field::MISSING] = missing;
         self.payload.set_bytes(b);

@@ -105,6 +105,11 @@ pub(crate) const fn le_u16<const LEN: usize>(b: &[u8; LEN], at: usize) -> u16 {
     u16::from_le_bytes([b[at], b[at + 1]])
 }
 
+/// Writes `v` little-endian at bytes `at`, `at + 1` of `b` (`at` a field constant).
+pub(crate) fn set_le_u16<const LEN: usize>(b: &mut [u8; LEN], at: usize, v: u16) {
+    [b[at], b[at + 1]] = v.to_le_bytes();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -131,5 +136,8 @@ mod tests {
             .set_bytes([1, 2]);
         assert_eq!(buf, [1, 2, 0xAA, 0xAA]);
         assert_eq!(le_u16(&[0x34, 0x12], 0), 0x1234);
+        let mut b = [0u8; 3];
+        set_le_u16(&mut b, 1, 0x1234);
+        assert_eq!(b, [0, 0x34, 0x12]);
     }
 }

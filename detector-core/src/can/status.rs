@@ -8,7 +8,7 @@
 //!  6–7  late      u16   frames that arrived after their step closed (saturating)
 //! ```
 
-use super::field::{frame_view, le_u16};
+use super::field::{frame_view, le_u16, set_le_u16};
 
 /// Data length.
 pub const LEN: usize = 8;
@@ -56,7 +56,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> StatusFrame<T> {
             (field::MISSING, missing),
             (field::LATE, late),
         ] {
-            [b[at], b[at + 1]] = v.to_le_bytes();
+            set_le_u16(&mut b, at, v);
         }
         self.payload.set_bytes(b);
     }

@@ -9,7 +9,7 @@
 //!    7  flags         u8    bit 0: target tracked (0 = lost; the step is then degraded)
 //! ```
 
-use super::field::{frame_view, le_u16};
+use super::field::{frame_view, le_u16, set_le_u16};
 use super::to_raw;
 
 /// Data length.
@@ -53,7 +53,7 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> TargetFrame<T> {
         let mut b = [0u8; LEN];
         b[field::COUNTER] = counter;
         for (at, v) in field::POSITION.into_iter().zip(position) {
-            [b[at], b[at + 1]] = v.to_le_bytes();
+            set_le_u16(&mut b, at, v as u16);
         }
         b[field::FLAGS] = if tracked { FLAG_TRACKED } else { 0 };
         self.payload.set_bytes(b);

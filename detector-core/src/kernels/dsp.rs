@@ -618,27 +618,17 @@ macro_rules! block {
     };
 }
 
+/// Four blocks (64 MACs of a row pair).
+macro_rules! block4 {
+    () => {
+        concat!(block!(), block!(), block!(), block!())
+    };
+}
+
 /// 16 blocks: the widest layer (`MAX_LAYER_WIDTH` = 128 inputs, 32 quads).
 macro_rules! chain {
     () => {
-        concat!(
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-            block!(),
-        )
+        concat!(block4!(), block4!(), block4!(), block4!())
     };
 }
 const _: () = assert!(MAX_LAYER_WIDTH == 128);
