@@ -16,7 +16,7 @@
 //!   Mahalanobis (Ledoit–Wolf), LSTM-AE; the detector's input state;
 //! - [`lstm_ae`]: the LSTM autoencoder baseline on candle (Eq. 9);
 //! - [`ocsvm`]: the One-class SVM solver (libsvm-style SMO, polynomial or RBF kernel, Eq. 8);
-//! - [`plot`]: dependency-free SVG line plots (loss curves, reward traces);
+//! - figures and loss curves draw with the `plotting` crate (font, SVG line charts) and plotters;
 //! - [`controller`]: the controller that drives episodes (SAC or scripted);
 //! - [`collect`]: the paper's data collection (normal episodes until N succeed, N faulty
 //!   episodes per fault kind), in parallel, written in sim-host's episode format;
@@ -41,6 +41,5 @@ pub mod method;
 pub mod metrics;
 pub mod ocsvm;
 pub mod pendulum;
-pub mod plot;
 pub mod sac;
 pub mod synthetic;

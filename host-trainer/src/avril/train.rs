@@ -99,16 +99,16 @@ impl LossHistory {
         let val: Vec<f64> = std::iter::once(self.initial_val.total)
             .chain(self.val.iter().map(|v| v.total))
             .collect();
-        crate::plot::line_plot_svg(
+        plotting::line_plot_svg(
             title,
             "epoch",
             "loss",
             &[
-                crate::plot::Series {
+                plotting::Series {
                     name: "train",
                     values: &train,
                 },
-                crate::plot::Series {
+                plotting::Series {
                     name: "validation",
                     values: &val,
                 },
@@ -640,7 +640,7 @@ mod tests {
         assert!(csv.lines().all(|l| l.split(',').count() == 13));
         // Two data lines and their two legend samples.
         let svg = a.history.to_svg("loss");
-        assert_eq!(svg.matches(crate::plot::DATA_STROKE).count(), 4, "{svg}");
+        assert_eq!(svg.matches(plotting::DATA_STROKE).count(), 4, "{svg}");
         // The kept weights are those of the best validation epoch.
         let best = a
             .history

@@ -349,7 +349,7 @@ pub fn run_quant_report(a: QuantReportArgs) -> Result<()> {
         serde_json::to_string_pretty(&rows)?,
     )?;
     let plot_path = a.out.join(format!("{stem}.svg"));
-    match sim_host::plot::load_font(None)
+    match plotting::load_font(None)
         .map_err(|e| anyhow!(e))
         .and_then(|()| report::plot(&rows, &plot_path))
     {

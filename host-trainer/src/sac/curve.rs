@@ -21,7 +21,7 @@ fn moving(v: &[f32], w: usize) -> Vec<f32> {
 /// Draws the learning curve (training return, evaluation return, success rates) as an SVG.
 pub fn plot_curve(path: &Path, cfg: &SacConfig, st: &TrainState) -> Result<()> {
     use plotters::prelude::*;
-    let _ = sim_host::plot::load_font(None);
+    let _ = plotting::load_font(None);
     let root = SVGBackend::new(path, (1000, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (top, bottom) = root.split_vertically(380);

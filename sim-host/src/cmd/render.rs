@@ -6,9 +6,10 @@ use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 
+use plotting::load_font;
 use sim_host::cli::{EnvArgs, FaultChoice, ParamArgs};
 use sim_host::dataset::record_episode;
-use sim_host::plot::{load_font, render_comparison, Signals};
+use sim_host::plot::{render_comparison, Signals};
 use sim_host::scripted::Scripted;
 use sim_host::{FaultKind, FaultSpec, Task};
 

@@ -1,4 +1,4 @@
-//! Line plots as SVG text (loss curves), drawn with plotters: one line per series against its
+//! Line charts as SVG text (loss curves), drawn with plotters: one line per series against its
 //! index, a legend. Non-finite points split a line rather than bend it to zero.
 
 use plotters::prelude::*;
@@ -99,9 +99,9 @@ fn draw(
 }
 
 /// An SVG document plotting `series` against their index. Text needs a registered font
-/// (`sim_host::plot::load_font`); without one the lines are still drawn.
+/// ([`load_font`](crate::load_font)); without one the lines are still drawn.
 pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series<'_>]) -> String {
-    let _ = sim_host::plot::load_font(None);
+    let _ = crate::load_font(None);
     let mut svg = String::new();
     if let Err(err) = draw(&mut svg, title, x_label, y_label, series) {
         // Keep a valid document that says why the plot is missing.
@@ -114,9 +114,8 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
     svg
 }
 
-/// How a data line's stroke reads in the SVG (tests count them).
-#[cfg(test)]
-pub(crate) const DATA_STROKE: &str = "stroke-width=\"2\"";
+/// How a data line's stroke reads in the SVG (tests count the lines drawn by it).
+pub const DATA_STROKE: &str = "stroke-width=\"2\"";
 
 #[cfg(test)]
 mod tests {
