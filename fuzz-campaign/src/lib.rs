@@ -24,7 +24,7 @@ pub mod runner;
 pub mod targets;
 
 pub use runner::{run_target, CampaignReport, Finding, RunOptions, TargetReport};
-pub use targets::{all_targets, Target};
+pub use targets::{all_targets, About, Target};
 
 /// Lower-case hex of a byte string.
 pub fn to_hex(bytes: &[u8]) -> String {

@@ -5,7 +5,7 @@
 use detector_core::{DegradedReason, DetectorState, StepReport};
 use fuzz_campaign::runner::{self, RunOptions};
 use fuzz_campaign::targets::{check_report, StepInput};
-use fuzz_campaign::{all_targets, Target};
+use fuzz_campaign::{all_targets, About, Target};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -39,14 +39,12 @@ fn every_target_runs_clean_and_reaches_its_deep_outcome() {
 struct Planted;
 
 impl Target for Planted {
-    fn name(&self) -> &'static str {
-        "planted"
-    }
-    fn describe(&self) -> &'static str {
-        "test target"
-    }
-    fn outcomes(&self) -> &'static [&'static str] {
-        &["ok"]
+    fn about(&self) -> &'static About {
+        &About {
+            name: "planted",
+            description: "test target",
+            outcomes: &["ok"],
+        }
     }
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {
         for _ in 0..64 {

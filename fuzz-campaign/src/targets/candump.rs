@@ -24,7 +24,7 @@ use rand::seq::IndexedRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{check_report, StepInput, Target};
+use super::{check_report, About, StepInput, Target};
 use crate::corpus::{candump_log, CANDUMP_EXTRA, SHIPPED_BLOBS};
 use crate::mutate::{byte_edits, word_edit};
 
@@ -57,7 +57,11 @@ impl Default for CandumpTarget {
     }
 }
 
-const OUTCOMES: [&str; 3] = ["no line parsed", "lines parsed", "steps scored"];
+static ABOUT: About = About {
+    name: "candump",
+    description: "candump::parse_line on mutated logs from write_line(step_messages), replayed into StepAssembler + Detector",
+    outcomes: &["no line parsed", "lines parsed", "steps scored"],
+};
 
 /// One field-aware edit of a log line `(ts) iface ID#DATA`.
 fn field_edit(rng: &mut ChaCha8Rng, line: &mut String) {
@@ -147,16 +151,8 @@ fn field_edit(rng: &mut ChaCha8Rng, line: &mut String) {
 }
 
 impl Target for CandumpTarget {
-    fn name(&self) -> &'static str {
-        "candump"
-    }
-
-    fn describe(&self) -> &'static str {
-        "candump::parse_line on mutated logs from write_line(step_messages), replayed into StepAssembler + Detector"
-    }
-
-    fn outcomes(&self) -> &'static [&'static str] {
-        &OUTCOMES
+    fn about(&self) -> &'static About {
+        &ABOUT
     }
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {

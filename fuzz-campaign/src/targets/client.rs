@@ -19,7 +19,7 @@ use detector_core::can::RawFrame;
 use embedded_can::Frame;
 use rand_chacha::ChaCha8Rng;
 
-use super::Target;
+use super::{About, Target};
 use crate::corpus::client_lines;
 use crate::mutate::mutated_line;
 
@@ -37,7 +37,11 @@ impl ClientTarget {
     }
 }
 
-const OUTCOMES: [&str; 6] = ["refused", "open", "rawmode", "send", "echo", "unsupported"];
+static ABOUT: About = About {
+    name: "client",
+    description: "parse_client_message on word-/byte-mutated python-can and format_send lines",
+    outcomes: &["refused", "open", "rawmode", "send", "echo", "unsupported"],
+};
 
 /// Checks that a parsed frame is sane and survives `format_send` → parse.
 pub fn send_round_trip(f: &RawFrame) -> Result<(), String> {
@@ -53,16 +57,8 @@ pub fn send_round_trip(f: &RawFrame) -> Result<(), String> {
 }
 
 impl Target for ClientTarget {
-    fn name(&self) -> &'static str {
-        "client"
-    }
-
-    fn describe(&self) -> &'static str {
-        "parse_client_message on word-/byte-mutated python-can and format_send lines"
-    }
-
-    fn outcomes(&self) -> &'static [&'static str] {
-        &OUTCOMES
+    fn about(&self) -> &'static About {
+        &ABOUT
     }
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {

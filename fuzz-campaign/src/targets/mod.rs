@@ -10,14 +10,34 @@ pub mod client;
 pub mod server;
 pub mod tokenizer;
 
+/// What a target is: the data behind [`Target::name`], [`Target::describe`] and
+/// [`Target::outcomes`], one `static` per target beside its type.
+#[derive(Debug)]
+pub struct About {
+    /// Short name (`--target NAME`).
+    pub name: &'static str,
+    /// What it exercises, one line.
+    pub description: &'static str,
+    /// The classes [`Target::check`] sorts inputs into (how deep they got), the deepest last.
+    pub outcomes: &'static [&'static str],
+}
+
 /// One fuzz target: a generator of inputs from real seeds and an oracle over an input.
 pub trait Target: Sync {
+    /// What it is: its name, what it exercises and its outcome classes.
+    fn about(&self) -> &'static About;
     /// Short name (`--target NAME`).
-    fn name(&self) -> &'static str;
+    fn name(&self) -> &'static str {
+        self.about().name
+    }
     /// What it exercises, one line.
-    fn describe(&self) -> &'static str;
+    fn describe(&self) -> &'static str {
+        self.about().description
+    }
     /// The classes [`Target::check`] sorts inputs into (how deep they got).
-    fn outcomes(&self) -> &'static [&'static str];
+    fn outcomes(&self) -> &'static [&'static str] {
+        self.about().outcomes
+    }
     /// Writes one input into `out` (empty on entry), from the case's generator only.
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>);
     /// Runs the code under test on `input`: `Ok(outcome class)` or the broken property. A

@@ -15,7 +15,7 @@ use can_link::socketcand::protocol::{format_frame, parse_server_message, ServerM
 use embedded_can::Frame;
 use rand_chacha::ChaCha8Rng;
 
-use super::Target;
+use super::{About, Target};
 use crate::corpus::server_lines;
 use crate::mutate::mutated_line;
 
@@ -33,19 +33,15 @@ impl ServerTarget {
     }
 }
 
-const OUTCOMES: [&str; 6] = ["refused", "hi", "ok", "frame", "echo", "error"];
+static ABOUT: About = About {
+    name: "server",
+    description: "parse_server_message on word-/byte-mutated format_frame and greeting lines",
+    outcomes: &["refused", "hi", "ok", "frame", "echo", "error"],
+};
 
 impl Target for ServerTarget {
-    fn name(&self) -> &'static str {
-        "server"
-    }
-
-    fn describe(&self) -> &'static str {
-        "parse_server_message on word-/byte-mutated format_frame and greeting lines"
-    }
-
-    fn outcomes(&self) -> &'static [&'static str] {
-        &OUTCOMES
+    fn about(&self) -> &'static About {
+        &ABOUT
     }
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {

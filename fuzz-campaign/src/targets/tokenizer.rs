@@ -22,7 +22,7 @@ use rand::seq::IndexedRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{Reader, Target};
+use super::{About, Reader, Target};
 use crate::corpus::{client_lines, server_lines};
 use crate::mutate::{byte_edits, insert_at_random, text_edit};
 
@@ -40,11 +40,15 @@ impl TokenizerTarget {
     }
 }
 
-const OUTCOMES: [&str; 3] = [
+static ABOUT: About = About {
+    name: "tokenizer",
+    description: "socketcand Tokenizer on mutated real protocol streams in random chunks, tokens into both parsers",
+    outcomes: &[
     "no token",
     "tokens, none parsed",
     "tokens parsed by a parser",
-];
+],
+};
 
 /// Runs the tokenizer over `chunks`: the tokens, and (discarded, examined).
 fn tokenize<'a>(chunks: impl Iterator<Item = &'a [u8]>) -> Result<(Vec<String>, u64, u64), String> {
@@ -66,16 +70,8 @@ fn tokenize<'a>(chunks: impl Iterator<Item = &'a [u8]>) -> Result<(Vec<String>, 
 }
 
 impl Target for TokenizerTarget {
-    fn name(&self) -> &'static str {
-        "tokenizer"
-    }
-
-    fn describe(&self) -> &'static str {
-        "socketcand Tokenizer on mutated real protocol streams in random chunks, tokens into both parsers"
-    }
-
-    fn outcomes(&self) -> &'static [&'static str] {
-        &OUTCOMES
+    fn about(&self) -> &'static About {
+        &ABOUT
     }
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {

@@ -36,7 +36,7 @@ use detector_core::{Detector, RewardEncoder};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{check_report, Reader, StepInput, Target};
+use super::{check_report, About, Reader, StepInput, Target};
 use crate::corpus::SHIPPED_BLOBS;
 use mutations::junk;
 
@@ -79,11 +79,15 @@ impl Default for AssemblerTarget {
     }
 }
 
-const OUTCOMES: [&str; 3] = [
+static ABOUT: About = About {
+    name: "assembler",
+    description: "StepAssembler on reordered/duplicated/missing/late frames and random counters, into two Detectors",
+    outcomes: &[
     "no step handed out",
     "only degraded steps",
     "complete steps scored",
-];
+],
+};
 
 /// What one step did to the detectors: checks every report.
 fn score(
@@ -104,16 +108,8 @@ fn score(
 }
 
 impl Target for AssemblerTarget {
-    fn name(&self) -> &'static str {
-        "assembler"
-    }
-
-    fn describe(&self) -> &'static str {
-        "StepAssembler on reordered/duplicated/missing/late frames and random counters, into two Detectors"
-    }
-
-    fn outcomes(&self) -> &'static [&'static str] {
-        &OUTCOMES
+    fn about(&self) -> &'static About {
+        &ABOUT
     }
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {

@@ -30,7 +30,7 @@ use detector_core::{DegradedReason, Detector, RewardEncoder, OBS_DIM};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{check_report, f32s, Reader, StepInput, Target};
+use super::{check_report, f32s, About, Reader, StepInput, Target};
 use crate::corpus::{realistic_observation, seed_blobs, SeedBlob};
 use crate::mutate::{any_f32, special_f32};
 
@@ -59,8 +59,11 @@ impl Default for BlobTarget {
     }
 }
 
-/// Outcome classes: where `parse` stopped, or that the blob ran.
-const OUTCOMES: [&str; 15] = [
+/// The target; its outcome classes: where `parse` stopped, or that the blob ran.
+static ABOUT: About = About {
+    name: "blob",
+    description: "ModelBlob::parse + RewardEncoder + Detector on mutated shipped/synthetic blobs (f32, int8, int16x8)",
+    outcomes: &[
     "refused: truncated",
     "refused: bad magic",
     "refused: version",
@@ -76,7 +79,8 @@ const OUTCOMES: [&str; 15] = [
     "refused: zero point chain",
     "parsed, ran: no non-finite reward",
     "parsed, ran: a non-finite reward/mean failed closed",
-];
+],
+};
 
 fn outcome_of(e: &LoadError) -> usize {
     match e {
@@ -159,16 +163,8 @@ fn push_f32s(out: &mut Vec<u8>, values: &[f32]) {
 }
 
 impl Target for BlobTarget {
-    fn name(&self) -> &'static str {
-        "blob"
-    }
-
-    fn describe(&self) -> &'static str {
-        "ModelBlob::parse + RewardEncoder + Detector on mutated shipped/synthetic blobs (f32, int8, int16x8)"
-    }
-
-    fn outcomes(&self) -> &'static [&'static str] {
-        &OUTCOMES
+    fn about(&self) -> &'static About {
+        &ABOUT
     }
 
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>) {
@@ -330,6 +326,6 @@ impl Target for BlobTarget {
                 }
             }
         }
-        Ok(OUTCOMES.len() - if failed_closed { 1 } else { 2 })
+        Ok(ABOUT.outcomes.len() - if failed_closed { 1 } else { 2 })
     }
 }
