@@ -1,16 +1,20 @@
-//! Scripted-controller checks: success rate per task, and how each fault kind on each joint
+//! Controller checks: the success rate per task of the scripted controller and, where a policy
+//! file is at hand, of the SAC policy ([`SacPolicy`]), and how each fault kind on each joint
 //! changes it. Episodes run in parallel on a local rayon pool, results in job order, one `Env`
 //! per worker and task.
+
+use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::env::{Env, EnvConfig};
+use crate::env::{Env, EnvConfig, ACTION_DIM};
 use crate::fault::{FaultKind, FaultSpec, ParamRanges, ValueRange};
+use crate::policy::{policy_path, SacPolicy};
 use crate::reflex::EnvPreset;
 use crate::robot::N_JOINTS;
-use crate::scripted::run_episode;
+use crate::scripted::{run_episode, run_episode_with};
 use crate::tasks::Task;
 
 /// One unit of work: an episode of `task` from `seed` with an optional fault.
@@ -24,7 +28,16 @@ pub struct Job {
     pub fault: Option<FaultSpec>,
 }
 
-/// Result of one scripted episode.
+/// Who drives the arm in an episode of a check.
+#[derive(Clone, Copy, Debug)]
+pub enum Driver<'a> {
+    /// The scripted waypoint controller ([`crate::scripted::Scripted`]).
+    Scripted,
+    /// A SAC policy, acting with its deterministic action.
+    Sac(&'a SacPolicy),
+}
+
+/// Result of one episode.
 #[derive(Clone, Debug, Serialize)]
 pub struct JobResult {
     /// Success at the final step.
@@ -85,14 +98,45 @@ pub fn run_jobs(
     make_cfg: &(dyn Fn(Task) -> EnvConfig + Sync),
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<JobResult>, String> {
+    let driven: Vec<(Driver<'_>, &Job)> = jobs.iter().map(|j| (Driver::Scripted, j)).collect();
+    run_driven_jobs(&driven, threads, make_cfg, tick)
+}
+
+/// [`run_jobs`] with a driver per job: scripted and SAC episodes share one pool, so a check
+/// keeps both cores busy to its end.
+pub fn run_driven_jobs(
+    jobs: &[(Driver<'_>, &Job)],
+    threads: usize,
+    make_cfg: &(dyn Fn(Task) -> EnvConfig + Sync),
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<JobResult>, String> {
     thread_pool(threads)?.install(|| {
         jobs.par_iter()
             .map_init(
                 || EnvCache::new(make_cfg),
-                |cache, job| {
+                |cache, (driver, job)| {
                     let env = cache.get(job.task)?;
-                    let o = run_episode(env, job.seed, job.fault.clone(), |_, _| {})
-                        .map_err(|e| e.to_string())?;
+                    let (seed, fault) = (job.seed, job.fault.clone());
+                    let o = match driver {
+                        Driver::Scripted => run_episode(env, seed, fault, |_, _| {}),
+                        Driver::Sac(policy) => {
+                            // The policy's error (an observation of the wrong length) ends
+                            // the episode's use: reported after it, never a silent zero action.
+                            let mut failed = None;
+                            let act = |e: &Env| {
+                                policy.act(e).unwrap_or_else(|m| {
+                                    failed.get_or_insert(m);
+                                    [0.0; ACTION_DIM]
+                                })
+                            };
+                            let o = run_episode_with(env, seed, fault, act, |_, _| {});
+                            if let Some(m) = failed {
+                                return Err(m);
+                            }
+                            o
+                        }
+                    }
+                    .map_err(|e| e.to_string())?;
                     tick();
                     Ok(JobResult {
                         success: o.success,
@@ -215,17 +259,99 @@ pub struct KindRow {
     pub max_speed_ratio: f64,
 }
 
-/// Full check report.
+/// The SAC policies a check runs beside the scripted controller, one per task that has a
+/// policy file.
+#[derive(Clone, Debug)]
+pub struct SacPolicies {
+    /// The folder they were looked for in.
+    pub dir: PathBuf,
+    /// The loaded policies.
+    pub policies: Vec<(Task, SacPolicy)>,
+    /// Why a task has none (its policy file does not exist): that task is checked scripted only.
+    pub missing: Vec<String>,
+}
+
+impl SacPolicies {
+    /// Loads `dir/<task>_policy.safetensors` for every task (host-trainer's names). A file that
+    /// does not exist is noted in `missing`; one that exists but is not a usable policy for its
+    /// task (truncated, foreign, wrong shapes, another task) is an error.
+    pub fn load(dir: &Path) -> Result<Self, String> {
+        let mut out = SacPolicies {
+            dir: dir.to_path_buf(),
+            policies: Vec::new(),
+            missing: Vec::new(),
+        };
+        for task in Task::ALL {
+            let path = policy_path(dir, task);
+            if path.exists() {
+                out.policies.push((task, SacPolicy::load_for(&path, task)?));
+            } else {
+                out.missing.push(format!(
+                    "no SAC policy for {}: {} does not exist (scripted rows only)",
+                    task.name(),
+                    path.display()
+                ));
+            }
+        }
+        Ok(out)
+    }
+
+    /// The policy of `task`, if it has one.
+    pub fn get(&self, task: Task) -> Option<&SacPolicy> {
+        self.policies
+            .iter()
+            .find_map(|(t, p)| (*t == task).then_some(p))
+    }
+}
+
+/// A policy a check ran: its task, file and hidden layer widths.
 #[derive(Clone, Debug, Serialize)]
-pub struct CheckReport {
-    /// Settings used.
-    pub settings: CheckSettings,
+pub struct PolicyRow {
+    /// Task name.
+    pub task: String,
+    /// The policy file.
+    pub path: String,
+    /// Hidden layer widths of its actor.
+    pub hidden: Vec<usize>,
+}
+
+/// The rows of one controller: fault-free per task, per kind, per kind and joint.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ControllerRows {
     /// Fault-free rows.
     pub tasks: Vec<TaskRow>,
     /// Per-kind rows (task × kind).
     pub kinds: Vec<KindRow>,
     /// Fault rows (task × kind × joint).
     pub faults: Vec<FaultRow>,
+}
+
+/// The SAC policies' part of a report: the same episodes as the scripted rows (seeds, faults,
+/// injection steps, parameters), driven by the policy of each task that has one.
+#[derive(Clone, Debug, Serialize)]
+pub struct SacRows {
+    /// The folder the policies were looked for in.
+    pub policy_dir: String,
+    /// The policies run.
+    pub policies: Vec<PolicyRow>,
+    /// Tasks without a policy file, and why.
+    pub missing: Vec<String>,
+    /// Their rows (tasks without a policy have none).
+    #[serde(flatten)]
+    pub rows: ControllerRows,
+}
+
+/// Full check report.
+#[derive(Clone, Debug, Serialize)]
+pub struct CheckReport {
+    /// Settings used.
+    pub settings: CheckSettings,
+    /// The scripted controller's rows (`tasks`, `kinds`, `faults` at the top of the JSON, where
+    /// they were before the SAC rows).
+    #[serde(flatten)]
+    pub scripted: ControllerRows,
+    /// The SAC policies' rows (None: not asked for).
+    pub sac: Option<SacRows>,
     /// Wall time (s).
     pub elapsed_s: f64,
 }
@@ -281,8 +407,24 @@ pub fn check_jobs(s: &CheckSettings) -> Vec<Job> {
     jobs
 }
 
-/// Runs the check.
-pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckReport, String> {
+/// The jobs of a check with their drivers: [`check_jobs`] for the scripted controller, then
+/// the same jobs again for every task with a SAC policy in `sac`.
+pub fn driven_check_jobs<'a>(
+    jobs: &'a [Job],
+    sac: Option<&'a SacPolicies>,
+) -> Vec<(Driver<'a>, &'a Job)> {
+    let scripted = jobs.iter().map(|j| (Driver::Scripted, j));
+    let policy = |j: &'a Job| Some((Driver::Sac(sac?.get(j.task)?), j));
+    scripted.chain(jobs.iter().filter_map(policy)).collect()
+}
+
+/// Runs the check: the scripted controller on every job and, with `sac`, each task's SAC
+/// policy on the same jobs.
+pub fn run_check(
+    s: &CheckSettings,
+    sac: Option<&SacPolicies>,
+    tick: &(dyn Fn() + Sync),
+) -> Result<CheckReport, String> {
     let t0 = std::time::Instant::now();
     let jobs = check_jobs(s);
     for f in jobs.iter().filter_map(|j| j.fault.as_ref()) {
@@ -297,13 +439,50 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
         }
         c
     };
-    let res = run_jobs(&jobs, s.threads, &make, tick)?;
-    let mut tasks = Vec::new();
-    let mut kinds = Vec::new();
-    let mut faults = Vec::new();
+    let driven = driven_check_jobs(&jobs, sac);
+    let res = run_driven_jobs(&driven, s.threads, &make, tick)?;
+    let (scripted_res, sac_res) = res.split_at(jobs.len());
+    let scripted = controller_rows(s, &jobs, scripted_res, &Task::ALL);
+    let sac = sac.map(|p| {
+        let sac_jobs: Vec<Job> = driven[jobs.len()..]
+            .iter()
+            .map(|(_, j)| (*j).clone())
+            .collect();
+        let tasks: Vec<Task> = p.policies.iter().map(|(t, _)| *t).collect();
+        SacRows {
+            policy_dir: p.dir.display().to_string(),
+            policies: p
+                .policies
+                .iter()
+                .map(|(t, pol)| PolicyRow {
+                    task: t.name().into(),
+                    path: pol.source().into(),
+                    hidden: pol.hidden(),
+                })
+                .collect(),
+            missing: p.missing.clone(),
+            rows: controller_rows(s, &sac_jobs, sac_res, &tasks),
+        }
+    });
+    Ok(CheckReport {
+        settings: s.clone(),
+        scripted,
+        sac,
+        elapsed_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The rows of `tasks` from the episodes `jobs` and their results `res` (same order).
+fn controller_rows(
+    s: &CheckSettings,
+    jobs: &[Job],
+    res: &[JobResult],
+    tasks: &[Task],
+) -> ControllerRows {
+    let mut rows = ControllerRows::default();
     let summarize = |sel: &dyn Fn(&Job) -> bool| {
         let (mut n, mut ok, mut prog) = (0usize, 0usize, 0.0f64);
-        for (j, r) in jobs.iter().zip(&res) {
+        for (j, r) in jobs.iter().zip(res) {
             if sel(j) {
                 n += 1;
                 ok += r.success as usize;
@@ -316,7 +495,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
     // (protective stops, highest speed ratio) of the selected episodes
     let speeds = |sel: &dyn Fn(&Job) -> bool| {
         let (mut stops, mut ratio) = (0usize, 0.0f64);
-        for (j, r) in jobs.iter().zip(&res) {
+        for (j, r) in jobs.iter().zip(res) {
             if sel(j) {
                 stops += r.stopped as usize;
                 ratio = ratio.max(r.peak_speed_ratio as f64);
@@ -324,11 +503,11 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
         }
         (stops, ratio)
     };
-    for task in Task::ALL {
+    for &task in tasks {
         let normal = |j: &Job| j.task == task && j.fault.is_none();
         let (n, ok, rate, prog) = summarize(&normal);
         let (protective_stops, max_speed_ratio) = speeds(&normal);
-        tasks.push(TaskRow {
+        rows.tasks.push(TaskRow {
             task: task.name().into(),
             episodes: n,
             successes: ok,
@@ -347,7 +526,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
             let (n, ok, rate, prog) = summarize(&of_kind);
             let (protective_stops, max_speed_ratio) = speeds(&of_kind);
             if n > 0 {
-                kinds.push(KindRow {
+                rows.kinds.push(KindRow {
                     task: task.name().into(),
                     kind,
                     params: s.params.describe(kind),
@@ -370,7 +549,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
                 let (n, ok, rate, prog) = summarize(&cell);
                 let (protective_stops, max_speed_ratio) = speeds(&cell);
                 if n > 0 {
-                    faults.push(FaultRow {
+                    rows.faults.push(FaultRow {
                         task: task.name().into(),
                         kind,
                         joint: jn + 1,
@@ -385,13 +564,7 @@ pub fn run_check(s: &CheckSettings, tick: &(dyn Fn() + Sync)) -> Result<CheckRep
             }
         }
     }
-    Ok(CheckReport {
-        settings: s.clone(),
-        tasks,
-        kinds,
-        faults,
-        elapsed_s: t0.elapsed().as_secs_f64(),
-    })
+    rows
 }
 
 #[cfg(test)]
@@ -478,5 +651,42 @@ mod tests {
                 assert!((0.2..=0.3).contains(&g));
             }
         }
+    }
+
+    /// The SAC rows run the scripted rows' episodes with the shipped policies and leave the
+    /// scripted rows as they are; a folder without policies gives notes and no SAC rows.
+    #[test]
+    fn sac_rows_run_beside_unchanged_scripted_rows() {
+        let mut s = CheckSettings::new(2, 1, 0, 2);
+        s.horizon = Some(15);
+        s.kinds = vec![FaultKind::StuckAtZero, FaultKind::SensorFreeze];
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+        let sac = SacPolicies::load(&models).unwrap();
+        assert!(sac.missing.is_empty(), "{:?}", sac.missing);
+        let with = run_check(&s, Some(&sac), &|| {}).unwrap();
+        let alone = run_check(&s, None, &|| {}).unwrap();
+        let json = |r: &CheckReport| serde_json::to_string(&r.scripted).unwrap();
+        assert_eq!(json(&with), json(&alone));
+        assert!(alone.sac.is_none());
+        let rows = with.sac.as_ref().unwrap();
+        assert_eq!(rows.policies.len(), 2);
+        assert_eq!(rows.rows.tasks.len(), 2);
+        assert_eq!(rows.rows.kinds.len(), with.scripted.kinds.len());
+        for (a, b) in rows.rows.kinds.iter().zip(&with.scripted.kinds) {
+            assert_eq!((&a.task, a.kind, a.episodes), (&b.task, b.kind, b.episodes));
+        }
+        let v = serde_json::to_value(&with).unwrap();
+        assert!(
+            v["sac"]["kinds"].as_array().is_some_and(|k| k.len() == 4),
+            "{v}"
+        );
+        // no policy files: a note per task and the scripted rows only
+        let empty = std::env::temp_dir().join(format!("no-policies-{}", std::process::id()));
+        let none = SacPolicies::load(&empty).unwrap();
+        assert_eq!(none.missing.len(), 2);
+        assert!(none.missing[0].contains("door_policy.safetensors does not exist"));
+        let r = run_check(&s, Some(&none), &|| {}).unwrap();
+        assert_eq!(json(&r), json(&alone));
+        assert!(r.sac.as_ref().is_some_and(|x| x.rows.kinds.is_empty()));
     }
 }

@@ -400,7 +400,7 @@ pub fn write_episodes(
     Ok(())
 }
 
-fn read_f32(
+pub(crate) fn read_f32(
     st: &safetensors::SafeTensors<'_>,
     name: &str,
 ) -> Result<(Vec<usize>, Vec<f32>), DatasetError> {

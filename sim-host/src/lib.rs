@@ -13,6 +13,7 @@ pub mod fault;
 pub mod osc;
 pub mod panda;
 pub mod plot;
+pub mod policy;
 pub mod reflex;
 pub mod robot;
 pub mod scene;

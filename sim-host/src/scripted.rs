@@ -1,7 +1,7 @@
 //! Scripted waypoint controllers (through the OSC action interface) that solve Door and Lift.
 //! They read the privileged scene state ([`Privileged`]) and emit ordinary 7-D actions. The
 //! phases and the helpers are here; each task's waypoints are in its file under
-//! [`crate::tasks`].
+//! [`crate::tasks`]. The episode loop is here too ([`run_episode_with`]), for any controller.
 
 use rapier3d::na;
 
@@ -123,15 +123,28 @@ pub fn run_episode(
     env: &mut Env,
     seed: u64,
     fault: Option<crate::fault::FaultSpec>,
+    on_step: impl FnMut(&[f32; 7], &crate::env::Step),
+) -> Result<EpisodeOutcome, crate::fault::FaultError> {
+    let mut ctl = Scripted::new(env.config().task);
+    run_episode_with(env, seed, fault, |e| ctl.act(&e.privileged()), on_step)
+}
+
+/// Runs one full episode on `env` from `seed`, with `fault`, taking each action from
+/// `policy` (called with the env after the reset and after every step): the loop the scripted
+/// controller and a learned policy ([`crate::policy::SacPolicy`]) share.
+pub fn run_episode_with(
+    env: &mut Env,
+    seed: u64,
+    fault: Option<crate::fault::FaultSpec>,
+    mut policy: impl FnMut(&Env) -> [f32; 7],
     mut on_step: impl FnMut(&[f32; 7], &crate::env::Step),
 ) -> Result<EpisodeOutcome, crate::fault::FaultError> {
     env.reset_with_fault(seed, fault)?;
-    let mut ctl = Scripted::new(env.config().task);
     let mut ret = 0.0;
     let mut steps = 0;
     let mut peak_speed = (0.0f32, 0usize);
     let info = loop {
-        let a = ctl.act(&env.privileged());
+        let a = policy(env);
         let s = env.step(&a);
         on_step(&a, &s);
         for (j, v) in s.info.peak_joint_speed.iter().enumerate() {

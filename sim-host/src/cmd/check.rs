@@ -1,12 +1,14 @@
-//! `sim-host check`: the scripted controller's success rates per task, and per fault kind and
-//! joint.
+//! `sim-host check`: the success rates of the scripted controller and of the shipped SAC
+//! policies per task, and per fault kind and joint.
 
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
 
-use sim_host::check::{run_check, CheckSettings};
+use sim_host::check::{
+    check_jobs, driven_check_jobs, run_check, CheckReport, CheckSettings, SacPolicies,
+};
 use sim_host::cli::{at_least_one, FaultChoice, ParamArgs};
 use sim_host::fault::ValueRange;
 use sim_host::{EnvPreset, FaultKind};
@@ -38,6 +40,14 @@ pub struct CheckArgs {
     start_step: ValueRange<usize>,
     #[command(flatten)]
     params: ParamArgs,
+    /// Folder of the SAC policies (`<task>_policy.safetensors`, as host-trainer writes them):
+    /// each task with a policy file gets SAC rows on the same episodes; a task without one is
+    /// checked scripted only, with a message.
+    #[arg(long, value_name = "DIR", default_value = "models")]
+    policy_dir: PathBuf,
+    /// Scripted controller only: no SAC rows.
+    #[arg(long, conflicts_with = "policy_dir")]
+    no_sac: bool,
     /// Worker threads (default: all cores).
     #[arg(long, value_parser = at_least_one)]
     threads: Option<usize>,
@@ -83,9 +93,21 @@ pub fn run(a: CheckArgs) -> Result<()> {
     if let Some(p) = &a.out {
         ensure_parent(p)?;
     }
-    let n = sim_host::check::check_jobs(&s).len();
+    let sac = if a.no_sac {
+        None
+    } else {
+        let p = SacPolicies::load(&a.policy_dir).map_err(anyhow::Error::msg)?;
+        if a.json {
+            // the text report carries them; JSON on stdout must stay parseable
+            for m in &p.missing {
+                eprintln!("{m}");
+            }
+        }
+        Some(p)
+    };
+    let n = driven_check_jobs(&check_jobs(&s), sac.as_ref()).len();
     let pb = bar(n, "check");
-    let report = run_check(&s, &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
+    let report = run_check(&s, sac.as_ref(), &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
     pb.finish_and_clear();
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(p) = &a.out {
@@ -96,67 +118,127 @@ pub fn run(a: CheckArgs) -> Result<()> {
         println!("{json}");
         return Ok(());
     }
+    print_report(&report, &a.start_step);
+    Ok(())
+}
+
+/// A success rate in percent, or `-` for a row that was not run.
+fn percent(rate: Option<f64>) -> String {
+    rate.map_or("-".into(), |r| format!("{:.1}%", 100.0 * r))
+}
+
+/// Prints the report as text: fault-free success, protective stops (realistic preset), success
+/// per kind (scripted and SAC side by side), per kind and joint.
+fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
+    let s = &report.settings;
+    let sac = report.sac.as_ref().filter(|r| !r.policies.is_empty());
     let realistic = s.preset == EnvPreset::Realistic;
     println!(
-        "scripted controller, {} threads, {:.1} s{}",
+        "{}, {} threads, {:.1} s{}",
+        if sac.is_some() {
+            "scripted controller and SAC policies"
+        } else {
+            "scripted controller"
+        },
         s.threads,
         report.elapsed_s,
         if realistic { ", realistic preset" } else { "" }
     );
-    for t in &report.tasks {
-        println!(
-            "  {:5} {:4}/{:4} success ({:5.1}%), mean final progress {:.3}",
-            t.task,
-            t.successes,
-            t.episodes,
-            100.0 * t.success_rate,
-            t.mean_progress
-        );
+    let mut sections = vec![("scripted", &report.scripted)];
+    if let Some(r) = sac {
+        for p in &r.policies {
+            println!(
+                "  SAC policy of {}: {} (hidden {:?})",
+                p.task, p.path, p.hidden
+            );
+        }
+        sections.push(("SAC", &r.rows));
+    }
+    for m in report.sac.iter().flat_map(|r| &r.missing) {
+        println!("  {m}");
+    }
+    for (name, rows) in &sections {
+        println!("{name}, fault-free:");
+        for t in &rows.tasks {
+            println!(
+                "  {:5} {:4}/{:4} success ({:5.1}%), mean final progress {:.3}",
+                t.task,
+                t.successes,
+                t.episodes,
+                100.0 * t.success_rate,
+                t.mean_progress
+            );
+        }
     }
     if realistic {
         // Episodes that ended in a protective stop, and the fastest joint relative to its limit.
-        println!("protective stops (episodes), peak joint speed / limit:");
-        for t in &report.tasks {
-            println!(
-                "  {:5} {:20} {:4}/{:4}  {:.2}",
-                t.task, "fault-free", t.protective_stops, t.episodes, t.max_speed_ratio
-            );
-        }
-        for k in &report.kinds {
-            println!(
-                "  {:5} {:20} {:4}/{:4}  {:.2}",
-                k.task,
-                k.kind.name(),
-                k.protective_stops,
-                k.episodes,
-                k.max_speed_ratio
-            );
+        for (name, rows) in &sections {
+            println!("{name}, protective stops (episodes), peak joint speed / limit:");
+            for t in &rows.tasks {
+                println!(
+                    "  {:5} {:20} {:4}/{:4}  {:.2}",
+                    t.task, "fault-free", t.protective_stops, t.episodes, t.max_speed_ratio
+                );
+            }
+            for k in &rows.kinds {
+                println!(
+                    "  {:5} {:20} {:4}/{:4}  {:.2}",
+                    k.task,
+                    k.kind.name(),
+                    k.protective_stops,
+                    k.episodes,
+                    k.max_speed_ratio
+                );
+            }
         }
     }
-    if !report.kinds.is_empty() {
+    if report.scripted.kinds.is_empty() {
+        return;
+    }
+    println!(
+        "single-joint faults (injected at a step in {start_step}), success rate over all joints:"
+    );
+    if let Some(r) = sac {
         println!(
-            "single-joint faults (injected at a step in {}), success rate over all joints:",
-            a.start_step
+            "  task  kind                 scripted  fault-free     SAC  fault-free  parameters"
         );
+        for k in &report.scripted.kinds {
+            let sk = r
+                .rows
+                .kinds
+                .iter()
+                .find(|x| x.task == k.task && x.kind == k.kind);
+            println!(
+                "  {:5} {:20} {:>8}  {:>9}  {:>6}  {:>9}   {}",
+                k.task,
+                k.kind.name(),
+                percent(Some(k.success_rate)),
+                percent(k.fault_free_success_rate),
+                percent(sk.map(|x| x.success_rate)),
+                percent(sk.and_then(|x| x.fault_free_success_rate)),
+                k.params
+            );
+        }
+    } else {
         println!("  task  kind                  success  fault-free  parameters");
-        for k in &report.kinds {
+        for k in &report.scripted.kinds {
             println!(
                 "  {:5} {:20} {:6.1}%  {:>9}   {}",
                 k.task,
                 k.kind.name(),
                 100.0 * k.success_rate,
-                k.fault_free_success_rate
-                    .map_or("-".into(), |r| format!("{:.1}%", 100.0 * r)),
+                percent(k.fault_free_success_rate),
                 k.params
             );
         }
-        println!("per joint (sensor faults: the joint carrying the IMU node):");
+    }
+    for (name, rows) in &sections {
+        println!("{name}, per joint (sensor faults: the joint carrying the IMU node):");
         println!("  task  kind                    j1     j2     j3     j4     j5     j6     j7");
-        for k in &report.kinds {
+        for k in &rows.kinds {
             let row: Vec<String> = (1..=7)
                 .map(|jn| {
-                    report
-                        .faults
+                    rows.faults
                         .iter()
                         .find(|f| f.task == k.task && f.kind == k.kind && f.joint == jn)
                         .map_or("     -".into(), |f| {
@@ -167,7 +249,6 @@ pub fn run(a: CheckArgs) -> Result<()> {
             println!("  {:5} {:20} {}", k.task, k.kind.name(), row.join("  "));
         }
     }
-    Ok(())
 }
 
 #[cfg(test)]
@@ -210,5 +291,51 @@ mod tests {
         };
         assert_eq!(d.start_step, ValueRange { lo: 1, hi: 5 });
         assert!(d.kinds.is_none());
+    }
+
+    #[test]
+    fn check_runs_with_sac_rows_from_the_command_line() {
+        let dir = std::env::temp_dir().join(format!("check-cli-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("check.json");
+        let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+        let args = [
+            "sim-host",
+            "check",
+            "--episodes",
+            "1",
+            "--fault-episodes",
+            "1",
+            "--horizon",
+            "10",
+            "--kinds",
+            "stuck-at-zero",
+            "--threads",
+            "2",
+            "--policy-dir",
+        ];
+        let mut argv: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+        argv.push(models.display().to_string());
+        argv.extend(["--out".to_string(), out.display().to_string()]);
+        let Cmd::Check(a) = Cli::try_parse_from(&argv).unwrap().cmd else {
+            unreachable!()
+        };
+        run(a).unwrap();
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert_eq!(v["sac"]["kinds"].as_array().map(Vec::len), Some(2), "{v}");
+        assert_eq!(v["kinds"].as_array().map(Vec::len), Some(2), "{v}");
+        let _ = std::fs::remove_dir_all(&dir);
+        // --no-sac drops the SAC rows; with --policy-dir it is a contradiction
+        let Cmd::Check(a) = Cli::try_parse_from(["sim-host", "check", "--no-sac"])
+            .unwrap()
+            .cmd
+        else {
+            unreachable!()
+        };
+        assert!(a.no_sac);
+        assert!(
+            Cli::try_parse_from(["sim-host", "check", "--no-sac", "--policy-dir", "m"]).is_err()
+        );
     }
 }
