@@ -1,0 +1,200 @@
+//! The normal-only criterion: the held-out normal episodes with their edits ([`Holdout`]),
+//! AUC_a of held-out against edited windows under one fitted candidate, each candidate's
+//! result, and the best of a grid.
+
+use serde::{Deserialize, Serialize};
+use sim_host::Task;
+
+use super::edit::Edit;
+use super::grid::Choice;
+use crate::dataset::Episode;
+use crate::experiment::config::PipelineConfig;
+use crate::experiment::evaluate::{detection_method, Method};
+use crate::method::ocsvm::OcSvmSection;
+use crate::method::{NormalEpisodes, Scorer};
+use crate::metrics::{auc_a, FaultyScores};
+
+/// One candidate's criterion.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CandidateResult {
+    /// What it sets.
+    pub choice: Choice,
+    /// Its label.
+    pub label: String,
+    /// Mean AUC_a over the edits (`None`: the fit or the scoring failed, with the reason).
+    pub criterion: Option<f64>,
+    /// AUC_a per edit.
+    pub per_edit: Vec<(Edit, f64)>,
+    /// Why it could not be assessed.
+    pub error: Option<String>,
+}
+
+/// The held-out normal episodes with their edits, made once per task and read by every
+/// candidate (an edit depends on the episodes only, not on the candidate).
+pub struct Holdout {
+    episodes: NormalEpisodes,
+    /// Per edit of `selection.edits`, in that order: every held-out episode edited from every
+    /// t₀ ∈ 1..=T (the next episode, cyclically, the donor), with its t₀.
+    edited: Vec<Vec<(u32, Episode)>>,
+}
+
+impl Holdout {
+    /// `episodes` and their edits under `cfg`'s edits and latest injection step.
+    pub fn new(cfg: &PipelineConfig, episodes: NormalEpisodes) -> Self {
+        let t_max = cfg.protocol.latest_injection;
+        let edited = cfg
+            .selection
+            .edits
+            .iter()
+            .map(|&edit| {
+                let mut out = Vec::new();
+                for (i, ep) in episodes.iter().enumerate() {
+                    let donor = &episodes[(i + 1) % episodes.len()];
+                    for t0 in 1..=t_max {
+                        out.push((t0, edit.apply(ep, donor, t0 as usize)));
+                    }
+                }
+                out
+            })
+            .collect();
+        Self { episodes, edited }
+    }
+}
+
+/// AUC_a of the held-out episodes against each of their edits under a fitted scorer.
+///
+/// AUC_a reads the windows at t ∈ 1..=T only: steps up to T + window − 1 of a normal
+/// episode, t₀ .. t₀ + window − 1 of one edited from t₀. So only those prefixes are scored
+/// (`Scorer::score_prefix`, value for value the full scores' first steps).
+fn criterion(
+    cfg: &PipelineConfig,
+    scorer: &dyn Scorer,
+    holdout: &Holdout,
+) -> Result<Vec<(Edit, f64)>, String> {
+    let t_max = cfg.protocol.latest_injection;
+    let window = cfg.protocol.window;
+    let normal: Vec<Vec<f64>> = holdout
+        .episodes
+        .iter()
+        .map(|e| scorer.score_prefix(e, t_max as usize + window))
+        .collect::<Result<_, _>>()?;
+    let mut per_edit = Vec::new();
+    for (&edit, episodes) in cfg.selection.edits.iter().zip(&holdout.edited) {
+        let edited: Vec<FaultyScores> = episodes
+            .iter()
+            .map(|(t0, e)| {
+                Ok(FaultyScores {
+                    injection_step: *t0,
+                    scores: scorer.score_prefix(e, *t0 as usize + window)?,
+                })
+            })
+            .collect::<Result<_, String>>()?;
+        let a = auc_a(&normal, &edited, 1..=t_max, window).map_err(|e| e.to_string())?;
+        per_edit.push((edit, a.mean));
+    }
+    Ok(per_edit)
+}
+
+/// The record of one candidate from its criterion (or why it has none).
+fn candidate_result(choice: &Choice, run: Result<Vec<(Edit, f64)>, String>) -> CandidateResult {
+    let label = choice.label();
+    match run {
+        Ok(per_edit) => CandidateResult {
+            criterion: Some(per_edit.iter().map(|p| p.1).sum::<f64>() / per_edit.len() as f64),
+            choice: choice.clone(),
+            label,
+            per_edit,
+            error: None,
+        },
+        Err(e) => CandidateResult {
+            choice: choice.clone(),
+            label,
+            criterion: None,
+            per_edit: Vec::new(),
+            error: Some(e),
+        },
+    }
+}
+
+/// The selection seed: the pipeline's, not a round's (every round uses the choice).
+fn selection_seed(c: &PipelineConfig) -> u64 {
+    c.protocol.seed ^ 0x5345_4c45_4354
+}
+
+/// The criterion of one candidate: fit on `fit` (early stop on `val`), AUC_a of the held-out
+/// episodes against their edits.
+pub fn assess_candidate(
+    cfg: &PipelineConfig,
+    task: Task,
+    method: Method,
+    choice: &Choice,
+    fit: &NormalEpisodes,
+    val: &NormalEpisodes,
+    holdout: &Holdout,
+) -> CandidateResult {
+    let c = choice.apply(cfg, task, method);
+    let run = detection_method(&c, task, method, selection_seed(&c))
+        .fit(fit, val)
+        .and_then(|scorer| criterion(cfg, &*scorer, holdout));
+    candidate_result(choice, run)
+}
+
+/// The criteria of a signed poly OC-SVM candidate and of the |f| reading's candidate with the
+/// same SVM section: one SVM fit read both ways (the fit does not depend on the reading, and
+/// the SMO is most of these candidates' cost). Gives exactly what [`assess_candidate`] gives
+/// each (`detection_method` builds the same section).
+pub(super) fn assess_readings(
+    cfg: &PipelineConfig,
+    task: Task,
+    choice: &Choice,
+    fit: &NormalEpisodes,
+    holdout: &Holdout,
+) -> [CandidateResult; 2] {
+    let c = choice.apply(cfg, task, Method::OcSvm);
+    let section = OcSvmSection {
+        seed: selection_seed(&c),
+        ..c.ocsvm.clone()
+    };
+    match section.fit_readings(fit) {
+        Ok([signed, absolute]) => {
+            [signed, absolute].map(|s| candidate_result(choice, criterion(cfg, &s, holdout)))
+        }
+        Err(e) => [
+            candidate_result(choice, Err(e.clone())),
+            candidate_result(choice, Err(e)),
+        ],
+    }
+}
+
+/// The index of the best candidate (highest criterion, the earliest on ties; 0 when none
+/// could be assessed).
+pub fn best(results: &[CandidateResult]) -> usize {
+    let mut best: Option<(usize, f64)> = None;
+    for (i, r) in results.iter().enumerate() {
+        if let Some(v) = r.criterion {
+            if best.is_none_or(|(_, b)| v > b) {
+                best = Some((i, v));
+            }
+        }
+    }
+    best.map_or(0, |b| b.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn best_takes_the_highest_and_the_first_on_ties() {
+        let r = |v: Option<f64>| CandidateResult {
+            choice: Choice::default(),
+            label: String::new(),
+            criterion: v,
+            per_edit: Vec::new(),
+            error: None,
+        };
+        assert_eq!(best(&[r(Some(0.6)), r(Some(0.8)), r(Some(0.8))]), 1);
+        assert_eq!(best(&[r(None), r(Some(0.5))]), 1);
+        assert_eq!(best(&[r(None)]), 0);
+    }
+}

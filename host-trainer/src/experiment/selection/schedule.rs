@@ -1,0 +1,224 @@
+//! The selection's schedule: one work list of every task's candidates (a signed OC-SVM
+//! candidate and the |f| one on the same SVM as one unit), run on the worker pool, gathered
+//! back into each task's records.
+
+use sim_host::Task;
+
+use super::criterion::{assess_candidate, assess_readings, best, CandidateResult, Holdout};
+use super::grid::{candidates, Choice};
+use super::SelectionRecord;
+use crate::experiment::config::PipelineConfig;
+use crate::experiment::evaluate::Method;
+use crate::method::NormalEpisodes;
+
+/// One task's selection inputs: its normal training episodes (the last `holdout_episodes`
+/// held out) and its validation episodes.
+pub struct TaskEpisodes<'a> {
+    /// The task.
+    pub task: Task,
+    /// Normal training episodes.
+    pub train: &'a NormalEpisodes,
+    /// Normal validation episodes (early stopping).
+    pub val: &'a NormalEpisodes,
+}
+
+/// One unit of the selection's work list: a candidate, or a signed OC-SVM candidate with the
+/// |f| candidate that reads the same SVM (indices into the task's candidate list).
+enum Unit {
+    One(usize),
+    Readings { signed: usize, absolute: usize },
+}
+
+/// Selects every method of `methods` on one task from its normal episodes: fitted on `train`
+/// minus its last `holdout_episodes`, early-stopped on `val`, judged on those held out.
+pub fn select_task(
+    cfg: &PipelineConfig,
+    task: Task,
+    methods: &[Method],
+    train: &NormalEpisodes,
+    val: &NormalEpisodes,
+) -> Result<Vec<SelectionRecord>, String> {
+    let mut out = select_tasks(cfg, methods, &[TaskEpisodes { task, train, val }])?;
+    Ok(out.pop().map(|(r, _)| r).unwrap_or_default())
+}
+
+/// [`select_task`] for several tasks at once, with each task's records (in `tasks`' order)
+/// and the worker seconds its candidates took. One work list over all tasks keeps both
+/// workers busy to the end (no idle tail between tasks); the results do not depend on the
+/// order (every candidate is seeded alone).
+pub fn select_tasks(
+    cfg: &PipelineConfig,
+    methods: &[Method],
+    tasks: &[TaskEpisodes],
+) -> Result<Vec<(Vec<SelectionRecord>, f64)>, String> {
+    let h = cfg.selection.holdout_episodes;
+    let mut prepared = Vec::new();
+    for t in tasks {
+        if t.train.len() < h + 2 {
+            return Err(format!(
+                "selection needs more than {h} + 2 training episodes, the split has {}",
+                t.train.len()
+            ));
+        }
+        let (fit, hold) = t.train.split_at(t.train.len() - h);
+        let fit = NormalEpisodes::new(fit.to_vec())?;
+        let hold = Holdout::new(cfg, NormalEpisodes::new(hold.to_vec())?);
+        let jobs: Vec<(Method, Choice)> = methods
+            .iter()
+            .flat_map(|&m| candidates(cfg, t.task, m).into_iter().map(move |c| (m, c)))
+            .collect();
+        prepared.push((fit, hold, jobs));
+    }
+    // The work list: tasks in order, each task's candidates in grid order, an |f| candidate
+    // folded into the signed one with the same SVM section.
+    let mut units: Vec<(usize, Unit)> = Vec::new();
+    for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
+        let task = tasks[ti].task;
+        let shared = |i: usize| -> Option<usize> {
+            let (m, c) = &jobs[i];
+            (*m == Method::OcSvm).then_some(())?;
+            jobs.iter().position(|(jm, jc)| {
+                *jm == Method::OcSvmAbs
+                    && jc == c
+                    && jc.apply(cfg, task, Method::OcSvmAbs).ocsvm
+                        == c.apply(cfg, task, Method::OcSvm).ocsvm
+            })
+        };
+        let pairs: Vec<(usize, usize)> = (0..jobs.len())
+            .filter_map(|i| shared(i).map(|j| (i, j)))
+            .collect();
+        for i in 0..jobs.len() {
+            if let Some(&(signed, absolute)) = pairs.iter().find(|p| p.0 == i) {
+                units.push((ti, Unit::Readings { signed, absolute }));
+            } else if !pairs.iter().any(|p| p.1 == i) {
+                units.push((ti, Unit::One(i)));
+            }
+        }
+    }
+    let done: Vec<(Vec<(usize, CandidateResult)>, f64)> =
+        crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, unit)| {
+            let t0 = std::time::Instant::now();
+            let (fit, hold, jobs) = &prepared[*ti];
+            let (task, val) = (tasks[*ti].task, tasks[*ti].val);
+            let results = match *unit {
+                Unit::One(i) => {
+                    let (m, c) = &jobs[i];
+                    vec![(i, assess_candidate(cfg, task, *m, c, fit, val, hold))]
+                }
+                Unit::Readings { signed, absolute } => {
+                    let [s, a] = assess_readings(cfg, task, &jobs[signed].1, fit, hold);
+                    vec![(signed, s), (absolute, a)]
+                }
+            };
+            (results, t0.elapsed().as_secs_f64())
+        })?;
+    let mut out = Vec::new();
+    for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
+        let mut results: Vec<Option<CandidateResult>> = vec![None; jobs.len()];
+        let mut seconds = 0.0;
+        for ((uti, _), (rs, s)) in units.iter().zip(&done) {
+            if *uti == ti {
+                seconds += s;
+                for (i, r) in rs {
+                    results[*i] = Some(r.clone());
+                }
+            }
+        }
+        let mut records = Vec::new();
+        for &m in methods {
+            let candidates: Vec<CandidateResult> = jobs
+                .iter()
+                .zip(&results)
+                .filter(|((jm, _), _)| *jm == m)
+                .map(|(_, r)| r.clone().ok_or("a selection candidate was not assessed"))
+                .collect::<Result<_, _>>()?;
+            records.push(SelectionRecord {
+                task: tasks[ti].task.name().into(),
+                method: m,
+                chosen: best(&candidates),
+                candidates,
+            });
+        }
+        out.push((records, seconds));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::selection::selection_csv;
+    use crate::method::StateKind;
+
+    #[test]
+    fn selection_on_synthetic_normal_episodes_records_every_candidate() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.protocol.threads = 1;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(12, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let rec = select_task(
+            &cfg,
+            Task::Door,
+            &[Method::Knn, Method::Mahalanobis],
+            &train,
+            &val,
+        )
+        .unwrap();
+        assert_eq!(rec.len(), 2);
+        for r in &rec {
+            assert_eq!(
+                r.candidates.len(),
+                candidates(&cfg, Task::Door, r.method).len()
+            );
+            assert!(r.candidates.iter().all(|c| c.criterion.is_some()), "{r:?}");
+            let v = r.candidates[r.chosen].criterion.unwrap();
+            assert!(r.candidates.iter().all(|c| c.criterion.unwrap() <= v));
+        }
+        let csv = selection_csv(&rec, &cfg.selection.edits);
+        assert_eq!(csv.lines().count(), 1 + 9 + 3);
+        assert_eq!(csv.matches(",true,").count(), 2);
+    }
+
+    #[test]
+    fn shared_svm_fits_and_one_work_list_give_each_candidates_own_result() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.selection.states = vec![StateKind::Observation, StateKind::ObservationDelta];
+        cfg.selection.ocsvm_nu = vec![0.1, 0.5];
+        cfg.ocsvm.max_points = 150;
+        cfg.protocol.threads = 2;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let methods = [Method::OcSvm, Method::Mahalanobis, Method::OcSvmAbs];
+        let tasks = [Task::Door, Task::Lift].map(|task| TaskEpisodes {
+            task,
+            train: &train,
+            val: &val,
+        });
+        let both = select_tasks(&cfg, &methods, &tasks).unwrap();
+        let (fit, hold) = train.split_at(train.len() - 4);
+        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
+        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        for ((records, _), t) in both.iter().zip(&tasks) {
+            assert_eq!(records.len(), methods.len());
+            for r in records {
+                let grid = candidates(&cfg, t.task, r.method);
+                assert_eq!(r.candidates.len(), grid.len());
+                for (got, choice) in r.candidates.iter().zip(&grid) {
+                    // Each candidate alone, fitted for itself.
+                    let alone = assess_candidate(&cfg, t.task, r.method, choice, &fit, &val, &hold);
+                    assert_eq!(got.label, alone.label);
+                    assert_eq!(
+                        got.criterion.map(f64::to_bits),
+                        alone.criterion.map(f64::to_bits)
+                    );
+                    assert_eq!(got.per_edit, alone.per_edit);
+                    assert!(got.criterion.is_some(), "{got:?}");
+                }
+            }
+        }
+    }
+}
