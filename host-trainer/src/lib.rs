@@ -18,6 +18,7 @@
 //! - [`ocsvm`]: the One-class SVM solver (libsvm-style SMO, polynomial or RBF kernel, Eq. 8);
 //! - figures and loss curves draw with the `plotting` crate (font, SVG line charts) and plotters;
 //! - [`controller`]: the controller that drives episodes (SAC or scripted);
+//! - [`csv_text`]: the CSV files' text, serde rows through the `csv` crate;
 //! - [`collect`]: the paper's data collection (normal episodes until N succeed, N faulty
 //!   episodes per fault kind), in parallel, written in sim-host's episode format;
 //! - [`experiment`]: the evaluation protocol (rounds, AUC_a per task × fault × faulty joints,
@@ -32,6 +33,7 @@ pub mod alarm;
 pub mod avril;
 pub mod collect;
 pub mod controller;
+pub mod csv_text;
 pub mod dataset;
 pub mod experiment;
 pub mod export;

@@ -15,6 +15,7 @@ use std::ops::RangeInclusive;
 
 use serde::{Deserialize, Serialize};
 
+use crate::csv_text::{self, Plain};
 use crate::dataset::Episode;
 
 /// The paper's detection window: 3 control steps.
@@ -188,21 +189,19 @@ pub fn windows_csv(
     window: usize,
 ) -> String {
     let method = method.replace([',', '\n', '"'], "_");
-    let mut out = String::from("method,set,episode,injection_step,t,r_a\n");
+    let mut rows = Vec::new();
     for (e, s) in normal.iter().enumerate() {
-        for (t, r) in window_scores(s, window).iter().enumerate() {
-            out.push_str(&format!("{method},normal,{e},,{t},{r}\n"));
+        for (t, &r) in window_scores(s, window).iter().enumerate() {
+            rows.push((&method, "normal", e, None, t, Plain(r)));
         }
     }
     for (e, f) in faulty.iter().enumerate() {
-        for (t, r) in window_scores(&f.scores, window).iter().enumerate() {
-            out.push_str(&format!(
-                "{method},faulty,{e},{},{t},{r}\n",
-                f.injection_step
-            ));
+        for (t, &r) in window_scores(&f.scores, window).iter().enumerate() {
+            rows.push((&method, "faulty", e, Some(f.injection_step), t, Plain(r)));
         }
     }
-    out
+    let header = ["method", "set", "episode", "injection_step", "t", "r_a"];
+    csv_text::to_string(header, rows)
 }
 
 #[cfg(test)]

@@ -15,6 +15,7 @@ use super::config::AvrilConfig;
 use super::loss::{avril_loss, Batch, LossValues};
 use super::model::{AvrilModel, Normaliser};
 use super::optim::FusedAdamW;
+use crate::csv_text::{self, Plain};
 use crate::dataset::{transitions, Episode, N_JOINTS};
 use crate::method::StateKind;
 
@@ -73,22 +74,33 @@ impl LossHistory {
     /// CSV with one row per epoch (epoch 0 = the initial validation loss, train columns empty):
     /// `epoch,train_total,train_behaviour,train_kl,train_consistency,train_variance,val_…`.
     pub fn to_csv(&self) -> String {
+        let terms = [
+            "total",
+            "behaviour",
+            "kl",
+            "consistency",
+            "variance",
+            "contrast",
+        ];
+        let header = std::iter::once("epoch".to_string())
+            .chain(terms.map(|t| format!("train_{t}")))
+            .chain(terms.map(|t| format!("val_{t}")));
         let cols = |v: &LossValues| {
-            format!(
-                "{},{},{},{},{},{}",
-                v.total, v.behaviour, v.kl, v.consistency, v.variance, v.contrast
-            )
+            [
+                v.total,
+                v.behaviour,
+                v.kl,
+                v.consistency,
+                v.variance,
+                v.contrast,
+            ]
+            .map(Plain)
         };
-        let mut out = String::from(
-            "epoch,train_total,train_behaviour,train_kl,train_consistency,train_variance,\
-             train_contrast,val_total,val_behaviour,val_kl,val_consistency,val_variance,\
-             val_contrast\n",
-        );
-        out.push_str(&format!("0,,,,,,,{}\n", cols(&self.initial_val)));
-        for (e, (t, v)) in self.train.iter().zip(&self.val).enumerate() {
-            out.push_str(&format!("{},{},{}\n", e + 1, cols(t), cols(v)));
-        }
-        out
+        let first = (0, [None; 6], cols(&self.initial_val));
+        let epochs = self.train.iter().zip(&self.val).enumerate();
+        let rows = std::iter::once(first)
+            .chain(epochs.map(|(e, (t, v))| (e + 1, cols(t).map(Some), cols(v))));
+        csv_text::to_string(header, rows)
     }
 
     /// An SVG plot of the total training and validation loss per epoch.

@@ -17,6 +17,7 @@ use super::config::{merge, PipelineConfig};
 use super::evaluate::{assess, run_method, split, Method, TaskData};
 use super::tables::Stats;
 use crate::avril::Prior;
+use crate::csv_text::{self, Fixed, Quoted};
 
 /// One variant: a name and the overrides of the pipeline's AVRIL section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -226,29 +227,46 @@ pub fn markdown(rows: &[AblationRow]) -> String {
 
 /// The ablation as CSV, one line per variant × task × round.
 pub fn csv(entries: &[AblationEntry]) -> String {
-    let mut s = String::from(
-        "variant,task,round,auc_a_stuck_at_zero,auc_a_stuck_at_constant,val_reward_sd,val_reward_mean,train_seconds,note\n",
-    );
-    for e in entries {
-        let a = |k: FaultKind| {
-            e.auc_a
-                .get(k.name())
-                .map_or(String::new(), |v| format!("{v:.6}"))
-        };
-        s.push_str(&format!(
-            "\"{}\",{},{},{},{},{:.6},{:.6},{:.1},\"{}\"\n",
-            e.variant.replace('"', "'"),
-            e.task,
-            e.round,
-            a(FaultKind::StuckAtZero),
-            a(FaultKind::StuckAtConstant),
-            e.val_reward_sd,
-            e.val_reward_mean,
-            e.train_seconds,
-            e.note.replace('"', "'")
-        ));
-    }
-    s
+    let header = [
+        "variant",
+        "task",
+        "round",
+        "auc_a_stuck_at_zero",
+        "auc_a_stuck_at_constant",
+        "val_reward_sd",
+        "val_reward_mean",
+        "train_seconds",
+        "note",
+    ];
+    let rows = entries.iter().map(|e| {
+        let a = |k: FaultKind| e.auc_a.get(k.name()).map(|&v| Fixed(v));
+        AblationCsvRow {
+            variant: Quoted(e.variant.replace('"', "'")),
+            task: &e.task,
+            round: e.round,
+            auc_a_stuck_at_zero: a(FaultKind::StuckAtZero),
+            auc_a_stuck_at_constant: a(FaultKind::StuckAtConstant),
+            val_reward_sd: Fixed(e.val_reward_sd),
+            val_reward_mean: Fixed(e.val_reward_mean),
+            train_seconds: Fixed(e.train_seconds),
+            note: Quoted(e.note.replace('"', "'")),
+        }
+    });
+    csv_text::to_string_unquoted(header, rows)
+}
+
+/// A row of `ablation.csv`: the variant and the note always quoted.
+#[derive(Serialize)]
+struct AblationCsvRow<'a> {
+    variant: Quoted<String>,
+    task: &'a str,
+    round: usize,
+    auc_a_stuck_at_zero: Option<Fixed<6>>,
+    auc_a_stuck_at_constant: Option<Fixed<6>>,
+    val_reward_sd: Fixed<6>,
+    val_reward_mean: Fixed<6>,
+    train_seconds: Fixed<1>,
+    note: Quoted<String>,
 }
 
 #[cfg(test)]

@@ -43,6 +43,7 @@ pub use schedule::{select_task, select_tasks, TaskEpisodes};
 
 use super::config::PipelineConfig;
 use super::evaluate::Method;
+use crate::csv_text::{self, Quoted, Shortest};
 use crate::method::StateKind;
 
 /// The selection stage's configuration: on/off, the held-out size and the grids.
@@ -193,35 +194,42 @@ pub fn configured(
 /// Every record as CSV: `task,method,candidate,criterion,<edit>…,chosen`, one column per edit
 /// of `edits`.
 pub fn selection_csv(records: &[SelectionRecord], edits: &[Edit]) -> String {
-    use std::fmt::Write;
-    let mut s = String::from("task,method,candidate,criterion");
-    for e in edits {
-        let _ = write!(s, ",{}", e.name());
-    }
-    s.push_str(",chosen,error\n");
-    for r in records {
-        for (i, c) in r.candidates.iter().enumerate() {
-            let _ = write!(
-                s,
-                "{},{},\"{}\",{}",
-                r.task,
-                r.method.key(),
-                c.label,
-                c.criterion.map_or(String::new(), |v| format!("{v:?}"))
-            );
-            for &e in edits {
-                let v = c.per_edit.iter().find(|p| p.0 == e).map(|p| p.1);
-                let _ = write!(s, ",{}", v.map_or(String::new(), |v| format!("{v:?}")));
-            }
-            let _ = writeln!(
-                s,
-                ",{},\"{}\"",
-                i == r.chosen,
-                c.error.as_deref().unwrap_or("").replace('"', "'")
-            );
-        }
-    }
-    s
+    let header = ["task", "method", "candidate", "criterion"]
+        .map(String::from)
+        .into_iter()
+        .chain(edits.iter().map(|e| e.name()))
+        .chain(["chosen", "error"].map(String::from));
+    let rows = records.iter().flat_map(|r| {
+        r.candidates
+            .iter()
+            .enumerate()
+            .map(move |(i, c)| SelectionCsvRow {
+                task: &r.task,
+                method: r.method.key(),
+                candidate: Quoted(&c.label),
+                criterion: c.criterion.map(Shortest),
+                per_edit: edits
+                    .iter()
+                    .map(|&e| c.per_edit.iter().find(|p| p.0 == e).map(|p| Shortest(p.1)))
+                    .collect(),
+                chosen: i == r.chosen,
+                error: Quoted(c.error.as_deref().unwrap_or("").replace('"', "'")),
+            })
+    });
+    csv_text::to_string_unquoted(header, rows)
+}
+
+/// A row of `selection.csv`: the candidate's label and the error always quoted.
+#[derive(Serialize)]
+struct SelectionCsvRow<'a> {
+    task: &'a str,
+    method: &'static str,
+    candidate: Quoted<&'a str>,
+    criterion: Option<Shortest>,
+    /// One column per edit.
+    per_edit: Vec<Option<Shortest>>,
+    chosen: bool,
+    error: Quoted<String>,
 }
 
 #[cfg(test)]

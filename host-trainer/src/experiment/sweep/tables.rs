@@ -1,6 +1,9 @@
 //! A sweep's rows over rounds, `sweep.csv` and the printed tables.
 
+use serde::Serialize;
+
 use super::{param_label, Axis, PointSet, SeverityPoint, SweepEntry, SweepOutcome, SweepRow};
+use crate::csv_text::{self, Fixed, Plain};
 use crate::experiment::evaluate::{Method, EPISODE_FAR};
 use crate::experiment::tables::Stats;
 
@@ -68,35 +71,57 @@ pub fn summarise(
 /// `sweep.csv`: one row per kind × value × task × method; empty AUC_a where no injection step
 /// had both normal and faulty windows.
 pub fn sweep_csv(rows: &[SweepRow]) -> String {
-    use std::fmt::Write;
-    let mut s = String::from("kind,param,value,task,method,rounds,auc_a,auc_a_std");
-    for far in EPISODE_FAR {
-        let _ = write!(s, ",detected_at_{}pct_episode_far", far * 100.0);
-    }
-    s.push_str(",detected_per_step,task_success,episodes\n");
-    for r in rows {
-        let (n, mean, std) = r.auc_a.map_or((0, String::new(), String::new()), |a| {
-            (a.n, format!("{:.6}", a.mean), format!("{:.6}", a.std))
-        });
-        let _ = write!(
-            s,
-            "{},{},{},{},{},{n},{mean},{std}",
-            r.kind.name(),
-            r.param,
-            r.value,
-            r.task,
-            r.method.key()
-        );
-        for (_, d) in &r.detected_at_episode_far {
-            let _ = write!(s, ",{d:.4}");
-        }
-        let _ = writeln!(
-            s,
-            ",{:.4},{:.4},{}",
-            r.detected_per_step, r.task_success, r.episodes
-        );
-    }
-    s
+    let header = [
+        "kind",
+        "param",
+        "value",
+        "task",
+        "method",
+        "rounds",
+        "auc_a",
+        "auc_a_std",
+    ]
+    .map(String::from)
+    .into_iter()
+    .chain(EPISODE_FAR.map(|far| format!("detected_at_{}pct_episode_far", far * 100.0)))
+    .chain(["detected_per_step", "task_success", "episodes"].map(String::from));
+    let rows = rows.iter().map(|r| SweepCsvRow {
+        kind: r.kind.name(),
+        param: &r.param,
+        value: Plain(r.value),
+        task: &r.task,
+        method: r.method.key(),
+        rounds: r.auc_a.map_or(0, |a| a.n),
+        auc_a: r.auc_a.map(|a| Fixed(a.mean)),
+        auc_a_std: r.auc_a.map(|a| Fixed(a.std)),
+        detected_at_episode_far: r
+            .detected_at_episode_far
+            .iter()
+            .map(|p| Fixed(p.1))
+            .collect(),
+        detected_per_step: Fixed(r.detected_per_step),
+        task_success: Fixed(r.task_success),
+        episodes: r.episodes,
+    });
+    csv_text::to_string(header, rows)
+}
+
+/// A row of `sweep.csv`.
+#[derive(Serialize)]
+struct SweepCsvRow<'a> {
+    kind: &'static str,
+    param: &'a str,
+    value: Plain<f64>,
+    task: &'a str,
+    method: &'static str,
+    rounds: usize,
+    auc_a: Option<Fixed<6>>,
+    auc_a_std: Option<Fixed<6>>,
+    /// One column per per-episode false-alarm rate.
+    detected_at_episode_far: Vec<Fixed<4>>,
+    detected_per_step: Fixed<4>,
+    task_success: Fixed<4>,
+    episodes: usize,
 }
 
 /// The printed tables: per task and axis, AUC_a (mean over rounds) per value and method, the
