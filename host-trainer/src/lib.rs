@@ -25,6 +25,7 @@
 //!   the per-step alarm study), its tables and figures, and the `pipeline` run folder;
 //! - [`sac`]: Soft Actor-Critic on candle (config, networks, replay, training, checkpoints,
 //!   the trained policy as a controller);
+//! - [`stats`]: mean, population and sample variance and standard deviation (named by divisor);
 //! - [`pendulum`]: Gymnasium Pendulum-v1 dynamics, the known problem SAC is checked on;
 //! - [`synthetic`]: simulator-free episodes (a phase-driven maneuver with drifting faults) for
 //!   tests and smoke runs.
@@ -44,4 +45,5 @@ pub mod metrics;
 pub mod ocsvm;
 pub mod pendulum;
 pub mod sac;
+pub mod stats;
 pub mod synthetic;

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::csv_text::{self, Plain};
 use crate::dataset::Episode;
+use crate::stats;
 
 /// The paper's detection window: 3 control steps.
 pub const WINDOW: usize = 3;
@@ -74,7 +75,7 @@ pub fn auc(normal: &[f64], faulty: &[f64]) -> Result<f64, MetricError> {
 /// r_a at `t`: the mean of `per_step[t..t + window]`, or `None` if the episode is too short.
 pub fn window_score(per_step: &[f64], t: usize, window: usize) -> Option<f64> {
     let w = per_step.get(t..t.checked_add(window)?)?;
-    (window > 0).then(|| w.iter().sum::<f64>() / window as f64)
+    (window > 0).then(|| stats::mean(w))
 }
 
 /// r_a at every `t` with a full window (`len − window + 1` values).
@@ -82,10 +83,7 @@ pub fn window_scores(per_step: &[f64], window: usize) -> Vec<f64> {
     if window == 0 {
         return Vec::new();
     }
-    per_step
-        .windows(window)
-        .map(|w| w.iter().sum::<f64>() / window as f64)
-        .collect()
+    per_step.windows(window).map(stats::mean).collect()
 }
 
 /// The per-step scores of one faulty episode with its injection step.
@@ -174,7 +172,7 @@ pub fn auc_a(
         ));
     }
     Ok(AucA {
-        mean: defined.iter().sum::<f64>() / defined.len() as f64,
+        mean: stats::mean(&defined),
         per_step,
     })
 }

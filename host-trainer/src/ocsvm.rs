@@ -219,9 +219,10 @@ impl OneClassSvm {
                 return Err(OcSvmError::Config(format!("gamma must be > 0, got {g}")))
             }
             Gamma::Scale | Gamma::ScaleTimes(_) => {
-                let n = (l * dim).max(1) as f64;
-                let mean = x.iter().flatten().sum::<f64>() / n;
-                let var = x.iter().flatten().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+                // Over every value of every point, as scikit-learn's `X.var()`; the rows all
+                // have `dim` values, so the divisor is l·dim.
+                let all: Vec<f64> = x.iter().flatten().copied().collect();
+                let var = crate::stats::population_variance(&all);
                 let scale = if var > 0.0 {
                     1.0 / (dim.max(1) as f64 * var)
                 } else {

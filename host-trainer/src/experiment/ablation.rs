@@ -18,6 +18,7 @@ use super::evaluate::{assess, run_method, split, Method, TaskData};
 use super::tables::Stats;
 use crate::avril::Prior;
 use crate::csv_text::{self, Fixed, Quoted};
+use crate::stats;
 
 /// One variant: a name and the overrides of the pipeline's AVRIL section.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -111,10 +112,7 @@ pub struct AblationRow {
 
 fn sd_mean(v: &[Vec<f64>]) -> (f64, f64) {
     let all: Vec<f64> = v.iter().flatten().copied().collect();
-    let n = all.len().max(1) as f64;
-    let m = all.iter().sum::<f64>() / n;
-    let var = all.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n;
-    (var.sqrt(), m)
+    (stats::population_std(&all), stats::mean(&all))
 }
 
 /// Trains and scores one variant on one task in one round.

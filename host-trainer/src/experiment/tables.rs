@@ -12,6 +12,7 @@ use super::evaluate::{
 };
 use crate::csv_text::{self, Fixed, Plain, Shortest};
 use crate::metrics::window_scores;
+use crate::stats;
 
 /// Mean, standard deviation (sample), median, min and max of values over rounds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -37,12 +38,6 @@ impl Stats {
             return None;
         }
         let n = v.len();
-        let mean = v.iter().sum::<f64>() / n as f64;
-        let var = if n > 1 {
-            v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64
-        } else {
-            0.0
-        };
         let mut s = v.to_vec();
         s.sort_by(f64::total_cmp);
         let median = if n % 2 == 1 {
@@ -52,8 +47,8 @@ impl Stats {
         };
         Some(Stats {
             n,
-            mean,
-            std: var.sqrt(),
+            mean: stats::mean(v),
+            std: stats::sample_std(v),
             median,
             min: s[0],
             max: s[n - 1],
@@ -356,7 +351,7 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
         .filter(|m| entries.iter().any(|e| e.method == *m))
         .collect();
     let mut s = String::new();
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let mean = stats::mean::<f64>;
     for far in EPISODE_FAR {
         let _ = writeln!(
             s,

@@ -103,12 +103,12 @@ pub fn int16_headroom(
             .to_bytes()
             .map_err(|e| anyhow::anyhow!("int16x8 blob: {e}"))?;
         let got = device_rewards(&blob, &sample)?;
-        let mae = got
+        let err: Vec<f64> = got
             .iter()
             .zip(&want)
             .map(|(a, b)| f64::from((a - b).abs()))
-            .sum::<f64>()
-            / want.len().max(1) as f64;
+            .collect();
+        let mae = crate::stats::mean(&err);
         let limit = *base.get_or_insert(mae);
         if mae <= limit {
             best = (h, mae);

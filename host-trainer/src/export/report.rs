@@ -190,7 +190,7 @@ pub fn task_rows(
                 delta_auc_a: auc - base,
                 reward_mae: sum / count.max(1) as f64,
                 reward_max_err: max,
-                reward_mae_normal: normal_err.iter().sum::<f64>() / normal_err.len().max(1) as f64,
+                reward_mae_normal: crate::stats::mean(&normal_err),
                 blob_bytes: blob.len(),
                 state_bytes: state_bytes(),
                 instructions: *instructions,

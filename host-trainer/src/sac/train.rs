@@ -17,6 +17,7 @@ use super::checkpoint::{checkpoint_path, load_checkpoint, parse_pos, save_checkp
 use super::config::SacConfig;
 pub use super::curve::plot_curve;
 use super::env::SacEnv;
+use crate::stats;
 
 /// First seed of the fixed evaluation episodes run during training.
 pub const TRAIN_EVAL_SEED_BASE: u64 = 2_000_000_000;
@@ -128,13 +129,11 @@ pub fn evaluate(
         returns.push(ret);
     }
     let n = returns.len().max(1) as f32;
-    let mean = returns.iter().sum::<f32>() / n;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f32>() / n;
     Ok(EvalReport {
         episodes,
         seed_base,
-        mean_return: mean,
-        std_return: var.sqrt(),
+        mean_return: stats::mean(&returns),
+        std_return: stats::population_std(&returns),
         success_rate: has_succ.then(|| succ as f32 / n),
         returns,
         seconds: t0.elapsed().as_secs_f64(),
@@ -377,7 +376,7 @@ pub fn train(
                 st.evals.push(row);
             }
             let recent = &st.curve[st.curve.len().saturating_sub(20)..];
-            let mr = recent.iter().map(|r| r.ret).sum::<f32>() / recent.len().max(1) as f32;
+            let mr = stats::mean(&recent.iter().map(|r| r.ret).collect::<Vec<_>>());
             let sr = recent.iter().filter(|r| r.success == Some(true)).count() as f32
                 / recent.len().max(1) as f32;
             let has_s = recent.iter().any(|r| r.success.is_some());

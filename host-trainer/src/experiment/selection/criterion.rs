@@ -13,6 +13,7 @@ use crate::experiment::evaluate::{detection_method, Method};
 use crate::method::ocsvm::OcSvmSection;
 use crate::method::{NormalEpisodes, Scorer};
 use crate::metrics::{auc_a, FaultyScores};
+use crate::stats;
 
 /// One candidate's criterion.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -100,7 +101,9 @@ fn candidate_result(choice: &Choice, run: Result<Vec<(Edit, f64)>, String>) -> C
     let label = choice.label();
     match run {
         Ok(per_edit) => CandidateResult {
-            criterion: Some(per_edit.iter().map(|p| p.1).sum::<f64>() / per_edit.len() as f64),
+            criterion: Some(stats::mean(
+                &per_edit.iter().map(|p| p.1).collect::<Vec<_>>(),
+            )),
             choice: choice.clone(),
             label,
             per_edit,

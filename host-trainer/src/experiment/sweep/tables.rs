@@ -6,10 +6,7 @@ use super::{param_label, Axis, PointSet, SeverityPoint, SweepEntry, SweepOutcome
 use crate::csv_text::{self, Fixed, Plain};
 use crate::experiment::evaluate::{Method, EPISODE_FAR};
 use crate::experiment::tables::Stats;
-
-fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len().max(1) as f64
-}
+use crate::stats::mean;
 
 /// The rows over rounds, in point, task and method order.
 pub fn summarise(
