@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -273,19 +273,6 @@ struct Worker {
     controller: Box<dyn Controller>,
 }
 
-fn bar(len: usize, label: &str, show: bool) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(len as u64);
-    if let Ok(style) = ProgressStyle::with_template(&format!(
-        "{label:>22} {{bar:30}} {{pos}}/{{len}} episodes {{per_sec}} eta {{eta}}"
-    )) {
-        pb.set_style(style);
-    }
-    pb
-}
-
 /// Runs `jobs` (seed, fault) in parallel and returns their records in job order.
 fn run_jobs(
     cfg: &CollectConfig,
@@ -338,7 +325,7 @@ pub fn collect_normal(cfg: &CollectConfig) -> Result<CollectedSet, String> {
     env_cfg.validate()?;
     let start = Instant::now();
     let n = cfg.episodes;
-    let pb = bar(n, "normal", cfg.progress);
+    let pb = crate::progress::bar(n as u64, "normal", "episodes", cfg.progress);
     let mut kept: Vec<EpisodeRecord> = Vec::with_capacity(n);
     let (mut attempts, mut failures) = (0usize, 0usize);
     let max_attempts = n.saturating_mul(cfg.max_attempts_per_episode.max(1)) + 16;
@@ -428,7 +415,7 @@ pub fn collect_faulty(cfg: &CollectConfig, kind: FaultKind) -> Result<CollectedS
         .enumerate()
         .map(|(i, f)| (cfg.base_seed().wrapping_add(offset + i as u64), Some(f)))
         .collect();
-    let pb = bar(jobs.len(), kind.name(), cfg.progress);
+    let pb = crate::progress::bar(jobs.len() as u64, kind.name(), "episodes", cfg.progress);
     let records = run_jobs(cfg, &env_cfg, &jobs, &pb)?;
     pb.finish_and_clear();
     let failures = records.iter().filter(|r| !r.final_success()).count();

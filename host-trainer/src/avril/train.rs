@@ -3,7 +3,6 @@
 
 use candle_core::{Device, Tensor};
 use candle_nn::ParamsAdamW;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand::seq::SliceRandom;
 use rand::Rng;
 use rand::SeedableRng;
@@ -425,14 +424,7 @@ fn train_with<O: Step>(
     let mut since_best = 0usize;
     let mut stopped_early = false;
 
-    let bar = if cfg.progress {
-        ProgressBar::with_draw_target(Some(cfg.max_epochs as u64), ProgressDrawTarget::stderr())
-    } else {
-        ProgressBar::hidden()
-    };
-    if let Ok(style) = ProgressStyle::with_template("AVRIL {bar:30} {pos}/{len} epochs {msg}") {
-        bar.set_style(style);
-    }
+    let bar = crate::progress::bar(cfg.max_epochs as u64, "AVRIL", "epochs", cfg.progress);
 
     for epoch in 1..=cfg.max_epochs {
         order.shuffle(&mut rng);

@@ -8,7 +8,6 @@ use clap::Args;
 use host_trainer::experiment::ablation::{self, AblationEntry, VariantFile};
 use host_trainer::experiment::run::prepare_task;
 use host_trainer::experiment::Profile;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use sim_host::Task;
 
@@ -88,13 +87,7 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
             (0..data.len()).flat_map(move |t| (0..nv).map(move |v| (r, t, v)))
         })
         .collect();
-    let bar = ProgressBar::new(jobs.len() as u64);
-    if let Ok(s) = ProgressStyle::with_template(
-        "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta}",
-    ) {
-        bar.set_style(s);
-    }
-    bar.set_prefix("ablation");
+    let bar = host_trainer::progress::bar(jobs.len() as u64, "ablation", "trainings", true);
     let entries: Vec<AblationEntry> = host_trainer::collect::thread_pool(cfg.protocol.threads)
         .and_then(|pool| {
             pool.install(|| {

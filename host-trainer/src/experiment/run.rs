@@ -44,7 +44,6 @@ mod resume;
 
 pub(crate) use data::{collect_config, mismatch};
 pub use data::{load_normal, load_task, prepare_task};
-pub(crate) use fits::trainings_bar;
 pub use fits::{Fits, RoundFits};
 pub use merge::merge_runs;
 pub use report::{report, selection_report, write_outcome};
@@ -239,7 +238,8 @@ pub fn run_experiment_resuming(
     let fits = Fits::new(cfg, data, &cfg.protocol.methods, &selection);
     let jobs = &fits.jobs;
     let config_of = |t: usize, m: Method| fits.config_of(cfg, t, m);
-    let bar = trainings_bar(cfg.protocol.rounds * jobs.len(), "evaluate", progress);
+    let len = (cfg.protocol.rounds * jobs.len()) as u64;
+    let bar = crate::progress::bar(len, "evaluate", "trainings", progress);
     let mut auc = Vec::new();
     let mut alarm = Vec::new();
     let mut episode_alarm = Vec::new();

@@ -36,7 +36,7 @@ use sim_host::{FaultKind, Task};
 
 use super::config::PipelineConfig;
 use super::evaluate::{assess, Method, MethodScores, TaskData};
-use super::run::{collect_config, load_normal, mismatch, trainings_bar, Fits, Outcome};
+use super::run::{collect_config, load_normal, mismatch, Fits, Outcome};
 use super::tables::Stats;
 use crate::collect::{collect_faulty, to_episode_set, CollectConfig};
 use crate::dataset::{read_episodes, write_episodes};
@@ -302,7 +302,8 @@ pub fn run_sweep(sweep: &SweepConfig, req: &SweepRequest<'_>) -> Result<SweepOut
 
     let t1 = Instant::now();
     let fits = Fits::new(&cfg, &data, &methods, &run.selection);
-    let bar = trainings_bar(rounds.len() * fits.jobs.len(), "sweep", req.progress);
+    let len = (rounds.len() * fits.jobs.len()) as u64;
+    let bar = crate::progress::bar(len, "sweep", "trainings", req.progress);
     let mut entries = Vec::new();
     for &round in &rounds {
         let (_, results) = fits.round(&cfg, &data, round, false, &|| bar.inc(1))?;

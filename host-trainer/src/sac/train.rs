@@ -6,7 +6,6 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -277,17 +276,7 @@ pub fn train(
             );
         }
     }
-    let pb = if opts.progress {
-        ProgressBar::with_draw_target(Some(cfg.total_steps as u64), ProgressDrawTarget::stderr())
-    } else {
-        ProgressBar::hidden()
-    };
-    pb.set_style(
-        ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} steps [{elapsed_precise}<{eta_precise}] {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let pb = crate::progress::bar(cfg.total_steps as u64, "SAC", "steps", opts.progress);
     pb.set_position(st.step as u64);
     let session = Instant::now();
     let wall0 = st.wall_seconds;

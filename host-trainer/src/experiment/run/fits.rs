@@ -1,7 +1,6 @@
 //! The (task, method) trainings of a run, each with its selected configuration, fitted round
-//! by round; and the trainings' progress bar.
+//! by round.
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::experiment::config::PipelineConfig;
@@ -88,19 +87,4 @@ impl Fits {
             })?;
         Ok((splits, results))
     }
-}
-
-/// The progress bar of `len` trainings (hidden without `progress`).
-pub(crate) fn trainings_bar(len: usize, prefix: &'static str, progress: bool) -> ProgressBar {
-    if !progress {
-        return ProgressBar::hidden();
-    }
-    let b = ProgressBar::new(len as u64);
-    if let Ok(s) = ProgressStyle::with_template(
-        "{prefix:>10} {bar:30} {pos}/{len} trainings {elapsed_precise} eta {eta} {msg}",
-    ) {
-        b.set_style(s);
-    }
-    b.set_prefix(prefix);
-    b
 }
