@@ -115,11 +115,12 @@ mod tests {
                 per_step: vec![None, Some(Fixed(v))],
                 flag: true,
             };
-            let want = format!("h\ndoor,{v:?},{v},{v:.4},,{v:.2},true\n");
-            assert_eq!(to_string(["h"], [row]), want);
+            let header = ["name", "shortest", "plain", "fixed", "t1", "t2", "flag"];
+            let want = format!("{}\ndoor,{v:?},{v},{v:.4},,{v:.2},true\n", header.join(","));
+            assert_eq!(to_string(header, [row]), want);
         }
         assert_eq!(to_string(["a", "b"], Vec::<Shortest>::new()), "a,b\n");
-        let q = to_string_unquoted(["x"], [(Quoted("a, b"), 1), (Quoted("c"), 2)]);
-        assert_eq!(q, "x\n\"a, b\",1\n\"c\",2\n");
+        let q = to_string_unquoted(["x", "n"], [(Quoted("a, b"), 1), (Quoted("c"), 2)]);
+        assert_eq!(q, "x,n\n\"a, b\",1\n\"c\",2\n");
     }
 }
