@@ -50,6 +50,45 @@ impl Prior {
     }
 }
 
+/// What a step's normality score reads of the reward posterior q(R | o).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardReading {
+    /// The posterior mean R_AVRIL(o) (the paper's Eq. 6). The default.
+    #[default]
+    Mean,
+    /// The mean minus one posterior standard deviation: a reward both high and certain.
+    MeanMinusSd,
+}
+
+impl RewardReading {
+    /// Serde's skip test: configs written before the reading existed serialise as they did.
+    pub fn is_mean(&self) -> bool {
+        *self == RewardReading::Mean
+    }
+
+    /// `Ok` if a device blob computes this reading (the blob's head gives the posterior mean
+    /// only), else why not: a blob that silently scored another value would be miscalibrated.
+    pub fn check_device(&self) -> Result<(), String> {
+        match self {
+            RewardReading::Mean => Ok(()),
+            other => Err(format!(
+                "AVRIL reading '{}' has no device form (a blob scores the posterior mean): \
+                 no blob is exported for it",
+                other.name()
+            )),
+        }
+    }
+
+    /// The name used in configs and labels.
+    pub fn name(&self) -> &'static str {
+        match self {
+            RewardReading::Mean => "mean",
+            RewardReading::MeanMinusSd => "mean_minus_sd",
+        }
+    }
+}
+
 /// How the TD value d = Q(o,a) − γ·Q(o',a') ∈ ℝ is scored under a Beta posterior on (0, 1).
 /// (A Normal posterior scores d directly.)
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -99,6 +138,10 @@ pub struct AvrilConfig {
     /// row's own motion): the reward learns which motions go with which states.
     #[serde(skip_serializing_if = "is_zero")]
     pub contrast_motion_shuffle: f64,
+    /// What the per-step score reads of the posterior (not a training setting: the same fit
+    /// serves every reading).
+    #[serde(skip_serializing_if = "RewardReading::is_mean")]
+    pub reading: RewardReading,
     /// The encoders' input: the observation (the paper) or the Markov state
     /// (o_t, o_t − o_{t−1}) (`method::state`).
     pub state: crate::method::StateKind,
@@ -137,6 +180,7 @@ impl Default for AvrilConfig {
             contrast_noise: 1.0,
             contrast_noise_min: None,
             contrast_motion_shuffle: 0.0,
+            reading: RewardReading::Mean,
             state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
             learning_rate: 1e-4,

@@ -16,7 +16,7 @@ pub mod model;
 pub mod optim;
 pub mod train;
 
-pub use config::{AvrilConfig, Prior, TdMapping};
+pub use config::{AvrilConfig, Prior, RewardReading, TdMapping};
 pub use loss::{avril_loss, Batch, LossTerms, LossValues};
 pub use model::{AvrilModel, Mlp, Normaliser, PosteriorParams};
 pub use train::{split_train_val, train_avril, LossHistory, TrainError, TrainOutcome};

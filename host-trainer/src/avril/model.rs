@@ -17,7 +17,7 @@ use detector_core::owned::{FloatLayer, FloatMlp, OwnedModel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::config::{AvrilConfig, Prior};
+use super::config::{AvrilConfig, Prior, RewardReading};
 use crate::dataset::{N_DIRECTIONS, N_JOINTS};
 use crate::maths::softplus_t;
 use crate::method::StateKind;
@@ -179,6 +179,26 @@ impl PosteriorParams {
             OutputHead::Normal => Ok(self.first.clone()),
         }
     }
+
+    /// The posterior standard deviation: √(αβ / ((α+β)²(α+β+1))), or e^{log-sd}.
+    pub fn sd(&self) -> Result<Tensor> {
+        match self.head {
+            OutputHead::Beta => {
+                let total = (&self.first + &self.second)?;
+                let var = ((&self.first * &self.second)? / (total.sqr()? * (&total + 1.0)?)?)?;
+                var.sqrt()
+            }
+            OutputHead::Normal => self.second.exp(),
+        }
+    }
+
+    /// What `reading` takes of the posterior, per row.
+    pub fn read(&self, reading: RewardReading) -> Result<Tensor> {
+        match reading {
+            RewardReading::Mean => self.mean(),
+            RewardReading::MeanMinusSd => self.mean()? - self.sd()?,
+        }
+    }
 }
 
 /// A trained (or training) AVRIL detector: both encoders, the normalisation and the prior.
@@ -314,11 +334,27 @@ impl AvrilModel {
 
     /// R_AVRIL at every step of an episode, as f64 (the per-step score of `metrics`).
     pub fn reward_trace(&self, episode: &crate::dataset::Episode) -> Result<Vec<f64>> {
-        Ok(self
-            .rewards(&self.state.states(episode))?
-            .into_iter()
-            .map(f64::from)
-            .collect())
+        self.score_trace(episode, RewardReading::Mean)
+    }
+
+    /// `reading` of the posterior at every step of an episode, as f64 (rounded through f32 as
+    /// [`AvrilModel::rewards`] is, so the mean reading is R_AVRIL's trace value for value).
+    pub fn score_trace(
+        &self,
+        episode: &crate::dataset::Episode,
+        reading: RewardReading,
+    ) -> Result<Vec<f64>> {
+        let states = self.state.states(episode);
+        if states.is_empty() {
+            return Ok(Vec::new());
+        }
+        let x = self.observations_tensor(&states)?;
+        let v: Vec<f32> = self
+            .posterior(&x)?
+            .read(reading)?
+            .to_dtype(DType::F32)?
+            .to_vec1()?;
+        Ok(v.into_iter().map(f64::from).collect())
     }
 
     /// The reward encoder with its normalisation as detector-core's f32 MLP (ELU hidden layers,
@@ -430,6 +466,42 @@ mod tests {
             // The check saw a real range of rewards, not one constant.
             assert!(spread.1 - spread.0 > 0.1, "{prior:?}: {spread:?}");
         }
+    }
+
+    #[test]
+    fn posterior_sd_and_readings() {
+        let dev = Device::Cpu;
+        let t = |v: &[f64]| Tensor::new(v, &dev).unwrap();
+        let beta = PosteriorParams {
+            first: t(&[5.0, 2.0]),
+            second: t(&[1.5, 2.0]),
+            head: OutputHead::Beta,
+        };
+        let sd: Vec<f64> = beta.sd().unwrap().to_vec1().unwrap();
+        // Beta(5, 1.5) is the Door prior; Beta(2, 2) has variance 4 / (16 · 5) = 0.05.
+        assert!((sd[0] - Prior::DOOR.sd()).abs() < 1e-12, "{sd:?}");
+        assert!((sd[1] - 0.05f64.sqrt()).abs() < 1e-12, "{sd:?}");
+        let lower: Vec<f64> = beta
+            .read(RewardReading::MeanMinusSd)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        let mean: Vec<f64> = beta.read(RewardReading::Mean).unwrap().to_vec1().unwrap();
+        assert_eq!(mean, vec![5.0 / 6.5, 0.5]);
+        for i in 0..2 {
+            assert!((lower[i] - (mean[i] - sd[i])).abs() < 1e-12);
+        }
+        let normal = PosteriorParams {
+            first: t(&[0.3]),
+            second: t(&[(0.2f64).ln()]),
+            head: OutputHead::Normal,
+        };
+        let lower: Vec<f64> = normal
+            .read(RewardReading::MeanMinusSd)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert!((lower[0] - 0.1).abs() < 1e-12, "{lower:?}");
     }
 
     #[test]

@@ -43,6 +43,7 @@ pub use schedule::{select_task, select_tasks, TaskEpisodes};
 
 use super::config::PipelineConfig;
 use super::evaluate::Method;
+use crate::avril::RewardReading;
 use crate::csv_text::{self, Quoted, Shortest};
 use crate::method::StateKind;
 
@@ -66,6 +67,10 @@ pub struct SelectionSection {
     /// Shares of motion-shuffled contrast rows (`contrast_motion_shuffle`) tried by AVRIL Beta
     /// and AVRIL N(0, 1) on the Markov state, after the configured share.
     pub avril_contrast_motion_shuffle: Vec<f64>,
+    /// Readings of the reward posterior tried by AVRIL Beta and AVRIL N(0, 1), after the
+    /// configured one (one fit serves them all).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub avril_readings: Vec<RewardReading>,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -92,6 +97,7 @@ impl Default for SelectionSection {
             avril_contrast_weights: vec![1.0, 10.0, 30.0],
             avril_contrast_noise_min: vec![0.1, 0.03],
             avril_contrast_motion_shuffle: Vec::new(),
+            avril_readings: Vec::new(),
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],

@@ -1,17 +1,39 @@
-//! AVRIL behind the method interface: the reward posterior mean R_AVRIL(o) is the normality
-//! score (Eq. 6 windows it), and the training outcome stays available for the device export.
+//! AVRIL behind the method interface: the reward posterior mean R_AVRIL(o) (or another
+//! [`RewardReading`] of the posterior) is the normality score (Eq. 6 windows it), and the
+//! training outcome stays available for the device export.
 
 use super::{DetectionMethod, NormalEpisodes, Scorer};
-use crate::avril::{train_avril, AvrilConfig, TrainOutcome};
+use crate::avril::{train_avril, AvrilConfig, AvrilModel, RewardReading, TrainOutcome};
 use crate::dataset::Episode;
 
-/// A trained AVRIL reward encoder.
-pub struct AvrilScorer(TrainOutcome);
+/// A trained AVRIL reward encoder and the reading its scores take.
+pub struct AvrilScorer(TrainOutcome, RewardReading);
 
 impl DetectionMethod for AvrilConfig {
     fn fit(&self, train: &NormalEpisodes, val: &NormalEpisodes) -> Result<Box<dyn Scorer>, String> {
         let out = train_avril(self, train, val).map_err(|e| e.to_string())?;
-        Ok(Box::new(AvrilScorer(out)))
+        Ok(Box::new(AvrilScorer(out, self.reading)))
+    }
+}
+
+/// A trained model read another way, borrowed (one fit, several readings: the selection's
+/// reading grid).
+pub struct AvrilReading<'a> {
+    /// The trained model.
+    pub model: &'a AvrilModel,
+    /// Its reading.
+    pub reading: RewardReading,
+}
+
+impl Scorer for AvrilReading<'_> {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+        self.model
+            .score_trace(episode, self.reading)
+            .map_err(|e| e.to_string())
+    }
+
+    fn note(&self) -> String {
+        format!("reading {}", self.reading.name())
     }
 }
 
@@ -19,7 +41,7 @@ impl Scorer for AvrilScorer {
     fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
         self.0
             .model
-            .reward_trace(episode)
+            .score_trace(episode, self.1)
             .map_err(|e| e.to_string())
     }
 

@@ -62,6 +62,7 @@ pub(super) fn avril_artifacts(
     acfg: &AvrilConfig,
     round: usize,
 ) -> Result<AvrilArtifacts, String> {
+    acfg.reading.check_device()?;
     let model = &out.model;
     let window = cfg.protocol.window.min(255) as u8;
     // One f32 model: its device rewards set the threshold it is then written with.

@@ -7,9 +7,11 @@ use sim_host::Task;
 
 use super::edit::Edit;
 use super::grid::Choice;
+use crate::avril::train_avril;
 use crate::dataset::Episode;
 use crate::experiment::config::PipelineConfig;
-use crate::experiment::evaluate::{detection_method, Method};
+use crate::experiment::evaluate::{avril_config, detection_method, Method};
+use crate::method::avril::AvrilReading;
 use crate::method::ocsvm::OcSvmSection;
 use crate::method::{NormalEpisodes, Scorer};
 use crate::metrics::{auc_a, FaultyScores};
@@ -167,6 +169,47 @@ pub(super) fn assess_readings(
             candidate_result(choice, Err(e)),
         ],
     }
+}
+
+/// The criteria of AVRIL candidates that differ in their reading of the posterior only: one
+/// training read every way (training does not read it). Gives exactly what
+/// [`assess_candidate`] gives each.
+pub(super) fn assess_avril_readings(
+    cfg: &PipelineConfig,
+    task: Task,
+    method: Method,
+    choices: &[&Choice],
+    fit: &NormalEpisodes,
+    val: &NormalEpisodes,
+    holdout: &Holdout,
+) -> Vec<CandidateResult> {
+    let Some(first) = choices.first() else {
+        return Vec::new();
+    };
+    let c = first.apply(cfg, task, method);
+    let trained = train_avril(
+        &avril_config(&c, task, method, selection_seed(&c)),
+        fit,
+        val,
+    )
+    .map_err(|e| e.to_string());
+    choices
+        .iter()
+        .map(|choice| {
+            let run = match &trained {
+                Ok(out) => {
+                    let reading = choice.apply(cfg, task, method).avril.train.reading;
+                    let scorer = AvrilReading {
+                        model: &out.model,
+                        reading,
+                    };
+                    criterion(cfg, &scorer, holdout)
+                }
+                Err(e) => Err(e.clone()),
+            };
+            candidate_result(choice, run)
+        })
+        .collect()
 }
 
 /// The index of the best candidate (highest criterion, the earliest on ties; 0 when none

@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
-use crate::avril::Prior;
+use crate::avril::{Prior, RewardReading};
 use crate::experiment::config::PipelineConfig;
 use crate::experiment::evaluate::Method;
 use crate::method::StateKind;
@@ -26,6 +26,9 @@ pub struct Choice {
     /// AVRIL's share of motion-shuffled contrast rows.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contrast_motion_shuffle: Option<f64>,
+    /// AVRIL's reading of the reward posterior.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reading: Option<RewardReading>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -53,6 +56,9 @@ impl Choice {
                 }
                 if let Some(f) = self.contrast_motion_shuffle {
                     c.avril.train.contrast_motion_shuffle = f;
+                }
+                if let Some(r) = self.reading {
+                    c.avril.train.reading = r;
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -123,6 +129,9 @@ impl Choice {
         }
         if let Some(f) = self.contrast_motion_shuffle {
             parts.push(format!("motion-shuffle={f}"));
+        }
+        if let Some(r) = self.reading {
+            parts.push(format!("reading={}", r.name()));
         }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));
@@ -202,16 +211,20 @@ pub fn candidates(cfg: &PipelineConfig, task: Task, method: Method) -> Vec<Choic
                     for k in first_then(a.train.contrast_weight, &g.avril_contrast_weights) {
                         for m in &scales {
                             for &f in &shuffles {
-                                out.push(Choice {
-                                    state: Some(s),
-                                    prior: (method == Method::AvrilBeta).then_some(p),
-                                    contrast_weight: Some(k),
-                                    contrast_noise_min: (*m != a.train.contrast_noise_min)
-                                        .then_some(*m),
-                                    contrast_motion_shuffle: (f != a.train.contrast_motion_shuffle)
-                                        .then_some(f),
-                                    ..Choice::default()
-                                });
+                                for r in first_then(a.train.reading, &g.avril_readings) {
+                                    out.push(Choice {
+                                        state: Some(s),
+                                        prior: (method == Method::AvrilBeta).then_some(p),
+                                        contrast_weight: Some(k),
+                                        contrast_noise_min: (*m != a.train.contrast_noise_min)
+                                            .then_some(*m),
+                                        contrast_motion_shuffle: (f
+                                            != a.train.contrast_motion_shuffle)
+                                            .then_some(f),
+                                        reading: (r != a.train.reading).then_some(r),
+                                        ..Choice::default()
+                                    });
+                                }
                             }
                         }
                     }

@@ -1,10 +1,12 @@
 //! The selection's schedule: one work list of every task's candidates (a signed OC-SVM
-//! candidate and the |f| one on the same SVM as one unit), run on the worker pool, gathered
-//! back into each task's records.
+//! candidate and the |f| one on the same SVM as one unit, AVRIL candidates that differ in
+//! their reading only as one), run on the worker pool, gathered back into each task's records.
 
 use sim_host::Task;
 
-use super::criterion::{assess_candidate, assess_readings, best, CandidateResult, Holdout};
+use super::criterion::{
+    assess_avril_readings, assess_candidate, assess_readings, best, CandidateResult, Holdout,
+};
 use super::grid::{candidates, Choice};
 use super::SelectionRecord;
 use crate::experiment::config::PipelineConfig;
@@ -22,11 +24,44 @@ pub struct TaskEpisodes<'a> {
     pub val: &'a NormalEpisodes,
 }
 
-/// One unit of the selection's work list: a candidate, or a signed OC-SVM candidate with the
-/// |f| candidate that reads the same SVM (indices into the task's candidate list).
+/// One unit of the selection's work list: a candidate, a signed OC-SVM candidate with the
+/// |f| candidate that reads the same SVM, or AVRIL candidates that read one training
+/// differently (indices into the task's candidate list).
 enum Unit {
     One(usize),
     Readings { signed: usize, absolute: usize },
+    AvrilReadings(Vec<usize>),
+}
+
+/// The AVRIL candidates of `jobs` grouped by everything but their reading, each group in grid
+/// order (only groups of two or more).
+fn avril_reading_groups(jobs: &[(Method, Choice)]) -> Vec<Vec<usize>> {
+    let key = |i: usize| -> Option<(Method, Choice)> {
+        let (m, c) = &jobs[i];
+        matches!(m, Method::AvrilBeta | Method::AvrilNormal).then(|| {
+            (
+                *m,
+                Choice {
+                    reading: None,
+                    ..c.clone()
+                },
+            )
+        })
+    };
+    let mut groups: Vec<((Method, Choice), Vec<usize>)> = Vec::new();
+    for i in 0..jobs.len() {
+        if let Some(k) = key(i) {
+            match groups.iter_mut().find(|(gk, _)| *gk == k) {
+                Some((_, g)) => g.push(i),
+                None => groups.push((k, vec![i])),
+            }
+        }
+    }
+    groups
+        .into_iter()
+        .map(|(_, g)| g)
+        .filter(|g| g.len() > 1)
+        .collect()
 }
 
 /// Selects every method of `methods` on one task from its normal episodes: fitted on `train`
@@ -87,10 +122,13 @@ pub fn select_tasks(
         let pairs: Vec<(usize, usize)> = (0..jobs.len())
             .filter_map(|i| shared(i).map(|j| (i, j)))
             .collect();
+        let groups = avril_reading_groups(jobs);
         for i in 0..jobs.len() {
             if let Some(&(signed, absolute)) = pairs.iter().find(|p| p.0 == i) {
                 units.push((ti, Unit::Readings { signed, absolute }));
-            } else if !pairs.iter().any(|p| p.1 == i) {
+            } else if let Some(g) = groups.iter().find(|g| g[0] == i) {
+                units.push((ti, Unit::AvrilReadings(g.clone())));
+            } else if !pairs.iter().any(|p| p.1 == i) && !groups.iter().any(|g| g.contains(&i)) {
                 units.push((ti, Unit::One(i)));
             }
         }
@@ -100,14 +138,20 @@ pub fn select_tasks(
             let t0 = std::time::Instant::now();
             let (fit, hold, jobs) = &prepared[*ti];
             let (task, val) = (tasks[*ti].task, tasks[*ti].val);
-            let results = match *unit {
+            let results = match unit {
                 Unit::One(i) => {
-                    let (m, c) = &jobs[i];
-                    vec![(i, assess_candidate(cfg, task, *m, c, fit, val, hold))]
+                    let (m, c) = &jobs[*i];
+                    vec![(*i, assess_candidate(cfg, task, *m, c, fit, val, hold))]
                 }
                 Unit::Readings { signed, absolute } => {
-                    let [s, a] = assess_readings(cfg, task, &jobs[signed].1, fit, hold);
-                    vec![(signed, s), (absolute, a)]
+                    let [s, a] = assess_readings(cfg, task, &jobs[*signed].1, fit, hold);
+                    vec![(*signed, s), (*absolute, a)]
+                }
+                Unit::AvrilReadings(group) => {
+                    let method = jobs[group[0]].0;
+                    let choices: Vec<&Choice> = group.iter().map(|&i| &jobs[i].1).collect();
+                    let rs = assess_avril_readings(cfg, task, method, &choices, fit, val, hold);
+                    group.iter().copied().zip(rs).collect()
                 }
             };
             (results, t0.elapsed().as_secs_f64())
@@ -179,6 +223,48 @@ mod tests {
         let csv = selection_csv(&rec, &cfg.selection.edits);
         assert_eq!(csv.lines().count(), 1 + 9 + 3);
         assert_eq!(csv.matches(",true,").count(), 2);
+    }
+
+    #[test]
+    fn avril_readings_share_one_training_and_give_each_candidates_own_result() {
+        use crate::avril::RewardReading;
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.selection.states = vec![StateKind::Observation];
+        cfg.selection.avril_beta_priors = vec![(5.0, 1.5)];
+        cfg.selection.avril_contrast_weights = vec![1.0];
+        cfg.selection.avril_contrast_noise_min = Vec::new();
+        cfg.selection.avril_readings = vec![RewardReading::Mean, RewardReading::MeanMinusSd];
+        cfg.avril.train.max_epochs = 2;
+        cfg.avril.train.contrast_weight = 1.0;
+        cfg.protocol.threads = 1;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let rec = select_task(&cfg, Task::Door, &[Method::AvrilBeta], &train, &val).unwrap();
+        let grid = candidates(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(grid.len(), 2);
+        assert_eq!(grid[1].reading, Some(RewardReading::MeanMinusSd));
+        let (fit, hold) = train.split_at(train.len() - 4);
+        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
+        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        let mut values = Vec::new();
+        for (got, choice) in rec[0].candidates.iter().zip(&grid) {
+            let alone = assess_candidate(
+                &cfg,
+                Task::Door,
+                Method::AvrilBeta,
+                choice,
+                &fit,
+                &val,
+                &hold,
+            );
+            assert_eq!(got.label, alone.label);
+            assert_eq!(got.per_edit, alone.per_edit);
+            values.push(got.criterion.expect("assessed"));
+        }
+        // Two readings, two criteria: the lower bound is not the mean under another name.
+        assert_ne!(values[0].to_bits(), values[1].to_bits());
     }
 
     #[test]
