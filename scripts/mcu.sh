@@ -76,6 +76,18 @@ qemu() { # ELF MACHINE [extra QEMU args...]: runs it to its semihosting exit
 # under -icount shift=0) and a Cortex-M0 (16 MHz: 62.5 instructions per tick).
 m4=(thumbv7em-none-eabihf "-machine mps2-an386 -cpu cortex-m4" 40)
 m0=(thumbv6m-none-eabi "-machine microbit" 62.5)
+# Reproducible images: the harness and kernel-check images' panic locations name their source
+# files, by absolute path for detector-core (a path dependency outside firmware-m4f's workspace)
+# and the registry crates. Remapped to fixed names (/repo, /cargo), the images are the same
+# bytes wherever the repository and cargo's home are (the toolchain's own files are /rustc/<hash>
+# already). Passed as --config, they join firmware-m4f/.cargo/config.toml's target rustflags
+# (RUSTFLAGS would replace them). The more specific prefix goes last: rustc applies the last match.
+remap_prefixes() { # TARGET: the --config argument
+  local cargo_home=${CARGO_HOME:-$HOME/.cargo}
+  local first="$root_dir=/repo" last="$cargo_home=/cargo"
+  if [ "${#root_dir}" -gt "${#cargo_home}" ]; then first="$cargo_home=/cargo" last="$root_dir=/repo"; fi
+  printf 'target.%s.rustflags=["--remap-path-prefix=%s", "--remap-path-prefix=%s"]' "$1" "$first" "$last"
+}
 
 # --- host side: the logs and the reference frames ---------------------------------------------
 if [ -n "${MCU_HOST_BIN:-}" ]; then
@@ -109,7 +121,8 @@ build_and_run() { # TARGET MACHINE INSTRUCTIONS_PER_TICK TASK SCHEME IMAGE_NAME
   local opt=2
   if [ "$scheme" = int8 ] && [ "$target" = thumbv7em-none-eabihf ]; then opt=z; fi
   (cd firmware-m4f && FW_BLOB="$blob" FW_LOGS="normal=$work/$task.normal.log,faulty=$work/$task.faulty.log" \
-    CARGO_PROFILE_RELEASE_OPT_LEVEL="$opt" CARGO_TARGET_DIR=target cargo build --quiet --release --target "$target" >&2)
+    CARGO_PROFILE_RELEASE_OPT_LEVEL="$opt" CARGO_TARGET_DIR=target cargo build --quiet --release --target "$target" \
+    --config "$(remap_prefixes "$target")" >&2)
   cp "firmware-m4f/target/$target/release/firmware-m4f" "$work/$image.elf"
   # The kernel check runs as the int8 images are built.
   if [ "$image" = door_int8 ]; then cp "firmware-m4f/target/$target/release/kernel-check" "$work/kernel-check.elf"; fi
@@ -146,7 +159,7 @@ echo "$kc_rc" >"$work/kernel-check.rc"
 # run on QEMU's microbit (nRF51822; memory-microbit.x).
 say "thumbv6m-none-eabi: detector-core, then the door_int8 image on a Cortex-M0"
 CARGO_TARGET_DIR=firmware-m4f/target cargo build --quiet --release --manifest-path detector-core/Cargo.toml \
-  --target thumbv6m-none-eabi >&2
+  --target thumbv6m-none-eabi --config "$(remap_prefixes thumbv6m-none-eabi)" >&2
 build_and_run "${m0[@]}" door int8 m0_door_int8
 images+=(m0_door_int8)
 
