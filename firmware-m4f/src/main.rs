@@ -19,7 +19,6 @@
 
 use core::arch::asm;
 use core::fmt::Write as _;
-use core::panic::PanicInfo;
 
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::entry;
@@ -30,6 +29,10 @@ use detector_core::{AlarmReset, MonitorConfig, RewardEncoder};
 
 include!("common.rs");
 include!("stack.rs");
+
+mod panic;
+/// The panic handler prints where (src/panic.rs).
+const PANIC_LOCATION: bool = true;
 
 /// 4-byte alignment for the embedded blob.
 #[repr(C, align(4))]
@@ -287,19 +290,4 @@ fn run(out: &mut hio::HostStream) -> bool {
 #[entry]
 fn main() -> ! {
     paint_run_exit(run)
-}
-
-#[panic_handler]
-fn panic(info: &PanicInfo) -> ! {
-    if let Ok(mut out) = hio::hstdout() {
-        match info.location() {
-            Some(l) => {
-                let _ = writeln!(out, "#panic at {}:{}", l.file(), l.line());
-            }
-            None => {
-                let _ = writeln!(out, "#panic");
-            }
-        }
-    }
-    exit(false)
 }

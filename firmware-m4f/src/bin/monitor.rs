@@ -15,7 +15,6 @@
 #![no_main]
 
 use core::arch::asm;
-use core::panic::PanicInfo;
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hio;
@@ -25,6 +24,12 @@ use embedded_can::{ExtendedId, Frame as _, Id, StandardId};
 
 include!("../common.rs");
 include!("../stack.rs");
+
+#[path = "../panic.rs"]
+mod panic;
+/// No message: a panic (none is reachable from detector-core's input paths) ends the run
+/// (src/panic.rs), without `core::fmt` or location strings in this image.
+const PANIC_LOCATION: bool = false;
 
 /// 4-byte alignment for the embedded blob.
 #[repr(C, align(4))]
@@ -179,10 +184,4 @@ fn run(out: &mut hio::HostStream) -> bool {
 #[entry]
 fn main() -> ! {
     paint_run_exit(run)
-}
-
-/// No message: a panic (none is reachable from detector-core's input paths) ends the run.
-#[panic_handler]
-fn panic(_: &PanicInfo) -> ! {
-    exit(false)
 }

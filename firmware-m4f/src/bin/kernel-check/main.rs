@@ -39,7 +39,6 @@
 #![no_main]
 
 use core::fmt::Write as _;
-use core::panic::PanicInfo;
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::hio;
@@ -49,8 +48,13 @@ use detector_core::kernels::DSP_KERNELS;
 mod blobs;
 mod check;
 mod layers;
+#[path = "../../panic.rs"]
+mod panic;
 
 include!("../../common.rs");
+
+/// The panic handler prints where (src/panic.rs).
+const PANIC_LOCATION: bool = true;
 
 /// 4-byte alignment for the embedded blobs.
 #[repr(C, align(4))]
@@ -122,19 +126,4 @@ fn main() -> ! {
         Err(()) => false,
     };
     exit(ok)
-}
-
-#[panic_handler]
-fn panic(info: &PanicInfo) -> ! {
-    if let Ok(mut out) = hio::hstdout() {
-        match info.location() {
-            Some(l) => {
-                let _ = writeln!(out, "#panic at {}:{}", l.file(), l.line());
-            }
-            None => {
-                let _ = writeln!(out, "#panic");
-            }
-        }
-    }
-    exit(false)
 }
