@@ -514,6 +514,64 @@ mod tests {
         (packed, le_i32(&folded))
     }
 
+    /// A random int8 layer in both forms: row-major weights with their requantization, and as
+    /// the blob stores it (packed, `zp_in` folded into the bias).
+    struct Int8Layer {
+        weights: std::vec::Vec<u8>,
+        bias: std::vec::Vec<u8>,
+        multiplier: std::vec::Vec<u8>,
+        shift: std::vec::Vec<u8>,
+        packed: std::vec::Vec<u8>,
+        folded: std::vec::Vec<u8>,
+        zp_out: i32,
+        relu: bool,
+    }
+
+    impl Int8Layer {
+        fn new(
+            w: &[i8],
+            n_in: usize,
+            bias: &[i32],
+            d: &[f64],
+            zp_in: i32,
+            zp_out: i32,
+            relu: bool,
+        ) -> Self {
+            let weights: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
+            let (multiplier, shift) = multipliers(d);
+            let (packed, folded) = stored(&weights, n_in, bias.len(), bias, zp_in);
+            Self {
+                bias: le_i32(bias),
+                weights,
+                multiplier,
+                shift,
+                packed,
+                folded,
+                zp_out,
+                relu,
+            }
+        }
+
+        /// The row-major layer's requantization.
+        fn requant(&self) -> Requant<'_> {
+            Requant {
+                bias: &self.bias,
+                multiplier: &self.multiplier,
+                shift: &self.shift,
+                output_zero_point: self.zp_out,
+                output_min: if self.relu { self.zp_out } else { -128 },
+            }
+        }
+
+        /// The stored layer's: the folded bias.
+        fn stored_requant(&self) -> Requant<'_> {
+            Requant {
+                bias: &self.folded,
+                ..self.requant()
+            }
+        }
+    }
+
     #[test]
     fn i8_known_values() {
         // w = [[2, -3]], x = [5, 7] with zp 1 → x_off = [4, 6]; acc = 8 − 18 + 100 = 90;
@@ -715,21 +773,14 @@ mod tests {
 
         #[test]
         fn int8_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
-            let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
-            let (mult_b, shifts) = multipliers(&d);
-            let bias_b = le_i32(&bias);
-            let rq = Requant {
-                bias: &bias_b, multiplier: &mult_b, shift: &shifts,
-                output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
-            };
-            let (packed, folded) = stored(&wb, x.len(), n_out, &bias, zp_in);
-            let stored_rq = Requant { bias: &folded, ..rq };
+            let l = Int8Layer::new(&w, x.len(), &bias, &d, zp_in, zp_out, relu);
+            let (wb, packed, rq, stored_rq) = (&l.weights, &l.packed, l.requant(), l.stored_requant());
             let mut fast = std::vec![0i8; n_out];
             let mut slow = std::vec![0i8; n_out];
             let mut decoded = std::vec![0i8; n_out];
-            fully_connected_i8(&packed, &x, &stored_rq, &mut fast);
-            fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
-            fully_connected_i8_packed_reference(&packed, &x, &stored_rq, &mut decoded);
+            fully_connected_i8(packed, &x, &stored_rq, &mut fast);
+            fully_connected_i8_reference(wb, &x, zp_in, &rq, &mut slow);
+            fully_connected_i8_packed_reference(packed, &x, &stored_rq, &mut decoded);
             prop_assert_eq!(&fast, &slow);
             prop_assert_eq!(&decoded, &slow);
         }
@@ -747,24 +798,17 @@ mod tests {
 
         #[test]
         fn on_target_kernel_equals_reference_exactly((w, x, zp_in, bias, d, zp_out, relu, n_out) in int8_layer()) {
-            let wb: std::vec::Vec<u8> = w.iter().map(|v| *v as u8).collect();
-            let (mult_b, shifts) = multipliers(&d);
-            let bias_b = le_i32(&bias);
-            let rq = Requant {
-                bias: &bias_b, multiplier: &mult_b, shift: &shifts,
-                output_zero_point: zp_out, output_min: if relu { zp_out } else { -128 },
-            };
-            let (packed, folded) = stored(&wb, x.len(), n_out, &bias, zp_in);
+            let l = Int8Layer::new(&w, x.len(), &bias, &d, zp_in, zp_out, relu);
             let mut fast = std::vec![0i8; n_out];
             let mut slow = std::vec![0i8; n_out];
-            fully_connected_i8_on_target(&packed, &x, &Requant { bias: &folded, ..rq }, &mut fast);
-            fully_connected_i8_reference(&wb, &x, zp_in, &rq, &mut slow);
+            fully_connected_i8_on_target(&l.packed, &x, &l.stored_requant(), &mut fast);
+            fully_connected_i8_reference(&l.weights, &x, zp_in, &l.requant(), &mut slow);
             prop_assert_eq!(fast, slow);
             let x_off: std::vec::Vec<i16> = x.iter().map(|v| (i32::from(*v) - zp_in) as i16).collect();
             let mut acc_fast = std::vec![0i32; n_out];
             let mut acc_slow = std::vec![0i32; n_out];
-            accumulate_i8_on_target(&packed, &folded, &x, &mut acc_fast);
-            accumulate_reference(&wb, &bias_b, &x_off, &mut acc_slow);
+            accumulate_i8_on_target(&l.packed, &l.folded, &x, &mut acc_fast);
+            accumulate_reference(&l.weights, &l.bias, &x_off, &mut acc_slow);
             prop_assert_eq!(acc_fast, acc_slow);
         }
 
