@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand};
 use fuzz_campaign::runner::{self, install_quiet_panic_hook, CampaignReport, RunOptions};
 use fuzz_campaign::{all_targets, Target};
 
@@ -18,38 +18,42 @@ struct Cli {
     command: Command,
 }
 
+/// `run`'s options.
+#[derive(Args)]
+struct RunArgs {
+    /// A target name (see `list`), or `all`.
+    #[arg(long, default_value = "all")]
+    target: String,
+    /// Cases per target [env: FUZZ_CASES].
+    #[arg(long, default_value_t = env_or("FUZZ_CASES", 10_000))]
+    cases: u64,
+    /// Campaign seed; with target and case index it fixes every input [env: FUZZ_SEED].
+    #[arg(long, default_value_t = env_or("FUZZ_SEED", 1))]
+    seed: u64,
+    /// Worker threads [env: FUZZ_THREADS].
+    #[arg(long, default_value_t = env_or("FUZZ_THREADS", 1))]
+    threads: usize,
+    /// Stop each target after this many seconds [env: FUZZ_MAX_SECONDS].
+    #[arg(long)]
+    max_seconds: Option<f64>,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
+    /// Print every case index to stderr before running it (to locate an abort).
+    #[arg(long)]
+    trace: bool,
+    /// Do not minimize the inputs of findings.
+    #[arg(long)]
+    no_minimize: bool,
+    /// Also write each kept finding's input to DIR/<target>-<case>.hex.
+    #[arg(long)]
+    findings_dir: Option<PathBuf>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Run a campaign: N cases per target; exits 1 if anything was found.
-    Run {
-        /// A target name (see `list`), or `all`.
-        #[arg(long, default_value = "all")]
-        target: String,
-        /// Cases per target [env: FUZZ_CASES].
-        #[arg(long, default_value_t = env_or("FUZZ_CASES", 10_000))]
-        cases: u64,
-        /// Campaign seed; with target and case index it fixes every input [env: FUZZ_SEED].
-        #[arg(long, default_value_t = env_or("FUZZ_SEED", 1))]
-        seed: u64,
-        /// Worker threads [env: FUZZ_THREADS].
-        #[arg(long, default_value_t = env_or("FUZZ_THREADS", 1))]
-        threads: usize,
-        /// Stop each target after this many seconds [env: FUZZ_MAX_SECONDS].
-        #[arg(long)]
-        max_seconds: Option<f64>,
-        /// Print the report as JSON on stdout.
-        #[arg(long)]
-        json: bool,
-        /// Print every case index to stderr before running it (to locate an abort).
-        #[arg(long)]
-        trace: bool,
-        /// Do not minimize the inputs of findings.
-        #[arg(long)]
-        no_minimize: bool,
-        /// Also write each kept finding's input to DIR/<target>-<case>.hex.
-        #[arg(long)]
-        findings_dir: Option<PathBuf>,
-    },
+    Run(RunArgs),
     /// Run one input: a case of a campaign, or bytes given as hex.
     Repro {
         /// The target.
@@ -160,21 +164,23 @@ fn print_human(report: &CampaignReport) {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn run(
-    target: &str,
-    cases: u64,
-    seed: u64,
-    threads: usize,
-    max_seconds: Option<f64>,
-    json: bool,
-    trace: bool,
-    minimize: bool,
-    findings_dir: Option<PathBuf>,
-) -> Result<ExitCode> {
+fn run(args: RunArgs) -> Result<ExitCode> {
+    let RunArgs {
+        target,
+        cases,
+        seed,
+        threads,
+        max_seconds,
+        json,
+        trace,
+        no_minimize,
+        findings_dir,
+    } = args;
+    let minimize = !no_minimize;
     let targets: Vec<Box<dyn Target>> = if target == "all" {
         all_targets()
     } else {
-        vec![find_target(target)?]
+        vec![find_target(&target)?]
     };
     let max_seconds = max_seconds.or_else(|| {
         std::env::var("FUZZ_MAX_SECONDS")
@@ -247,27 +253,7 @@ fn run(
 fn main() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run {
-            target,
-            cases,
-            seed,
-            threads,
-            max_seconds,
-            json,
-            trace,
-            no_minimize,
-            findings_dir,
-        } => run(
-            &target,
-            cases,
-            seed,
-            threads,
-            max_seconds,
-            json,
-            trace,
-            !no_minimize,
-            findings_dir,
-        ),
+        Command::Run(args) => run(args),
         Command::Repro {
             target,
             seed,
