@@ -100,6 +100,15 @@ impl<T: AsRef<[u8]> + AsMut<[u8]>> BlobHeader<T> {
     }
 }
 
+/// The header of a blob of format `version` over `payload` (its length and CRC): what a
+/// writer puts before the payload. A payload over 4 GiB gets a length no reader accepts.
+pub fn header_for(version: u16, payload: &[u8]) -> [u8; HEADER_LEN] {
+    let mut out = [0u8; HEADER_LEN];
+    let len = u32::try_from(payload.len()).unwrap_or(u32::MAX);
+    BlobHeader::new_unchecked(&mut out[..]).set_fields(version, len, crc32(payload));
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use crate::blob::fixtures::*;

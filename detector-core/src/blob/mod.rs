@@ -68,7 +68,7 @@ mod repr;
 mod validate;
 
 pub use error::{EmitError, LoadError};
-pub use header::{crc32, BlobHeader, FORMAT_VERSION, HEADER_LEN, MAGIC};
+pub use header::{crc32, header_for, BlobHeader, FORMAT_VERSION, HEADER_LEN, MAGIC};
 pub use input_kind::InputKind;
 pub use records::{
     Activation, LayerRecord, ModelMeta, Numeric, OutputHead, QuantParams, LUT16_LEN, LUT_LEN,
@@ -141,14 +141,7 @@ mod fixtures {
 
     /// Replaces the payload and fixes length and CRC.
     pub(super) fn reseal(payload: &[u8]) -> Vec<u8> {
-        let mut out = vec![0u8; HEADER_LEN];
-        BlobHeader::new_unchecked(&mut out[..]).set_fields(
-            FORMAT_VERSION,
-            payload.len() as u32,
-            crc32(payload),
-        );
-        out.extend_from_slice(payload);
-        out
+        [&header_for(FORMAT_VERSION, payload)[..], payload].concat()
     }
 
     /// The bytes of a blob shipped in `models/detector/`.

@@ -201,14 +201,7 @@ mod tests {
                 .len();
         }
         payload.truncate(used);
-        let mut out = vec![0u8; HEADER_LEN];
-        BlobHeader::new_unchecked(&mut out[..]).set_fields(
-            3,
-            used as u32,
-            crate::blob::crc32(&payload),
-        );
-        out.extend_from_slice(&payload);
-        out
+        [&crate::blob::header_for(3, &payload)[..], &payload].concat()
     }
 
     #[test]

@@ -21,9 +21,7 @@
 
 mod mutations;
 
-use detector_core::blob::{
-    crc32, BlobHeader, LoadError, ModelBlob, Numeric, FORMAT_VERSION, HEADER_LEN,
-};
+use detector_core::blob::{header_for, LoadError, ModelBlob, Numeric, FORMAT_VERSION};
 use detector_core::encoder::InferenceError;
 use detector_core::owned::OwnedModel;
 use detector_core::{DegradedReason, Detector, RewardEncoder, OBS_DIM};
@@ -102,14 +100,7 @@ fn outcome_of(e: &LoadError) -> usize {
 
 /// A header and CRC for `payload`.
 pub fn seal(payload: &[u8]) -> Vec<u8> {
-    let mut out = vec![0u8; HEADER_LEN];
-    BlobHeader::new_unchecked(&mut out[..]).set_fields(
-        FORMAT_VERSION,
-        payload.len() as u32,
-        crc32(payload),
-    );
-    out.extend_from_slice(payload);
-    out
+    [&header_for(FORMAT_VERSION, payload)[..], payload].concat()
 }
 
 /// One script operation on the `Detector` built over a parsed blob.
