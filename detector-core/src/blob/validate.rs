@@ -342,6 +342,35 @@ mod tests {
     use crate::capacity::{MAX_INPUT_DIM, MAX_LAYERS, MAX_LAYER_WIDTH, MAX_WINDOW};
     use crate::owned::{FloatMlp, OwnedModel};
 
+    /// What parsing `blob`, re-sealed after an edit, refuses it with.
+    fn refused(blob: &ModelBlob<'_>) -> LoadError {
+        ModelBlob::parse(&seal(blob)).unwrap_err()
+    }
+
+    /// A NaN or infinity.
+    fn non_finite(field: &'static str, layer: Option<u8>, index: Option<usize>) -> LoadError {
+        LoadError::NonFinite {
+            field,
+            layer,
+            index,
+        }
+    }
+
+    /// A value outside its domain.
+    fn domain(
+        field: &'static str,
+        layer: Option<u8>,
+        index: Option<usize>,
+        domain: &'static str,
+    ) -> LoadError {
+        LoadError::OutOfDomain {
+            field,
+            layer,
+            index,
+            domain,
+        }
+    }
+
     #[test]
     fn int16x8_rules() {
         let good = model(Numeric::Int16x8);
@@ -643,12 +672,6 @@ mod tests {
         for bytes in sources(Numeric::F32) {
             let good = ModelBlob::parse(&bytes).unwrap();
             let nan = f32::NAN.to_le_bytes();
-            let refused = |blob: &ModelBlob<'_>| ModelBlob::parse(&seal(blob)).unwrap_err();
-            let non_finite = |field, layer, index| LoadError::NonFinite {
-                field,
-                layer,
-                index,
-            };
 
             let w = with_word(good.layers[1].weights, 17, nan);
             let mut b = good.clone();
@@ -717,38 +740,17 @@ mod tests {
     fn int8_blob_refuses_bad_scales_multipliers_and_unchained_zero_points() {
         for bytes in sources(Numeric::Int8) {
             let good = ModelBlob::parse(&bytes).unwrap();
-            let refused = |blob: &ModelBlob<'_>| ModelBlob::parse(&seal(blob)).unwrap_err();
-            let domain = |field, layer, index, domain| LoadError::OutOfDomain {
-                field,
-                layer,
-                index,
-                domain,
-            };
             let scale = "a normal f32 > 0";
 
             let mut b = good.clone();
             b.meta.input_quant.scale = f32::INFINITY;
-            assert_eq!(
-                refused(&b),
-                LoadError::NonFinite {
-                    field: "input scale",
-                    layer: None,
-                    index: None
-                }
-            );
+            assert_eq!(refused(&b), non_finite("input scale", None, None));
             let mut b = good.clone();
             b.meta.input_quant.scale = 1e-40; // subnormal
             assert_eq!(refused(&b), domain("input scale", None, None, scale));
             let mut b = good.clone();
             b.meta.output_scale[1] = f32::NAN;
-            assert_eq!(
-                refused(&b),
-                LoadError::NonFinite {
-                    field: "output scale",
-                    layer: None,
-                    index: Some(1)
-                }
-            );
+            assert_eq!(refused(&b), non_finite("output scale", None, Some(1)));
             let mut b = good.clone();
             b.meta.output_scale[0] = -1e-4;
             assert_eq!(refused(&b), domain("output scale", None, Some(0), scale));
@@ -817,43 +819,23 @@ mod tests {
     fn int16x8_blob_refuses_bad_scales_multipliers_and_tables() {
         for bytes in sources(Numeric::Int16x8) {
             let good = ModelBlob::parse(&bytes).unwrap();
-            let refused = |blob: &ModelBlob<'_>| ModelBlob::parse(&seal(blob)).unwrap_err();
 
             let mut b = good.clone();
             b.meta.input_quant.scale = f32::NEG_INFINITY;
-            assert_eq!(
-                refused(&b),
-                LoadError::NonFinite {
-                    field: "input scale",
-                    layer: None,
-                    index: None
-                }
-            );
+            assert_eq!(refused(&b), non_finite("input scale", None, None));
             let mut b = good.clone();
             b.meta.output_scale[1] = 1e-39; // subnormal
             assert_eq!(
                 refused(&b),
-                LoadError::OutOfDomain {
-                    field: "output scale",
-                    layer: None,
-                    index: Some(1),
-                    domain: "a normal f32 > 0"
-                }
+                domain("output scale", None, Some(1), "a normal f32 > 0")
             );
 
             let m = i32_at(good.layers[1].multiplier, 3);
             let neg = with_word(good.layers[1].multiplier, 3, (-m).to_le_bytes());
             let mut b = good.clone();
             b.layers[1].multiplier = &neg;
-            assert_eq!(
-                refused(&b),
-                LoadError::OutOfDomain {
-                    field: "requantization multiplier",
-                    layer: Some(1),
-                    index: Some(3),
-                    domain: "> 0"
-                }
-            );
+            let multiplier = "requantization multiplier";
+            assert_eq!(refused(&b), domain(multiplier, Some(1), Some(3), "> 0"));
 
             // Symmetric activations: real 0 is code 0 everywhere, so each table maps 0 to 0.
             let mut lut = good.layers[0].lut.to_vec();
