@@ -6,6 +6,8 @@ use std::path::Path;
 
 use plotters::style::FontStyle;
 
+use crate::error::FontError;
+
 /// Default font searched when none is given.
 pub const DEFAULT_FONTS: [&str; 3] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
@@ -14,7 +16,7 @@ pub const DEFAULT_FONTS: [&str; 3] = [
 ];
 
 /// Registers a TrueType font as "sans-serif" (plotters needs one to draw text).
-pub fn load_font(path: Option<&Path>) -> Result<(), String> {
+pub fn load_font(path: Option<&Path>) -> Result<(), FontError> {
     let candidates: Vec<&Path> = match path {
         Some(p) => vec![p],
         None => DEFAULT_FONTS.iter().map(Path::new).collect(),
@@ -23,15 +25,10 @@ pub fn load_font(path: Option<&Path>) -> Result<(), String> {
         if let Ok(bytes) = std::fs::read(p) {
             let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
             return plotters::style::register_font("sans-serif", FontStyle::Normal, leaked)
-                .map_err(|_| format!("{} is not a usable TrueType font", p.display()));
+                .map_err(|_| FontError::Unusable(p.to_path_buf()));
         }
     }
-    Err(format!(
-        "no font found (tried {}); pass --font PATH to a .ttf file",
-        candidates
-            .iter()
-            .map(|p| p.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", ")
+    Err(FontError::NotFound(
+        candidates.iter().map(|p| p.to_path_buf()).collect(),
     ))
 }

@@ -2,6 +2,7 @@
 //! (loss curves, the paper's figures, the quantization report) draw alike without one reaching
 //! into the other:
 //! - [`font`]: the TrueType font plotters needs before it can draw any text;
+//! - [`error`]: why a font or a drawing call failed;
 //! - [`lines`]: an SVG line chart of named series against their index.
 //!
 //! ```
@@ -11,8 +12,10 @@
 //! assert!(svg.starts_with("<svg"));
 //! ```
 
+pub mod error;
 pub mod font;
 pub mod lines;
 
+pub use error::{DrawError, FontError, PngAreaError, SvgAreaError};
 pub use font::{load_font, DEFAULT_FONTS};
 pub use lines::{line_plot_svg, Series, DATA_STROKE};

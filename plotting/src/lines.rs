@@ -3,6 +3,8 @@
 
 use plotters::prelude::*;
 
+use crate::error::SvgAreaError;
+
 const COLOURS: [RGBColor; 6] = [
     RGBColor(0x1f, 0x77, 0xb4),
     RGBColor(0xd6, 0x27, 0x28),
@@ -57,10 +59,9 @@ fn draw(
     x_label: &str,
     y_label: &str,
     series: &[Series<'_>],
-) -> Result<(), String> {
-    let e = |e: &dyn std::fmt::Display| e.to_string();
+) -> Result<(), SvgAreaError> {
     let root = SVGBackend::with_string(svg, (640, 400)).into_drawing_area();
-    root.fill(&WHITE).map_err(|x| e(&x))?;
+    root.fill(&WHITE)?;
     let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0);
     let (lo, hi) = y_range(series);
     let mut chart = ChartBuilder::on(&root)
@@ -68,20 +69,16 @@ fn draw(
         .margin(10)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(0.0..(n.max(2) - 1) as f64, lo..hi)
-        .map_err(|x| e(&x))?;
+        .build_cartesian_2d(0.0..(n.max(2) - 1) as f64, lo..hi)?;
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(y_label)
-        .draw()
-        .map_err(|x| e(&x))?;
+        .draw()?;
     for (k, s) in series.iter().enumerate() {
         let colour = COLOURS[k % COLOURS.len()];
         for (r, run) in finite_runs(s.values).into_iter().enumerate() {
-            let drawn = chart
-                .draw_series(LineSeries::new(run, colour.stroke_width(2)))
-                .map_err(|x| e(&x))?;
+            let drawn = chart.draw_series(LineSeries::new(run, colour.stroke_width(2)))?;
             if r == 0 {
                 drawn.label(s.name).legend(move |(x, y)| {
                     PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2))
@@ -93,9 +90,8 @@ fn draw(
         .configure_series_labels()
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .draw()
-        .map_err(|x| e(&x))?;
-    root.present().map_err(|x| e(&x))
+        .draw()?;
+    root.present()
 }
 
 /// An SVG document plotting `series` against their index. Text needs a registered font
@@ -108,7 +104,7 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
         svg = format!(
             "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"640\" height=\"40\">\
              <text x=\"10\" y=\"25\">plot failed: {}</text></svg>",
-            err.replace('&', "&amp;").replace('<', "&lt;")
+            err.to_string().replace('&', "&amp;").replace('<', "&lt;")
         );
     }
     svg

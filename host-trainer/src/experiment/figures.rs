@@ -23,7 +23,8 @@ const JOINT_COLOURS: [RGBColor; 3] = [
 
 fn font() -> Result<(), String> {
     static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    ONCE.get_or_init(|| plotting::load_font(None)).clone()
+    ONCE.get_or_init(|| plotting::load_font(None).map_err(|e| e.to_string()))
+        .clone()
 }
 
 fn e2s<E: std::fmt::Debug>(e: E) -> String {
