@@ -18,6 +18,7 @@ use can_link::socketcand::server::{ServerConfig, SocketcandServer};
 use clap::{Parser, Subcommand};
 use detector_core::blob::{ModelBlob, Numeric};
 use detector_core::{AlarmReset, RewardEncoder};
+use firmware_sim::args::{finite_f32, rate};
 use firmware_sim::firmware::{run, settle, Firmware, FirmwareConfig, RunLimits};
 
 #[derive(Parser)]
@@ -197,37 +198,6 @@ const MAX_MS: u64 = 86_400_000;
 /// A period or timeout in ms: 1 to [`MAX_MS`].
 fn millis() -> clap::builder::RangedU64ValueParser<u64> {
     clap::value_parser!(u64).range(1..=MAX_MS)
-}
-
-/// A finite f32 (an alarm threshold): NaN and ±∞ are refused.
-fn finite_f32(s: &str) -> Result<f32, String> {
-    let v: f32 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("{s:?} is not a number"))?;
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(format!("{s} is not a finite number"))
-    }
-}
-
-/// A sensor rate in frames/s: finite, > 0, at most 10,000,000.
-fn rate(s: &str) -> Result<f64, String> {
-    let v: f64 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("{s:?} is not a number"))?;
-    if !v.is_finite() || v <= 0.0 {
-        return Err(format!("{s} is not a finite rate above 0 frames/s"));
-    }
-    if v > firmware_sim::bench::MAX_RATE_FPS {
-        return Err(format!(
-            "{s} frames/s is above the bench's limit of {} frames/s",
-            firmware_sim::bench::MAX_RATE_FPS
-        ));
-    }
-    Ok(v)
 }
 
 fn read_blob(path: &Path) -> Result<Vec<u8>> {
