@@ -24,10 +24,13 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim_host::dataset::{record_episode, EpisodeRecord};
-use sim_host::{Env, EnvConfig, EnvPreset, FaultKind, FaultSpec, ParamRanges, Task};
+use sim_host::{
+    Env, EnvConfig, EnvPreset, FaultError, FaultKind, FaultSpec, ParamRanges, PoolError, Task,
+};
 
 use crate::controller::{Controller, ScriptedController};
 use crate::dataset::{write_episodes, EpisodeSet};
+use crate::error::{CollectError, ControllerError};
 
 mod sensor;
 pub use sensor::SensorProfile;
@@ -70,32 +73,37 @@ pub fn make_controller(
     kind: ControllerKind,
     task: Task,
     models_dir: &Path,
-) -> Result<Box<dyn Controller>, String> {
+) -> Result<Box<dyn Controller>, ControllerError> {
     match kind {
         ControllerKind::Scripted => Ok(Box::new(ScriptedController::new(task))),
         ControllerKind::Sac => {
             let path = policy_path(models_dir, task);
-            let c = crate::sac::controller::SacController::load(&path)
-                .map_err(|e| format!("SAC policy {}: {e:#}", path.display()))?;
+            let c = match crate::sac::controller::SacController::load(&path) {
+                Ok(c) => c,
+                Err(e) => {
+                    let message = format!("{e:#}");
+                    return Err(ControllerError::SacLoad { path, message });
+                }
+            };
             if let Some(t) = c.task() {
                 if t != task.name() {
-                    return Err(format!(
-                        "{} is a policy for {t}, not {}",
-                        path.display(),
-                        task.name()
-                    ));
+                    return Err(ControllerError::WrongTask {
+                        path,
+                        found: t.to_string(),
+                        want: task,
+                    });
                 }
             }
             // A policy of another observation length would act on every step with the zero
             // action (its fallback): refuse it before it records a single episode.
             let want = Env::new(sim_host::EnvConfig::new(task))?.obs_dim();
             if c.obs_dim() != want {
-                return Err(format!(
-                    "{}: the policy reads {} observation values, the {} environment gives {want}",
-                    path.display(),
-                    c.obs_dim(),
-                    task.name()
-                ));
+                return Err(ControllerError::ObsDim {
+                    path,
+                    policy: c.obs_dim(),
+                    task,
+                    env: want,
+                });
             }
             Ok(Box::new(c))
         }
@@ -178,11 +186,8 @@ pub fn default_threads() -> usize {
 }
 
 /// A local rayon pool of `threads` workers (at least 1), what a `threads` setting means.
-pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build()
-        .map_err(|e| format!("cannot start {threads} worker threads: {e}"))
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, PoolError> {
+    sim_host::check::thread_pool(threads)
 }
 
 /// `f` over `items` on a local pool of `threads` workers that take the items in list order, as
@@ -192,7 +197,7 @@ pub fn map_in_order<T: Sync, R: Send>(
     threads: usize,
     items: &[T],
     f: impl Fn(&T) -> R + Sync,
-) -> Result<Vec<R>, String> {
+) -> Result<Vec<R>, PoolError> {
     let mut out: Vec<(usize, R)> = thread_pool(threads)?.install(|| {
         items
             .iter()
@@ -279,10 +284,10 @@ fn run_jobs(
     env_cfg: &EnvConfig,
     jobs: &[(u64, Option<FaultSpec>)],
     pb: &ProgressBar,
-) -> Result<Vec<EpisodeRecord>, String> {
+) -> Result<Vec<EpisodeRecord>, CollectError> {
     // A controller that cannot be built is reported before any thread starts.
     make_controller(cfg.controller, cfg.task, &cfg.models_dir)?;
-    let init = || -> Result<Worker, String> {
+    let init = || -> Result<Worker, ControllerError> {
         Ok(Worker {
             env: Env::new(env_cfg.clone())?,
             controller: make_controller(cfg.controller, cfg.task, &cfg.models_dir)?,
@@ -306,7 +311,7 @@ pub fn run_one(
     controller: &mut dyn Controller,
     seed: u64,
     fault: Option<FaultSpec>,
-) -> Result<EpisodeRecord, String> {
+) -> Result<EpisodeRecord, FaultError> {
     // record_episode resets the env; the controller is reset right after, before its first act.
     let mut first = true;
     record_episode(env, seed, fault, |e| {
@@ -316,11 +321,10 @@ pub fn run_one(
         }
         controller.act(&e.observation(), e)
     })
-    .map_err(|e| e.to_string())
 }
 
 /// Collects the normal set: seeds in order until `cfg.episodes` succeed.
-pub fn collect_normal(cfg: &CollectConfig) -> Result<CollectedSet, String> {
+pub fn collect_normal(cfg: &CollectConfig) -> Result<CollectedSet, CollectError> {
     let env_cfg = cfg.env_config();
     env_cfg.validate()?;
     let start = Instant::now();
@@ -332,10 +336,11 @@ pub fn collect_normal(cfg: &CollectConfig) -> Result<CollectedSet, String> {
     let mut next = 0u64;
     while kept.len() < n {
         if attempts >= max_attempts {
-            return Err(format!(
-                "only {} of {n} normal episodes succeeded in {attempts} attempts",
-                kept.len()
-            ));
+            return Err(CollectError::TooFewSuccesses {
+                kept: kept.len(),
+                wanted: n,
+                attempts,
+            });
         }
         let need = n - kept.len();
         let batch = (need + need / 8 + cfg.threads).min(max_attempts - attempts);
@@ -390,19 +395,20 @@ pub fn fault_specs(cfg: &CollectConfig, kind: FaultKind) -> Vec<FaultSpec> {
 }
 
 /// Collects the faulty set of `kind` (every episode kept).
-pub fn collect_faulty(cfg: &CollectConfig, kind: FaultKind) -> Result<CollectedSet, String> {
+pub fn collect_faulty(cfg: &CollectConfig, kind: FaultKind) -> Result<CollectedSet, CollectError> {
     let env_cfg = cfg.env_config();
     env_cfg.validate()?;
     let (lo, hi) = cfg.fault_start;
     if lo > hi || hi >= env_cfg.horizon {
-        return Err(format!(
-            "injection steps {lo}..={hi} do not fit a horizon of {}",
-            env_cfg.horizon
-        ));
+        return Err(CollectError::Injection {
+            lo,
+            hi,
+            horizon: env_cfg.horizon,
+        });
     }
     cfg.params
         .check(kind)
-        .map_err(|e| format!("{} parameters: {e}", kind.name()))?;
+        .map_err(|error| CollectError::Params { kind, error })?;
     let start = Instant::now();
     let offset = match kind {
         FaultKind::StuckAtZero => 1u64 << 24,
@@ -472,9 +478,9 @@ pub struct TaskCollection {
 }
 
 /// Collects a task's three sets.
-pub fn collect_task(cfg: &CollectConfig) -> Result<TaskCollection, String> {
+pub fn collect_task(cfg: &CollectConfig) -> Result<TaskCollection, CollectError> {
     if cfg.episodes == 0 {
-        return Err("episodes must be at least 1".into());
+        return Err(CollectError::NoEpisodes);
     }
     let normal = collect_normal(cfg)?;
     let faulty = cfg
@@ -490,11 +496,11 @@ pub fn write_task(
     cfg: &CollectConfig,
     data: &TaskCollection,
     dir: &Path,
-) -> Result<CollectSummary, String> {
+) -> Result<CollectSummary, CollectError> {
     let mut sets = Vec::new();
     for set in std::iter::once(&data.normal).chain(&data.faulty) {
         let path = set_path(dir, cfg.task, set.fault_kind);
-        write_episodes(&path, &to_episode_set(cfg, set)).map_err(|e| e.to_string())?;
+        write_episodes(&path, &to_episode_set(cfg, set))?;
         let seeds = (
             set.records.first().map_or(0, |r| r.seed),
             set.records.last().map_or(0, |r| r.seed),
@@ -569,7 +575,8 @@ mod tests {
             .unwrap();
         let e = make_controller(ControllerKind::Sac, Task::Door, &dir)
             .err()
-            .unwrap();
+            .unwrap()
+            .to_string();
         assert!(
             e.contains("observation values") && e.contains(&want.to_string()),
             "{e}"
@@ -639,7 +646,7 @@ mod tests {
         let seeds: Vec<u64> = f1.records.iter().map(|r| r.seed).collect();
         assert_eq!(seeds, vec![1 << 25, (1 << 25) + 1, (1 << 25) + 2]);
         // Eight steps are too short to lift: every normal attempt fails and collection gives up.
-        let err = collect_normal(&cfg).unwrap_err();
+        let err = collect_normal(&cfg).unwrap_err().to_string();
         assert!(err.contains("succeeded"), "{err}");
     }
 

@@ -22,6 +22,7 @@
 //! - [`csv_text`]: the CSV files' text, serde rows through the `csv` crate;
 //! - [`collect`]: the paper's data collection (normal episodes until N succeed, N faulty
 //!   episodes per fault kind), in parallel, written in sim-host's episode format;
+//! - [`error`]: the typed errors of collection and of the command-line values;
 //! - [`experiment`]: the evaluation protocol (rounds, AUC_a per task × fault × faulty joints,
 //!   the per-step alarm study), its tables and figures, and the `pipeline` run folder;
 //! - [`sac`]: Soft Actor-Critic on candle (config, networks, replay, training, checkpoints,
@@ -37,6 +38,7 @@ pub mod collect;
 pub mod controller;
 pub mod csv_text;
 pub mod dataset;
+pub mod error;
 pub mod experiment;
 pub mod export;
 pub mod lstm_ae;

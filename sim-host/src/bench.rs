@@ -6,6 +6,7 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 
 use crate::env::{Env, EnvConfig};
+use crate::error::ConfigError;
 use crate::reflex::EnvPreset;
 use crate::scripted::Scripted;
 use crate::tasks::Task;
@@ -56,7 +57,7 @@ pub fn bench_task(
     min_steps: usize,
     policy: BenchPolicy,
     preset: EnvPreset,
-) -> Result<BenchRow, String> {
+) -> Result<BenchRow, ConfigError> {
     let cfg = EnvConfig::with_preset(task, preset);
     let substeps = cfg.substeps;
     let mut env = Env::new(cfg)?;

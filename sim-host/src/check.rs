@@ -10,6 +10,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::env::{Env, EnvConfig, ACTION_DIM};
+use crate::error::{CheckError, ConfigError, PolicyError, PoolError};
 use crate::fault::{FaultKind, FaultSpec, ParamRanges, ValueRange};
 use crate::policy::{policy_path, SacPolicy};
 use crate::reflex::EnvPreset;
@@ -55,11 +56,11 @@ pub struct JobResult {
 
 /// A local rayon pool of `threads` worker threads (at least 1): what `--threads` means for
 /// the commands that run episodes in parallel.
-pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, String> {
+pub fn thread_pool(threads: usize) -> Result<rayon::ThreadPool, PoolError> {
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads.max(1))
         .build()
-        .map_err(|e| format!("cannot start {threads} worker threads: {e}"))
+        .map_err(|error| PoolError { threads, error })
 }
 
 /// Per-worker cache of one `Env` per task (rayon's `map_init` state).
@@ -78,7 +79,7 @@ impl<'a> EnvCache<'a> {
     }
 
     /// The `Env` of `task`, created on first use.
-    pub fn get(&mut self, task: Task) -> Result<&mut Env, String> {
+    pub fn get(&mut self, task: Task) -> Result<&mut Env, ConfigError> {
         let k = match self.envs.iter().position(|(t, _)| *t == task) {
             Some(k) => k,
             None => {
@@ -97,7 +98,7 @@ pub fn run_jobs(
     threads: usize,
     make_cfg: &(dyn Fn(Task) -> EnvConfig + Sync),
     tick: &(dyn Fn() + Sync),
-) -> Result<Vec<JobResult>, String> {
+) -> Result<Vec<JobResult>, CheckError> {
     let driven: Vec<(Driver<'_>, &Job)> = jobs.iter().map(|j| (Driver::Scripted, j)).collect();
     run_driven_jobs(&driven, threads, make_cfg, tick)
 }
@@ -109,7 +110,7 @@ pub fn run_driven_jobs(
     threads: usize,
     make_cfg: &(dyn Fn(Task) -> EnvConfig + Sync),
     tick: &(dyn Fn() + Sync),
-) -> Result<Vec<JobResult>, String> {
+) -> Result<Vec<JobResult>, CheckError> {
     thread_pool(threads)?.install(|| {
         jobs.par_iter()
             .map_init(
@@ -131,12 +132,11 @@ pub fn run_driven_jobs(
                             };
                             let o = run_episode_with(env, seed, fault, act, |_, _| {});
                             if let Some(m) = failed {
-                                return Err(m);
+                                return Err(m.into());
                             }
                             o
                         }
-                    }
-                    .map_err(|e| e.to_string())?;
+                    }?;
                     tick();
                     Ok(JobResult {
                         success: o.success,
@@ -275,7 +275,7 @@ impl SacPolicies {
     /// Loads `dir/<task>_policy.safetensors` for every task (host-trainer's names). A file that
     /// does not exist is noted in `missing`; one that exists but is not a usable policy for its
     /// task (truncated, foreign, wrong shapes, another task) is an error.
-    pub fn load(dir: &Path) -> Result<Self, String> {
+    pub fn load(dir: &Path) -> Result<Self, PolicyError> {
         let mut out = SacPolicies {
             dir: dir.to_path_buf(),
             policies: Vec::new(),
@@ -424,11 +424,14 @@ pub fn run_check(
     s: &CheckSettings,
     sac: Option<&SacPolicies>,
     tick: &(dyn Fn() + Sync),
-) -> Result<CheckReport, String> {
+) -> Result<CheckReport, CheckError> {
     let t0 = std::time::Instant::now();
     let jobs = check_jobs(s);
     for f in jobs.iter().filter_map(|j| j.fault.as_ref()) {
-        f.validate().map_err(|e| format!("{}: {e}", f.kind))?;
+        f.validate().map_err(|error| CheckError::Fault {
+            kind: f.kind,
+            error,
+        })?;
     }
     let horizon = s.horizon;
     let preset = s.preset;

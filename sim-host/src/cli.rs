@@ -9,6 +9,7 @@ use clap::builder::{PossibleValue, StringValueParser, TypedValueParser};
 use clap::{Args, ValueEnum};
 use rand::SeedableRng;
 
+use crate::error::CountError;
 use crate::fault::{FaultDraw, ParamRanges, ValueRange};
 use crate::sensor::{NoiseConfig, QuantConfig};
 use crate::{EnvConfig, EnvPreset, FaultKind, FaultSpec, Task};
@@ -331,11 +332,10 @@ pub fn exit_code(r: Result<()>) -> std::process::ExitCode {
 }
 
 /// A count that must be at least 1 (episodes, steps, threads): 0 is refused by the parser.
-pub fn at_least_one(s: &str) -> Result<usize, String> {
-    match s.parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(e.to_string()),
+pub fn at_least_one(s: &str) -> Result<usize, CountError> {
+    match s.parse::<usize>()? {
+        0 => Err(CountError::Zero),
+        n => Ok(n),
     }
 }
 

@@ -7,6 +7,7 @@ use rapier3d::na;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::error::ConfigError;
 use crate::fault::{FaultError, FaultSpec, FaultState};
 use crate::osc::Osc;
 use crate::reflex::{limit_joint_speeds, EnvPreset, ProtectiveStop, Reflex};
@@ -142,7 +143,7 @@ fn rng_streams(seed: u64) -> [ChaCha8Rng; 3] {
 
 impl Env {
     /// Creates the environment and resets it with seed 0.
-    pub fn new(cfg: EnvConfig) -> Result<Env, String> {
+    pub fn new(cfg: EnvConfig) -> Result<Env, ConfigError> {
         cfg.validate()?;
         let [mut rng_place, rng_fault, mut rng_noise] = rng_streams(0);
         let world = build_world(&cfg, &mut rng_place);

@@ -263,14 +263,11 @@ impl FaultParams {
     }
 
     /// Whether these parameters are the right variant for `kind`, within range.
-    fn check(&self, kind: FaultKind) -> Result<(), String> {
+    fn check(&self, kind: FaultKind) -> Result<(), ParamsError> {
         let same_variant =
             std::mem::discriminant(self) == std::mem::discriminant(&kind.default_params());
         if !same_variant {
-            return Err(format!(
-                "{kind} takes {:?}-style parameters, got {self:?}",
-                kind.default_params()
-            ));
+            return Err(ParamsError::Variant { kind, got: *self });
         }
         let ok = match *self {
             FaultParams::None => true,
@@ -288,7 +285,10 @@ impl FaultParams {
         if ok {
             Ok(())
         } else {
-            Err(format!("{kind}: parameter {self:?} out of range"))
+            Err(ParamsError::Range {
+                kind,
+                params: *self,
+            })
         }
     }
 }
@@ -326,37 +326,45 @@ pub struct FaultSpec {
 }
 
 /// Why a [`FaultSpec`] was refused.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum FaultError {
     /// Not 1–3 joints.
+    #[error("a fault needs 1 to 3 joints, got {0}")]
     JointCount(usize),
     /// A joint index ≥ 7.
+    #[error("joint {0} out of range 0..7")]
     JointOutOfRange(usize),
     /// The same joint twice.
+    #[error("joint {0} listed twice")]
     Duplicate(usize),
     /// A sensor fault on a joint without an IMU node (0-based 0..3).
+    #[error("joint {0} (Panda joint {panda}) carries no IMU node; sensor faults take Panda joints 4..7", panda = .0 + 1)]
     NoImuNode(usize),
     /// Parameters of the wrong variant for the kind, or out of range.
-    Params(String),
+    #[error(transparent)]
+    Params(#[from] ParamsError),
 }
 
-impl std::fmt::Display for FaultError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            FaultError::JointCount(n) => write!(f, "a fault needs 1 to 3 joints, got {n}"),
-            FaultError::JointOutOfRange(j) => write!(f, "joint {j} out of range 0..7"),
-            FaultError::Duplicate(j) => write!(f, "joint {j} listed twice"),
-            FaultError::NoImuNode(j) => write!(
-                f,
-                "joint {j} (Panda joint {}) carries no IMU node; sensor faults take Panda joints 4..7",
-                j + 1
-            ),
-            FaultError::Params(s) => f.write_str(s),
-        }
-    }
+/// Why a fault's [`FaultParams`] do not fit its kind.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ParamsError {
+    /// Another variant than the kind takes.
+    #[error("{kind} takes {:?}-style parameters, got {got:?}", kind.default_params())]
+    Variant {
+        /// The fault's kind.
+        kind: FaultKind,
+        /// The parameters given.
+        got: FaultParams,
+    },
+    /// The right variant, a value out of range.
+    #[error("{kind}: parameter {params:?} out of range")]
+    Range {
+        /// The fault's kind.
+        kind: FaultKind,
+        /// The parameters given.
+        params: FaultParams,
+    },
 }
-
-impl std::error::Error for FaultError {}
 
 impl FaultSpec {
     /// A fault of `kind` with the kind's default parameters.
@@ -385,7 +393,7 @@ impl FaultSpec {
                 return Err(FaultError::Duplicate(j));
             }
         }
-        self.params.check(self.kind).map_err(FaultError::Params)
+        Ok(self.params.check(self.kind)?)
     }
 
     /// A random fault as in the paper: 1–3 distinct joints (of [`FaultKind::joint_choices`]),

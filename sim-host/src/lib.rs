@@ -9,6 +9,7 @@ pub mod check;
 pub mod cli;
 pub mod dataset;
 pub mod env;
+pub mod error;
 pub mod fault;
 pub mod osc;
 pub mod panda;
@@ -22,6 +23,9 @@ pub mod sensor;
 pub mod tasks;
 
 pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
+pub use error::{
+    CheckError, ConfigError, CountError, PlotError, PolicyError, PolicyProblem, PoolError,
+};
 pub use fault::{FaultError, FaultKind, FaultParams, FaultSpec, ParamRanges};
 pub use reflex::{EnvPreset, EpisodeEvent, ProtectiveStop};
 pub use sensor::EXO_DIM;

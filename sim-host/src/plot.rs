@@ -6,6 +6,8 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use crate::dataset::EpisodeRecord;
+use crate::error::PlotError;
+use plotting::DrawError;
 
 /// Which signals to draw.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -60,7 +62,7 @@ pub fn render_comparison(
     faulty: &EpisodeRecord,
     progress_name: &str,
     signals: Signals,
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let size = (1400u32, 900u32);
     let ext = out
         .extension()
@@ -70,17 +72,17 @@ pub fn render_comparison(
     match ext.as_str() {
         "svg" => {
             let root = SVGBackend::new(out, size).into_drawing_area();
-            draw(&root, caption, normal, faulty, progress_name, signals)?;
-            root.present().map_err(|e| e.to_string())
+            draw(&root, caption, normal, faulty, progress_name, signals)
+                .and_then(|()| root.present())
+                .map_err(|e| DrawError::from(e).into())
         }
         "png" => {
             let root = BitMapBackend::new(out, size).into_drawing_area();
-            draw(&root, caption, normal, faulty, progress_name, signals)?;
-            root.present().map_err(|e| e.to_string())
+            draw(&root, caption, normal, faulty, progress_name, signals)
+                .and_then(|()| root.present())
+                .map_err(|e| DrawError::from(e).into())
         }
-        other => Err(format!(
-            "unsupported output extension '{other}' (use .svg or .png)"
-        )),
+        other => Err(PlotError::Extension(other.to_string())),
     }
 }
 
@@ -92,10 +94,9 @@ fn draw<DB: DrawingBackend>(
     faulty: &EpisodeRecord,
     progress_name: &str,
     signals: Signals,
-) -> Result<(), String> {
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-    root.fill(&WHITE).map_err(err)?;
-    let root = root.titled(caption, ("sans-serif", 24)).map_err(err)?;
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let root = root.titled(caption, ("sans-serif", 24))?;
     let panels = root.split_evenly((2, 4));
     let start = faulty.fault.as_ref().map(|f| f.start_step);
     for (k, area) in panels.iter().enumerate() {
@@ -118,40 +119,34 @@ fn draw<DB: DrawingBackend>(
             .margin(8)
             .x_label_area_size(24)
             .y_label_area_size(48)
-            .build_cartesian_2d(0f32..t_max, (lo - pad)..(hi + pad))
-            .map_err(err)?;
+            .build_cartesian_2d(0f32..t_max, (lo - pad)..(hi + pad))?;
         chart
             .configure_mesh()
             .x_desc("control step")
             .label_style(("sans-serif", 11))
             .x_labels(6)
             .y_labels(5)
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         chart
             .draw_series(LineSeries::new(
                 a.iter().enumerate().map(|(i, v)| ((i + 1) as f32, *v)),
                 BLUE.stroke_width(2),
-            ))
-            .map_err(err)?
+            ))?
             .label("normal")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.stroke_width(2)));
         chart
             .draw_series(LineSeries::new(
                 b.iter().enumerate().map(|(i, v)| ((i + 1) as f32, *v)),
                 RED.stroke_width(2),
-            ))
-            .map_err(err)?
+            ))?
             .label("faulty")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
         if let Some(s) = start {
             let x = s as f32 + 0.5;
-            chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![(x, lo - pad), (x, hi + pad)],
-                    BLACK.mix(0.5).stroke_width(1),
-                )))
-                .map_err(err)?;
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(x, lo - pad), (x, hi + pad)],
+                BLACK.mix(0.5).stroke_width(1),
+            )))?;
         }
         if k == 0 {
             chart
@@ -159,8 +154,7 @@ fn draw<DB: DrawingBackend>(
                 .background_style(WHITE.mix(0.8))
                 .border_style(BLACK)
                 .label_font(("sans-serif", 12))
-                .draw()
-                .map_err(err)?;
+                .draw()?;
         }
     }
     Ok(())

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use safetensors::{Dtype, SafeTensors};
 
 use crate::env::{Env, ACTION_DIM, ROBOT_OBS_DIM};
+use crate::error::{PolicyError, PolicyProblem as P};
 use crate::tasks::Task;
 
 /// `format` metadata of a policy file (host-trainer's `sac::POLICY_FORMAT`).
@@ -59,90 +60,99 @@ pub struct SacPolicy {
 impl SacPolicy {
     /// Reads the policy file at `path`; a missing, truncated or foreign file, or tensors of the
     /// wrong names or shapes, give an error naming the file and the problem.
-    pub fn load(path: &Path) -> Result<Self, String> {
-        let bytes =
-            std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        let bytes = std::fs::read(path).map_err(|error| PolicyError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
         Self::from_bytes(&bytes, &path.display().to_string())
     }
 
     /// [`SacPolicy::load`] for a policy of `task`: also refuses a file recorded for another
     /// task or reading another observation length than the task's environment gives.
-    pub fn load_for(path: &Path, task: Task) -> Result<Self, String> {
+    pub fn load_for(path: &Path, task: Task) -> Result<Self, PolicyError> {
         let p = Self::load(path)?;
-        if let Some(t) = p.task.filter(|t| *t != task) {
-            return Err(format!(
-                "{} is a policy for {}, not {}",
-                p.source,
-                t.name(),
-                task.name()
-            ));
+        if let Some(found) = p.task.filter(|t| *t != task) {
+            return Err(PolicyError::WrongTask {
+                file: p.source,
+                found,
+                want: task,
+            });
         }
         let want = ROBOT_OBS_DIM + task.object_obs_dim();
         if p.obs_dim() != want {
-            return Err(format!(
-                "{}: the policy reads {} observation values, the {} environment gives {want}",
-                p.source,
-                p.obs_dim(),
-                task.name()
-            ));
+            return Err(PolicyError::TaskObsDim {
+                policy: p.obs_dim(),
+                file: p.source,
+                task,
+                env: want,
+            });
         }
         Ok(p)
     }
 
     /// Parses the bytes of a policy file; `source` names it in errors.
-    pub fn from_bytes(bytes: &[u8], source: &str) -> Result<Self, String> {
-        let bad = |what: String| format!("policy file {source}: {what}");
-        let (_, header) = SafeTensors::read_metadata(bytes)
-            .map_err(|e| bad(format!("not a valid safetensors file ({e})")))?;
+    pub fn from_bytes(bytes: &[u8], source: &str) -> Result<Self, PolicyError> {
+        let bad = |problem: P| PolicyError::File {
+            file: source.to_string(),
+            problem,
+        };
+        let (_, header) =
+            SafeTensors::read_metadata(bytes).map_err(|e| bad(P::NotSafetensors(e)))?;
         let meta = header.metadata().clone().unwrap_or_default();
         let get = |k: &str| meta.get(k).map(String::as_str);
         if get("format") != Some(POLICY_FORMAT) {
-            return Err(bad(format!(
-                "metadata 'format' is {:?}, expected {POLICY_FORMAT:?}",
-                get("format")
-            )));
+            return Err(bad(P::Format(get("format").map(str::to_string))));
         }
         if get("version") != Some(POLICY_VERSION) {
-            return Err(bad(format!(
-                "unsupported version {:?} (expected {POLICY_VERSION:?})",
-                get("version")
-            )));
+            return Err(bad(P::Version(get("version").map(str::to_string))));
         }
-        let dim = |k: &str| -> Result<usize, String> {
-            let v = get(k).ok_or_else(|| bad(format!("metadata '{k}' is missing")))?;
-            v.parse()
-                .map_err(|_| bad(format!("metadata '{k}' is {v:?}, not an integer")))
+        let dim = |k: &str| -> Result<usize, PolicyError> {
+            let v = get(k).ok_or_else(|| bad(P::MissingKey(k.to_string())))?;
+            v.parse().map_err(|_| {
+                bad(P::NotInteger {
+                    key: k.to_string(),
+                    value: v.to_string(),
+                })
+            })
         };
         let (obs_dim, act_dim) = (dim("obs_dim")?, dim("act_dim")?);
         if act_dim != ACTION_DIM {
-            return Err(bad(format!(
-                "the policy has {act_dim} action dimensions, sim-host needs {ACTION_DIM}"
-            )));
+            return Err(bad(P::ActDim(act_dim)));
         }
         let task = get("task")
-            .map(|t| {
-                t.parse::<Task>()
-                    .map_err(|e| bad(format!("metadata 'task': {e}")))
-            })
+            .map(|t| t.parse::<Task>().map_err(|e| bad(P::Task(e))))
             .transpose()?;
-        let st = SafeTensors::deserialize(bytes)
-            .map_err(|e| bad(format!("not a valid safetensors file ({e})")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(P::NotSafetensors(e)))?;
         // actor.0, actor.1, … alternate weights [1, in, out] and biases [1, 1, out].
         let n_params = (0..)
             .take_while(|i| st.tensor(&format!("actor.{i}")).is_ok())
             .count();
         if n_params == 0 || n_params % 2 == 1 {
-            return Err(bad(format!(
-                "expected actor.0 … actor.{{2L−1}} (weights and biases of L ≥ 1 layers), found {n_params} actor tensors"
-            )));
+            return Err(bad(P::ActorCount(n_params)));
         }
-        let read = |name: &str| -> Result<(Vec<usize>, Vec<f32>), String> {
+        let read = |name: &str| -> Result<(Vec<usize>, Vec<f32>), PolicyError> {
             match st.tensor(name).map(|v| v.dtype()) {
                 Ok(Dtype::F32) => {}
-                Ok(d) => return Err(bad(format!("tensor '{name}' is {d:?}, expected F32"))),
-                Err(e) => return Err(bad(format!("tensor '{name}': {e}"))),
+                Ok(dtype) => {
+                    return Err(bad(P::Dtype {
+                        name: name.to_string(),
+                        dtype,
+                    }))
+                }
+                Err(error) => {
+                    return Err(bad(P::Tensor {
+                        name: name.to_string(),
+                        error,
+                    }))
+                }
             }
-            crate::dataset::read_f32(&st, name).map_err(|e| bad(format!("tensor '{name}': {e}")))
+            crate::dataset::read_f32(&st, name).map_err(|error| {
+                bad(P::TensorData {
+                    name: name.to_string(),
+                    error,
+                })
+            })
         };
         let mut layers = Vec::with_capacity(n_params / 2);
         let mut n_in = obs_dim;
@@ -158,22 +168,27 @@ impl SacPolicy {
                     } else {
                         "H".into()
                     };
-                    return Err(bad(format!(
-                        "tensor '{wn}' has shape {ws:?}, expected [1, {n_in}, {out}]"
-                    )));
+                    return Err(bad(P::WeightShape {
+                        name: wn,
+                        shape: ws,
+                        n_in,
+                        out,
+                    }));
                 }
             };
             let (bs, b) = read(&bn)?;
             if bs != [1, 1, n_out] {
-                return Err(bad(format!(
-                    "tensor '{bn}' has shape {bs:?}, expected [1, 1, {n_out}]"
-                )));
+                return Err(bad(P::BiasShape {
+                    name: bn,
+                    shape: bs,
+                    n_out,
+                }));
             }
             if let Some(name) = [(&wn, &w), (&bn, &b)]
                 .into_iter()
                 .find_map(|(n, v)| v.iter().any(|x| !x.is_finite()).then_some(n))
             {
-                return Err(bad(format!("tensor '{name}' holds a non-finite value")));
+                return Err(bad(P::NonFinite(name.clone())));
             }
             layers.push(Dense { n_in, n_out, w, b });
             n_in = n_out;
@@ -209,14 +224,13 @@ impl SacPolicy {
     /// The deterministic action tanh(μ) for the controller observation `obs`, clamped to
     /// [−1, 1] as host-trainer's SAC controller hands it to the env; an observation of another
     /// length is an error.
-    pub fn mean_action(&self, obs: &[f32]) -> Result<[f32; ACTION_DIM], String> {
+    pub fn mean_action(&self, obs: &[f32]) -> Result<[f32; ACTION_DIM], PolicyError> {
         if obs.len() != self.obs_dim() {
-            return Err(format!(
-                "{}: observation has {} values, the policy expects {}",
-                self.source,
-                obs.len(),
-                self.obs_dim()
-            ));
+            return Err(PolicyError::ObsLen {
+                file: self.source.clone(),
+                got: obs.len(),
+                want: self.obs_dim(),
+            });
         }
         let mut h = obs.to_vec();
         for (l, layer) in self.layers.iter().enumerate() {
@@ -230,7 +244,7 @@ impl SacPolicy {
     }
 
     /// The action for the current state of `env` (its controller observation).
-    pub fn act(&self, env: &Env) -> Result<[f32; ACTION_DIM], String> {
+    pub fn act(&self, env: &Env) -> Result<[f32; ACTION_DIM], PolicyError> {
         self.mean_action(&env.observation())
     }
 }
@@ -298,7 +312,7 @@ mod tests {
         );
         let a = p.mean_action(&[0.3; 42]).unwrap();
         assert!(a.iter().all(|v| v.is_finite() && v.abs() <= 1.0), "{a:?}");
-        let e = p.mean_action(&[0.0; 47]).unwrap_err();
+        let e = p.mean_action(&[0.0; 47]).unwrap_err().to_string();
         assert!(e.contains("47 values") && e.contains("expects 42"), "{e}");
     }
 
@@ -306,7 +320,9 @@ mod tests {
     fn a_truncated_file_is_refused() {
         let bytes = file_with(&mlp(&[42, 16, 14]), 42, "lift");
         for cut in [0, 7, 40, bytes.len() / 2, bytes.len() - 1] {
-            let e = SacPolicy::from_bytes(&bytes[..cut], "cut.safetensors").unwrap_err();
+            let e = SacPolicy::from_bytes(&bytes[..cut], "cut.safetensors")
+                .unwrap_err()
+                .to_string();
             assert!(
                 e.contains("cut.safetensors") && e.contains("not a valid safetensors"),
                 "{e}"
@@ -356,7 +372,9 @@ mod tests {
             (Vec::new(), 42, "found 0 actor tensors"),
         ];
         for (tensors, obs_dim, want) in cases {
-            let e = SacPolicy::from_bytes(&file_with(&tensors, obs_dim, "lift"), "x").unwrap_err();
+            let e = SacPolicy::from_bytes(&file_with(&tensors, obs_dim, "lift"), "x")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(want), "{e}");
         }
         // another format
@@ -367,17 +385,23 @@ mod tests {
             .position(|w| w == b"sac-policy")
             .unwrap();
         foreign[at + 9] = b'z'; // same length: the header stays well formed
-        let e = SacPolicy::from_bytes(&foreign, "x").unwrap_err();
+        let e = SacPolicy::from_bytes(&foreign, "x")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("metadata 'format'"), "{e}");
         // a policy of the other task, and a missing file
         let dir = std::env::temp_dir().join(format!("sac-policy-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = policy_path(&dir, Task::Door);
         std::fs::write(&path, &good).unwrap();
-        let e = SacPolicy::load_for(&path, Task::Door).unwrap_err();
+        let e = SacPolicy::load_for(&path, Task::Door)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a policy for lift, not door"), "{e}");
         std::fs::remove_file(&path).unwrap();
-        let e = SacPolicy::load_for(&path, Task::Door).unwrap_err();
+        let e = SacPolicy::load_for(&path, Task::Door)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("cannot read") && e.contains("door_policy.safetensors"),
             "{e}"

@@ -107,7 +107,7 @@ fn realistic_episodes_stay_within_the_dbc_ranges() {
                     || sim_host::check::EnvCache::new(&make),
                     |cache, (task, seed, fault)| {
                         let env = cache.get(*task)?;
-                        Ok::<_, String>(scripted(env, *seed, fault.clone()))
+                        Ok::<_, sim_host::ConfigError>(scripted(env, *seed, fault.clone()))
                     },
                 )
                 .collect::<Result<_, _>>()

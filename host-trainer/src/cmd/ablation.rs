@@ -88,17 +88,16 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
         })
         .collect();
     let bar = host_trainer::progress::bar(jobs.len() as u64, "ablation", "trainings", true);
-    let entries: Vec<AblationEntry> = host_trainer::collect::thread_pool(cfg.protocol.threads)
-        .and_then(|pool| {
-            pool.install(|| {
-                jobs.par_iter()
-                    .map(|&(r, t, v)| {
-                        let e = ablation::run_variant(&cfg, &file.variant[v], &data[t], r)?;
-                        bar.inc(1);
-                        Ok(e)
-                    })
-                    .collect::<Result<_, String>>()
-            })
+    let pool = host_trainer::collect::thread_pool(cfg.protocol.threads)?;
+    let entries: Vec<AblationEntry> = pool
+        .install(|| {
+            jobs.par_iter()
+                .map(|&(r, t, v)| {
+                    let e = ablation::run_variant(&cfg, &file.variant[v], &data[t], r)?;
+                    bar.inc(1);
+                    Ok(e)
+                })
+                .collect::<Result<_, String>>()
         })
         .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();

@@ -8,50 +8,42 @@ pub mod sac;
 pub mod sweep;
 pub mod upgrade;
 
-/// A count that must be at least 1 (rounds, episodes, threads).
-pub fn at_least_one(s: &str) -> Result<usize, String> {
-    match s.parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
-        Ok(n) => Ok(n),
-        Err(e) => Err(e.to_string()),
-    }
-}
+use host_trainer::error::ArgError;
+/// A count that must be at least 1 (rounds, episodes, threads): sim-host's parser.
+pub use sim_host::cli::at_least_one;
 
 /// A rate strictly between 0 and 1 (NaN and infinities refused).
-pub fn rate(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|e| format!("{e}"))?;
+pub fn rate(s: &str) -> Result<f64, ArgError> {
+    let v: f64 = s.parse()?;
     if v > 0.0 && v < 1.0 {
         Ok(v)
     } else {
-        Err(format!("{s} is not a rate in (0, 1)"))
+        Err(ArgError::Rate(s.to_string()))
     }
 }
 
 /// An alarm window the device holds: 1 ..= `detector_core::capacity::MAX_WINDOW` steps.
-pub fn window(s: &str) -> Result<u8, String> {
+pub fn window(s: &str) -> Result<u8, ArgError> {
     let max = detector_core::capacity::MAX_WINDOW;
-    match s.parse::<usize>() {
-        Ok(w) if (1..=max).contains(&w) => Ok(w as u8),
-        Ok(w) => Err(format!("{w} steps: the device holds windows of 1 to {max}")),
-        Err(e) => Err(e.to_string()),
+    match s.parse::<usize>()? {
+        w if (1..=max).contains(&w) => Ok(w as u8),
+        window => Err(ArgError::Window { window, max }),
     }
 }
 
 /// A finite number > 0 (a duration, a budget).
-pub fn positive_f64(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        Ok(_) => Err(format!("{s} is not a finite number > 0")),
-        Err(e) => Err(e.to_string()),
+pub fn positive_f64(s: &str) -> Result<f64, ArgError> {
+    match s.parse::<f64>()? {
+        v if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(ArgError::NotPositive(s.to_string())),
     }
 }
 
 /// A finite number (NaN and infinities refused).
-pub fn finite_f32(s: &str) -> Result<f32, String> {
-    match s.parse::<f32>() {
-        Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err(format!("{s} is not a finite number")),
-        Err(e) => Err(e.to_string()),
+pub fn finite_f32(s: &str) -> Result<f32, ArgError> {
+    match s.parse::<f32>()? {
+        v if v.is_finite() => Ok(v),
+        _ => Err(ArgError::NotFinite(s.to_string())),
     }
 }
 

@@ -179,7 +179,7 @@ fn point_set(
     let set = match earlier {
         Some(s) => s,
         None => {
-            let c = collect_faulty(&ccfg, point.kind)?;
+            let c = collect_faulty(&ccfg, point.kind).map_err(|e| e.to_string())?;
             let s = to_episode_set(&ccfg, &c);
             write_episodes(&path, &s).map_err(|e| format!("{}: {e}", path.display()))?;
             s

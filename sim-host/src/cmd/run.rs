@@ -11,7 +11,7 @@ use sim_host::check::{thread_pool, EnvCache};
 use sim_host::cli::{at_least_one, EpisodeArgs};
 use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
 use sim_host::scripted::Scripted;
-use sim_host::{EnvConfig, Task};
+use sim_host::{CheckError, EnvConfig, Task};
 
 use super::{bar, ensure_parent, threads};
 
@@ -97,6 +97,7 @@ pub fn run(a: RunArgs) -> Result<()> {
     let pb = bar(jobs.len(), "run");
     let make = |_t: Task| cfg.clone();
     let records = thread_pool(threads(a.threads))
+        .map_err(CheckError::from)
         .and_then(|pool| {
             pool.install(|| {
                 jobs.par_iter()
@@ -107,13 +108,12 @@ pub fn run(a: RunArgs) -> Result<()> {
                             let mut ctl = Scripted::new(task);
                             let r = record_episode(env, *seed, fault.clone(), |e| {
                                 ctl.act(&e.privileged())
-                            })
-                            .map_err(|e| e.to_string())?;
+                            })?;
                             pb.inc(1);
                             Ok(r)
                         },
                     )
-                    .collect::<Result<Vec<_>, String>>()
+                    .collect::<Result<Vec<_>, CheckError>>()
             })
         })
         .map_err(anyhow::Error::msg)?;

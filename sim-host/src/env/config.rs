@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::ConfigError;
 use crate::osc::OscConfig;
 use crate::reflex::EnvPreset;
 use crate::robot::N_JOINTS;
@@ -69,24 +70,21 @@ impl EnvConfig {
     }
 
     /// Checks the numbers make sense.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.horizon == 0 {
-            return Err("horizon must be at least 1".into());
+            return Err(ConfigError::Horizon);
         }
         if !(self.physics_dt > 0.0 && self.physics_dt <= 0.01) {
-            return Err(format!(
-                "physics_dt {} outside (0, 0.01] s",
-                self.physics_dt
-            ));
+            return Err(ConfigError::PhysicsDt(self.physics_dt));
         }
         if self.substeps == 0 || self.solver_iterations == 0 {
-            return Err("substeps and solver_iterations must be at least 1".into());
+            return Err(ConfigError::Substeps);
         }
         if self.dead_band.iter().any(|b| !(b.is_finite() && *b >= 0.0)) {
-            return Err("dead_band must be finite and non-negative".into());
+            return Err(ConfigError::DeadBand);
         }
         if !(self.init_qpos_noise.is_finite() && self.init_qpos_noise >= 0.0) {
-            return Err("init_qpos_noise must be non-negative".into());
+            return Err(ConfigError::InitNoise);
         }
         Ok(())
     }

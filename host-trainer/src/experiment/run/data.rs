@@ -11,6 +11,7 @@ use crate::collect::{
     CollectConfig,
 };
 use crate::dataset::{read_episodes, Episode};
+use crate::error::CollectError;
 use crate::experiment::config::PipelineConfig;
 use crate::experiment::evaluate::TaskData;
 
@@ -175,8 +176,8 @@ fn task_data(
                      false to recollect in place"
                 ));
             }
-            let data = collect_task(&ccfg)?;
-            let summary = write_task(&ccfg, &data, data_dir)?;
+            let data = collect_task(&ccfg).map_err(|e| e.to_string())?;
+            let summary = write_task(&ccfg, &data, data_dir).map_err(|e| e.to_string())?;
             let sets = std::iter::once(&data.normal)
                 .chain(&data.faulty)
                 .map(|s| crate::collect::to_episode_set(&ccfg, s))
@@ -229,9 +230,12 @@ fn trace_pair(
         .find(|e| e.fault.as_ref().is_some_and(|f| f.injection_step == 3))
         .or_else(|| faulty.iter().find(single));
     let Some(f) = pick else { return Ok(None) };
-    let mut env = Env::new(ccfg.env_config())?;
-    let mut ctl = make_controller(ccfg.controller, ccfg.task, &ccfg.models_dir)?;
-    let rec = run_one(&mut env, ctl.as_mut(), f.seed, None)?;
+    let run = || -> Result<_, CollectError> {
+        let mut env = Env::new(ccfg.env_config())?;
+        let mut ctl = make_controller(ccfg.controller, ccfg.task, &ccfg.models_dir)?;
+        Ok(run_one(&mut env, ctl.as_mut(), f.seed, None)?)
+    };
+    let rec = run().map_err(|e| e.to_string())?;
     let normal = ccfg.sensor.received(vec![Episode::from_record(&rec)]);
     Ok(normal.into_iter().next().map(|n| (n, f.clone())))
 }

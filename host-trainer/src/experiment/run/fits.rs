@@ -68,23 +68,25 @@ impl Fits {
             .map(|d| split(cfg, d.normal.len(), round))
             .collect::<Result<_, _>>()?;
         let results: Vec<(MethodScores, Option<AvrilArtifacts>)> =
-            crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
-                self.jobs
-                    .par_iter()
-                    .map(|&(t, m)| {
-                        let r = run_method(
-                            self.config_of(cfg, t, m),
-                            &data[t],
-                            &splits[t],
-                            m,
-                            round,
-                            keep_artifacts,
-                        )?;
-                        done();
-                        Ok::<_, String>(r)
-                    })
-                    .collect::<Result<_, _>>()
-            })?;
+            crate::collect::thread_pool(cfg.protocol.threads)
+                .map_err(|e| e.to_string())?
+                .install(|| {
+                    self.jobs
+                        .par_iter()
+                        .map(|&(t, m)| {
+                            let r = run_method(
+                                self.config_of(cfg, t, m),
+                                &data[t],
+                                &splits[t],
+                                m,
+                                round,
+                                keep_artifacts,
+                            )?;
+                            done();
+                            Ok::<_, String>(r)
+                        })
+                        .collect::<Result<_, _>>()
+                })?;
         Ok((splits, results))
     }
 }

@@ -155,7 +155,8 @@ pub fn select_tasks(
                 }
             };
             (results, t0.elapsed().as_secs_f64())
-        })?;
+        })
+        .map_err(|e| e.to_string())?;
     let mut out = Vec::new();
     for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
         let mut results: Vec<Option<CandidateResult>> = vec![None; jobs.len()];
