@@ -55,22 +55,18 @@ mod tests {
     #[test]
     fn numbers_keep_their_messages() {
         assert_eq!(finite_f32(" -0.5 "), Ok(-0.5));
-        assert_eq!(
-            finite_f32("x").unwrap_err().to_string(),
-            "\"x\" is not a number"
-        );
-        assert_eq!(
-            finite_f32("inf").unwrap_err().to_string(),
-            "inf is not a finite number"
-        );
         assert_eq!(rate("100"), Ok(100.0));
-        assert_eq!(
-            rate("0").unwrap_err().to_string(),
-            "0 is not a finite rate above 0 frames/s"
-        );
-        assert_eq!(
-            rate("2e7").unwrap_err().to_string(),
-            "2e7 frames/s is above the bench's limit of 10000000 frames/s"
-        );
+        let refused = [
+            (finite_f32("x").err(), "\"x\" is not a number"),
+            (finite_f32("inf").err(), "inf is not a finite number"),
+            (rate("0").err(), "0 is not a finite rate above 0 frames/s"),
+            (
+                rate("2e7").err(),
+                "2e7 frames/s is above the bench's limit of 10000000 frames/s",
+            ),
+        ];
+        for (err, text) in refused {
+            assert_eq!(err.map(|e| e.to_string()).as_deref(), Some(text));
+        }
     }
 }
