@@ -35,7 +35,7 @@ use crate::dataset::Episode;
 use crate::lstm_ae::LstmAeConfig;
 use crate::method::knn::KnnConfig;
 use crate::method::ocsvm::{OcSvmSection, Reading};
-use crate::method::{DetectionMethod, NormalEpisodes};
+use crate::method::{DetectionMethod, MethodError, NormalEpisodes};
 use crate::metrics::{auc_a, AucAtStep, FaultyScores};
 
 mod alarm_study;
@@ -126,8 +126,8 @@ type AllScores = (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>);
 fn score_all(
     data: &TaskData,
     sp: &Split,
-    f: &dyn Fn(&Episode) -> Result<Vec<f64>, String>,
-) -> Result<AllScores, String> {
+    f: &dyn Fn(&Episode) -> Result<Vec<f64>, MethodError>,
+) -> Result<AllScores, MethodError> {
     let val = sp
         .val
         .iter()
@@ -222,7 +222,7 @@ pub fn run_method(
         .map_err(|e| err(&e))?;
     let train_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let (v, e, f) = score_all(data, sp, &|ep| scorer.score(ep))?;
+    let (v, e, f) = score_all(data, sp, &|ep| scorer.score(ep)).map_err(|e| e.to_string())?;
     let scores = MethodScores {
         val: v,
         eval: e,

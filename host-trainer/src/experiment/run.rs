@@ -136,8 +136,8 @@ fn select_all(
     let mut sets = Vec::new();
     for d in data {
         let sp = split(cfg, d.normal.len(), 0)?;
-        let train = NormalEpisodes::new(pick(&d.normal, &sp.train))?;
-        let val = NormalEpisodes::new(pick(&d.normal, &sp.val))?;
+        let train = NormalEpisodes::new(pick(&d.normal, &sp.train)).map_err(|e| e.to_string())?;
+        let val = NormalEpisodes::new(pick(&d.normal, &sp.val)).map_err(|e| e.to_string())?;
         sets.push((d.task, train, val));
     }
     let tasks: Vec<selection::TaskEpisodes> = sets

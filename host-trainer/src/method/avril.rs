@@ -2,7 +2,7 @@
 //! [`RewardReading`] of the posterior) is the normality score (Eq. 6 windows it), and the
 //! training outcome stays available for the device export.
 
-use super::{DetectionMethod, NormalEpisodes, Scorer};
+use super::{DetectionMethod, MethodError, NormalEpisodes, Scorer};
 use crate::avril::{train_avril, AvrilConfig, AvrilModel, RewardReading, TrainOutcome};
 use crate::dataset::Episode;
 
@@ -10,8 +10,12 @@ use crate::dataset::Episode;
 pub struct AvrilScorer(TrainOutcome, RewardReading);
 
 impl DetectionMethod for AvrilConfig {
-    fn fit(&self, train: &NormalEpisodes, val: &NormalEpisodes) -> Result<Box<dyn Scorer>, String> {
-        let out = train_avril(self, train, val).map_err(|e| e.to_string())?;
+    fn fit(
+        &self,
+        train: &NormalEpisodes,
+        val: &NormalEpisodes,
+    ) -> Result<Box<dyn Scorer>, MethodError> {
+        let out = train_avril(self, train, val)?;
         Ok(Box::new(AvrilScorer(out, self.reading)))
     }
 }
@@ -26,10 +30,8 @@ pub struct AvrilReading<'a> {
 }
 
 impl Scorer for AvrilReading<'_> {
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
-        self.model
-            .score_trace(episode, self.reading)
-            .map_err(|e| e.to_string())
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
+        Ok(self.model.score_trace(episode, self.reading)?)
     }
 
     fn note(&self) -> String {
@@ -38,11 +40,8 @@ impl Scorer for AvrilReading<'_> {
 }
 
 impl Scorer for AvrilScorer {
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
-        self.0
-            .model
-            .score_trace(episode, self.1)
-            .map_err(|e| e.to_string())
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
+        Ok(self.0.model.score_trace(episode, self.1)?)
     }
 
     fn note(&self) -> String {

@@ -10,7 +10,7 @@ use kdtree::KdTree;
 use serde::{Deserialize, Serialize};
 
 use super::state::{score_steps, standardised_states, Standardiser, StateKind};
-use super::{subsample, DetectionMethod, NormalEpisodes, Scorer};
+use super::{subsample, DetectionMethod, MethodError, NormalEpisodes, Scorer};
 use crate::dataset::Episode;
 
 /// k-NN distance hyper-parameters.
@@ -47,32 +47,32 @@ pub struct KthNeighbour {
 
 impl KthNeighbour {
     /// Indexes `points` (rows of equal length, at least `k` of them).
-    pub fn fit(points: Vec<Vec<f64>>, k: usize) -> Result<Self, String> {
+    pub fn fit(points: Vec<Vec<f64>>, k: usize) -> Result<Self, MethodError> {
         let dim = points.first().map_or(0, Vec::len);
         if k == 0 || points.len() < k || dim == 0 {
-            return Err(format!(
-                "k-NN needs k ≥ 1 and at least k points of positive dimension (k {k}, {} points)",
-                points.len()
-            ));
+            return Err(MethodError::KnnTooFew {
+                k,
+                points: points.len(),
+            });
         }
         // A bucket of 32 keeps the tree shallow in ~40 dimensions without brute-forcing.
         let mut tree = KdTree::with_capacity(dim, 32);
         for (i, p) in points.into_iter().enumerate() {
             tree.add(p, i)
-                .map_err(|e| format!("k-NN training point {i}: {e:?}"))?;
+                .map_err(|error| MethodError::KnnPoint { index: i, error })?;
         }
         Ok(Self { tree, k })
     }
 
     /// Euclidean distance from `x` to its k-th nearest reference point.
-    pub fn kth_distance(&self, x: &[f64]) -> Result<f64, String> {
+    pub fn kth_distance(&self, x: &[f64]) -> Result<f64, MethodError> {
         let near = self
             .tree
             .nearest(x, self.k, &squared_euclidean)
-            .map_err(|e| format!("k-NN query: {e:?}"))?;
+            .map_err(MethodError::KnnQuery)?;
         near.last()
             .map(|(d2, _)| d2.sqrt())
-            .ok_or_else(|| "k-NN query found no neighbour".to_string())
+            .ok_or(MethodError::KnnNoNeighbour)
     }
 }
 
@@ -89,7 +89,7 @@ impl DetectionMethod for KnnConfig {
         &self,
         train: &NormalEpisodes,
         _val: &NormalEpisodes,
-    ) -> Result<Box<dyn Scorer>, String> {
+    ) -> Result<Box<dyn Scorer>, MethodError> {
         let (standardiser, rows) = standardised_states(self.state, train);
         let keep = subsample(rows.len(), self.max_points, self.seed);
         let points: Vec<Vec<f64>> = keep.iter().map(|&i| rows[i].clone()).collect();
@@ -104,11 +104,11 @@ impl DetectionMethod for KnnConfig {
 }
 
 impl Scorer for KnnScorer {
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
         self.score_prefix(episode, usize::MAX)
     }
 
-    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, MethodError> {
         Ok(score_steps(
             self.cfg.state,
             &self.standardiser,

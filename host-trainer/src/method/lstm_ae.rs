@@ -1,7 +1,7 @@
 //! The LSTM autoencoder behind the method interface: the negated reconstruction error of each
 //! step is its normality score (Eq. 9 without the sigmoid, which saturates into ties).
 
-use super::{DetectionMethod, NormalEpisodes, Scorer};
+use super::{DetectionMethod, MethodError, NormalEpisodes, Scorer};
 use crate::dataset::Episode;
 use crate::lstm_ae::{LstmAe, LstmAeConfig};
 
@@ -9,22 +9,23 @@ use crate::lstm_ae::{LstmAe, LstmAeConfig};
 pub struct LstmAeScorer(LstmAe);
 
 impl DetectionMethod for LstmAeConfig {
-    fn fit(&self, train: &NormalEpisodes, val: &NormalEpisodes) -> Result<Box<dyn Scorer>, String> {
-        let ae = LstmAe::train(self, train, val).map_err(|e| e.to_string())?;
+    fn fit(
+        &self,
+        train: &NormalEpisodes,
+        val: &NormalEpisodes,
+    ) -> Result<Box<dyn Scorer>, MethodError> {
+        let ae = LstmAe::train(self, train, val)?;
         Ok(Box::new(LstmAeScorer(ae)))
     }
 }
 
 impl Scorer for LstmAeScorer {
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
         self.score_prefix(episode, usize::MAX)
     }
 
-    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
-        let e = self
-            .0
-            .prefix_errors(episode, steps)
-            .map_err(|e| e.to_string())?;
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, MethodError> {
+        let e = self.0.prefix_errors(episode, steps)?;
         Ok(e.into_iter()
             .map(|v| if v.is_nan() { f64::NEG_INFINITY } else { -v })
             .collect())

@@ -7,7 +7,7 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::state::{score_steps, standardised_states, Standardiser, StateKind};
-use super::{DetectionMethod, NormalEpisodes, Scorer};
+use super::{DetectionMethod, MethodError, NormalEpisodes, Scorer};
 use crate::dataset::Episode;
 
 /// Mahalanobis baseline configuration.
@@ -31,16 +31,14 @@ pub struct LedoitWolf {
 
 impl LedoitWolf {
     /// Fits on rows of equal length (at least two).
-    pub fn fit(rows: &[Vec<f64>]) -> Result<Self, String> {
+    pub fn fit(rows: &[Vec<f64>]) -> Result<Self, MethodError> {
         let n = rows.len();
         let p = rows.first().map_or(0, Vec::len);
         if n < 2 || p == 0 || rows.iter().any(|r| r.len() != p) {
-            return Err(format!(
-                "Ledoit–Wolf needs ≥ 2 rows of one positive length ({n} rows)"
-            ));
+            return Err(MethodError::LedoitWolfRows(n));
         }
         if rows.iter().flatten().any(|v| !v.is_finite()) {
-            return Err("Ledoit–Wolf: a training value is not finite".into());
+            return Err(MethodError::LedoitWolfNonFinite);
         }
         let x = DMatrix::from_fn(n, p, |i, j| rows[i][j]);
         let location = DVector::from_fn(p, |j, _| x.column(j).mean());
@@ -64,7 +62,7 @@ impl LedoitWolf {
         }
         let precision = cov
             .cholesky()
-            .ok_or("Ledoit–Wolf covariance is not positive definite (constant data?)")?
+            .ok_or(MethodError::LedoitWolfNotPd)?
             .inverse();
         Ok(Self {
             location,
@@ -94,7 +92,7 @@ impl DetectionMethod for MahalanobisConfig {
         &self,
         train: &NormalEpisodes,
         _val: &NormalEpisodes,
-    ) -> Result<Box<dyn Scorer>, String> {
+    ) -> Result<Box<dyn Scorer>, MethodError> {
         let (standardiser, rows) = standardised_states(self.state, train);
         Ok(Box::new(MahalanobisScorer {
             standardiser,
@@ -105,11 +103,11 @@ impl DetectionMethod for MahalanobisConfig {
 }
 
 impl Scorer for MahalanobisScorer {
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
         self.score_prefix(episode, usize::MAX)
     }
 
-    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, MethodError> {
         Ok(score_steps(
             self.state,
             &self.standardiser,

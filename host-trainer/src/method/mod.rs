@@ -13,6 +13,7 @@
 //! A step whose score cannot be computed (a non-finite input) scores −∞: most anomalous.
 
 pub mod avril;
+pub mod error;
 pub mod knn;
 pub mod lstm_ae;
 pub mod mahalanobis;
@@ -24,6 +25,7 @@ use std::ops::Deref;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Episode;
+pub use error::MethodError;
 pub use state::{Standardiser, StateKind};
 
 /// The detectors compared.
@@ -126,12 +128,12 @@ pub struct NormalEpisodes(Vec<Episode>);
 
 impl NormalEpisodes {
     /// Wraps `episodes`, refusing the set if any carries a fault (naming its index and seed).
-    pub fn new(episodes: Vec<Episode>) -> Result<Self, String> {
+    pub fn new(episodes: Vec<Episode>) -> Result<Self, MethodError> {
         match episodes.iter().position(|e| !e.is_normal()) {
-            Some(i) => Err(format!(
-                "episode {i} (seed {}) carries a fault: methods are fitted on normal episodes only",
-                episodes[i].seed
-            )),
+            Some(index) => Err(MethodError::FaultyEpisode {
+                index,
+                seed: episodes[index].seed,
+            }),
             None => Ok(Self(episodes)),
         }
     }
@@ -153,13 +155,13 @@ impl Deref for NormalEpisodes {
 /// A fitted method: scores every step of an episode.
 pub trait Scorer: Send + Sync {
     /// Normality score of every step of `episode` (higher = more normal), one per step.
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String>;
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError>;
 
     /// The scores of the first `steps` steps of `episode` (all of them if it is shorter):
     /// value for value the first `steps` of [`Scorer::score`]. The selection reads only the
     /// first few windows of its edited episodes, so per-step and causal methods compute those
     /// steps alone; the default scores the whole episode.
-    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, MethodError> {
         let mut s = self.score(episode)?;
         s.truncate(steps);
         Ok(s)
@@ -178,7 +180,11 @@ pub trait Scorer: Send + Sync {
 pub trait DetectionMethod: Send + Sync {
     /// Fits on `train`; `val` (disjoint from `train`) is for early stopping where the method
     /// has it. Neither can hold a faulty episode.
-    fn fit(&self, train: &NormalEpisodes, val: &NormalEpisodes) -> Result<Box<dyn Scorer>, String>;
+    fn fit(
+        &self,
+        train: &NormalEpisodes,
+        val: &NormalEpisodes,
+    ) -> Result<Box<dyn Scorer>, MethodError>;
 }
 
 /// `n` indices, or at most `max` of them drawn without replacement with `seed` (sorted);
@@ -205,7 +211,7 @@ mod tests {
         let mut eps = task.normal(3, 0);
         assert!(NormalEpisodes::new(eps.clone()).is_ok());
         eps.push(task.faulty(1, 1..=1, 9).remove(0));
-        let e = NormalEpisodes::new(eps).unwrap_err();
+        let e = NormalEpisodes::new(eps).unwrap_err().to_string();
         assert!(e.contains("episode 3") && e.contains("fault"), "{e}");
     }
 

@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::state::{standardised_states, Standardiser, StateKind};
-use super::{subsample, DetectionMethod, NormalEpisodes, Scorer};
+use super::{subsample, DetectionMethod, MethodError, NormalEpisodes, Scorer};
 use crate::dataset::Episode;
 use crate::ocsvm::{OcSvmConfig, OneClassSvm};
 
@@ -74,12 +74,12 @@ pub struct OcSvmDetector {
 
 impl OcSvmDetector {
     /// Fits on the states of every step of the normal `episodes` (or a seeded subsample).
-    pub fn fit(cfg: &OcSvmSection, episodes: &NormalEpisodes) -> Result<Self, String> {
+    pub fn fit(cfg: &OcSvmSection, episodes: &NormalEpisodes) -> Result<Self, MethodError> {
         let (standardiser, rows) = standardised_states(cfg.state, episodes);
         let keep = subsample(rows.len(), cfg.max_points, cfg.seed);
         let x: Vec<Vec<f64>> = keep.iter().map(|&i| rows[i].clone()).collect();
         Ok(Self {
-            svm: OneClassSvm::fit(&cfg.svm, &x).map_err(|e| e.to_string())?,
+            svm: OneClassSvm::fit(&cfg.svm, &x)?,
             standardiser,
             state: cfg.state,
             reading: cfg.reading,
@@ -115,7 +115,7 @@ impl OcSvmDetector {
 impl OcSvmSection {
     /// One SVM fit read both ways: the detector under the signed reading, then under |f|
     /// (the fit does not read `reading`, so each is what `fit` gives with that reading).
-    pub fn fit_readings(&self, train: &NormalEpisodes) -> Result<[OcSvmDetector; 2], String> {
+    pub fn fit_readings(&self, train: &NormalEpisodes) -> Result<[OcSvmDetector; 2], MethodError> {
         let signed = OcSvmDetector::fit(self, train)?;
         let absolute = OcSvmDetector {
             reading: Reading::Absolute,
@@ -136,17 +136,17 @@ impl DetectionMethod for OcSvmSection {
         &self,
         train: &NormalEpisodes,
         _val: &NormalEpisodes,
-    ) -> Result<Box<dyn Scorer>, String> {
+    ) -> Result<Box<dyn Scorer>, MethodError> {
         Ok(Box::new(OcSvmDetector::fit(self, train)?))
     }
 }
 
 impl Scorer for OcSvmDetector {
-    fn score(&self, episode: &Episode) -> Result<Vec<f64>, String> {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
         Ok(self.episode_scores(episode))
     }
 
-    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, String> {
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, MethodError> {
         Ok(self.prefix_scores(episode, steps))
     }
 

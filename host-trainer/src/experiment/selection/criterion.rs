@@ -80,7 +80,8 @@ fn criterion(
         .episodes
         .iter()
         .map(|e| scorer.score_prefix(e, t_max as usize + window))
-        .collect::<Result<_, _>>()?;
+        .collect::<Result<_, _>>()
+        .map_err(|e| e.to_string())?;
     let mut per_edit = Vec::new();
     for (&edit, episodes) in cfg.selection.edits.iter().zip(&holdout.edited) {
         let edited: Vec<FaultyScores> = episodes
@@ -88,7 +89,9 @@ fn criterion(
             .map(|(t0, e)| {
                 Ok(FaultyScores {
                     injection_step: *t0,
-                    scores: scorer.score_prefix(e, *t0 as usize + window)?,
+                    scores: scorer
+                        .score_prefix(e, *t0 as usize + window)
+                        .map_err(|e| e.to_string())?,
                 })
             })
             .collect::<Result<_, String>>()?;
@@ -140,6 +143,7 @@ pub fn assess_candidate(
     let c = choice.apply(cfg, task, method);
     let run = detection_method(&c, task, method, selection_seed(&c))
         .fit(fit, val)
+        .map_err(|e| e.to_string())
         .and_then(|scorer| criterion(cfg, &*scorer, holdout));
     candidate_result(choice, run)
 }
@@ -165,8 +169,8 @@ pub(super) fn assess_readings(
             [signed, absolute].map(|s| candidate_result(choice, criterion(cfg, &s, holdout)))
         }
         Err(e) => [
-            candidate_result(choice, Err(e.clone())),
-            candidate_result(choice, Err(e)),
+            candidate_result(choice, Err(e.to_string())),
+            candidate_result(choice, Err(e.to_string())),
         ],
     }
 }

@@ -96,8 +96,9 @@ pub fn select_tasks(
             ));
         }
         let (fit, hold) = t.train.split_at(t.train.len() - h);
-        let fit = NormalEpisodes::new(fit.to_vec())?;
-        let hold = Holdout::new(cfg, NormalEpisodes::new(hold.to_vec())?);
+        let fit = NormalEpisodes::new(fit.to_vec()).map_err(|e| e.to_string())?;
+        let hold = NormalEpisodes::new(hold.to_vec()).map_err(|e| e.to_string())?;
+        let hold = Holdout::new(cfg, hold);
         let jobs: Vec<(Method, Choice)> = methods
             .iter()
             .flat_map(|&m| candidates(cfg, t.task, m).into_iter().map(move |c| (m, c)))
