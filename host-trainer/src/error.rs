@@ -1,4 +1,4 @@
-//! Typed errors of host-trainer's data collection and command-line values (the experiment,
+//! Typed errors of host-trainer's data collection, figures and command-line values (the experiment,
 //! config and method modules keep theirs beside them).
 
 use std::path::PathBuf;
@@ -94,6 +94,38 @@ pub enum CollectError {
     /// A set could not be written.
     #[error(transparent)]
     Dataset(#[from] DatasetError),
+}
+
+/// Why a figure was not written (the drawing or the file).
+#[derive(Debug, thiserror::Error)]
+pub enum FigureError {
+    /// No font for the labels.
+    #[error(transparent)]
+    Font(#[from] plotting::FontError),
+    /// plotters failed on the SVG document.
+    #[error("plot: {0:?}")]
+    Svg(#[from] plotting::SvgAreaError),
+    /// plotters failed on the PNG file.
+    #[error("plot: {0:?}")]
+    Png(#[from] plotting::PngAreaError),
+    /// The file could not be written or moved into place.
+    #[error("{}: {error}", path.display())]
+    Write {
+        /// The figure file.
+        path: PathBuf,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+}
+
+impl FigureError {
+    /// A [`FigureError::Write`] of `path`.
+    pub fn write(path: &std::path::Path, error: std::io::Error) -> Self {
+        FigureError::Write {
+            path: path.to_path_buf(),
+            error,
+        }
+    }
 }
 
 /// A command-line number outside what the option accepts.

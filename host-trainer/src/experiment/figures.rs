@@ -14,6 +14,8 @@ use plotters::prelude::*;
 use super::evaluate::{Method, RewardTrace};
 use super::tables::Key;
 use crate::collect::FAULT_KINDS;
+use crate::error::FigureError;
+use plotting::{FontError, PngAreaError, SvgAreaError};
 
 const JOINT_COLOURS: [RGBColor; 3] = [
     RGBColor(31, 119, 180),
@@ -21,18 +23,13 @@ const JOINT_COLOURS: [RGBColor; 3] = [
     RGBColor(44, 160, 44),
 ];
 
-fn font() -> Result<(), String> {
-    static ONCE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    ONCE.get_or_init(|| plotting::load_font(None).map_err(|e| e.to_string()))
-        .clone()
+fn font() -> Result<(), FontError> {
+    static ONCE: std::sync::OnceLock<Result<(), FontError>> = std::sync::OnceLock::new();
+    ONCE.get_or_init(|| plotting::load_font(None)).clone()
 }
 
-fn e2s<E: std::fmt::Debug>(e: E) -> String {
-    format!("plot: {e:?}")
-}
-
-type SvgDraw<'a> = &'a dyn Fn(DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), String>;
-type PngDraw<'a> = &'a dyn Fn(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), String>;
+type SvgDraw<'a> = &'a dyn Fn(DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), SvgAreaError>;
+type PngDraw<'a> = &'a dyn Fn(DrawingArea<BitMapBackend<'_>, Shift>) -> Result<(), PngAreaError>;
 
 /// Draws into `<stem>.svg` and `<stem>.png` (the same drawing on both backends); returns the
 /// files written.
@@ -41,28 +38,28 @@ fn both(
     size: (u32, u32),
     svg: SvgDraw<'_>,
     png: PngDraw<'_>,
-) -> Result<Vec<PathBuf>, String> {
+) -> Result<Vec<PathBuf>, FigureError> {
     font()?;
     let s = stem.with_extension("svg");
     let p = stem.with_extension("png");
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
-        root.fill(&WHITE).map_err(e2s)?;
+        root.fill(&WHITE)?;
         svg(root.clone())?;
-        root.present().map_err(e2s)?;
+        root.present()?;
     }
-    sim_host::atomic_file::write_atomic(&s, text).map_err(|e| format!("{}: {e}", s.display()))?;
+    sim_host::atomic_file::write_atomic(&s, text).map_err(|e| FigureError::write(&s, e))?;
     // plotters encodes the PNG itself, into a path: draw beside the target, then rename, so a
     // reader never sees half a picture.
     let tmp = stem.with_extension(format!("tmp-{}.png", std::process::id()));
     {
         let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-        root.fill(&WHITE).map_err(e2s)?;
+        root.fill(&WHITE)?;
         png(root.clone())?;
-        root.present().map_err(e2s)?;
+        root.present()?;
     }
-    std::fs::rename(&tmp, &p).map_err(|e| format!("{}: {e}", p.display()))?;
+    std::fs::rename(&tmp, &p).map_err(|e| FigureError::write(&p, e))?;
     Ok(vec![s, p])
 }
 
@@ -142,15 +139,14 @@ fn boxes_panel<DB: DrawingBackend>(
     groups: &[(String, RGBColor, Getter<'_>)],
     y: (f32, f32),
     legend: bool,
-) -> Result<(), String> {
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let n = methods.len() as f32;
     let mut chart = ChartBuilder::on(area)
         .caption(title, ("sans-serif", 18))
         .margin(8)
         .x_label_area_size(28)
         .y_label_area_size(44)
-        .build_cartesian_2d(-0.5f32..(n - 0.5), y.0..y.1)
-        .map_err(e2s)?;
+        .build_cartesian_2d(-0.5f32..(n - 0.5), y.0..y.1)?;
     let labels: Vec<&str> = methods.iter().map(|m| m.label()).collect();
     chart
         .configure_mesh()
@@ -167,14 +163,11 @@ fn boxes_panel<DB: DrawingBackend>(
             }
         })
         .y_desc("AUC_a")
-        .draw()
-        .map_err(e2s)?;
-    chart
-        .draw_series(LineSeries::new(
-            [(-0.5f32, 0.5f32), (n - 0.5, 0.5)],
-            BLACK.mix(0.3),
-        ))
-        .map_err(e2s)?;
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        [(-0.5f32, 0.5f32), (n - 0.5, 0.5)],
+        BLACK.mix(0.3),
+    ))?;
     let k = groups.len() as f32;
     let step = 0.8 / k;
     for (gi, (name, colour, get)) in groups.iter().enumerate() {
@@ -211,8 +204,8 @@ fn boxes_panel<DB: DrawingBackend>(
                 st,
             ));
         }
-        chart.draw_series(elems).map_err(e2s)?;
-        let series = chart.draw_series(rects).map_err(e2s)?;
+        chart.draw_series(elems)?;
+        let series = chart.draw_series(rects)?;
         if legend {
             series.label(name.clone()).legend(move |(x, y)| {
                 Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled())
@@ -229,7 +222,7 @@ fn boxes_panel<DB: DrawingBackend>(
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
     at: SeriesLabelPosition,
-) -> Result<(), String> {
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     chart
         .configure_series_labels()
         .position(at)
@@ -237,7 +230,6 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>
         .border_style(BLACK.mix(0.4))
         .label_font(("sans-serif", 13))
         .draw()
-        .map_err(e2s)
 }
 
 /// The tasks present in `v`, in key order.
@@ -247,7 +239,10 @@ fn tasks(v: &Values) -> Vec<String> {
     t
 }
 
-fn fig5<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &Values) -> Result<(), String> {
+fn fig5<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    v: &Values,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let y = y_range(v.values().flatten().copied());
     let names = tasks(v);
     let methods: Vec<Method> = Method::ALL
@@ -285,7 +280,10 @@ fn fig5<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &Values) -> Result<
     Ok(())
 }
 
-fn fig6<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &Values) -> Result<(), String> {
+fn fig6<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    v: &Values,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let methods = [Method::AvrilBeta, Method::AvrilNormal];
     let y = y_range(
         v.iter()
@@ -333,7 +331,7 @@ fn fig6<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, v: &Values) -> Result<
 fn fig3<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     traces: &[(String, RewardTrace)],
-) -> Result<(), String> {
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let panels = root.split_evenly((1, traces.len().max(1)));
     for ((task, tr), area) in traces.iter().zip(panels.iter()) {
         let n = tr.normal.len().max(tr.faulty.len()).max(2);
@@ -362,28 +360,24 @@ fn fig3<DB: DrawingBackend>(
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(50)
-            .build_cartesian_2d(0f64..(n - 1) as f64, (lo - pad)..(hi + pad))
-            .map_err(e2s)?;
+            .build_cartesian_2d(0f64..(n - 1) as f64, (lo - pad)..(hi + pad))?;
         chart
             .configure_mesh()
             .x_desc("control step")
             .y_desc("reward (posterior mean)")
-            .draw()
-            .map_err(e2s)?;
+            .draw()?;
         chart
             .draw_series(LineSeries::new(
                 tr.normal.iter().enumerate().map(|(t, &r)| (t as f64, r)),
                 BLUE.stroke_width(2),
-            ))
-            .map_err(e2s)?
+            ))?
             .label("normal")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLUE.stroke_width(2)));
         chart
             .draw_series(LineSeries::new(
                 tr.faulty.iter().enumerate().map(|(t, &r)| (t as f64, r)),
                 RED.stroke_width(2),
-            ))
-            .map_err(e2s)?
+            ))?
             .label("faulty")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], RED.stroke_width(2)));
         let t0 = f64::from(tr.injection_step);
@@ -393,8 +387,7 @@ fn fig3<DB: DrawingBackend>(
                 5,
                 4,
                 BLACK.mix(0.6).stroke_width(1),
-            ))
-            .map_err(e2s)?
+            ))?
             .label("injection")
             .legend(|(x, y)| PathElement::new([(x, y), (x + 16, y)], BLACK.mix(0.6)));
         draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
@@ -403,7 +396,7 @@ fn fig3<DB: DrawingBackend>(
 }
 
 /// Fig. 5 into `<dir>/fig5_auc_boxplot.{svg,png}`.
-pub fn write_fig5(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, String> {
+pub fn write_fig5(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, FigureError> {
     both(
         &dir.join("fig5_auc_boxplot"),
         (2000, 450 * tasks(v).len().max(1) as u32),
@@ -413,7 +406,7 @@ pub fn write_fig5(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, String> {
 }
 
 /// Fig. 6 into `<dir>/fig6_prior_ablation.{svg,png}`.
-pub fn write_fig6(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, String> {
+pub fn write_fig6(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, FigureError> {
     both(
         &dir.join("fig6_prior_ablation"),
         (500 * tasks(v).len().max(1) as u32, 450),
@@ -423,7 +416,10 @@ pub fn write_fig6(dir: &Path, v: &Values) -> Result<Vec<PathBuf>, String> {
 }
 
 /// Fig. 3 into `<dir>/fig3_reward_trace.{svg,png}`, one panel per task.
-pub fn write_fig3(dir: &Path, traces: &[(String, RewardTrace)]) -> Result<Vec<PathBuf>, String> {
+pub fn write_fig3(
+    dir: &Path,
+    traces: &[(String, RewardTrace)],
+) -> Result<Vec<PathBuf>, FigureError> {
     if traces.is_empty() {
         return Ok(Vec::new());
     }
@@ -457,7 +453,7 @@ fn severity<DB: DrawingBackend>(
     title: &str,
     x_desc: &str,
     panels: &[SeverityPanel],
-) -> Result<(), String> {
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let points = || {
         panels
             .iter()
@@ -480,34 +476,27 @@ fn severity<DB: DrawingBackend>(
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(44)
-            .build_cartesian_2d((lo - pad)..(hi + pad), y.0..y.1)
-            .map_err(e2s)?;
+            .build_cartesian_2d((lo - pad)..(hi + pad), y.0..y.1)?;
         chart
             .configure_mesh()
             .x_desc(x_desc)
             .y_desc("AUC_a")
-            .draw()
-            .map_err(e2s)?;
-        chart
-            .draw_series(LineSeries::new(
-                [(lo - pad, 0.5f32), (hi + pad, 0.5f32)],
-                BLACK.mix(0.3),
-            ))
-            .map_err(e2s)?;
+            .draw()?;
+        chart.draw_series(LineSeries::new(
+            [(lo - pad, 0.5f32), (hi + pad, 0.5f32)],
+            BLACK.mix(0.3),
+        ))?;
         for (m, pts) in &p.curves {
             let colour = method_colour(*m);
             let xy: Vec<(f64, f32)> = pts.iter().map(|&(x, a)| (x, a as f32)).collect();
-            let series = chart
-                .draw_series(LineSeries::new(xy.iter().copied(), colour.stroke_width(2)))
-                .map_err(e2s)?;
+            let series =
+                chart.draw_series(LineSeries::new(xy.iter().copied(), colour.stroke_width(2)))?;
             if i == 0 {
                 series.label(m.label()).legend(move |(x, y)| {
                     PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2))
                 });
             }
-            chart
-                .draw_series(xy.iter().map(|&c| Circle::new(c, 3, colour.filled())))
-                .map_err(e2s)?;
+            chart.draw_series(xy.iter().map(|&c| Circle::new(c, 3, colour.filled())))?;
         }
         if i == 0 {
             draw_legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
@@ -523,7 +512,7 @@ pub fn write_severity(
     title: &str,
     x_desc: &str,
     panels: &[SeverityPanel],
-) -> Result<Vec<PathBuf>, String> {
+) -> Result<Vec<PathBuf>, FigureError> {
     both(
         stem,
         (600 * panels.len().max(1) as u32, 450),
