@@ -24,13 +24,13 @@ pub struct TaskEpisodes<'a> {
     pub val: &'a NormalEpisodes,
 }
 
-/// One unit of the selection's work list: a candidate, a signed OC-SVM candidate with the
-/// |f| candidate that reads the same SVM, or AVRIL candidates that read one training
-/// differently (indices into the task's candidate list).
+/// One unit of the selection's work list (indices into the task's candidate list): a
+/// candidate, or candidates that read one fit differently (a signed OC-SVM candidate with the
+/// |f| one on the same SVM, or AVRIL candidates that differ in their reading only), the first
+/// of them leading.
 enum Unit {
     One(usize),
-    Readings { signed: usize, absolute: usize },
-    AvrilReadings(Vec<usize>),
+    SharedFit(Vec<usize>),
 }
 
 /// The AVRIL candidates of `jobs` grouped by everything but their reading, each group in grid
@@ -106,7 +106,7 @@ pub fn select_tasks(
         prepared.push((fit, hold, jobs));
     }
     // The work list: tasks in order, each task's candidates in grid order, an |f| candidate
-    // folded into the signed one with the same SVM section.
+    // folded into the signed one with the same SVM section, AVRIL readings into the first.
     let mut units: Vec<(usize, Unit)> = Vec::new();
     for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
         let task = tasks[ti].task;
@@ -120,16 +120,14 @@ pub fn select_tasks(
                         == c.apply(cfg, task, Method::OcSvm).ocsvm
             })
         };
-        let pairs: Vec<(usize, usize)> = (0..jobs.len())
-            .filter_map(|i| shared(i).map(|j| (i, j)))
+        let mut groups: Vec<Vec<usize>> = (0..jobs.len())
+            .filter_map(|i| shared(i).map(|j| vec![i, j]))
             .collect();
-        let groups = avril_reading_groups(jobs);
+        groups.extend(avril_reading_groups(jobs));
         for i in 0..jobs.len() {
-            if let Some(&(signed, absolute)) = pairs.iter().find(|p| p.0 == i) {
-                units.push((ti, Unit::Readings { signed, absolute }));
-            } else if let Some(g) = groups.iter().find(|g| g[0] == i) {
-                units.push((ti, Unit::AvrilReadings(g.clone())));
-            } else if !pairs.iter().any(|p| p.1 == i) && !groups.iter().any(|g| g.contains(&i)) {
+            if let Some(g) = groups.iter().find(|g| g[0] == i) {
+                units.push((ti, Unit::SharedFit(g.clone())));
+            } else if !groups.iter().any(|g| g.contains(&i)) {
                 units.push((ti, Unit::One(i)));
             }
         }
@@ -144,14 +142,14 @@ pub fn select_tasks(
                     let (m, c) = &jobs[*i];
                     vec![(*i, assess_candidate(cfg, task, *m, c, fit, val, hold))]
                 }
-                Unit::Readings { signed, absolute } => {
-                    let [s, a] = assess_readings(cfg, task, &jobs[*signed].1, fit, hold);
-                    vec![(*signed, s), (*absolute, a)]
-                }
-                Unit::AvrilReadings(group) => {
-                    let method = jobs[group[0]].0;
-                    let choices: Vec<&Choice> = group.iter().map(|&i| &jobs[i].1).collect();
-                    let rs = assess_avril_readings(cfg, task, method, &choices, fit, val, hold);
+                Unit::SharedFit(group) => {
+                    let (method, lead) = &jobs[group[0]];
+                    let rs = if *method == Method::OcSvm {
+                        assess_readings(cfg, task, lead, fit, hold).to_vec()
+                    } else {
+                        let choices: Vec<&Choice> = group.iter().map(|&i| &jobs[i].1).collect();
+                        assess_avril_readings(cfg, task, *method, &choices, fit, val, hold)
+                    };
                     group.iter().copied().zip(rs).collect()
                 }
             };
