@@ -325,11 +325,19 @@ impl AvrilModel {
 
     /// R_AVRIL (the posterior mean) of raw inputs (observations or states, as `state()`).
     pub fn rewards<R: AsRef<[f32]>>(&self, obs: &[R]) -> Result<Vec<f32>> {
+        self.read_rows(obs, RewardReading::Mean)
+    }
+
+    /// `reading` of the posterior of raw inputs, one f32 per row.
+    fn read_rows<R: AsRef<[f32]>>(&self, obs: &[R], reading: RewardReading) -> Result<Vec<f32>> {
         if obs.is_empty() {
             return Ok(Vec::new());
         }
         let x = self.observations_tensor(obs)?;
-        self.posterior(&x)?.mean()?.to_dtype(DType::F32)?.to_vec1()
+        self.posterior(&x)?
+            .read(reading)?
+            .to_dtype(DType::F32)?
+            .to_vec1()
     }
 
     /// R_AVRIL at every step of an episode, as f64 (the per-step score of `metrics`).
@@ -344,16 +352,7 @@ impl AvrilModel {
         episode: &crate::dataset::Episode,
         reading: RewardReading,
     ) -> Result<Vec<f64>> {
-        let states = self.state.states(episode);
-        if states.is_empty() {
-            return Ok(Vec::new());
-        }
-        let x = self.observations_tensor(&states)?;
-        let v: Vec<f32> = self
-            .posterior(&x)?
-            .read(reading)?
-            .to_dtype(DType::F32)?
-            .to_vec1()?;
+        let v = self.read_rows(&self.state.states(episode), reading)?;
         Ok(v.into_iter().map(f64::from).collect())
     }
 
