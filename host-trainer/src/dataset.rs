@@ -99,8 +99,30 @@ pub enum DatasetError {
         /// Position in the set.
         index: usize,
         /// What is wrong.
-        reason: String,
+        reason: EpisodeError,
     },
+}
+
+/// What is inconsistent in an episode.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum EpisodeError {
+    /// Observations and actions differ in number.
+    #[error("{observations} observations but {actions} actions")]
+    Lengths {
+        /// Observations.
+        observations: usize,
+        /// Actions.
+        actions: usize,
+    },
+    /// An action value outside 0..3 at this step.
+    #[error("action at step {0} is outside 0..3")]
+    Action(usize),
+    /// A non-finite observation at this step.
+    #[error("observation at step {0} is not finite")]
+    NonFinite(usize),
+    /// The faulty joints are not a non-empty subset of the arm's.
+    #[error("faulty joints {0:?} not a non-empty subset of 0..7")]
+    Joints(Vec<u8>),
 }
 
 impl From<sim_host::dataset::DatasetError> for DatasetError {
@@ -186,30 +208,26 @@ impl Episode {
     }
 
     /// Checks equal lengths, actions in 0..3, finite observations, faulty joints in 0..7.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), EpisodeError> {
         if self.exo.len() != self.actions.len() {
-            return Err(format!(
-                "{} observations but {} actions",
-                self.exo.len(),
-                self.actions.len()
-            ));
+            return Err(EpisodeError::Lengths {
+                observations: self.exo.len(),
+                actions: self.actions.len(),
+            });
         }
         if let Some(t) = self.actions.iter().position(|a| a.iter().any(|&d| d > 2)) {
-            return Err(format!("action at step {t} is outside 0..3"));
+            return Err(EpisodeError::Action(t));
         }
         if let Some(t) = self
             .exo
             .iter()
             .position(|o| o.iter().any(|v| !v.is_finite()))
         {
-            return Err(format!("observation at step {t} is not finite"));
+            return Err(EpisodeError::NonFinite(t));
         }
         if let Some(f) = &self.fault {
             if f.joints.is_empty() || f.joints.iter().any(|&j| usize::from(j) >= N_JOINTS) {
-                return Err(format!(
-                    "faulty joints {:?} not a non-empty subset of 0..7",
-                    f.joints
-                ));
+                return Err(EpisodeError::Joints(f.joints.clone()));
             }
         }
         Ok(())

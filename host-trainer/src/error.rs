@@ -1,9 +1,9 @@
-//! Typed errors of host-trainer's data collection, figures and command-line values (the experiment,
-//! config and method modules keep theirs beside them).
+//! Typed errors of host-trainer's configurations, data collection, figures and command-line
+//! values (the experiment and method modules keep theirs beside them).
 
 use std::path::PathBuf;
 
-use sim_host::{ConfigError, FaultError, FaultKind, PoolError};
+use sim_host::{ConfigError as EnvConfigError, FaultError, FaultKind, PoolError};
 
 use crate::dataset::DatasetError;
 
@@ -42,7 +42,7 @@ pub enum ControllerError {
     },
     /// The environment config is invalid.
     #[error(transparent)]
-    Env(#[from] ConfigError),
+    Env(#[from] EnvConfigError),
 }
 
 /// Why collecting or writing a task's episode sets failed.
@@ -84,7 +84,7 @@ pub enum CollectError {
     Fault(#[from] FaultError),
     /// The environment config is invalid.
     #[error(transparent)]
-    Env(#[from] ConfigError),
+    Env(#[from] EnvConfigError),
     /// The controller cannot be built.
     #[error(transparent)]
     Controller(#[from] ControllerError),
@@ -154,4 +154,69 @@ pub enum ArgError {
     /// Not a number.
     #[error(transparent)]
     Float(#[from] std::num::ParseFloatError),
+}
+
+/// Why a configuration (AVRIL, SAC, pipeline, sweep, ablation variants) was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read {}: {error}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// The text is not TOML of the configuration's shape; `what` names the configuration.
+    #[error("{what}: {error}")]
+    Parse {
+        /// `AVRIL config`, `config`, `sweep config`, …
+        what: String,
+        /// toml's message (line, column, key); boxed, it is large.
+        error: Box<toml::de::Error>,
+    },
+    /// The configuration could not be written as TOML (to merge keys over it).
+    #[error(transparent)]
+    Serialise(#[from] toml::ser::Error),
+    /// A value outside its domain: the message names the key and the rule.
+    #[error("{0}")]
+    Domain(String),
+    /// An AVRIL reading no device blob computes (a blob's head gives the posterior mean).
+    #[error(
+        "AVRIL reading '{}' has no device form (a blob scores the posterior mean): no blob is \
+         exported for it",
+        .0.name()
+    )]
+    NoDeviceForm(crate::avril::RewardReading),
+    /// A configuration file was refused; the file is named first.
+    #[error("{}: {error}", path.display())]
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        error: Box<ConfigError>,
+    },
+}
+
+impl ConfigError {
+    /// A [`ConfigError::Domain`] with `message`.
+    pub fn domain(message: impl Into<String>) -> Self {
+        ConfigError::Domain(message.into())
+    }
+
+    /// A [`ConfigError::Parse`] of the configuration `what`.
+    pub fn parse(what: impl Into<String>, error: toml::de::Error) -> Self {
+        ConfigError::Parse {
+            what: what.into(),
+            error: Box::new(error),
+        }
+    }
+
+    /// This error, of the file `path`.
+    pub fn in_file(self, path: &std::path::Path) -> Self {
+        ConfigError::InFile {
+            path: path.to_path_buf(),
+            error: Box::new(self),
+        }
+    }
 }

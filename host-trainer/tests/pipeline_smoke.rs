@@ -172,7 +172,9 @@ fn pipeline_sim_tiny() {
     let normal = std::fs::read(dir.join("data/door_normal.safetensors")).unwrap();
     let mut other = cfg.clone();
     other.collect.seed = 7;
-    let err = run_pipeline(&other, &[Task::Door], &dir, None, false, false).unwrap_err();
+    let err = run_pipeline(&other, &[Task::Door], &dir, None, false, false)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("refusing to overwrite")
             && err.contains("door_normal.safetensors")
@@ -266,10 +268,12 @@ fn slices_merge_into_the_single_run() {
     let o = run_experiment(&other, &data, Vec::new(), &od, false).unwrap();
     write_outcome(&o, &od).unwrap();
     let e = host_trainer::experiment::run::merge_runs(&[dirs[1].clone(), od.clone()], &out)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("another configuration"), "{e}");
     let e = host_trainer::experiment::run::merge_runs(&[dirs[1].clone(), dirs[1].clone()], &out)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("twice"), "{e}");
     for d in dirs.iter().chain([&whole_dir, &out, &od]) {
         let _ = std::fs::remove_dir_all(d);

@@ -35,11 +35,17 @@ fn config_defaults_roundtrip_and_errors() {
     );
     let back = SacConfig::from_toml_str(&d.to_toml_string()).unwrap();
     assert_eq!(back, d);
-    let e = SacConfig::from_toml_str("gamma = 1.5").unwrap_err();
+    let e = SacConfig::from_toml_str("gamma = 1.5")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("gamma"), "{e}");
-    let e = SacConfig::from_toml_str("gama = 0.9").unwrap_err();
+    let e = SacConfig::from_toml_str("gama = 0.9")
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("gama"), "{e}");
-    let e = SacConfig::from_file(std::path::Path::new("/nonexistent/sac.toml")).unwrap_err();
+    let e = SacConfig::from_file(std::path::Path::new("/nonexistent/sac.toml"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("cannot read"), "{e}");
     for f in [
         "sac.toml",

@@ -37,6 +37,9 @@ pub enum CheckpointError {
     /// The file is not an AVRIL checkpoint of this version, or its content is inconsistent.
     #[error("bad AVRIL checkpoint: {0}")]
     Format(String),
+    /// The checkpoint's AVRIL configuration is refused.
+    #[error("bad AVRIL checkpoint: {0}")]
+    Config(crate::error::ConfigError),
     /// A tensor operation failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
@@ -114,7 +117,7 @@ pub fn from_bytes(bytes: &[u8]) -> Result<(AvrilModel, AvrilConfig), CheckpointE
         info.get("config")
             .ok_or_else(|| CheckpointError::Format("metadata 'config' is missing".into()))?,
     )
-    .map_err(CheckpointError::Format)?;
+    .map_err(CheckpointError::Config)?;
     let st = SafeTensors::deserialize(bytes)?;
     let read = |name: &str, shape: &[usize]| -> Result<Vec<f32>, CheckpointError> {
         let t = st

@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::ConfigError;
+
 /// The reward prior p(R), which also fixes the surrogate family q_φ.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -69,14 +71,10 @@ impl RewardReading {
 
     /// `Ok` if a device blob computes this reading (the blob's head gives the posterior mean
     /// only), else why not: a blob that silently scored another value would be miscalibrated.
-    pub fn check_device(&self) -> Result<(), String> {
+    pub fn check_device(&self) -> Result<(), ConfigError> {
         match self {
             RewardReading::Mean => Ok(()),
-            other => Err(format!(
-                "AVRIL reading '{}' has no device form (a blob scores the posterior mean): \
-                 no blob is exported for it",
-                other.name()
-            )),
+            other => Err(ConfigError::NoDeviceForm(*other)),
         }
     }
 
@@ -216,16 +214,19 @@ impl AvrilConfig {
     }
 
     /// Parses and validates a TOML configuration; missing keys take the defaults.
-    pub fn from_toml_str(text: &str) -> Result<Self, String> {
-        let cfg: Self = toml::from_str(text).map_err(|e| format!("AVRIL config: {e}"))?;
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::parse("AVRIL config", e))?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Reads, parses and validates a TOML configuration file.
-    pub fn from_toml_file(path: &std::path::Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-        Self::from_toml_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_toml_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        Self::from_toml_str(&text).map_err(|e| e.in_file(path))
     }
 
     /// The configuration as TOML.
@@ -234,23 +235,23 @@ impl AvrilConfig {
     }
 
     /// Checks every value is in its domain, naming the first that is not.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let positive = |name: &str, v: f64| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!(
+                Err(ConfigError::domain(format!(
                     "AVRIL config: {name} must be finite and > 0, got {v}"
-                ))
+                )))
             }
         };
         let non_negative = |name: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(format!(
+                Err(ConfigError::domain(format!(
                     "AVRIL config: {name} must be finite and ≥ 0, got {v}"
-                ))
+                )))
             }
         };
         match self.prior {
@@ -260,9 +261,9 @@ impl AvrilConfig {
             }
             Prior::Normal { mean, sd } => {
                 if !mean.is_finite() {
-                    return Err(format!(
+                    return Err(ConfigError::domain(format!(
                         "AVRIL config: prior.mean must be finite, got {mean}"
-                    ));
+                    )));
                 }
                 positive("prior.sd", sd)?;
             }
@@ -276,57 +277,57 @@ impl AvrilConfig {
         positive("contrast_noise", self.contrast_noise)?;
         if let Some(m) = self.contrast_noise_min {
             if !(m > 0.0 && m < self.contrast_noise) {
-                return Err(format!(
+                return Err(ConfigError::domain(format!(
                     "AVRIL config: contrast_noise_min must be in (0, contrast_noise = {}), got {m}",
                     self.contrast_noise
-                ));
+                )));
             }
         }
         let f = self.contrast_motion_shuffle;
         if !(0.0..=1.0).contains(&f) {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "AVRIL config: contrast_motion_shuffle must be in [0, 1], got {f}"
-            ));
+            )));
         }
         if f > 0.0 && self.state != crate::method::StateKind::ObservationDelta {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "AVRIL config: contrast_motion_shuffle = {f} needs state = \"observation_delta\" \
                  (the observation alone has no motion to shuffle)"
-            ));
+            )));
         }
         positive("learning_rate", self.learning_rate)?;
         non_negative("weight_decay", self.weight_decay)?;
         non_negative("min_delta", self.min_delta)?;
         if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "AVRIL config: hidden must list ≥ 1 non-zero widths, got {:?}",
                 self.hidden
-            ));
+            )));
         }
         if let Some(w) = self
             .hidden
             .iter()
             .find(|&&w| w > detector_core::capacity::MAX_LAYER_WIDTH)
         {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "AVRIL config: hidden width {w} exceeds the device's MAX_LAYER_WIDTH {}",
                 detector_core::capacity::MAX_LAYER_WIDTH
-            ));
+            )));
         }
         if self.hidden.len() + 1 > detector_core::capacity::MAX_LAYERS {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "AVRIL config: {} hidden layers exceed the device's MAX_LAYERS {} (with the output)",
                 self.hidden.len(),
                 detector_core::capacity::MAX_LAYERS
-            ));
+            )));
         }
         if self.batch_size < 2 {
-            return Err(
-                "AVRIL config: batch_size must be ≥ 2 (the regulariser needs a variance)".into(),
-            );
+            return Err(ConfigError::domain(
+                "AVRIL config: batch_size must be ≥ 2 (the regulariser needs a variance)",
+            ));
         }
         if self.max_epochs == 0 {
-            return Err("AVRIL config: max_epochs must be ≥ 1".into());
+            return Err(ConfigError::domain("AVRIL config: max_epochs must be ≥ 1"));
         }
         Ok(())
     }
@@ -369,19 +370,29 @@ mod tests {
 
     #[test]
     fn bad_configs_are_refused_with_the_field_named() {
-        let err = AvrilConfig::from_toml_str("lambda = -1.0").unwrap_err();
+        let err = AvrilConfig::from_toml_str("lambda = -1.0")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("lambda"), "{err}");
-        let err =
-            AvrilConfig::from_toml_str("[prior]\nkind = \"beta\"\na = 0.0\nb = 1.0").unwrap_err();
+        let err = AvrilConfig::from_toml_str("[prior]\nkind = \"beta\"\na = 0.0\nb = 1.0")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("prior.a"), "{err}");
-        let err = AvrilConfig::from_toml_str("batch_size = 1").unwrap_err();
+        let err = AvrilConfig::from_toml_str("batch_size = 1")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("batch_size"), "{err}");
-        let err = AvrilConfig::from_toml_str("lamda = 0.5").unwrap_err();
+        let err = AvrilConfig::from_toml_str("lamda = 0.5")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("lamda"), "{err}");
         let err = AvrilConfig::from_toml_file(std::path::Path::new("/nonexistent/avril.toml"))
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("/nonexistent/avril.toml"), "{err}");
-        let err = AvrilConfig::from_toml_str("hidden = [64, 4096]").unwrap_err();
+        let err = AvrilConfig::from_toml_str("hidden = [64, 4096]")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("MAX_LAYER_WIDTH"), "{err}");
     }
 }

@@ -22,8 +22,8 @@ use crate::method::StateKind;
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
     /// The configuration is invalid.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] crate::error::ConfigError),
     /// A faulty episode was passed: AVRIL learns from normal operation only.
     #[error(
         "{set} episode {index} carries a fault: training and validation use normal episodes only"
@@ -42,7 +42,7 @@ pub enum TrainError {
         /// Position in that set.
         index: usize,
         /// What is wrong.
-        reason: String,
+        reason: crate::dataset::EpisodeError,
     },
     /// A split has fewer than two transitions.
     #[error("the {0} set has fewer than 2 transitions")]
@@ -566,7 +566,11 @@ mod tests {
             contrast_motion_shuffle: 0.5,
             ..AvrilConfig::default()
         };
-        assert!(cfg.validate().unwrap_err().contains("observation_delta"));
+        assert!(cfg
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("observation_delta"));
         let cfg = AvrilConfig {
             state: crate::method::StateKind::ObservationDelta,
             ..cfg
@@ -576,7 +580,7 @@ mod tests {
             contrast_motion_shuffle: 1.5,
             ..cfg
         };
-        assert!(cfg.validate().unwrap_err().contains("[0, 1]"));
+        assert!(cfg.validate().unwrap_err().to_string().contains("[0, 1]"));
     }
 
     fn quick_cfg() -> AvrilConfig {

@@ -55,11 +55,10 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
         args.rounds,
         args.threads,
     )?;
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     let text = std::fs::read_to_string(&args.variants)
         .with_context(|| format!("reading {}", args.variants.display()))?;
     let mut file = VariantFile::from_toml_str(&text, &cfg)
-        .map_err(anyhow::Error::msg)
         .with_context(|| format!("in {}", args.variants.display()))?;
     if !args.only.is_empty() {
         file.variant
@@ -79,8 +78,7 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
     let data = tasks
         .iter()
         .map(|&t| prepare_task(&cfg, t, &args.data, true).map(|(d, _)| d))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(anyhow::Error::msg)?;
+        .collect::<Result<Vec<_>, _>>()?;
     let jobs: Vec<(usize, usize, usize)> = (0..cfg.protocol.rounds)
         .flat_map(|r| {
             let nv = file.variant.len();
@@ -89,17 +87,15 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
         .collect();
     let bar = host_trainer::progress::bar(jobs.len() as u64, "ablation", "trainings", true);
     let pool = host_trainer::collect::thread_pool(cfg.protocol.threads)?;
-    let entries: Vec<AblationEntry> = pool
-        .install(|| {
-            jobs.par_iter()
-                .map(|&(r, t, v)| {
-                    let e = ablation::run_variant(&cfg, &file.variant[v], &data[t], r)?;
-                    bar.inc(1);
-                    Ok(e)
-                })
-                .collect::<Result<_, String>>()
-        })
-        .map_err(anyhow::Error::msg)?;
+    let entries: Vec<AblationEntry> = pool.install(|| {
+        jobs.par_iter()
+            .map(|&(r, t, v)| {
+                let e = ablation::run_variant(&cfg, &file.variant[v], &data[t], r)?;
+                bar.inc(1);
+                Ok(e)
+            })
+            .collect::<Result<_, host_trainer::experiment::ExperimentError>>()
+    })?;
     bar.finish_and_clear();
     let rows = ablation::summarise(&entries, &file.variant);
     let md = ablation::markdown(&rows);

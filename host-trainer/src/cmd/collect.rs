@@ -85,8 +85,8 @@ pub fn run(args: CollectArgs) -> anyhow::Result<()> {
             cfg.controller,
             cfg.seed
         );
-        let data = collect_task(&cfg).map_err(anyhow::Error::msg)?;
-        let summary = write_task(&cfg, &data, &args.out).map_err(anyhow::Error::msg)?;
+        let data = collect_task(&cfg)?;
+        let summary = write_task(&cfg, &data, &args.out)?;
         for s in &summary.sets {
             eprintln!(
                 "  {:<18} {} kept, {} attempts, {} failed, {:.1} episodes/s -> {}",

@@ -89,7 +89,6 @@ pub fn resolve_config(
             let text =
                 std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
             PipelineConfig::merge_toml(&base, &text)
-                .map_err(anyhow::Error::msg)
                 .with_context(|| format!("in {}", p.display()))?
         }
         None => base,
@@ -130,7 +129,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
     if !args.faults.is_empty() {
         cfg.collect.faults = args.faults.clone();
     }
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     if args.print_config {
         print!("{}", cfg.to_toml_string());
         return Ok(());
@@ -167,8 +166,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
             &run_dir,
             args.data.as_deref(),
             true,
-        )
-        .map_err(anyhow::Error::msg)?;
+        )?;
         println!(
             "{}",
             host_trainer::experiment::run::selection_report(&selection)
@@ -190,8 +188,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         args.data.as_deref(),
         true,
         args.resume,
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     let text = host_trainer::experiment::run::report(&outcome);
     println!("{text}");
     println!(
@@ -224,8 +221,7 @@ pub struct MergeArgs {
 
 /// Runs `merge`.
 pub fn merge(args: MergeArgs) -> anyhow::Result<()> {
-    let o = host_trainer::experiment::run::merge_runs(&args.runs, &args.out)
-        .map_err(anyhow::Error::msg)?;
+    let o = host_trainer::experiment::run::merge_runs(&args.runs, &args.out)?;
     println!("{}", host_trainer::experiment::run::report(&o));
     println!(
         "{} rounds from {} runs; results in {}",

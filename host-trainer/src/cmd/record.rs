@@ -91,15 +91,13 @@ pub fn run(a: RecordArgs) -> anyhow::Result<()> {
         env_cfg.horizon = h;
     }
     a.sensor.configure(&mut env_cfg);
-    env_cfg.validate().map_err(anyhow::Error::msg)?;
-    let mut env = Env::new(env_cfg.clone()).map_err(anyhow::Error::msg)?;
-    let mut controller =
-        make_controller(a.controller, task, &a.models).map_err(anyhow::Error::msg)?;
+    env_cfg.validate()?;
+    let mut env = Env::new(env_cfg.clone())?;
+    let mut controller = make_controller(a.controller, task, &a.models)?;
     let mut records = Vec::with_capacity(a.episodes);
     for i in 0..a.episodes {
         let seed = a.seed.wrapping_add(i as u64);
         let rec = run_one(&mut env, controller.as_mut(), seed, fault.clone())
-            .map_err(anyhow::Error::msg)
             .with_context(|| format!("episode of seed {seed}"))?;
         let line = serde_json::json!({
             "seed": seed,

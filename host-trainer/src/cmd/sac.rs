@@ -141,7 +141,7 @@ fn bench(a: BenchArgs) -> Result<()> {
         batch_size: a.batch_size,
         ..SacConfig::default()
     };
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     let mut agent = Sac::new(&cfg, a.obs_dim, a.act_dim)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let mut buf = sac::ReplayBuffer::new(4096, a.obs_dim, a.act_dim);
@@ -180,7 +180,7 @@ fn bench(a: BenchArgs) -> Result<()> {
 
 fn load_config(path: Option<&PathBuf>) -> Result<SacConfig> {
     match path {
-        Some(p) => SacConfig::from_file(p).map_err(anyhow::Error::msg),
+        Some(p) => Ok(SacConfig::from_file(p)?),
         None => Ok(SacConfig::default()),
     }
 }
@@ -199,7 +199,7 @@ pub fn pendulum_config(steps: usize, seed: u64) -> SacConfig {
 
 fn pendulum(a: PendulumArgs) -> Result<()> {
     let mut cfg = match &a.config {
-        Some(p) => SacConfig::from_file(p).map_err(anyhow::Error::msg)?,
+        Some(p) => SacConfig::from_file(p)?,
         None => pendulum_config(a.steps, a.seed),
     };
     cfg.total_steps = a.steps;
@@ -271,13 +271,12 @@ fn train(a: TrainArgs) -> Result<()> {
     if a.resume {
         let saved = run_dir.join("config.toml");
         cfg = SacConfig::from_file(&saved)
-            .map_err(anyhow::Error::msg)
             .with_context(|| format!("--resume needs the run's {}", saved.display()))?;
     }
     if let Some(n) = a.total_steps {
         cfg.total_steps = n;
     }
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     let env_cfg = env_config(task, cfg.horizon);
     let mut env = SimEnv::new(env_cfg.clone())?;
     let mut eval_env = SimEnv::new(env_cfg.clone())?;

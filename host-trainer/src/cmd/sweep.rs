@@ -39,9 +39,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
     let start = Instant::now();
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("reading {}", args.config.display()))?;
-    let sweep = SweepConfig::from_toml(&text)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("in {}", args.config.display()))?;
+    let sweep =
+        SweepConfig::from_toml(&text).with_context(|| format!("in {}", args.config.display()))?;
     let outcome = run_sweep(
         &sweep,
         &SweepRequest {
@@ -51,8 +50,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
             threads: args.threads,
             progress: true,
         },
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     println!("{}", report(&outcome));
     println!(
         "wall time {:.0} s; sweep.csv and the figures in {}",

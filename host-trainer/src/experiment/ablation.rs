@@ -14,10 +14,12 @@ use serde::{Deserialize, Serialize};
 use sim_host::{FaultKind, Task};
 
 use super::config::{merge, PipelineConfig};
+use super::error::ExperimentError;
 use super::evaluate::{assess, run_method, split, Method, TaskData};
 use super::tables::Stats;
 use crate::avril::Prior;
 use crate::csv_text::{self, Fixed, Quoted};
+use crate::error::ConfigError;
 use crate::stats;
 
 /// One variant: a name and the overrides of the pipeline's AVRIL section.
@@ -40,10 +42,11 @@ pub struct VariantFile {
 
 impl VariantFile {
     /// Parses a variant file and checks every variant resolves to a valid configuration.
-    pub fn from_toml_str(text: &str, base: &PipelineConfig) -> Result<Self, String> {
-        let f: VariantFile = toml::from_str(text).map_err(|e| format!("variant file: {e}"))?;
+    pub fn from_toml_str(text: &str, base: &PipelineConfig) -> Result<Self, ExperimentError> {
+        let f: VariantFile =
+            toml::from_str(text).map_err(|e| ConfigError::parse("variant file", e))?;
         if f.variant.is_empty() {
-            return Err("variant file: no [[variant]] table".into());
+            return Err(ConfigError::domain("variant file: no [[variant]] table").into());
         }
         for v in &f.variant {
             v.apply(base)?;
@@ -54,7 +57,7 @@ impl VariantFile {
 
 impl Variant {
     /// The pipeline configuration with this variant's overrides applied.
-    pub fn apply(&self, base: &PipelineConfig) -> Result<PipelineConfig, String> {
+    pub fn apply(&self, base: &PipelineConfig) -> Result<PipelineConfig, ExperimentError> {
         let mut train = self.overrides.clone();
         let mut avril = toml::Table::new();
         for key in ["door_prior", "lift_prior"] {
@@ -65,13 +68,19 @@ impl Variant {
         avril.insert("train".into(), toml::Value::Table(train));
         let mut over = toml::Table::new();
         over.insert("avril".into(), toml::Value::Table(avril));
-        let mut value = toml::Value::try_from(base).map_err(|e| e.to_string())?;
+        let mut value = toml::Value::try_from(base).map_err(ConfigError::from)?;
         merge(&mut value, toml::Value::Table(over));
-        let cfg: PipelineConfig = value
-            .try_into()
-            .map_err(|e| format!("variant {:?}: {e}", self.name))?;
-        cfg.validate()
-            .map_err(|e| format!("variant {:?}: {e}", self.name))?;
+        let cfg: PipelineConfig =
+            value
+                .try_into()
+                .map_err(|error| ExperimentError::VariantShape {
+                    name: self.name.clone(),
+                    error: Box::new(error),
+                })?;
+        cfg.validate().map_err(|error| ExperimentError::Variant {
+            name: self.name.clone(),
+            error,
+        })?;
         Ok(cfg)
     }
 }
@@ -121,7 +130,7 @@ pub fn run_variant(
     variant: &Variant,
     data: &TaskData,
     round: usize,
-) -> Result<AblationEntry, String> {
+) -> Result<AblationEntry, ExperimentError> {
     let vcfg = variant.apply(cfg)?;
     let sp = split(&vcfg, data.normal.len(), round)?;
     let method = match task_prior(&vcfg, data.task) {
@@ -294,10 +303,12 @@ mod tests {
     fn bad_variants_are_named() {
         let base = PipelineConfig::quick();
         let e = VariantFile::from_toml_str("[[variant]]\nname = \"x\"\ngama = 1.0\n", &base)
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("\"x\""), "{e}");
         let e = VariantFile::from_toml_str("[[variant]]\nname = \"y\"\npsi = -1.0\n", &base)
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("psi"), "{e}");
         assert!(VariantFile::from_toml_str("", &base).is_err());
     }

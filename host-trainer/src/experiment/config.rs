@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::avril::{AvrilConfig, Prior};
 use crate::collect::ControllerKind;
+use crate::error::ConfigError;
 use crate::lstm_ae::LstmAeConfig;
 use crate::method::knn::KnnConfig;
 use crate::method::mahalanobis::MahalanobisConfig;
@@ -282,13 +283,14 @@ impl PipelineConfig {
     }
 
     /// `base` with the keys of the TOML `text` merged over it (tables merge key by key).
-    pub fn merge_toml(base: &Self, text: &str) -> Result<Self, String> {
-        let over: toml::Table = toml::from_str(text).map_err(|e| format!("config: {e}"))?;
-        let mut value = toml::Value::try_from(base).map_err(|e| e.to_string())?;
+    pub fn merge_toml(base: &Self, text: &str) -> Result<Self, ConfigError> {
+        let over: toml::Table =
+            toml::from_str(text).map_err(|e| ConfigError::parse("config", e))?;
+        let mut value = toml::Value::try_from(base)?;
         merge(&mut value, toml::Value::Table(over));
         let cfg: Self = value
             .try_into()
-            .map_err(|e: toml::de::Error| format!("config: {e}"))?;
+            .map_err(|e| ConfigError::parse("config", e))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -299,42 +301,48 @@ impl PipelineConfig {
     }
 
     /// Checks the protocol fits the data and every section is in its domain.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let p = &self.protocol;
         if self.collect.episodes == 0 {
-            return Err("collect.episodes must be at least 1".into());
+            return Err(ConfigError::domain("collect.episodes must be at least 1"));
         }
         if p.rounds == 0 || p.threads == 0 || p.window == 0 {
-            return Err("protocol.rounds, threads and window must be at least 1".into());
+            return Err(ConfigError::domain(
+                "protocol.rounds, threads and window must be at least 1",
+            ));
         }
         if p.val_episodes == 0 || p.val_episodes >= p.train_episodes {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "protocol.val_episodes ({}) must be in 1..train_episodes ({})",
                 p.val_episodes, p.train_episodes
-            ));
+            )));
         }
         if p.eval_episodes == 0 || p.train_episodes + p.eval_episodes > self.collect.episodes {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "train_episodes + eval_episodes ({} + {}) exceed the {} normal episodes",
                 p.train_episodes, p.eval_episodes, self.collect.episodes
-            ));
+            )));
         }
         if p.latest_injection == 0 {
-            return Err("protocol.latest_injection must be at least 1".into());
+            return Err(ConfigError::domain(
+                "protocol.latest_injection must be at least 1",
+            ));
         }
         let faults = &self.collect.faults;
         if faults.is_empty() {
-            return Err("collect.faults must name at least one fault kind".into());
+            return Err(ConfigError::domain(
+                "collect.faults must name at least one fault kind",
+            ));
         }
         if let Some(k) = faults
             .iter()
             .find(|&&k| k == sim_host::FaultKind::SensorDropout)
         {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "collect.faults: {} leaves a node silent: the monitor reports it as degraded \
                  (its link check), there is no reward to score",
                 k.name()
-            ));
+            )));
         }
         for (key, list) in [
             ("faults", faults),
@@ -345,18 +353,18 @@ impl PipelineConfig {
                 .enumerate()
                 .find(|(i, k)| list[..*i].contains(k))
             {
-                return Err(format!(
+                return Err(ConfigError::domain(format!(
                     "collect.{key} lists {} twice (entry {})",
                     k.name(),
                     i + 1
-                ));
+                )));
             }
         }
         let params = &self.collect.params;
         for &k in faults {
             params
                 .check(k)
-                .map_err(|e| format!("collect.params ({}): {e}", k.name()))?;
+                .map_err(|e| ConfigError::domain(format!("collect.params ({}): {e}", k.name())))?;
         }
         let unread = faults
             .iter()
@@ -364,35 +372,41 @@ impl PipelineConfig {
             .reduce(|a, b| a.into_iter().filter(|n| b.contains(n)).collect())
             .unwrap_or_default();
         if !unread.is_empty() {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "collect.params: no configured fault kind reads {}",
                 unread.join(", ")
-            ));
+            )));
         }
         if !(self.alarm.false_alarm_rate > 0.0 && self.alarm.false_alarm_rate < 1.0) {
-            return Err("alarm.false_alarm_rate must be in (0, 1)".into());
+            return Err(ConfigError::domain(
+                "alarm.false_alarm_rate must be in (0, 1)",
+            ));
         }
         if self.alarm.horizon == 0 {
-            return Err("alarm.horizon must be at least 1".into());
+            return Err(ConfigError::domain("alarm.horizon must be at least 1"));
         }
         if self.ocsvm.max_points < 2 || self.ocsvm_rbf.max_points < 2 {
-            return Err("ocsvm.max_points and ocsvm_rbf.max_points must be at least 2".into());
+            return Err(ConfigError::domain(
+                "ocsvm.max_points and ocsvm_rbf.max_points must be at least 2",
+            ));
         }
         if self.knn.k == 0 {
-            return Err("knn.k must be at least 1".into());
+            return Err(ConfigError::domain("knn.k must be at least 1"));
         }
         self.selection.validate()?;
         if self.selection.enabled
             && self.selection.holdout_episodes + 2 > p.train_episodes - p.val_episodes
         {
-            return Err(format!(
+            return Err(ConfigError::domain(format!(
                 "selection.holdout_episodes ({}) must leave at least 2 of the {} training episodes",
                 self.selection.holdout_episodes,
                 p.train_episodes - p.val_episodes
-            ));
+            )));
         }
         if p.methods.is_empty() {
-            return Err("protocol.methods must name at least one method".into());
+            return Err(ConfigError::domain(
+                "protocol.methods must name at least one method",
+            ));
         }
         for prior in [
             self.avril.door_prior,
@@ -493,7 +507,8 @@ mod tests {
         ] {
             let err = PipelineConfig::merge_toml(&base, toml)
                 .and_then(|c| c.validate())
-                .unwrap_err();
+                .unwrap_err()
+                .to_string();
             assert!(err.contains(why), "{toml}: {err}");
         }
         assert!(PipelineConfig::merge_toml(&base, "[collect]\nfaults = [\"bogus\"]\n").is_err());
@@ -534,7 +549,8 @@ mod tests {
         ] {
             let err = PipelineConfig::merge_toml(&base, toml)
                 .and_then(|c| c.validate())
-                .unwrap_err();
+                .unwrap_err()
+                .to_string();
             assert!(err.contains(why), "{toml}: {err}");
         }
     }

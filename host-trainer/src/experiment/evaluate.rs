@@ -29,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use sim_host::{FaultKind, Task};
 
 use super::config::PipelineConfig;
+use super::error::ExperimentError;
 use crate::alarm::Detection;
 use crate::avril::AvrilConfig;
 use crate::dataset::Episode;
@@ -78,13 +79,18 @@ pub fn round_seed(cfg: &PipelineConfig, round: usize) -> u64 {
 }
 
 /// Shuffles `n_normal` episodes with the round's seed: train+val first, then eval.
-pub fn split(cfg: &PipelineConfig, n_normal: usize, round: usize) -> Result<Split, String> {
+pub fn split(
+    cfg: &PipelineConfig,
+    n_normal: usize,
+    round: usize,
+) -> Result<Split, ExperimentError> {
     let p = &cfg.protocol;
     if p.train_episodes + p.eval_episodes > n_normal {
-        return Err(format!(
-            "{} normal episodes, the protocol needs {} + {}",
-            n_normal, p.train_episodes, p.eval_episodes
-        ));
+        return Err(ExperimentError::TooFewNormal {
+            normal: n_normal,
+            train: p.train_episodes,
+            eval: p.eval_episodes,
+        });
     }
     let seed = round_seed(cfg, round);
     let mut order: Vec<usize> = (0..n_normal).collect();
@@ -209,20 +215,24 @@ pub fn run_method(
     method: Method,
     round: usize,
     keep_artifacts: bool,
-) -> Result<(MethodScores, Option<AvrilArtifacts>), String> {
+) -> Result<(MethodScores, Option<AvrilArtifacts>), ExperimentError> {
     let seed = round_seed(cfg, round)
         .wrapping_mul(0x9e37_79b9_7f4a_7c15)
         .wrapping_add(method as u64 * 7919 + data.task as u64 * 104_729);
-    let err = |e: &dyn std::fmt::Display| format!("{} {}: {e}", data.task.name(), method.key());
-    let train = NormalEpisodes::new(pick(&data.normal, &sp.train)).map_err(|e| err(&e))?;
-    let val = NormalEpisodes::new(pick(&data.normal, &sp.val)).map_err(|e| err(&e))?;
+    let err = |error| ExperimentError::Method {
+        task: data.task,
+        method,
+        error,
+    };
+    let train = NormalEpisodes::new(pick(&data.normal, &sp.train)).map_err(err)?;
+    let val = NormalEpisodes::new(pick(&data.normal, &sp.val)).map_err(err)?;
     let t0 = Instant::now();
     let scorer = detection_method(cfg, data.task, method, seed)
         .fit(&train, &val)
-        .map_err(|e| err(&e))?;
+        .map_err(err)?;
     let train_seconds = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
-    let (v, e, f) = score_all(data, sp, &|ep| scorer.score(ep)).map_err(|e| e.to_string())?;
+    let (v, e, f) = score_all(data, sp, &|ep| scorer.score(ep))?;
     let scores = MethodScores {
         val: v,
         eval: e,
@@ -234,7 +244,12 @@ pub fn run_method(
     let artifacts = match scorer.avril() {
         Some(out) if keep_artifacts && method == Method::AvrilBeta => {
             let acfg = avril_config(cfg, data.task, method, seed);
-            Some(avril_artifacts(cfg, data, &train, &val, out, &acfg, round).map_err(|e| err(&e))?)
+            let built = avril_artifacts(cfg, data, &train, &val, out, &acfg, round);
+            Some(built.map_err(|error| ExperimentError::Artifacts {
+                task: data.task,
+                method,
+                error: Box::new(error),
+            })?)
         }
         _ => None,
     };
@@ -286,7 +301,7 @@ pub fn assess(
     round: usize,
     method: Method,
     s: &MethodScores,
-) -> Result<TaskRound, String> {
+) -> Result<TaskRound, ExperimentError> {
     let w = cfg.protocol.window;
     let steps = 1..=cfg.protocol.latest_injection;
     let thr = per_step_thresholds(&s.val, w, cfg.alarm.false_alarm_rate)?;

@@ -14,6 +14,7 @@
 
 pub mod ablation;
 pub mod config;
+pub mod error;
 pub mod evaluate;
 pub mod figures;
 pub mod run;
@@ -22,4 +23,5 @@ pub mod sweep;
 pub mod tables;
 
 pub use config::{PipelineConfig, Profile};
+pub use error::ExperimentError;
 pub use evaluate::{Method, RoundResult, TaskData};

@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
 use super::config::PipelineConfig;
+use super::error::ExperimentError;
 use super::evaluate::{
     assess, pick, round_seed, split, AlarmEntry, AucEntry, EpisodeAlarmEntry, Method, MethodScores,
     RewardTrace, TaskData,
@@ -62,10 +63,6 @@ pub struct DataSource {
     pub summary: Option<CollectSummary>,
     /// Files.
     pub files: Vec<String>,
-}
-
-fn err(e: impl std::fmt::Display) -> String {
-    e.to_string()
 }
 
 /// Wall time and notes of one training.
@@ -118,8 +115,12 @@ pub struct Outcome {
     pub seconds: (f64, f64, f64),
 }
 
-fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), String> {
-    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), ExperimentError> {
+    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| ExperimentError::io(path, e))
+}
+
+fn create_dir(dir: &Path) -> Result<(), ExperimentError> {
+    std::fs::create_dir_all(dir).map_err(|e| ExperimentError::io(dir, e))
 }
 
 /// The selection stage: per task, every configured method's candidates judged on round 0's
@@ -128,7 +129,7 @@ fn select_all(
     cfg: &PipelineConfig,
     data: &[TaskData],
     progress: bool,
-) -> Result<Vec<SelectionRecord>, String> {
+) -> Result<Vec<SelectionRecord>, ExperimentError> {
     if !cfg.selection.enabled {
         return Ok(Vec::new());
     }
@@ -136,8 +137,8 @@ fn select_all(
     let mut sets = Vec::new();
     for d in data {
         let sp = split(cfg, d.normal.len(), 0)?;
-        let train = NormalEpisodes::new(pick(&d.normal, &sp.train)).map_err(|e| e.to_string())?;
-        let val = NormalEpisodes::new(pick(&d.normal, &sp.val)).map_err(|e| e.to_string())?;
+        let train = NormalEpisodes::new(pick(&d.normal, &sp.train))?;
+        let val = NormalEpisodes::new(pick(&d.normal, &sp.val))?;
         sets.push((d.task, train, val));
     }
     let tasks: Vec<selection::TaskEpisodes> = sets
@@ -177,9 +178,9 @@ fn selection_stage(
     run_dir: &Path,
     progress: bool,
     resume: bool,
-) -> Result<Vec<SelectionRecord>, String> {
+) -> Result<Vec<SelectionRecord>, ExperimentError> {
     let key = resume_key(cfg);
-    std::fs::create_dir_all(run_dir.join("rounds")).map_err(err)?;
+    create_dir(&run_dir.join("rounds"))?;
     let sel_path = run_dir.join("rounds").join("selection.json");
     let earlier = if resume {
         load_record(&sel_path, &key, |f: &SelectionFile| &f.config)?
@@ -194,7 +195,7 @@ fn selection_stage(
                 config: key,
                 records,
             };
-            write(&sel_path, serde_json::to_string(&file).map_err(err)?)?;
+            write(&sel_path, serde_json::to_string(&file)?)?;
             file.records
         }
     };
@@ -212,7 +213,7 @@ pub fn run_experiment(
     sources: Vec<DataSource>,
     run_dir: &Path,
     progress: bool,
-) -> Result<Outcome, String> {
+) -> Result<Outcome, ExperimentError> {
     run_experiment_resuming(cfg, data, sources, run_dir, progress, false)
 }
 
@@ -226,13 +227,13 @@ pub fn run_experiment_resuming(
     run_dir: &Path,
     progress: bool,
     resume: bool,
-) -> Result<Outcome, String> {
+) -> Result<Outcome, ExperimentError> {
     cfg.validate()?;
     let start = Instant::now();
     let key = resume_key(cfg);
-    std::fs::create_dir_all(run_dir.join("rounds")).map_err(err)?;
+    create_dir(&run_dir.join("rounds"))?;
     for sub in ["windows", "detector"] {
-        std::fs::create_dir_all(run_dir.join(sub)).map_err(err)?;
+        create_dir(&run_dir.join(sub))?;
     }
     let selection = selection_stage(cfg, data, run_dir, progress, resume)?;
     let fits = Fits::new(cfg, data, &cfg.protocol.methods, &selection);
@@ -347,7 +348,7 @@ pub fn run_experiment_resuming(
             thresholds: thresholds[at.4..].to_vec(),
             traces: traces[at.5..].to_vec(),
         };
-        write(&record_path, serde_json::to_string(&record).map_err(err)?)?;
+        write(&record_path, serde_json::to_string(&record)?)?;
         let partial = tables::summarise(&auc, &[]);
         let beta: Vec<String> = partial
             .iter()
@@ -398,7 +399,7 @@ fn write_results(
     alarm: &[AlarmEntry],
     episode_alarm: &[EpisodeAlarmEntry],
     traces: &[(String, RewardTrace)],
-) -> Result<Written, String> {
+) -> Result<Written, ExperimentError> {
     let summary = tables::summarise(auc, alarm);
     let goals = tables::goals(&summary);
     write(
@@ -424,7 +425,7 @@ fn write_results(
             Err(e) => figs.push(format!("error: {e}")),
         }
     }
-    let traces_json = serde_json::to_string_pretty(traces).map_err(err)?;
+    let traces_json = serde_json::to_string_pretty(traces)?;
     write(&run_dir.join("fig3_reward_trace.json"), traces_json)?;
     Ok((summary, goals, figs))
 }
@@ -437,7 +438,7 @@ pub fn run_pipeline(
     data_dir: Option<&Path>,
     progress: bool,
     resume: bool,
-) -> Result<Outcome, String> {
+) -> Result<Outcome, ExperimentError> {
     let (datas, sources) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
     let o = run_experiment_resuming(cfg, &datas, sources, run_dir, progress, resume)?;
     write_outcome(&o, run_dir)?;
@@ -453,7 +454,7 @@ pub fn select_pipeline(
     run_dir: &Path,
     data_dir: Option<&Path>,
     progress: bool,
-) -> Result<Vec<SelectionRecord>, String> {
+) -> Result<Vec<SelectionRecord>, ExperimentError> {
     let (datas, _) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
     selection_stage(cfg, &datas, run_dir, progress, false)
 }
@@ -465,9 +466,9 @@ fn prepare_run(
     run_dir: &Path,
     data_dir: Option<&Path>,
     progress: bool,
-) -> Result<(Vec<TaskData>, Vec<DataSource>), String> {
+) -> Result<(Vec<TaskData>, Vec<DataSource>), ExperimentError> {
     cfg.validate()?;
-    std::fs::create_dir_all(run_dir).map_err(|e| format!("{}: {e}", run_dir.display()))?;
+    create_dir(run_dir)?;
     write(&run_dir.join("config.toml"), cfg.to_toml_string())?;
     let data_dir = data_dir.map_or_else(|| run_dir.join("data"), Path::to_path_buf);
     let mut datas = Vec::new();
@@ -482,7 +483,7 @@ fn prepare_run(
     if !summaries.is_empty() {
         write(
             &data_dir.join("collect.json"),
-            serde_json::to_string_pretty(&summaries).map_err(err)?,
+            serde_json::to_string_pretty(&summaries)?,
         )?;
     }
     Ok((datas, sources))

@@ -45,6 +45,7 @@ use super::config::PipelineConfig;
 use super::evaluate::Method;
 use crate::avril::RewardReading;
 use crate::csv_text::{self, Quoted, Shortest};
+use crate::error::ConfigError;
 use crate::method::StateKind;
 
 /// The selection stage's configuration: on/off, the held-out size and the grids.
@@ -109,41 +110,54 @@ impl Default for SelectionSection {
 
 impl SelectionSection {
     /// Checks the grids are usable.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !self.enabled {
             return Ok(());
         }
         if self.holdout_episodes < 2 {
-            return Err("selection.holdout_episodes must be at least 2".into());
+            return Err(ConfigError::domain(
+                "selection.holdout_episodes must be at least 2",
+            ));
         }
         if self
             .avril_beta_priors
             .iter()
             .any(|&(a, b)| !(a > 0.0 && b > 0.0))
         {
-            return Err("selection.avril_beta_priors: a and b must be > 0".into());
+            return Err(ConfigError::domain(
+                "selection.avril_beta_priors: a and b must be > 0",
+            ));
         }
         if self.edits.is_empty() {
-            return Err("selection.edits must name at least one edit".into());
+            return Err(ConfigError::domain(
+                "selection.edits must name at least one edit",
+            ));
         }
         for (i, e) in self.edits.iter().enumerate() {
             e.validate()?;
             if self.edits[..i].contains(e) {
-                return Err(format!("selection.edits lists {} twice", e.name()));
+                return Err(ConfigError::domain(format!(
+                    "selection.edits lists {} twice",
+                    e.name()
+                )));
             }
         }
         if self.knn_k.contains(&0) || self.lstm_hidden.contains(&0) {
-            return Err("selection.knn_k and lstm_hidden must be ≥ 1".into());
+            return Err(ConfigError::domain(
+                "selection.knn_k and lstm_hidden must be ≥ 1",
+            ));
         }
         if self
             .avril_contrast_motion_shuffle
             .iter()
             .any(|&f| !(f > 0.0 && f <= 1.0))
         {
-            return Err("selection.avril_contrast_motion_shuffle must be in (0, 1]".into());
+            return Err(ConfigError::domain(
+                "selection.avril_contrast_motion_shuffle must be in (0, 1]",
+            ));
         }
         if self.ocsvm_nu.iter().any(|&n| !(n > 0.0 && n <= 1.0)) {
-            return Err("selection.ocsvm_nu must be in (0, 1]".into());
+            return Err(ConfigError::domain("selection.ocsvm_nu must be in (0, 1]"));
         }
         if self
             .ocsvm_rbf_gamma_factor
@@ -152,10 +166,9 @@ impl SelectionSection {
             .chain(&self.avril_contrast_noise_min)
             .any(|&g| !(g.is_finite() && g > 0.0))
         {
-            return Err(
-                "selection: γ factors, contrast weights and noise scales must be finite and > 0"
-                    .into(),
-            );
+            return Err(ConfigError::domain(
+                "selection: γ factors, contrast weights and noise scales must be finite and > 0",
+            ));
         }
         Ok(())
     }
@@ -250,7 +263,11 @@ mod tests {
         assert!(Edit::TimeWarp { speed: f64::NAN }.validate().is_err());
         let mut s = SelectionSection::default();
         s.edits.push(Edit::Mix { weight: 0.5 });
-        assert!(s.validate().unwrap_err().contains("mix_0.5 twice"));
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("mix_0.5 twice"));
         s.edits.clear();
         assert!(s.validate().is_err());
     }

@@ -35,6 +35,7 @@ use serde::{Deserialize, Serialize};
 use sim_host::{FaultKind, Task};
 
 use super::config::PipelineConfig;
+use super::error::ExperimentError;
 use super::evaluate::{assess, Method, MethodScores, TaskData};
 use super::run::{collect_config, load_normal, mismatch, Fits, Outcome};
 use super::tables::Stats;
@@ -137,20 +138,18 @@ pub struct SweepOutcome {
     pub seconds: (f64, f64),
 }
 
-fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), String> {
-    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| format!("{}: {e}", path.display()))
+fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), ExperimentError> {
+    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| ExperimentError::io(path, e))
 }
 
 /// A finished run's record: `<run>/results.json`.
-pub fn read_run(run_dir: &Path) -> Result<Outcome, String> {
+pub fn read_run(run_dir: &Path) -> Result<Outcome, ExperimentError> {
     let path = run_dir.join("results.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| {
-        format!(
-            "{}: {e} (sweep needs a finished pipeline run)",
-            path.display()
-        )
+    let text = std::fs::read_to_string(&path).map_err(|error| ExperimentError::NotARun {
+        path: path.clone(),
+        error,
     })?;
-    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    serde_json::from_str(&text).map_err(|error| ExperimentError::Json { path, error })
 }
 
 /// The faulty set of `ccfg.task` at `point`: the matching file in `dir`, else collected and
@@ -160,7 +159,7 @@ fn point_set(
     point: &SeverityPoint,
     index: usize,
     dir: &Path,
-) -> Result<(Vec<crate::dataset::Episode>, PointSet), String> {
+) -> Result<(Vec<crate::dataset::Episode>, PointSet), ExperimentError> {
     let ccfg = CollectConfig {
         params: point.params.clone(),
         ..ccfg.clone()
@@ -179,9 +178,12 @@ fn point_set(
     let set = match earlier {
         Some(s) => s,
         None => {
-            let c = collect_faulty(&ccfg, point.kind).map_err(|e| e.to_string())?;
+            let c = collect_faulty(&ccfg, point.kind)?;
             let s = to_episode_set(&ccfg, &c);
-            write_episodes(&path, &s).map_err(|e| format!("{}: {e}", path.display()))?;
+            write_episodes(&path, &s).map_err(|error| ExperimentError::Episodes {
+                path: path.clone(),
+                error,
+            })?;
             s
         }
     };
@@ -218,7 +220,10 @@ pub struct SweepRequest<'a> {
 }
 
 /// Runs the sweep `sweep` over the finished run of `req` and writes its files there.
-pub fn run_sweep(sweep: &SweepConfig, req: &SweepRequest<'_>) -> Result<SweepOutcome, String> {
+pub fn run_sweep(
+    sweep: &SweepConfig,
+    req: &SweepRequest<'_>,
+) -> Result<SweepOutcome, ExperimentError> {
     let run = read_run(req.run_dir)?;
     let mut cfg: PipelineConfig = run.config.clone();
     if let Some(t) = req.threads {
@@ -228,7 +233,8 @@ pub fn run_sweep(sweep: &SweepConfig, req: &SweepRequest<'_>) -> Result<SweepOut
         run.data
             .iter()
             .map(|d| <Task as clap::ValueEnum>::from_str(&d.task, true))
-            .collect::<Result<_, _>>()?
+            .collect::<Result<_, _>>()
+            .map_err(ExperimentError::UnknownTask)?
     } else {
         sweep.tasks.clone()
     };
@@ -240,10 +246,10 @@ pub fn run_sweep(sweep: &SweepConfig, req: &SweepRequest<'_>) -> Result<SweepOut
     let p = &cfg.protocol;
     let n_rounds = sweep.rounds.unwrap_or(p.rounds);
     if n_rounds > p.rounds {
-        return Err(format!(
-            "the sweep asks for {n_rounds} rounds, the run has {}",
-            p.rounds
-        ));
+        return Err(ExperimentError::SweepRounds {
+            asked: n_rounds,
+            has: p.rounds,
+        });
     }
     let rounds: Vec<usize> = (p.first_round..p.first_round + n_rounds).collect();
     let points: Vec<SeverityPoint> = sweep
@@ -260,7 +266,7 @@ pub fn run_sweep(sweep: &SweepConfig, req: &SweepRequest<'_>) -> Result<SweepOut
     let sweep_dir = req
         .sweep_data_dir
         .map_or_else(|| req.run_dir.join("sweep_data"), Path::to_path_buf);
-    std::fs::create_dir_all(&sweep_dir).map_err(|e| format!("{}: {e}", sweep_dir.display()))?;
+    std::fs::create_dir_all(&sweep_dir).map_err(|e| ExperimentError::io(&sweep_dir, e))?;
     let mut data = Vec::new();
     let mut sets = Vec::new();
     for &task in &tasks {
@@ -338,7 +344,7 @@ pub fn run_sweep(sweep: &SweepConfig, req: &SweepRequest<'_>) -> Result<SweepOut
     write(&req.run_dir.join("sweep.txt"), report(&outcome))?;
     write(
         &req.run_dir.join("sweep.json"),
-        serde_json::to_string_pretty(&outcome).map_err(|e| e.to_string())?,
+        serde_json::to_string_pretty(&outcome)?,
     )?;
     Ok(outcome)
 }
@@ -351,7 +357,7 @@ fn point_entries(
     round: usize,
     method: Method,
     s: &MethodScores,
-) -> Result<Vec<SweepEntry>, String> {
+) -> Result<Vec<SweepEntry>, ExperimentError> {
     let mut out = Vec::new();
     for (point, ((kind, eps), faulty)) in data.faulty.iter().zip(&s.faulty).enumerate() {
         let one = TaskData {

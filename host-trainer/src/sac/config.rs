@@ -3,6 +3,8 @@
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+use crate::error::ConfigError;
+
 /// Every hyperparameter of a SAC run. `Default` gives the CleanRL / Stable-Baselines3 values
 /// (`sac_continuous_action.py`, SB3 `SAC`): 256×256 ReLU networks, batch 256, γ = 0.99,
 /// τ = 0.005, Adam lr = 3·10⁻⁴ for actor, critics and temperature, automatic entropy tuning
@@ -109,17 +111,20 @@ impl Default for SacConfig {
 
 impl SacConfig {
     /// Parses a TOML document (missing keys take the defaults, unknown keys are an error).
-    pub fn from_toml_str(s: &str) -> Result<SacConfig, String> {
-        let c: SacConfig = toml::from_str(s).map_err(|e| format!("bad SAC config: {e}"))?;
+    pub fn from_toml_str(s: &str) -> Result<SacConfig, ConfigError> {
+        let c: SacConfig =
+            toml::from_str(s).map_err(|e| ConfigError::parse("bad SAC config", e))?;
         c.validate()?;
         Ok(c)
     }
 
     /// Reads a TOML file.
-    pub fn from_file(path: &Path) -> Result<SacConfig, String> {
-        let s = std::fs::read_to_string(path)
-            .map_err(|e| format!("cannot read SAC config {}: {e}", path.display()))?;
-        Self::from_toml_str(&s).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn from_file(path: &Path) -> Result<SacConfig, ConfigError> {
+        let s = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        Self::from_toml_str(&s).map_err(|e| e.in_file(path))
     }
 
     /// The TOML text of this configuration.
@@ -128,7 +133,7 @@ impl SacConfig {
     }
 
     /// Checks ranges; every error names the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         let mut errs = Vec::new();
         if self.hidden.is_empty() || self.hidden.contains(&0) {
             errs.push("hidden must be a non-empty list of positive widths");
@@ -175,7 +180,7 @@ impl SacConfig {
         if errs.is_empty() {
             Ok(())
         } else {
-            Err(errs.join("; "))
+            Err(ConfigError::Domain(errs.join("; ")))
         }
     }
 }

@@ -9,7 +9,7 @@ use super::{Method, MethodScores, TaskData};
 use crate::alarm::{calibrate_threshold, Detection};
 use crate::experiment::config::PipelineConfig;
 use crate::export::ThresholdPolicy;
-use crate::metrics::window_scores;
+use crate::metrics::{window_scores, MetricError};
 
 /// The alarm study of one round × task × method × fault kind × joint group.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -90,14 +90,12 @@ pub(super) fn episode_operating_points(
     round: usize,
     method: Method,
     s: &MethodScores,
-) -> Result<Vec<EpisodeAlarmEntry>, String> {
+) -> Result<Vec<EpisodeAlarmEntry>, MetricError> {
     let w = cfg.protocol.window;
     let h = cfg.alarm.horizon;
     let mut out = Vec::new();
     for far in EPISODE_FAR {
-        let thr = ThresholdPolicy::EpisodeMinimum
-            .calibrate(&s.val, w, far)
-            .map_err(|e| e.to_string())?;
+        let thr = ThresholdPolicy::EpisodeMinimum.calibrate(&s.val, w, far)?;
         let alarmed = s.eval.iter().filter(|e| min_window(e, w) < thr).count();
         let realised = alarmed as f64 / s.eval.len().max(1) as f64;
         for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {
@@ -145,13 +143,17 @@ pub(super) fn episode_operating_points(
 }
 
 /// Per-step thresholds θ_e (index e = window end step), from validation normal scores.
-pub fn per_step_thresholds(val: &[Vec<f64>], window: usize, far: f64) -> Result<Vec<f64>, String> {
+pub fn per_step_thresholds(
+    val: &[Vec<f64>],
+    window: usize,
+    far: f64,
+) -> Result<Vec<f64>, MetricError> {
     let online: Vec<Vec<f64>> = val.iter().map(|s| window_scores(s, window)).collect();
     let n = online.iter().map(Vec::len).max().unwrap_or(0);
     let mut thr = vec![f64::NEG_INFINITY; window.saturating_sub(1)];
     for i in 0..n {
         let at: Vec<f64> = online.iter().filter_map(|w| w.get(i).copied()).collect();
-        thr.push(calibrate_threshold(&at, far).map_err(|e| e.to_string())?);
+        thr.push(calibrate_threshold(&at, far)?);
     }
     Ok(thr)
 }

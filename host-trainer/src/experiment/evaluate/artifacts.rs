@@ -8,6 +8,7 @@ use super::{TaskData, EPISODE_FAR};
 use crate::avril::{checkpoint, AvrilConfig};
 use crate::dataset::Episode;
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ArtifactError;
 use crate::export::{quantize, Scheme, ThresholdPolicy};
 
 /// What round 0 keeps of AVRIL-Beta: the detector and its training record.
@@ -61,24 +62,21 @@ pub(super) fn avril_artifacts(
     out: &crate::avril::TrainOutcome,
     acfg: &AvrilConfig,
     round: usize,
-) -> Result<AvrilArtifacts, String> {
+) -> Result<AvrilArtifacts, ArtifactError> {
     acfg.reading.check_device()?;
     let model = &out.model;
     let window = cfg.protocol.window.min(255) as u8;
     // One f32 model: its device rewards set the threshold it is then written with.
-    let f32_model = model
-        .export_f32_blob(data.task as u32 + 1)
-        .map_err(|e| e.to_string())?;
-    let uncalibrated = f32_model.to_bytes().map_err(|e| format!("{e:?}"))?;
+    let f32_model = model.export_f32_blob(data.task as u32 + 1)?;
+    let uncalibrated = f32_model.to_bytes().map_err(ArtifactError::Emit)?;
     let device =
-        crate::export::report::device_rewards(&uncalibrated, val).map_err(|e| e.to_string())?;
-    let thr = ThresholdPolicy::EpisodeMinimum
-        .calibrate(&device, cfg.protocol.window, EPISODE_FAR[0])
-        .map_err(|e| e.to_string())?;
+        crate::export::report::device_rewards(&uncalibrated, val).map_err(ArtifactError::Export)?;
+    let thr =
+        ThresholdPolicy::EpisodeMinimum.calibrate(&device, cfg.protocol.window, EPISODE_FAR[0])?;
     let blob = f32_model
         .with_alarm(window, thr as f32)
         .to_bytes()
-        .map_err(|e| format!("{e:?}"))?;
+        .map_err(ArtifactError::Emit)?;
     let mut quantized = Vec::new();
     for scheme in [Scheme::Int8, Scheme::Int16x8] {
         let q = quantize(
@@ -89,27 +87,27 @@ pub(super) fn avril_artifacts(
             window,
             thr as f32,
         )
-        .map_err(|e| e.to_string())?
+        .map_err(ArtifactError::Export)?
         .to_bytes()
-        .map_err(|e| format!("{e:?}"))?;
+        .map_err(ArtifactError::Emit)?;
         quantized.push((scheme.name().to_string(), q));
     }
     let trace = match &data.trace_pair {
         Some((n, f)) => {
-            let fi = f.fault.clone().ok_or("trace pair without a fault")?;
+            let fi = f.fault.clone().ok_or(ArtifactError::TraceWithoutFault)?;
             Some(RewardTrace {
                 seed: f.seed,
                 kind: fi.kind,
                 joints: fi.joints,
                 injection_step: fi.injection_step,
-                normal: model.reward_trace(n).map_err(|e| e.to_string())?,
-                faulty: model.reward_trace(f).map_err(|e| e.to_string())?,
+                normal: model.reward_trace(n)?,
+                faulty: model.reward_trace(f)?,
             })
         }
         None => None,
     };
     Ok(AvrilArtifacts {
-        checkpoint: checkpoint::to_bytes(model, acfg).map_err(|e| e.to_string())?,
+        checkpoint: checkpoint::to_bytes(model, acfg)?,
         blob,
         blob_threshold: thr,
         quantized,

@@ -13,6 +13,7 @@ use crate::collect::{
 use crate::dataset::{read_episodes, Episode};
 use crate::error::CollectError;
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::TaskData;
 
 /// The collection configuration of `task` in a run of `cfg`.
@@ -118,13 +119,17 @@ pub fn prepare_task(
     task: Task,
     data_dir: &Path,
     progress: bool,
-) -> Result<(TaskData, DataSource), String> {
+) -> Result<(TaskData, DataSource), ExperimentError> {
     task_data(cfg, task, data_dir, progress, true)
 }
 
 /// A task's episodes from `data_dir` as a finished run wrote them; never collects, and fails
 /// naming the folder when the files do not match `cfg`.
-pub fn load_task(cfg: &PipelineConfig, task: Task, data_dir: &Path) -> Result<TaskData, String> {
+pub fn load_task(
+    cfg: &PipelineConfig,
+    task: Task,
+    data_dir: &Path,
+) -> Result<TaskData, ExperimentError> {
     task_data(cfg, task, data_dir, false, false).map(|(d, _)| d)
 }
 
@@ -134,12 +139,15 @@ pub fn load_normal(
     cfg: &PipelineConfig,
     task: Task,
     data_dir: &Path,
-) -> Result<Vec<Episode>, String> {
+) -> Result<Vec<Episode>, ExperimentError> {
     let ccfg = collect_config(cfg, task);
     let path = set_path(data_dir, task, None);
-    let set = read_episodes(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let set = read_episodes(&path).map_err(|error| ExperimentError::Episodes {
+        path: path.clone(),
+        error,
+    })?;
     match mismatch(&ccfg, None, &set) {
-        Some(why) => Err(format!("{}: {why}", path.display())),
+        Some(why) => Err(ExperimentError::Mismatch { path, why }),
         None => Ok(cfg.collect.sensor.received(set.episodes())),
     }
 }
@@ -150,34 +158,30 @@ fn task_data(
     data_dir: &Path,
     progress: bool,
     collect: bool,
-) -> Result<(TaskData, DataSource), String> {
+) -> Result<(TaskData, DataSource), ExperimentError> {
     let ccfg = CollectConfig {
         progress,
         ..collect_config(cfg, task)
     };
-    std::fs::create_dir_all(data_dir).map_err(|e| format!("{}: {e}", data_dir.display()))?;
+    std::fs::create_dir_all(data_dir).map_err(|e| ExperimentError::io(data_dir, e))?;
     let (sets, summary) = match reusable(&ccfg, data_dir).filter(|_| cfg.collect.reuse || !collect)
     {
         Some(s) => (s, None),
         None if !collect => {
-            return Err(format!(
-                "{}: no {} episode files matching the run's configuration (controller, seed, \
-                 episode count, environment)",
-                data_dir.display(),
-                task.name()
-            ))
+            return Err(ExperimentError::NoEpisodes {
+                dir: data_dir.to_path_buf(),
+                task,
+            })
         }
         None => {
             // Reuse on and the files differ: they are someone's data, not a stale cache.
-            if let Some(why) = overwrite_conflict(&ccfg, data_dir).filter(|_| cfg.collect.reuse) {
-                return Err(format!(
-                    "refusing to overwrite episodes collected for another configuration, {why}; \
-                     give another --data folder, move the files away, or set collect.reuse = \
-                     false to recollect in place"
-                ));
+            if let Some(conflict) =
+                overwrite_conflict(&ccfg, data_dir).filter(|_| cfg.collect.reuse)
+            {
+                return Err(ExperimentError::Overwrite { conflict });
             }
-            let data = collect_task(&ccfg).map_err(|e| e.to_string())?;
-            let summary = write_task(&ccfg, &data, data_dir).map_err(|e| e.to_string())?;
+            let data = collect_task(&ccfg)?;
+            let summary = write_task(&ccfg, &data, data_dir)?;
             let sets = std::iter::once(&data.normal)
                 .chain(&data.faulty)
                 .map(|s| crate::collect::to_episode_set(&ccfg, s))
@@ -222,7 +226,7 @@ fn task_data(
 fn trace_pair(
     ccfg: &CollectConfig,
     faulty: &[Episode],
-) -> Result<Option<(Episode, Episode)>, String> {
+) -> Result<Option<(Episode, Episode)>, ExperimentError> {
     let single = |e: &&Episode| e.fault.as_ref().is_some_and(|f| f.joints.len() == 1);
     let pick = faulty
         .iter()
@@ -235,7 +239,7 @@ fn trace_pair(
         let mut ctl = make_controller(ccfg.controller, ccfg.task, &ccfg.models_dir)?;
         Ok(run_one(&mut env, ctl.as_mut(), f.seed, None)?)
     };
-    let rec = run().map_err(|e| e.to_string())?;
+    let rec = run()?;
     let normal = ccfg.sensor.received(vec![Episode::from_record(&rec)]);
     Ok(normal.into_iter().next().map(|n| (n, f.clone())))
 }

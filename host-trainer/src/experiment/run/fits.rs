@@ -4,6 +4,7 @@
 use rayon::prelude::*;
 
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{
     run_method, split, AvrilArtifacts, Method, MethodScores, Split, TaskData,
 };
@@ -62,31 +63,29 @@ impl Fits {
         round: usize,
         keep_artifacts: bool,
         done: &(dyn Fn() + Sync),
-    ) -> Result<RoundFits, String> {
+    ) -> Result<RoundFits, ExperimentError> {
         let splits: Vec<Split> = data
             .iter()
             .map(|d| split(cfg, d.normal.len(), round))
             .collect::<Result<_, _>>()?;
         let results: Vec<(MethodScores, Option<AvrilArtifacts>)> =
-            crate::collect::thread_pool(cfg.protocol.threads)
-                .map_err(|e| e.to_string())?
-                .install(|| {
-                    self.jobs
-                        .par_iter()
-                        .map(|&(t, m)| {
-                            let r = run_method(
-                                self.config_of(cfg, t, m),
-                                &data[t],
-                                &splits[t],
-                                m,
-                                round,
-                                keep_artifacts,
-                            )?;
-                            done();
-                            Ok::<_, String>(r)
-                        })
-                        .collect::<Result<_, _>>()
-                })?;
+            crate::collect::thread_pool(cfg.protocol.threads)?.install(|| {
+                self.jobs
+                    .par_iter()
+                    .map(|&(t, m)| {
+                        let r = run_method(
+                            self.config_of(cfg, t, m),
+                            &data[t],
+                            &splits[t],
+                            m,
+                            round,
+                            keep_artifacts,
+                        )?;
+                        done();
+                        Ok::<_, ExperimentError>(r)
+                    })
+                    .collect::<Result<_, _>>()
+            })?;
         Ok((splits, results))
     }
 }

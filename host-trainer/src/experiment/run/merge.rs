@@ -5,18 +5,19 @@ use std::path::{Path, PathBuf};
 
 use super::{write, write_outcome, write_results, Outcome, Timing};
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{AlarmEntry, AucEntry, EpisodeAlarmEntry, RewardTrace};
 
 /// Copies every file of `from` (one level) into `to`.
-fn copy_files(from: &Path, to: &Path) -> Result<(), String> {
+fn copy_files(from: &Path, to: &Path) -> Result<(), ExperimentError> {
     let Ok(entries) = std::fs::read_dir(from) else {
         return Ok(());
     };
-    std::fs::create_dir_all(to).map_err(|e| format!("{}: {e}", to.display()))?;
+    std::fs::create_dir_all(to).map_err(|e| ExperimentError::io(to, e))?;
     for e in entries.flatten() {
         if e.path().is_file() {
             std::fs::copy(e.path(), to.join(e.file_name()))
-                .map_err(|x| format!("{}: {x}", e.path().display()))?;
+                .map_err(|x| ExperimentError::io(&e.path(), x))?;
         }
     }
     Ok(())
@@ -26,19 +27,18 @@ fn copy_files(from: &Path, to: &Path) -> Result<(), String> {
 /// other setting equal) into `out`, as one run over all their rounds would have written it:
 /// every entry, summary, goals, tables and Fig. 5/6 over all rounds; Fig. 3, the detector
 /// and the data record from the slice with the lowest first round; every per-window file.
-pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
+pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, ExperimentError> {
     let mut parts: Vec<(PathBuf, Outcome)> = Vec::new();
     for r in runs {
         let path = r.join("results.json");
-        let text =
-            std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(&path).map_err(|e| ExperimentError::io(&path, e))?;
         let o: Outcome =
-            serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+            serde_json::from_str(&text).map_err(|error| ExperimentError::Json { path, error })?;
         parts.push((r.clone(), o));
     }
     parts.sort_by_key(|(_, o)| o.config.protocol.first_round);
     let Some((first_dir, first)) = parts.first().cloned() else {
-        return Err("merge needs at least one run folder".into());
+        return Err(ExperimentError::MergeNothing);
     };
     let same = |c: &PipelineConfig| {
         let mut c = c.clone();
@@ -50,24 +50,25 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, String> {
     let mut rounds: Vec<usize> = Vec::new();
     for (dir, o) in &parts {
         if same(&o.config) != same(&first.config) {
-            return Err(format!(
-                "{} was run with another configuration than {} (only rounds, first_round and \
-                 threads may differ)",
-                dir.display(),
-                first_dir.display()
-            ));
+            return Err(ExperimentError::MergeOtherConfig {
+                run: dir.clone(),
+                first: first_dir.clone(),
+            });
         }
         let p = &o.config.protocol;
         for r in p.first_round..p.first_round + p.rounds {
             if rounds.contains(&r) {
-                return Err(format!("round {r} appears twice ({})", dir.display()));
+                return Err(ExperimentError::MergeRoundTwice {
+                    round: r,
+                    run: dir.clone(),
+                });
             }
             rounds.push(r);
         }
     }
     let mut cfg = first.config.clone();
     cfg.protocol.rounds = rounds.len();
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|e| ExperimentError::io(out, e))?;
     write(&out.join("config.toml"), cfg.to_toml_string())?;
     let auc: Vec<AucEntry> = parts.iter().flat_map(|(_, o)| o.auc.clone()).collect();
     let alarm: Vec<AlarmEntry> = parts.iter().flat_map(|(_, o)| o.alarm.clone()).collect();

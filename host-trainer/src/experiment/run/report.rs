@@ -3,7 +3,8 @@
 
 use std::path::Path;
 
-use super::{err, write, Outcome};
+use super::{write, Outcome};
+use crate::experiment::error::ExperimentError;
 use crate::experiment::selection::SelectionRecord;
 use crate::experiment::tables;
 
@@ -74,10 +75,10 @@ pub fn report(o: &Outcome) -> String {
 }
 
 /// Writes `results.json` and `summary.txt`.
-pub fn write_outcome(o: &Outcome, run_dir: &Path) -> Result<String, String> {
+pub fn write_outcome(o: &Outcome, run_dir: &Path) -> Result<String, ExperimentError> {
     write(
         &run_dir.join("results.json"),
-        serde_json::to_string_pretty(o).map_err(err)?,
+        serde_json::to_string_pretty(o)?,
     )?;
     let text = report(o);
     write(&run_dir.join("summary.txt"), &text)?;

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Timing;
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{AlarmEntry, AucEntry, EpisodeAlarmEntry, RewardTrace};
 use crate::experiment::selection::SelectionRecord;
 
@@ -45,22 +46,19 @@ pub(super) fn load_record<T: serde::de::DeserializeOwned>(
     path: &Path,
     key: &str,
     config_of: impl Fn(&T) -> &str,
-) -> Result<Option<T>, String> {
+) -> Result<Option<T>, ExperimentError> {
     let Ok(text) = std::fs::read_to_string(path) else {
         return Ok(None);
     };
-    let rec: T = serde_json::from_str(&text).map_err(|e| {
-        format!(
-            "{}: unreadable, cannot resume from it ({e})",
-            path.display()
-        )
-    })?;
+    let rec: T =
+        serde_json::from_str(&text).map_err(|error| ExperimentError::ResumeUnreadable {
+            path: path.to_path_buf(),
+            error,
+        })?;
     if config_of(&rec) != key {
-        return Err(format!(
-            "{}: written by a run of another configuration; resume with the same config, or \
-             start a new run folder",
-            path.display()
-        ));
+        return Err(ExperimentError::ResumeOtherConfig {
+            path: path.to_path_buf(),
+        });
     }
     Ok(Some(rec))
 }

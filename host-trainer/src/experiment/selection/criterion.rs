@@ -10,10 +10,11 @@ use super::grid::Choice;
 use crate::avril::train_avril;
 use crate::dataset::Episode;
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{avril_config, detection_method, Method};
 use crate::method::avril::AvrilReading;
 use crate::method::ocsvm::OcSvmSection;
-use crate::method::{NormalEpisodes, Scorer};
+use crate::method::{MethodError, NormalEpisodes, Scorer};
 use crate::metrics::{auc_a, FaultyScores};
 use crate::stats;
 
@@ -73,15 +74,14 @@ fn criterion(
     cfg: &PipelineConfig,
     scorer: &dyn Scorer,
     holdout: &Holdout,
-) -> Result<Vec<(Edit, f64)>, String> {
+) -> Result<Vec<(Edit, f64)>, ExperimentError> {
     let t_max = cfg.protocol.latest_injection;
     let window = cfg.protocol.window;
     let normal: Vec<Vec<f64>> = holdout
         .episodes
         .iter()
         .map(|e| scorer.score_prefix(e, t_max as usize + window))
-        .collect::<Result<_, _>>()
-        .map_err(|e| e.to_string())?;
+        .collect::<Result<_, _>>()?;
     let mut per_edit = Vec::new();
     for (&edit, episodes) in cfg.selection.edits.iter().zip(&holdout.edited) {
         let edited: Vec<FaultyScores> = episodes
@@ -89,38 +89,44 @@ fn criterion(
             .map(|(t0, e)| {
                 Ok(FaultyScores {
                     injection_step: *t0,
-                    scores: scorer
-                        .score_prefix(e, *t0 as usize + window)
-                        .map_err(|e| e.to_string())?,
+                    scores: scorer.score_prefix(e, *t0 as usize + window)?,
                 })
             })
-            .collect::<Result<_, String>>()?;
-        let a = auc_a(&normal, &edited, 1..=t_max, window).map_err(|e| e.to_string())?;
+            .collect::<Result<_, MethodError>>()?;
+        let a = auc_a(&normal, &edited, 1..=t_max, window)?;
         per_edit.push((edit, a.mean));
     }
     Ok(per_edit)
 }
 
 /// The record of one candidate from its criterion (or why it has none).
-fn candidate_result(choice: &Choice, run: Result<Vec<(Edit, f64)>, String>) -> CandidateResult {
-    let label = choice.label();
+fn candidate_result(
+    choice: &Choice,
+    run: Result<Vec<(Edit, f64)>, ExperimentError>,
+) -> CandidateResult {
     match run {
         Ok(per_edit) => CandidateResult {
             criterion: Some(stats::mean(
                 &per_edit.iter().map(|p| p.1).collect::<Vec<_>>(),
             )),
             choice: choice.clone(),
-            label,
+            label: choice.label(),
             per_edit,
             error: None,
         },
-        Err(e) => CandidateResult {
-            choice: choice.clone(),
-            label,
-            criterion: None,
-            per_edit: Vec::new(),
-            error: Some(e),
-        },
+        Err(e) => failed(choice, e.to_string()),
+    }
+}
+
+/// The record of a candidate that could not be assessed. It keeps the message: a run folder
+/// holds text, not error values.
+fn failed(choice: &Choice, error: String) -> CandidateResult {
+    CandidateResult {
+        choice: choice.clone(),
+        label: choice.label(),
+        criterion: None,
+        per_edit: Vec::new(),
+        error: Some(error),
     }
 }
 
@@ -143,7 +149,7 @@ pub fn assess_candidate(
     let c = choice.apply(cfg, task, method);
     let run = detection_method(&c, task, method, selection_seed(&c))
         .fit(fit, val)
-        .map_err(|e| e.to_string())
+        .map_err(ExperimentError::from)
         .and_then(|scorer| criterion(cfg, &*scorer, holdout));
     candidate_result(choice, run)
 }
@@ -168,10 +174,7 @@ pub(super) fn assess_readings(
         Ok([signed, absolute]) => {
             [signed, absolute].map(|s| candidate_result(choice, criterion(cfg, &s, holdout)))
         }
-        Err(e) => [
-            candidate_result(choice, Err(e.to_string())),
-            candidate_result(choice, Err(e.to_string())),
-        ],
+        Err(e) => [failed(choice, e.to_string()), failed(choice, e.to_string())],
     }
 }
 
@@ -195,23 +198,19 @@ pub(super) fn assess_avril_readings(
         &avril_config(&c, task, method, selection_seed(&c)),
         fit,
         val,
-    )
-    .map_err(|e| e.to_string());
+    );
     choices
         .iter()
-        .map(|choice| {
-            let run = match &trained {
-                Ok(out) => {
-                    let reading = choice.apply(cfg, task, method).avril.train.reading;
-                    let scorer = AvrilReading {
-                        model: &out.model,
-                        reading,
-                    };
-                    criterion(cfg, &scorer, holdout)
-                }
-                Err(e) => Err(e.clone()),
-            };
-            candidate_result(choice, run)
+        .map(|choice| match &trained {
+            Ok(out) => {
+                let reading = choice.apply(cfg, task, method).avril.train.reading;
+                let scorer = AvrilReading {
+                    model: &out.model,
+                    reading,
+                };
+                candidate_result(choice, criterion(cfg, &scorer, holdout))
+            }
+            Err(e) => failed(choice, e.to_string()),
         })
         .collect()
 }

@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Episode;
+use crate::error::ConfigError;
 
 /// A synthetic anomaly made from a normal episode from step t₀ on (no torque, no sensor fault
 /// of the fault library), at a configured severity.
@@ -46,14 +47,16 @@ impl Edit {
     }
 
     /// Checks the severity is usable.
-    pub fn validate(self) -> Result<(), String> {
+    pub fn validate(self) -> Result<(), ConfigError> {
         match self {
-            Edit::Mix { weight } if !(weight > 0.0 && weight <= 1.0) => Err(format!(
-                "selection.edits: a mix weight must be in (0, 1], got {weight}"
+            Edit::Mix { weight } if !(weight > 0.0 && weight <= 1.0) => Err(ConfigError::domain(
+                format!("selection.edits: a mix weight must be in (0, 1], got {weight}"),
             )),
-            Edit::TimeWarp { speed } if !(speed.is_finite() && speed > 1.0) => Err(format!(
-                "selection.edits: a time-warp speed must be finite and > 1, got {speed}"
-            )),
+            Edit::TimeWarp { speed } if !(speed.is_finite() && speed > 1.0) => {
+                Err(ConfigError::domain(format!(
+                    "selection.edits: a time-warp speed must be finite and > 1, got {speed}"
+                )))
+            }
             _ => Ok(()),
         }
     }

@@ -10,6 +10,7 @@ use super::criterion::{
 use super::grid::{candidates, Choice};
 use super::SelectionRecord;
 use crate::experiment::config::PipelineConfig;
+use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::Method;
 use crate::method::NormalEpisodes;
 
@@ -72,7 +73,7 @@ pub fn select_task(
     methods: &[Method],
     train: &NormalEpisodes,
     val: &NormalEpisodes,
-) -> Result<Vec<SelectionRecord>, String> {
+) -> Result<Vec<SelectionRecord>, ExperimentError> {
     let mut out = select_tasks(cfg, methods, &[TaskEpisodes { task, train, val }])?;
     Ok(out.pop().map(|(r, _)| r).unwrap_or_default())
 }
@@ -85,19 +86,19 @@ pub fn select_tasks(
     cfg: &PipelineConfig,
     methods: &[Method],
     tasks: &[TaskEpisodes],
-) -> Result<Vec<(Vec<SelectionRecord>, f64)>, String> {
+) -> Result<Vec<(Vec<SelectionRecord>, f64)>, ExperimentError> {
     let h = cfg.selection.holdout_episodes;
     let mut prepared = Vec::new();
     for t in tasks {
         if t.train.len() < h + 2 {
-            return Err(format!(
-                "selection needs more than {h} + 2 training episodes, the split has {}",
-                t.train.len()
-            ));
+            return Err(ExperimentError::SelectionTooFew {
+                holdout: h,
+                train: t.train.len(),
+            });
         }
         let (fit, hold) = t.train.split_at(t.train.len() - h);
-        let fit = NormalEpisodes::new(fit.to_vec()).map_err(|e| e.to_string())?;
-        let hold = NormalEpisodes::new(hold.to_vec()).map_err(|e| e.to_string())?;
+        let fit = NormalEpisodes::new(fit.to_vec())?;
+        let hold = NormalEpisodes::new(hold.to_vec())?;
         let hold = Holdout::new(cfg, hold);
         let jobs: Vec<(Method, Choice)> = methods
             .iter()
@@ -154,8 +155,7 @@ pub fn select_tasks(
                 }
             };
             (results, t0.elapsed().as_secs_f64())
-        })
-        .map_err(|e| e.to_string())?;
+        })?;
     let mut out = Vec::new();
     for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
         let mut results: Vec<Option<CandidateResult>> = vec![None; jobs.len()];
@@ -174,7 +174,7 @@ pub fn select_tasks(
                 .iter()
                 .zip(&results)
                 .filter(|((jm, _), _)| *jm == m)
-                .map(|(_, r)| r.clone().ok_or("a selection candidate was not assessed"))
+                .map(|(_, r)| r.clone().ok_or(ExperimentError::NotAssessed))
                 .collect::<Result<_, _>>()?;
             records.push(SelectionRecord {
                 task: tasks[ti].task.name().into(),

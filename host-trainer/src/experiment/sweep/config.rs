@@ -4,6 +4,8 @@
 use serde::{Deserialize, Serialize};
 use sim_host::{FaultKind, ParamRanges, Task};
 
+use crate::error::ConfigError;
+use crate::experiment::error::{ExperimentError, SweepValueError};
 use crate::experiment::evaluate::Method;
 
 /// What `host-trainer sweep` reads from its `--config` TOML.
@@ -42,27 +44,33 @@ pub struct Axis {
 
 impl SweepConfig {
     /// Reads and checks a sweep configuration.
-    pub fn from_toml(text: &str) -> Result<SweepConfig, String> {
-        let c: SweepConfig = toml::from_str(text).map_err(|e| format!("sweep config: {e}"))?;
+    pub fn from_toml(text: &str) -> Result<SweepConfig, ConfigError> {
+        let c: SweepConfig =
+            toml::from_str(text).map_err(|e| ConfigError::parse("sweep config", e))?;
         if c.axis.is_empty() {
-            return Err("sweep config: no [[axis]]".into());
+            return Err(ConfigError::domain("sweep config: no [[axis]]"));
         }
         if c.episodes == Some(0) || c.rounds == Some(0) {
-            return Err("sweep config: episodes and rounds must be at least 1".into());
+            return Err(ConfigError::domain(
+                "sweep config: episodes and rounds must be at least 1",
+            ));
         }
         for (i, a) in c.axis.iter().enumerate() {
             if a.values.is_empty() {
-                return Err(format!("sweep config: axis {} has no values", i + 1));
+                return Err(ConfigError::domain(format!(
+                    "sweep config: axis {} has no values",
+                    i + 1
+                )));
             }
             if c.axis[..i]
                 .iter()
                 .any(|b| b.kind == a.kind && b.param == a.param)
             {
-                return Err(format!(
+                return Err(ConfigError::domain(format!(
                     "sweep config: {} {} is swept twice",
                     a.kind.name(),
                     a.param
-                ));
+                )));
             }
         }
         Ok(c)
@@ -89,23 +97,30 @@ pub fn severity_point(
     kind: FaultKind,
     param: &str,
     value: f64,
-) -> Result<SeverityPoint, String> {
-    let with = |p: &ParamRanges| -> Result<ParamRanges, String> {
-        let mut t = toml::Value::try_from(p).map_err(|e| e.to_string())?;
+) -> Result<SeverityPoint, ExperimentError> {
+    let refused = |error: SweepValueError| ExperimentError::SweepValue {
+        kind,
+        param: param.into(),
+        value,
+        error,
+    };
+    let with = |p: &ParamRanges| -> Result<ParamRanges, ExperimentError> {
+        let mut t = toml::Value::try_from(p).map_err(ConfigError::from)?;
         if let toml::Value::Table(t) = &mut t {
             // sim-host parses the text form, so an integer key refuses a fractional value.
             t.insert(param.into(), toml::Value::String(format!("{value}")));
         }
         t.try_into()
-            .map_err(|e: toml::de::Error| format!("{} {param} = {value}: {e}", kind.name()))
+            .map_err(|e: toml::de::Error| refused(Box::new(e).into()))
     };
     if !with(&ParamRanges::default())?.unused_by(kind).is_empty() {
-        return Err(format!("{} does not read {param}", kind.name()));
+        return Err(ExperimentError::SweepUnread {
+            kind,
+            param: param.into(),
+        });
     }
     let params = with(base)?;
-    params
-        .check(kind)
-        .map_err(|e| format!("{} {param} = {value}: {e}", kind.name()))?;
+    params.check(kind).map_err(|e| refused(e.into()))?;
     Ok(SeverityPoint {
         kind,
         param: param.into(),
@@ -166,7 +181,9 @@ mod tests {
             (FaultKind::ActuationDelay, "delay_physics_steps", 2.5, "2.5"),
             (FaultKind::TorqueOffset, "bogus", 1.0, "bogus"),
         ] {
-            let e = severity_point(&base, kind, param, value).unwrap_err();
+            let e = severity_point(&base, kind, param, value)
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(why), "{param} = {value}: {e}");
         }
     }
