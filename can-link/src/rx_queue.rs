@@ -91,11 +91,11 @@ impl<const N: usize> RxQueue<N> {
 
     /// Consumer side: like [`RxQueue::pop`], but once the queue is closed and drained, the
     /// producer's reason as the error.
-    pub fn pop_or_closed(&self, timeout: Duration) -> Result<Option<Received>, String> {
+    pub fn pop_or_closed(&self, timeout: Duration) -> Result<Option<Received>, Closed> {
         match self.pop(timeout) {
             Some(r) => Ok(Some(r)),
             None => match self.closed_reason() {
-                Some(reason) => Err(reason),
+                Some(reason) => Err(Closed(reason)),
                 None => Ok(None),
             },
         }
@@ -142,6 +142,19 @@ pub fn now_us() -> u64 {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_micros() as u64)
 }
+
+/// The queue is closed and drained: no frame will come. Holds the producer's reason (what
+/// its reader saw: a hang-up, a read error).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Closed(pub String);
+
+impl std::fmt::Display for Closed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Closed {}
 
 #[cfg(test)]
 mod tests {
@@ -201,7 +214,7 @@ mod tests {
         let start = Instant::now();
         assert_eq!(
             q.pop_or_closed(Duration::from_secs(30)).unwrap_err(),
-            "read failed: EIO"
+            Closed("read failed: EIO".into())
         );
         assert!(start.elapsed() < Duration::from_secs(10));
         t.join().unwrap();

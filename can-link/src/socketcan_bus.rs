@@ -348,7 +348,7 @@ impl Bus for SocketCanBus {
     fn recv(&mut self, timeout: Duration) -> Result<Option<Received>, BusError> {
         self.queue
             .pop_or_closed(timeout)
-            .map_err(BusError::Disconnected)
+            .map_err(|closed| BusError::Disconnected(closed.0))
     }
 
     fn rx_overflow(&self) -> u64 {

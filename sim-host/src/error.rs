@@ -12,6 +12,37 @@ use crate::fault::{FaultError, FaultKind};
 use crate::policy::{POLICY_FORMAT, POLICY_VERSION};
 use crate::tasks::Task;
 
+/// A name on the command line or in a config that names no task, fault kind or preset.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} '{name}' (expected {expected})")]
+pub struct UnknownName {
+    /// `task`, `fault kind`, `environment preset`.
+    pub what: &'static str,
+    /// The name given.
+    pub name: String,
+    /// The names there are.
+    pub expected: String,
+}
+
+/// A fault-parameter range (`0.5`, `0.3..0.7`, `{ lo, hi }`) that does not parse or is empty.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum RangeError {
+    /// A bound is not a number of the parameter's type.
+    #[error("'{text}': {message}")]
+    Value {
+        /// The bound's text.
+        text: String,
+        /// The number parser's message.
+        message: String,
+    },
+    /// The text's bounds are reversed (or NaN).
+    #[error("empty range '{0}' (want LO..HI with LO ≤ HI)")]
+    Empty(String),
+    /// The written-out bounds are reversed (or NaN).
+    #[error("empty range (want lo ≤ hi)")]
+    EmptyBounds,
+}
+
 /// An [`EnvConfig`](crate::EnvConfig) whose numbers make no sense.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ConfigError {
@@ -113,7 +144,7 @@ pub enum PolicyProblem {
     ActDim(usize),
     /// Metadata `task` names no task.
     #[error("metadata 'task': {0}")]
-    Task(String),
+    Task(UnknownName),
     /// No actor tensors, or an odd number of them.
     #[error("expected actor.0 … actor.{{2L−1}} (weights and biases of L ≥ 1 layers), found {0} actor tensors")]
     ActorCount(usize),

@@ -204,7 +204,7 @@ impl std::fmt::Display for FaultKind {
 }
 
 impl std::str::FromStr for FaultKind {
-    type Err = String;
+    type Err = crate::error::UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let key = s.to_ascii_lowercase().replace('-', "_");
         match key.as_str() {
@@ -217,10 +217,11 @@ impl std::str::FromStr for FaultKind {
             .find(|k| k.name() == key)
             .ok_or_else(|| {
                 let names: Vec<&str> = FaultKind::ALL.iter().map(|k| k.name()).collect();
-                format!(
-                    "unknown fault kind '{key}' (expected one of {})",
-                    names.join(", ")
-                )
+                crate::error::UnknownName {
+                    what: "fault kind",
+                    name: key,
+                    expected: format!("one of {}", names.join(", ")),
+                }
             })
     }
 }

@@ -25,6 +25,7 @@ pub mod tasks;
 pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
 pub use error::{
     CheckError, ConfigError, CountError, PlotError, PolicyError, PolicyProblem, PoolError,
+    RangeError, UnknownName,
 };
 pub use fault::{FaultError, FaultKind, FaultParams, FaultSpec, ParamRanges};
 pub use reflex::{EnvPreset, EpisodeEvent, ProtectiveStop};

@@ -136,14 +136,16 @@ impl std::fmt::Display for EnvPreset {
 }
 
 impl std::str::FromStr for EnvPreset {
-    type Err = String;
+    type Err = crate::error::UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "paper" => Ok(EnvPreset::Paper),
             "realistic" => Ok(EnvPreset::Realistic),
-            other => Err(format!(
-                "unknown environment preset '{other}' (expected paper or realistic)"
-            )),
+            other => Err(crate::error::UnknownName {
+                what: "environment preset",
+                name: other.into(),
+                expected: "paper or realistic".into(),
+            }),
         }
     }
 }

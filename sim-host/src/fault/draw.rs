@@ -6,6 +6,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::{FaultError, FaultKind, FaultParams, FaultSpec};
+use crate::error::RangeError;
 
 /// A fixed value or an inclusive range to draw from uniformly: written `5` or `2..8`
 /// (`2..=8` is accepted too).
@@ -43,12 +44,13 @@ impl<T: std::str::FromStr + PartialOrd + Copy> std::str::FromStr for ValueRange<
 where
     T::Err: std::fmt::Display,
 {
-    type Err = String;
+    type Err = RangeError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let parse = |v: &str| {
-            v.trim()
-                .parse::<T>()
-                .map_err(|e| format!("'{}': {e}", v.trim()))
+            v.trim().parse::<T>().map_err(|e| RangeError::Value {
+                text: v.trim().into(),
+                message: e.to_string(),
+            })
         };
         let (lo, hi) = match s.split_once("..") {
             Some((a, b)) => (parse(a)?, parse(b.strip_prefix('=').unwrap_or(b))?),
@@ -60,7 +62,7 @@ where
         // `!(lo <= hi)` also refuses NaN bounds.
         #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(lo <= hi) {
-            return Err(format!("empty range '{s}' (want LO..HI with LO ≤ HI)"));
+            return Err(RangeError::Empty(s.into()));
         }
         Ok(ValueRange { lo, hi })
     }
@@ -80,16 +82,14 @@ impl<T: std::str::FromStr + PartialOrd + Copy> TryFrom<ValueText<T>> for ValueRa
 where
     T::Err: std::fmt::Display,
 {
-    type Error = String;
-    fn try_from(v: ValueText<T>) -> Result<Self, String> {
+    type Error = RangeError;
+    fn try_from(v: ValueText<T>) -> Result<Self, RangeError> {
         match v {
             ValueText::Value(v) => Ok(ValueRange { lo: v, hi: v }),
             ValueText::Text(t) => t.parse(),
             // `!(lo <= hi)` also refuses NaN bounds.
             #[allow(clippy::neg_cmp_op_on_partial_ord)]
-            ValueText::Bounds { lo, hi } if !(lo <= hi) => {
-                Err("empty range (want lo ≤ hi)".to_string())
-            }
+            ValueText::Bounds { lo, hi } if !(lo <= hi) => Err(RangeError::EmptyBounds),
             ValueText::Bounds { lo, hi } => Ok(ValueRange { lo, hi }),
         }
     }

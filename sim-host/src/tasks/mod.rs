@@ -40,7 +40,7 @@ impl Task {
 }
 
 impl std::str::FromStr for Task {
-    type Err = String;
+    type Err = crate::error::UnknownName;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let key = s.to_ascii_lowercase();
         Task::ALL
@@ -48,7 +48,11 @@ impl std::str::FromStr for Task {
             .find(|t| t.name() == key)
             .ok_or_else(|| {
                 let names: Vec<&str> = Task::ALL.iter().map(|t| t.name()).collect();
-                format!("unknown task '{key}' (expected {})", names.join(" or "))
+                crate::error::UnknownName {
+                    what: "task",
+                    name: key,
+                    expected: names.join(" or "),
+                }
             })
     }
 }
@@ -90,7 +94,7 @@ mod tests {
     fn task_parse() {
         assert_eq!("Door".parse::<Task>(), Ok(Task::Door));
         assert_eq!(
-            "x".parse::<Task>(),
+            "x".parse::<Task>().map_err(|e| e.to_string()),
             Err("unknown task 'x' (expected door or lift)".to_string())
         );
         for task in Task::ALL {
