@@ -197,13 +197,7 @@ fn run(args: RunArgs) -> Result<ExitCode> {
         trace,
         minimize,
     };
-    let bar = indicatif::ProgressBar::new(cases * targets.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg:>10} [{elapsed_precise}] {wide_bar} {pos}/{len} ({per_sec}, eta {eta})",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = progress::bar(cases * targets.len() as u64, "fuzz", "cases", true);
     let mut reports = Vec::new();
     for t in &targets {
         bar.set_message(t.name());

@@ -212,7 +212,7 @@ pub fn minimize(target: &dyn Target, input: &[u8], kind: &str, message: &str) ->
 pub fn run_target(
     target: &dyn Target,
     options: &RunOptions,
-    progress: &indicatif::ProgressBar,
+    progress: &progress::ProgressBar,
 ) -> TargetReport {
     let threads = options.threads.max(1);
     let next = AtomicU64::new(0);

@@ -23,7 +23,7 @@ fn options(cases: u64) -> RunOptions {
 #[test]
 fn every_target_runs_clean_and_reaches_its_deep_outcome() {
     runner::install_quiet_panic_hook();
-    let bar = indicatif::ProgressBar::hidden();
+    let bar = progress::ProgressBar::hidden();
     for t in all_targets() {
         let r = runner::run_target(t.as_ref(), &options(400), &bar);
         assert_eq!(r.cases, 400, "{}", t.name());
@@ -62,7 +62,7 @@ impl Target for Planted {
 #[test]
 fn a_panic_is_a_finding_with_its_input_minimized() {
     runner::install_quiet_panic_hook();
-    let bar = indicatif::ProgressBar::hidden();
+    let bar = progress::ProgressBar::hidden();
     let r = runner::run_target(&Planted, &options(50), &bar);
     assert!(r.findings > 0);
     let f = &r.kept[0];

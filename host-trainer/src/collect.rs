@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use indicatif::ProgressBar;
+use progress::ProgressBar;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -329,7 +329,7 @@ pub fn collect_normal(cfg: &CollectConfig) -> Result<CollectedSet, CollectError>
     env_cfg.validate()?;
     let start = Instant::now();
     let n = cfg.episodes;
-    let pb = crate::progress::bar(n as u64, "normal", "episodes", cfg.progress);
+    let pb = progress::bar(n as u64, "normal", "episodes", cfg.progress);
     let mut kept: Vec<EpisodeRecord> = Vec::with_capacity(n);
     let (mut attempts, mut failures) = (0usize, 0usize);
     let max_attempts = n.saturating_mul(cfg.max_attempts_per_episode.max(1)) + 16;
@@ -421,7 +421,7 @@ pub fn collect_faulty(cfg: &CollectConfig, kind: FaultKind) -> Result<CollectedS
         .enumerate()
         .map(|(i, f)| (cfg.base_seed().wrapping_add(offset + i as u64), Some(f)))
         .collect();
-    let pb = crate::progress::bar(jobs.len() as u64, kind.name(), "episodes", cfg.progress);
+    let pb = progress::bar(jobs.len() as u64, kind.name(), "episodes", cfg.progress);
     let records = run_jobs(cfg, &env_cfg, &jobs, &pb)?;
     pb.finish_and_clear();
     let failures = records.iter().filter(|r| !r.final_success()).count();

@@ -17,7 +17,7 @@
 //! - [`lstm_ae`]: the LSTM autoencoder baseline on candle (Eq. 9);
 //! - [`ocsvm`]: the One-class SVM solver (libsvm-style SMO, polynomial or RBF kernel, Eq. 8);
 //! - figures and loss curves draw with the `plotting` crate (font, SVG line charts) and plotters;
-//! - [`progress`]: the one progress-bar style of the long loops;
+//! - progress bars draw with the `progress` crate, the one style of the workspace;
 //! - [`controller`]: the controller that drives episodes (SAC or scripted);
 //! - [`csv_text`]: the CSV files' text, serde rows through the `csv` crate;
 //! - [`collect`]: the paper's data collection (normal episodes until N succeed, N faulty
@@ -47,7 +47,6 @@ pub mod method;
 pub mod metrics;
 pub mod ocsvm;
 pub mod pendulum;
-pub mod progress;
 pub mod sac;
 pub mod stats;
 pub mod synthetic;

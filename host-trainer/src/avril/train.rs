@@ -424,7 +424,7 @@ fn train_with<O: Step>(
     let mut since_best = 0usize;
     let mut stopped_early = false;
 
-    let bar = crate::progress::bar(cfg.max_epochs as u64, "AVRIL", "epochs", cfg.progress);
+    let bar = progress::bar(cfg.max_epochs as u64, "AVRIL", "epochs", cfg.progress);
 
     for epoch in 1..=cfg.max_epochs {
         order.shuffle(&mut rng);

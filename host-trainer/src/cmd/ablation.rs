@@ -85,7 +85,7 @@ pub fn run(args: AblationArgs) -> anyhow::Result<()> {
             (0..data.len()).flat_map(move |t| (0..nv).map(move |v| (r, t, v)))
         })
         .collect();
-    let bar = host_trainer::progress::bar(jobs.len() as u64, "ablation", "trainings", true);
+    let bar = progress::bar(jobs.len() as u64, "ablation", "trainings", true);
     let pool = host_trainer::collect::thread_pool(cfg.protocol.threads)?;
     let entries: Vec<AblationEntry> = pool.install(|| {
         jobs.par_iter()

@@ -240,7 +240,7 @@ pub fn run_experiment_resuming(
     let jobs = &fits.jobs;
     let config_of = |t: usize, m: Method| fits.config_of(cfg, t, m);
     let len = (cfg.protocol.rounds * jobs.len()) as u64;
-    let bar = crate::progress::bar(len, "evaluate", "trainings", progress);
+    let bar = progress::bar(len, "evaluate", "trainings", progress);
     let mut auc = Vec::new();
     let mut alarm = Vec::new();
     let mut episode_alarm = Vec::new();

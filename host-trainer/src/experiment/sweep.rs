@@ -309,7 +309,7 @@ pub fn run_sweep(
     let t1 = Instant::now();
     let fits = Fits::new(&cfg, &data, &methods, &run.selection);
     let len = (rounds.len() * fits.jobs.len()) as u64;
-    let bar = crate::progress::bar(len, "sweep", "trainings", req.progress);
+    let bar = progress::bar(len, "sweep", "trainings", req.progress);
     let mut entries = Vec::new();
     for &round in &rounds {
         let (_, results) = fits.round(&cfg, &data, round, false, &|| bar.inc(1))?;

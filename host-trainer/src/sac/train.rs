@@ -276,7 +276,7 @@ pub fn train(
             );
         }
     }
-    let pb = crate::progress::bar(cfg.total_steps as u64, "SAC", "steps", opts.progress);
+    let pb = progress::bar(cfg.total_steps as u64, "SAC", "steps", opts.progress);
     pb.set_position(st.step as u64);
     let session = Instant::now();
     let wall0 = st.wall_seconds;

@@ -13,7 +13,7 @@ use sim_host::cli::{at_least_one, FaultChoice, ParamArgs};
 use sim_host::fault::ValueRange;
 use sim_host::{EnvPreset, FaultKind};
 
-use super::{bar, ensure_parent, threads};
+use super::{ensure_parent, threads};
 
 #[derive(Args, Debug)]
 pub struct CheckArgs {
@@ -106,7 +106,7 @@ pub fn run(a: CheckArgs) -> Result<()> {
         Some(p)
     };
     let n = driven_check_jobs(&check_jobs(&s), sac.as_ref()).len();
-    let pb = bar(n, "check");
+    let pb = progress::bar(n as u64, "check", "episodes", true);
     let report = run_check(&s, sac.as_ref(), &|| pb.inc(1)).map_err(anyhow::Error::msg)?;
     pb.finish_and_clear();
     let json = serde_json::to_string_pretty(&report)?;

@@ -1,10 +1,9 @@
 //! One module per subcommand, each with its clap arguments and a `run` function, and the
-//! helpers they share.
+//! helpers they share. Progress bars are the `progress` crate's, the workspace's one style.
 
 use std::path::Path;
 
 use anyhow::{bail, Result};
-use indicatif::{ProgressBar, ProgressStyle};
 
 pub mod bench;
 pub mod check;
@@ -15,18 +14,6 @@ pub mod run;
 pub fn threads(arg: Option<usize>) -> usize {
     arg.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
         .max(1)
-}
-
-/// A progress bar over `n` episodes.
-pub fn bar(n: usize, msg: &str) -> ProgressBar {
-    let pb = ProgressBar::new(n as u64);
-    if let Ok(style) =
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} episodes ({elapsed}, eta {eta})")
-    {
-        pb.set_style(style.progress_chars("=> "));
-    }
-    pb.set_message(msg.to_string());
-    pb
 }
 
 /// Refuses an output path whose folder does not exist (before any episode runs).

@@ -13,7 +13,7 @@ use sim_host::dataset::{record_episode, write_episodes, EpisodeRecord};
 use sim_host::scripted::Scripted;
 use sim_host::{CheckError, EnvConfig, Task};
 
-use super::{bar, ensure_parent, threads};
+use super::{ensure_parent, threads};
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
@@ -94,7 +94,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         bail!("--episodes must be at least 1");
     }
     let jobs = a.episode.jobs(cfg.horizon, a.episodes)?;
-    let pb = bar(jobs.len(), "run");
+    let pb = progress::bar(jobs.len() as u64, "run", "episodes", true);
     let make = |_t: Task| cfg.clone();
     let records = thread_pool(threads(a.threads))
         .map_err(CheckError::from)
