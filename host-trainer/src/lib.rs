@@ -27,7 +27,8 @@
 //!   the per-step alarm study), its tables and figures, and the `pipeline` run folder;
 //! - [`sac`]: Soft Actor-Critic on candle (config, networks, replay, training, checkpoints,
 //!   the trained policy as a controller);
-//! - [`stats`]: mean, population and sample variance and standard deviation (named by divisor);
+//! - [`stats`]: mean, population and sample variance and standard deviation (named by divisor),
+//!   and the per-column moments the standardisers fit;
 //! - [`pendulum`]: Gymnasium Pendulum-v1 dynamics, the known problem SAC is checked on;
 //! - [`synthetic`]: simulator-free episodes (a phase-driven maneuver with drifting faults) for
 //!   tests and smoke runs.

@@ -21,6 +21,7 @@ use super::config::{AvrilConfig, Prior, RewardReading};
 use crate::dataset::{N_DIRECTIONS, N_JOINTS};
 use crate::maths::softplus_t;
 use crate::method::StateKind;
+use crate::stats::ColumnMoments;
 
 /// One fully connected layer with its activation.
 #[derive(Debug, Clone)]
@@ -117,31 +118,20 @@ impl Normaliser {
     /// Mean and (population) std of each feature of rows of equal length (the first row sets
     /// it); a std below 1e-6 becomes 1.
     pub fn fit<R: AsRef<[f32]>>(rows: impl IntoIterator<Item = R>) -> Self {
-        let mut n = 0usize;
-        let (mut sum, mut sq) = (Vec::<f64>::new(), Vec::<f64>::new());
-        for r in rows {
-            let o = r.as_ref();
-            if n == 0 {
-                sum = vec![0.0; o.len()];
-                sq = vec![0.0; o.len()];
-            }
-            n += 1;
-            for (i, &v) in o.iter().enumerate().take(sum.len()) {
-                sum[i] += f64::from(v);
-                sq[i] += f64::from(v).powi(2);
-            }
-        }
-        let n = n.max(1) as f64;
-        let mut mean = vec![0f32; sum.len()];
-        let mut std = vec![1f32; sum.len()];
-        for i in 0..sum.len() {
-            let m = sum[i] / n;
-            let var = (sq[i] / n - m * m).max(0.0);
-            mean[i] = m as f32;
-            if var.sqrt() > 1e-6 {
-                std[i] = var.sqrt() as f32;
-            }
-        }
+        let moments = ColumnMoments::from_rows(rows);
+        let mean = moments.means().into_iter().map(|m| m as f32).collect();
+        let std = moments
+            .population_variances()
+            .into_iter()
+            .map(|var| {
+                let sd = var.sqrt();
+                if sd > 1e-6 {
+                    sd as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect();
         Self { mean, std }
     }
 
@@ -580,5 +570,26 @@ mod tests {
                 "feature {i}: {m} {v}"
             );
         }
+    }
+
+    #[test]
+    fn normaliser_fit_is_pinned_bit_for_bit() {
+        // The values the one-pass f64 fit has always given (a longer row is cut to the first's
+        // width); column 2's std, about 5.6e-8, is under the 1e-6 guard.
+        let rows = [
+            vec![0.1f32, -2.5, 1.0, 3.0],
+            vec![0.7, 1.25, 1.000_000_1, 3.0],
+            vec![0.3, 4.0, 1.0, 3.0, 99.0],
+        ];
+        let n = Normaliser::fit(&rows);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&n.mean),
+            [0x3ebb_bbbc, 0x3f6a_aaab, 0x3f80_0000, 0x4040_0000]
+        );
+        assert_eq!(
+            bits(&n.std),
+            [0x3e7f_6e33, 0x402a_7ffb, 0x3f80_0000, 0x3f80_0000]
+        );
     }
 }

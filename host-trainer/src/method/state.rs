@@ -13,6 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{Episode, OBS_DIM};
+use crate::stats::ColumnMoments;
 
 /// The input of a per-step detector.
 #[derive(
@@ -113,33 +114,16 @@ pub struct Standardiser {
 impl Standardiser {
     /// Fits on rows of equal length (none: an empty standardiser).
     pub fn fit<'a>(rows: impl IntoIterator<Item = &'a [f32]>) -> Self {
-        let (mut sum, mut sq, mut n) = (Vec::<f64>::new(), Vec::<f64>::new(), 0usize);
-        for r in rows {
-            if sum.is_empty() {
-                sum = vec![0.0; r.len()];
-                sq = vec![0.0; r.len()];
-            }
-            for (i, &v) in r.iter().enumerate().take(sum.len()) {
-                sum[i] += f64::from(v);
-                sq[i] += f64::from(v) * f64::from(v);
-            }
-            n += 1;
-        }
-        let n = n.max(1) as f64;
-        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
-        let std = sq
-            .iter()
-            .zip(&mean)
-            .map(|(q, m)| {
-                let var = (q / n - m * m).max(0.0);
-                if var > 1e-24 {
-                    var.sqrt()
-                } else {
-                    1.0
-                }
-            })
+        let moments = ColumnMoments::from_rows(rows);
+        let std = moments
+            .population_variances()
+            .into_iter()
+            .map(|var| if var > 1e-24 { var.sqrt() } else { 1.0 })
             .collect();
-        Self { mean, std }
+        Self {
+            mean: moments.means(),
+            std,
+        }
     }
 
     /// The standardised row.
@@ -247,5 +231,36 @@ mod tests {
         assert_eq!(st.mean, vec![2.0, 5.0]);
         assert_eq!(st.std, vec![1.0, 1.0]);
         assert_eq!(st.apply(&[3.0, 6.0]), vec![1.0, 1.0]);
+    }
+
+    #[test]
+    fn standardiser_fit_is_pinned_bit_for_bit() {
+        // The values the one-pass f64 fit has always given (a longer row is cut to the first's
+        // width); column 2's variance, about 3.1e-15, is over the 1e-24 guard and kept.
+        let rows = [
+            vec![0.1f32, -2.5, 1.0, 3.0],
+            vec![0.7, 1.25, 1.000_000_1, 3.0],
+            vec![0.3, 4.0, 1.0, 3.0, 99.0],
+        ];
+        let st = Standardiser::fit(rows.iter().map(Vec::as_slice));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&st.mean),
+            [
+                0x3fd7_7777_7800_0000,
+                0x3fed_5555_5555_5555,
+                0x3ff0_0000_0aaa_aaab,
+                0x4008_0000_0000_0000
+            ]
+        );
+        assert_eq!(
+            bits(&st.std),
+            [
+                0x3fcf_edc6_6a24_c367,
+                0x4005_4fff_552a_9d51,
+                0x3e6d_eeea_1168_3f49,
+                0x3ff0_0000_0000_0000
+            ]
+        );
     }
 }
