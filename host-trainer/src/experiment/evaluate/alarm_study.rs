@@ -71,6 +71,13 @@ pub struct EpisodeAlarmEntry {
     pub median_delay: Option<f64>,
     /// Faulty episodes.
     pub n: usize,
+    /// Faulty episodes that ended in task failure (absent in runs before it existed).
+    #[serde(default)]
+    pub failed_n: usize,
+    /// Share of those detected as `detected_within_horizon` counts (the fault library's goal
+    /// reads this one); `None` when no faulty episode failed.
+    #[serde(default)]
+    pub failed_detected_within_horizon: Option<f64>,
 }
 
 /// The per-episode false-alarm rates the operating points are calibrated for.
@@ -99,13 +106,21 @@ pub(super) fn episode_operating_points(
         let alarmed = s.eval.iter().filter(|e| min_window(e, w) < thr).count();
         let realised = alarmed as f64 / s.eval.len().max(1) as f64;
         for ((kind, eps), scores) in data.faulty.iter().zip(&s.faulty) {
-            let dets: Vec<Detection> = eps
+            let (dets, succeeded): (Vec<Detection>, Vec<bool>) = eps
                 .iter()
                 .zip(scores)
                 .filter_map(|(ep, sc)| {
                     let f = ep.fault.as_ref()?;
-                    Some(detect(sc, f.injection_step, &vec![thr; sc.len()], w))
+                    let d = detect(sc, f.injection_step, &vec![thr; sc.len()], w);
+                    Some((d, ep.success))
                 })
+                .unzip();
+            let in_time = |d: &Detection| !d.early_alarm && d.delay.is_some_and(|x| x < h);
+            let failed: Vec<&Detection> = dets
+                .iter()
+                .zip(&succeeded)
+                .filter(|(_, &ok)| !ok)
+                .map(|(d, _)| d)
                 .collect();
             let n = dets.len();
             let detected: Vec<usize> = dets
@@ -136,6 +151,10 @@ pub(super) fn episode_operating_points(
                 early_alarm: dets.iter().filter(|d| d.early_alarm).count() as f64 / n.max(1) as f64,
                 median_delay: median,
                 n,
+                failed_n: failed.len(),
+                failed_detected_within_horizon: (!failed.is_empty()).then(|| {
+                    failed.iter().filter(|d| in_time(d)).count() as f64 / failed.len() as f64
+                }),
             });
         }
     }
@@ -192,6 +211,8 @@ mod tests {
         for ep in &mut faulty {
             ep.fault.as_mut().unwrap().injection_step = 3;
         }
+        // The second episode ends in task failure.
+        faulty[1].success = false;
         let data = TaskData {
             task: Task::Door,
             normal: Vec::new(),
@@ -224,6 +245,22 @@ mod tests {
             (0.5, Some(1.0))
         );
         assert_eq!((five.early_alarm, five.n), (0.0, 2));
+        // Of the failed episodes (the second, never detected) none is detected in time.
+        assert_eq!(
+            (five.failed_n, five.failed_detected_within_horizon),
+            (1, Some(0.0))
+        );
+        faulty_success_all(&data, &s, &cfg);
+    }
+
+    /// With no failed episode the share is absent, not 0.
+    fn faulty_success_all(data: &TaskData, s: &MethodScores, cfg: &super::super::PipelineConfig) {
+        let mut data = data.clone();
+        data.faulty[0].1.iter_mut().for_each(|e| e.success = true);
+        let e = episode_operating_points(cfg, &data, 0, Method::Knn, s).unwrap();
+        assert!(e
+            .iter()
+            .all(|e| e.failed_n == 0 && e.failed_detected_within_horizon.is_none()));
     }
 
     #[test]

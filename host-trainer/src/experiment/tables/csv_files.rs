@@ -185,6 +185,8 @@ struct EpisodeAlarmCsvRow<'a> {
     detected_within_horizon: Plain<f64>,
     early_alarm: Plain<f64>,
     median_delay: Option<Plain<f64>>,
+    failed_n: usize,
+    failed_detected_within_horizon: Option<Plain<f64>>,
 }
 
 /// Every round's per-episode operating points as CSV.
@@ -201,6 +203,8 @@ pub fn episode_alarm_csv(entries: &[EpisodeAlarmEntry]) -> String {
         "detected_within_horizon",
         "early_alarm",
         "median_delay",
+        "failed_n",
+        "failed_detected_within_horizon",
     ];
     let rows = entries.iter().map(|e| EpisodeAlarmCsvRow {
         round: e.round,
@@ -214,6 +218,8 @@ pub fn episode_alarm_csv(entries: &[EpisodeAlarmEntry]) -> String {
         detected_within_horizon: Plain(e.detected_within_horizon),
         early_alarm: Plain(e.early_alarm),
         median_delay: e.median_delay.map(Plain),
+        failed_n: e.failed_n,
+        failed_detected_within_horizon: e.failed_detected_within_horizon.map(Plain),
     });
     csv_text::to_string(header, rows)
 }
