@@ -163,7 +163,6 @@ fn print_human(report: &CampaignReport) {
     );
 }
 
-#[allow(clippy::too_many_arguments)]
 fn run(args: RunArgs) -> Result<ExitCode> {
     let RunArgs {
         target,

@@ -103,7 +103,7 @@ fn normal_episodes(path: &Path) -> Result<Vec<Episode>> {
 /// Runs `export`.
 pub fn run(a: ExportArgs) -> Result<()> {
     let (model, cfg) = checkpoint::load(&a.checkpoint).map_err(|e| anyhow!("{e}"))?;
-    cfg.reading.check_device().map_err(|e| anyhow!("{e}"))?;
+    cfg.reading.check_device()?;
     let normal = normal_episodes(&a.normal)?;
     let calib = &normal;
     // The firmware's alarm latches for the rest of the episode, so the rate that matters to an
@@ -205,7 +205,7 @@ fn report_task(
     a: &QuantReportArgs,
 ) -> Result<Vec<report::ReportRow>> {
     let (model, cfg) = checkpoint::load(checkpoint_path).map_err(|e| anyhow!("{e}"))?;
-    cfg.reading.check_device().map_err(|e| anyhow!("{e}"))?;
+    cfg.reading.check_device()?;
     let mut blobs = Vec::new();
     for scheme in Scheme::ALL {
         let bytes = quantize(&model, scheme, 1, calib, alarm.0, alarm.1)?

@@ -115,11 +115,13 @@ pub struct Outcome {
     pub seconds: (f64, f64, f64),
 }
 
-fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), ExperimentError> {
+/// Writes a run-folder file atomically, naming it on failure.
+pub(crate) fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), ExperimentError> {
     sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| ExperimentError::io(path, e))
 }
 
-fn create_dir(dir: &Path) -> Result<(), ExperimentError> {
+/// Creates a folder and its parents, naming it on failure.
+pub(crate) fn create_dir(dir: &Path) -> Result<(), ExperimentError> {
     std::fs::create_dir_all(dir).map_err(|e| ExperimentError::io(dir, e))
 }
 

@@ -37,7 +37,7 @@ use sim_host::{FaultKind, Task};
 use super::config::PipelineConfig;
 use super::error::ExperimentError;
 use super::evaluate::{assess, Method, MethodScores, TaskData};
-use super::run::{collect_config, load_normal, mismatch, Fits, Outcome};
+use super::run::{collect_config, create_dir, load_normal, mismatch, write, Fits, Outcome};
 use super::tables::Stats;
 use crate::collect::{collect_faulty, to_episode_set, CollectConfig};
 use crate::dataset::{read_episodes, write_episodes};
@@ -136,10 +136,6 @@ pub struct SweepOutcome {
     pub figures: Vec<String>,
     /// Seconds spent collecting / fitting and scoring.
     pub seconds: (f64, f64),
-}
-
-fn write(path: &Path, bytes: impl AsRef<[u8]>) -> Result<(), ExperimentError> {
-    sim_host::atomic_file::write_atomic(path, bytes).map_err(|e| ExperimentError::io(path, e))
 }
 
 /// A finished run's record: `<run>/results.json`.
@@ -266,7 +262,7 @@ pub fn run_sweep(
     let sweep_dir = req
         .sweep_data_dir
         .map_or_else(|| req.run_dir.join("sweep_data"), Path::to_path_buf);
-    std::fs::create_dir_all(&sweep_dir).map_err(|e| ExperimentError::io(&sweep_dir, e))?;
+    create_dir(&sweep_dir)?;
     let mut data = Vec::new();
     let mut sets = Vec::new();
     for &task in &tasks {

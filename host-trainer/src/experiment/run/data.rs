@@ -163,7 +163,7 @@ fn task_data(
         progress,
         ..collect_config(cfg, task)
     };
-    std::fs::create_dir_all(data_dir).map_err(|e| ExperimentError::io(data_dir, e))?;
+    super::create_dir(data_dir)?;
     let (sets, summary) = match reusable(&ccfg, data_dir).filter(|_| cfg.collect.reuse || !collect)
     {
         Some(s) => (s, None),

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::{write, write_outcome, write_results, Outcome, Timing};
+use super::{create_dir, write, write_outcome, write_results, Outcome, Timing};
 use crate::experiment::config::PipelineConfig;
 use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{AlarmEntry, AucEntry, EpisodeAlarmEntry, RewardTrace};
@@ -13,7 +13,7 @@ fn copy_files(from: &Path, to: &Path) -> Result<(), ExperimentError> {
     let Ok(entries) = std::fs::read_dir(from) else {
         return Ok(());
     };
-    std::fs::create_dir_all(to).map_err(|e| ExperimentError::io(to, e))?;
+    create_dir(to)?;
     for e in entries.flatten() {
         if e.path().is_file() {
             std::fs::copy(e.path(), to.join(e.file_name()))
@@ -68,7 +68,7 @@ pub fn merge_runs(runs: &[PathBuf], out: &Path) -> Result<Outcome, ExperimentErr
     }
     let mut cfg = first.config.clone();
     cfg.protocol.rounds = rounds.len();
-    std::fs::create_dir_all(out).map_err(|e| ExperimentError::io(out, e))?;
+    create_dir(out)?;
     write(&out.join("config.toml"), cfg.to_toml_string())?;
     let auc: Vec<AucEntry> = parts.iter().flat_map(|(_, o)| o.auc.clone()).collect();
     let alarm: Vec<AlarmEntry> = parts.iter().flat_map(|(_, o)| o.alarm.clone()).collect();

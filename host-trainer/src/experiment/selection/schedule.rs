@@ -98,8 +98,7 @@ pub fn select_tasks(
         }
         let (fit, hold) = t.train.split_at(t.train.len() - h);
         let fit = NormalEpisodes::new(fit.to_vec())?;
-        let hold = NormalEpisodes::new(hold.to_vec())?;
-        let hold = Holdout::new(cfg, hold);
+        let hold = Holdout::new(cfg, NormalEpisodes::new(hold.to_vec())?);
         let jobs: Vec<(Method, Choice)> = methods
             .iter()
             .flat_map(|&m| candidates(cfg, t.task, m).into_iter().map(move |c| (m, c)))
