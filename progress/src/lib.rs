@@ -43,7 +43,7 @@ mod tests {
         assert_eq!(b.position(), 5);
         assert!(bar(12, "normal", "episodes", false).is_hidden());
         // The fallback (an unstyled bar) is never taken for the units the workspace counts.
-        for unit in ["episodes", "steps", "epochs", "trainings", "cases"] {
+        for unit in ["episodes", "steps", "epochs", "trainings", "fits", "cases"] {
             assert!(
                 ProgressStyle::with_template(&template(unit)).is_ok(),
                 "{unit}"

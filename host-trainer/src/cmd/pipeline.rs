@@ -59,14 +59,15 @@ pub struct PipelineArgs {
     #[arg(long, value_enum)]
     state: Option<StateKind>,
     /// Continue an interrupted run in `--run-dir`: rounds it finished (`rounds/round<r>.json`)
-    /// are reloaded, the rest computed; the results equal an uninterrupted run's. The
-    /// configuration must be the same.
+    /// and selection units it finished (`rounds/selection/`) are reloaded, the rest computed;
+    /// the results equal an uninterrupted run's. The configuration must be the same.
     #[arg(long, requires = "run_dir")]
     resume: bool,
     /// Run the selection stage only (normal episodes, no faulty episode scored), write
     /// `selection.csv` and `rounds/selection.json`, print the choices and stop; `--resume` in
-    /// the same folder later evaluates with this selection.
-    #[arg(long, conflicts_with_all = ["resume", "first_round"])]
+    /// the same folder later evaluates with this selection (with `--select-only`, it continues
+    /// an interrupted selection).
+    #[arg(long, conflicts_with_all = ["first_round"])]
     select_only: bool,
     /// Also print the results as JSON on stdout.
     #[arg(long)]
@@ -166,6 +167,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
             &run_dir,
             args.data.as_deref(),
             true,
+            args.resume,
         )?;
         println!(
             "{}",

@@ -14,6 +14,8 @@
 //! <run>/auc_a.csv, alarm.csv, delays.csv, summary.csv every round / the summary over rounds
 //! <run>/results.json                                  all of it, with seeds, timings, goals
 //! <run>/selection.csv                                 every candidate's criterion, the choices
+//! <run>/rounds/round<r>.json, selection.json          what `--resume` reloads
+//! <run>/rounds/selection/<task>-<n>.json              each finished selection unit (resuming)
 //! <run>/episode_alarm.csv                             per-episode operating points (1 %, 5 %)
 //! <run>/summary.txt                                   the printed table
 //! <run>/fig5_auc_boxplot.{svg,png}, fig6_prior_ablation.{svg,png}, fig3_reward_trace.{svg,png}
@@ -130,6 +132,7 @@ pub(crate) fn create_dir(dir: &Path) -> Result<(), ExperimentError> {
 fn select_all(
     cfg: &PipelineConfig,
     data: &[TaskData],
+    checkpoint: &selection::Checkpoint,
     progress: bool,
 ) -> Result<Vec<SelectionRecord>, ExperimentError> {
     if !cfg.selection.enabled {
@@ -153,10 +156,13 @@ fn select_all(
         .collect();
     // All tasks in one work list, so the workers never wait for a task's last candidate.
     let mut out = Vec::new();
-    for (d, (recs, worker_s)) in
-        data.iter()
-            .zip(selection::select_tasks(cfg, &cfg.protocol.methods, &tasks)?)
-    {
+    for (d, (recs, worker_s)) in data.iter().zip(selection::select_tasks(
+        cfg,
+        &cfg.protocol.methods,
+        &tasks,
+        Some(checkpoint),
+        progress,
+    )?) {
         if progress {
             let n: usize = recs.iter().map(|r| r.candidates.len()).sum();
             eprintln!(
@@ -173,7 +179,8 @@ fn select_all(
 }
 
 /// The selection stage with its records written (`rounds/selection.json`, `selection.csv`);
-/// with `resume` the records of an earlier run of the same configuration are reloaded.
+/// with `resume` the records of an earlier run of the same configuration are reloaded, or,
+/// when it stopped inside the selection, the units it finished (`rounds/selection/`).
 fn selection_stage(
     cfg: &PipelineConfig,
     data: &[TaskData],
@@ -192,7 +199,9 @@ fn selection_stage(
     let selection = match earlier {
         Some(f) => f.records,
         None => {
-            let records = select_all(cfg, data, progress)?;
+            let units = run_dir.join("rounds").join("selection");
+            let checkpoint = selection::Checkpoint::new(&units, key.clone(), resume);
+            let records = select_all(cfg, data, &checkpoint, progress)?;
             let file = SelectionFile {
                 config: key,
                 records,
@@ -449,16 +458,18 @@ pub fn run_pipeline(
 
 /// The selection stage of [`run_pipeline`] alone: collects (or reuses) the episodes, selects
 /// every method's configuration on normal episodes and writes the records; no faulty episode
-/// is scored. A later `run_pipeline` with `resume` in the same folder reuses this selection.
+/// is scored. A later `run_pipeline` with `resume` in the same folder reuses this selection;
+/// with `resume` this one continues an interrupted selection (or reloads a finished one).
 pub fn select_pipeline(
     cfg: &PipelineConfig,
     tasks: &[Task],
     run_dir: &Path,
     data_dir: Option<&Path>,
     progress: bool,
+    resume: bool,
 ) -> Result<Vec<SelectionRecord>, ExperimentError> {
     let (datas, _) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
-    selection_stage(cfg, &datas, run_dir, progress, false)
+    selection_stage(cfg, &datas, run_dir, progress, resume)
 }
 
 /// The run folder's configuration written and every task's episodes collected or reused.

@@ -25,9 +25,10 @@
 //!
 //! The stage's parts: [`grid`] (the candidates), [`edit`] (the synthetic anomalies),
 //! [`criterion`] (the held-out episodes and the value of one candidate), [`schedule`] (the
-//! work list over every task's candidates); this file holds the configuration section, the
-//! records and their CSV.
+//! work list over every task's candidates), [`checkpoint`] (its finished units on disk, for
+//! resuming); this file holds the configuration section, the records and their CSV.
 
+mod checkpoint;
 mod criterion;
 mod edit;
 mod grid;
@@ -36,6 +37,7 @@ mod schedule;
 use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
+pub use checkpoint::Checkpoint;
 pub use criterion::{assess_candidate, best, CandidateResult, Holdout};
 pub use edit::Edit;
 pub use grid::{candidates, Choice};

@@ -1,9 +1,11 @@
 //! The selection's schedule: one work list of every task's candidates (a signed OC-SVM
 //! candidate and the |f| one on the same SVM as one unit, AVRIL candidates that differ in
 //! their reading only as one), run on the worker pool, gathered back into each task's records.
+//! With a [`Checkpoint`] each unit is written as it finishes and, resuming, read back.
 
 use sim_host::Task;
 
+use super::checkpoint::{Checkpoint, UnitResults};
 use super::criterion::{
     assess_avril_readings, assess_candidate, assess_readings, best, CandidateResult, Holdout,
 };
@@ -32,6 +34,16 @@ pub struct TaskEpisodes<'a> {
 enum Unit {
     One(usize),
     SharedFit(Vec<usize>),
+}
+
+impl Unit {
+    /// The candidates it serves, the leading one first.
+    fn indices(&self) -> Vec<usize> {
+        match self {
+            Unit::One(i) => vec![*i],
+            Unit::SharedFit(g) => g.clone(),
+        }
+    }
 }
 
 /// The AVRIL candidates of `jobs` grouped by everything but their reading, each group in grid
@@ -74,18 +86,27 @@ pub fn select_task(
     train: &NormalEpisodes,
     val: &NormalEpisodes,
 ) -> Result<Vec<SelectionRecord>, ExperimentError> {
-    let mut out = select_tasks(cfg, methods, &[TaskEpisodes { task, train, val }])?;
+    let mut out = select_tasks(
+        cfg,
+        methods,
+        &[TaskEpisodes { task, train, val }],
+        None,
+        false,
+    )?;
     Ok(out.pop().map(|(r, _)| r).unwrap_or_default())
 }
 
 /// [`select_task`] for several tasks at once, with each task's records (in `tasks`' order)
 /// and the worker seconds its candidates took. One work list over all tasks keeps both
 /// workers busy to the end (no idle tail between tasks); the results do not depend on the
-/// order (every candidate is seeded alone).
+/// order (every candidate is seeded alone). With `checkpoint`, every finished unit is written
+/// (and units an interrupted run finished are reloaded); `progress` draws a bar over the units.
 pub fn select_tasks(
     cfg: &PipelineConfig,
     methods: &[Method],
     tasks: &[TaskEpisodes],
+    checkpoint: Option<&Checkpoint>,
+    progress: bool,
 ) -> Result<Vec<(Vec<SelectionRecord>, f64)>, ExperimentError> {
     let h = cfg.selection.holdout_episodes;
     let mut prepared = Vec::new();
@@ -132,11 +153,24 @@ pub fn select_tasks(
             }
         }
     }
-    let done: Vec<(Vec<(usize, CandidateResult)>, f64)> =
+    let bar = progress::bar(units.len() as u64, "select", "fits", progress);
+    let done: Vec<Result<UnitResults, ExperimentError>> =
         crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, unit)| {
-            let t0 = std::time::Instant::now();
             let (fit, hold, jobs) = &prepared[*ti];
             let (task, val) = (tasks[*ti].task, tasks[*ti].val);
+            let indices = unit.indices();
+            // Named by task and leading candidate, so a resumed run with fewer tasks or
+            // another thread count finds the same files.
+            let name = format!("{}-{}", task.name(), indices[0]);
+            if let Some(earlier) = checkpoint
+                .map(|c| c.load(&name, &indices))
+                .transpose()?
+                .flatten()
+            {
+                bar.inc(1);
+                return Ok(earlier);
+            }
+            let t0 = std::time::Instant::now();
             let results = match unit {
                 Unit::One(i) => {
                     let (m, c) = &jobs[*i];
@@ -153,8 +187,15 @@ pub fn select_tasks(
                     group.iter().copied().zip(rs).collect()
                 }
             };
-            (results, t0.elapsed().as_secs_f64())
+            let seconds = t0.elapsed().as_secs_f64();
+            if let Some(c) = checkpoint {
+                c.save(&name, &results, seconds)?;
+            }
+            bar.inc(1);
+            Ok((results, seconds))
         })?;
+    bar.finish_and_clear();
+    let done: Vec<UnitResults> = done.into_iter().collect::<Result<_, _>>()?;
     let mut out = Vec::new();
     for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
         let mut results: Vec<Option<CandidateResult>> = vec![None; jobs.len()];
@@ -225,6 +266,68 @@ mod tests {
     }
 
     #[test]
+    fn an_interrupted_selection_resumes_from_its_finished_units() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.protocol.threads = 2;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(12, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let tasks = [TaskEpisodes {
+            task: Task::Door,
+            train: &train,
+            val: &val,
+        }];
+        let methods = [Method::Knn, Method::Mahalanobis];
+        let dir = std::env::temp_dir().join(format!("sel-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let first = Checkpoint::new(&dir, "key".into(), false);
+        let full = select_tasks(&cfg, &methods, &tasks, Some(&first), false).unwrap();
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        files.sort();
+        let n_candidates: usize = full[0].0.iter().map(|r| r.candidates.len()).sum();
+        assert_eq!(
+            files.len(),
+            n_candidates,
+            "one unit per k-NN / Mahalanobis candidate"
+        );
+        // The interruption: one unit never finished, and one finished unit's value is marked
+        // so that its reload (rather than a recomputation) shows.
+        std::fs::remove_file(&files[1]).unwrap();
+        let text = std::fs::read_to_string(&files[0]).unwrap();
+        let v = full[0].0[0].candidates[0].criterion.unwrap();
+        let marked = text.replace(&format!("\"criterion\":{v}"), "\"criterion\":0.125");
+        assert_ne!(marked, text);
+        std::fs::write(&files[0], marked).unwrap();
+        let resumed = Checkpoint::new(&dir, "key".into(), true);
+        let again = select_tasks(&cfg, &methods, &tasks, Some(&resumed), false).unwrap();
+        assert!(
+            files[1].exists(),
+            "the missing unit is computed and written"
+        );
+        let (a, b) = (&full[0].0, &again[0].0);
+        assert_eq!(b[0].candidates[0].criterion, Some(0.125));
+        for (ra, rb) in a.iter().zip(b) {
+            for (i, (ca, cb)) in ra.candidates.iter().zip(&rb.candidates).enumerate() {
+                assert_eq!(ca.label, cb.label);
+                if !(ra.method == Method::Knn && i == 0) {
+                    assert_eq!(
+                        ca.criterion.map(f64::to_bits),
+                        cb.criterion.map(f64::to_bits)
+                    );
+                }
+            }
+        }
+        // Units of another configuration are refused, not mixed in.
+        let other = Checkpoint::new(&dir, "another key".into(), true);
+        assert!(select_tasks(&cfg, &methods, &tasks, Some(&other), false).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
     fn avril_readings_share_one_training_and_give_each_candidates_own_result() {
         use crate::avril::RewardReading;
         let mut cfg = PipelineConfig::quick();
@@ -283,7 +386,7 @@ mod tests {
             train: &train,
             val: &val,
         });
-        let both = select_tasks(&cfg, &methods, &tasks).unwrap();
+        let both = select_tasks(&cfg, &methods, &tasks, None, false).unwrap();
         let (fit, hold) = train.split_at(train.len() - 4);
         let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
         let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
