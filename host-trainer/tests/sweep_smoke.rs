@@ -121,6 +121,27 @@ fn a_sweep_over_a_tiny_run_writes_its_table_and_figures() {
             "{}: the run's set, the run's AUC_a",
             r["method"]
         );
+        // The same set's operating points, over all faulty episodes and over those that
+        // failed the task (null where none failed), are the run's too.
+        for (key, run_key) in [
+            ("detected_at_episode_far", "detected_within_horizon"),
+            (
+                "failed_detected_at_episode_far",
+                "failed_detected_within_horizon",
+            ),
+        ] {
+            let points = r[key].as_array().unwrap();
+            assert_eq!(points.len(), 2, "{key}: 1 % and 5 %");
+            for d in points {
+                let run_e = results["episode_alarm"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|e| e["method"] == r["method"] && e["target_episode_far"] == d[0])
+                    .expect("the run's operating point");
+                assert_eq!(d[1], run_e[run_key], "{} {key}", r["method"]);
+            }
+        }
     }
 
     let rows = sweep(&root, &run_dir, SWEEP_OTHERS, "others.toml");

@@ -88,6 +88,10 @@ pub struct SweepEntry {
     /// (target per-episode false-alarm rate, detected within the horizon) at the deployable
     /// operating points ([`EPISODE_FAR`](super::evaluate::EPISODE_FAR)).
     pub detected_at_episode_far: Vec<(f64, f64)>,
+    /// The same over the faulty episodes that end in task failure (`None`: none failed;
+    /// absent in sweeps before it was recorded).
+    #[serde(default)]
+    pub failed_detected_at_episode_far: Vec<(f64, Option<f64>)>,
 }
 
 /// A row of `sweep.csv`: one task × point × method over the rounds.
@@ -107,6 +111,10 @@ pub struct SweepRow {
     pub auc_a: Option<Stats>,
     /// Detection within the horizon at 1 % and 5 % per-episode false alarms, mean over rounds.
     pub detected_at_episode_far: Vec<(f64, f64)>,
+    /// The same over the faulty episodes that end in task failure, mean over the rounds that
+    /// have one (`None`: no faulty episode failed the task).
+    #[serde(default)]
+    pub failed_detected_at_episode_far: Vec<(f64, Option<f64>)>,
     /// Detection within the horizon at per-step thresholds, mean over rounds.
     pub detected_per_step: f64,
     /// The controller's task success under this fault.
@@ -385,6 +393,11 @@ fn point_entries(
                 .episode_alarm
                 .iter()
                 .map(|e| (e.target_episode_far, e.detected_within_horizon))
+                .collect(),
+            failed_detected_at_episode_far: r
+                .episode_alarm
+                .iter()
+                .map(|e| (e.target_episode_far, e.failed_detected_within_horizon))
                 .collect(),
         });
     }

@@ -47,6 +47,21 @@ pub fn summarise(
                     (far, mean(&v))
                 })
                 .collect();
+            let failed = EPISODE_FAR
+                .iter()
+                .map(|&far| {
+                    let v: Vec<f64> = of
+                        .iter()
+                        .filter_map(|e| {
+                            e.failed_detected_at_episode_far
+                                .iter()
+                                .find(|d| d.0 == far)
+                                .and_then(|d| d.1)
+                        })
+                        .collect();
+                    (far, (!v.is_empty()).then(|| mean(&v)))
+                })
+                .collect();
             let per_step: Vec<f64> = of.iter().map(|e| e.detected_per_step).collect();
             rows.push(SweepRow {
                 kind: point.kind,
@@ -56,6 +71,7 @@ pub fn summarise(
                 method: m,
                 auc_a: Stats::of(&aucs),
                 detected_at_episode_far: detected,
+                failed_detected_at_episode_far: failed,
                 detected_per_step: mean(&per_step),
                 task_success: set.task_success,
                 episodes: set.episodes,
@@ -66,7 +82,8 @@ pub fn summarise(
 }
 
 /// `sweep.csv`: one row per kind × value × task × method; empty AUC_a where no injection step
-/// had both normal and faulty windows.
+/// had both normal and faulty windows, and empty failed-episode rates where no faulty episode
+/// failed the task.
 pub fn sweep_csv(rows: &[SweepRow]) -> String {
     let header = [
         "kind",
@@ -81,7 +98,8 @@ pub fn sweep_csv(rows: &[SweepRow]) -> String {
     .map(String::from)
     .into_iter()
     .chain(EPISODE_FAR.map(|far| format!("detected_at_{}pct_episode_far", far * 100.0)))
-    .chain(["detected_per_step", "task_success", "episodes"].map(String::from));
+    .chain(["detected_per_step", "task_success", "episodes"].map(String::from))
+    .chain(EPISODE_FAR.map(|far| format!("failed_detected_at_{}pct_episode_far", far * 100.0)));
     let rows = rows.iter().map(|r| SweepCsvRow {
         kind: r.kind.name(),
         param: &r.param,
@@ -99,6 +117,16 @@ pub fn sweep_csv(rows: &[SweepRow]) -> String {
         detected_per_step: Fixed(r.detected_per_step),
         task_success: Fixed(r.task_success),
         episodes: r.episodes,
+        failed_detected_at_episode_far: EPISODE_FAR
+            .iter()
+            .map(|&far| {
+                r.failed_detected_at_episode_far
+                    .iter()
+                    .find(|d| d.0 == far)
+                    .and_then(|d| d.1)
+                    .map(Fixed)
+            })
+            .collect(),
     });
     csv_text::to_string(header, rows)
 }
@@ -119,10 +147,13 @@ struct SweepCsvRow<'a> {
     detected_per_step: Fixed<4>,
     task_success: Fixed<4>,
     episodes: usize,
+    /// One column per per-episode false-alarm rate, over the episodes that failed the task.
+    failed_detected_at_episode_far: Vec<Option<Fixed<4>>>,
 }
 
 /// The printed tables: per task and axis, AUC_a (mean over rounds) per value and method, the
-/// controller's success, and the detection at 1 % per-episode false alarms of the best method.
+/// controller's success, and AVRIL Beta's detection at 1 % per-episode false alarms, of every
+/// faulty episode and of those that failed the task.
 pub fn report(o: &SweepOutcome) -> String {
     use std::fmt::Write;
     let mut s = String::new();
@@ -151,7 +182,7 @@ pub fn report(o: &SweepOutcome) -> String {
             for m in &methods {
                 let _ = write!(s, " {:>13}", m.label());
             }
-            let _ = writeln!(s, " {:>13}", "det. 1 % AVRIL");
+            let _ = writeln!(s, " {:>14} {:>14}", "det. 1 % AVRIL", "failed 1 % AVR");
             for &v in &axis.values {
                 let rows: Vec<&SweepRow> = o
                     .rows
@@ -169,12 +200,15 @@ pub fn report(o: &SweepOutcome) -> String {
                         a.map_or("-".into(), |a| format!("{:.3}", a.mean))
                     );
                 }
-                let det = rows
-                    .iter()
-                    .find(|r| r.method == Method::AvrilBeta)
+                let avril = rows.iter().find(|r| r.method == Method::AvrilBeta);
+                let det = avril
                     .and_then(|r| r.detected_at_episode_far.first())
                     .map_or("-".into(), |d| format!("{:.2}", d.1));
-                let _ = writeln!(s, " {det:>13}");
+                let failed = avril
+                    .and_then(|r| r.failed_detected_at_episode_far.first())
+                    .and_then(|d| d.1)
+                    .map_or("-".into(), |v| format!("{v:.2}"));
+                let _ = writeln!(s, " {det:>14} {failed:>14}");
             }
         }
     }
