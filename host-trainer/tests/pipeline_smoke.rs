@@ -8,7 +8,7 @@
 use std::path::Path;
 
 use host_trainer::dataset::{Episode, FaultInfo, FaultKind};
-use host_trainer::experiment::run::{run_experiment, run_pipeline, write_outcome};
+use host_trainer::experiment::run::{run_experiment, run_pipeline, write_outcome, RunRequest};
 use host_trainer::experiment::{Method, PipelineConfig, TaskData};
 use host_trainer::synthetic::SyntheticTask;
 use sim_host::Task;
@@ -159,22 +159,27 @@ fn pipeline_sim_tiny() {
     cfg.selection.holdout_episodes = 2;
     cfg.collect.controller = Some(host_trainer::collect::ControllerKind::Scripted);
     let dir = tmp("ht-pipeline-sim");
+    let req = RunRequest {
+        tasks: &[Task::Door],
+        run_dir: &dir,
+        data_dir: None,
+        progress: false,
+        resume: false,
+    };
     let t0 = std::time::Instant::now();
-    let o = run_pipeline(&cfg, &[Task::Door], &dir, None, false, false).unwrap();
+    let o = run_pipeline(&cfg, &req).unwrap();
     eprintln!("{}", host_trainer::experiment::run::report(&o));
     eprintln!("{:.1} s", t0.elapsed().as_secs_f64());
     check_run_folder(&dir, &o, &["door"]);
     assert!(dir.join("data/door_normal.safetensors").is_file());
     // A second run reuses the collected files.
-    let o2 = run_pipeline(&cfg, &[Task::Door], &dir, None, false, false).unwrap();
+    let o2 = run_pipeline(&cfg, &req).unwrap();
     assert!(!o2.data[0].collected);
     // Another configuration never overwrites them: the run stops, naming the file and the reason.
     let normal = std::fs::read(dir.join("data/door_normal.safetensors")).unwrap();
     let mut other = cfg.clone();
     other.collect.seed = 7;
-    let err = run_pipeline(&other, &[Task::Door], &dir, None, false, false)
-        .unwrap_err()
-        .to_string();
+    let err = run_pipeline(&other, &req).unwrap_err().to_string();
     assert!(
         err.contains("refusing to overwrite")
             && err.contains("door_normal.safetensors")

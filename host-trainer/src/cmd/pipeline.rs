@@ -6,7 +6,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 use anyhow::Context;
 use clap::Args;
 use host_trainer::collect::{ControllerKind, SensorProfile};
-use host_trainer::experiment::run::run_pipeline;
+use host_trainer::experiment::run::{run_pipeline, RunRequest};
 use host_trainer::experiment::{PipelineConfig, Profile};
 use host_trainer::method::StateKind;
 use sim_host::Task;
@@ -160,15 +160,15 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         cfg.collect.episodes,
         run_dir.display()
     );
+    let req = RunRequest {
+        tasks: &tasks,
+        run_dir: &run_dir,
+        data_dir: args.data.as_deref(),
+        progress: true,
+        resume: args.resume,
+    };
     if args.select_only {
-        let selection = host_trainer::experiment::run::select_pipeline(
-            &cfg,
-            &tasks,
-            &run_dir,
-            args.data.as_deref(),
-            true,
-            args.resume,
-        )?;
+        let selection = host_trainer::experiment::run::select_pipeline(&cfg, &req)?;
         println!(
             "{}",
             host_trainer::experiment::run::selection_report(&selection)
@@ -183,14 +183,7 @@ pub fn run(args: PipelineArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let outcome = run_pipeline(
-        &cfg,
-        &tasks,
-        &run_dir,
-        args.data.as_deref(),
-        true,
-        args.resume,
-    )?;
+    let outcome = run_pipeline(&cfg, &req)?;
     let text = host_trainer::experiment::run::report(&outcome);
     println!("{text}");
     println!(

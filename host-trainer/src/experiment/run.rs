@@ -441,18 +441,29 @@ fn write_results(
     Ok((summary, goals, figs))
 }
 
+/// Where and how a pipeline (or its selection stage alone) runs.
+#[derive(Debug, Clone, Copy)]
+pub struct RunRequest<'a> {
+    /// Tasks, in order.
+    pub tasks: &'a [Task],
+    /// The run folder.
+    pub run_dir: &'a Path,
+    /// The episode folder (absent: `<run>/data`); files that match the configuration are reused.
+    pub data_dir: Option<&'a Path>,
+    /// Show progress bars and stage lines on stderr.
+    pub progress: bool,
+    /// Continue an interrupted run of the same configuration in `run_dir`.
+    pub resume: bool,
+}
+
 /// The whole pipeline: configuration file, data, rounds, outputs. Returns the outcome.
 pub fn run_pipeline(
     cfg: &PipelineConfig,
-    tasks: &[Task],
-    run_dir: &Path,
-    data_dir: Option<&Path>,
-    progress: bool,
-    resume: bool,
+    req: &RunRequest<'_>,
 ) -> Result<Outcome, ExperimentError> {
-    let (datas, sources) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
-    let o = run_experiment_resuming(cfg, &datas, sources, run_dir, progress, resume)?;
-    write_outcome(&o, run_dir)?;
+    let (datas, sources) = prepare_run(cfg, req)?;
+    let o = run_experiment_resuming(cfg, &datas, sources, req.run_dir, req.progress, req.resume)?;
+    write_outcome(&o, req.run_dir)?;
     Ok(o)
 }
 
@@ -462,24 +473,24 @@ pub fn run_pipeline(
 /// with `resume` this one continues an interrupted selection (or reloads a finished one).
 pub fn select_pipeline(
     cfg: &PipelineConfig,
-    tasks: &[Task],
-    run_dir: &Path,
-    data_dir: Option<&Path>,
-    progress: bool,
-    resume: bool,
+    req: &RunRequest<'_>,
 ) -> Result<Vec<SelectionRecord>, ExperimentError> {
-    let (datas, _) = prepare_run(cfg, tasks, run_dir, data_dir, progress)?;
-    selection_stage(cfg, &datas, run_dir, progress, resume)
+    let (datas, _) = prepare_run(cfg, req)?;
+    selection_stage(cfg, &datas, req.run_dir, req.progress, req.resume)
 }
 
 /// The run folder's configuration written and every task's episodes collected or reused.
 fn prepare_run(
     cfg: &PipelineConfig,
-    tasks: &[Task],
-    run_dir: &Path,
-    data_dir: Option<&Path>,
-    progress: bool,
+    req: &RunRequest<'_>,
 ) -> Result<(Vec<TaskData>, Vec<DataSource>), ExperimentError> {
+    let RunRequest {
+        tasks,
+        run_dir,
+        data_dir,
+        progress,
+        ..
+    } = *req;
     cfg.validate()?;
     create_dir(run_dir)?;
     write(&run_dir.join("config.toml"), cfg.to_toml_string())?;
