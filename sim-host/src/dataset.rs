@@ -386,7 +386,7 @@ pub fn episodes_to_bytes_with_attrs(
             TensorView::new(*dt, shape.clone(), data).map(|v| (name.clone(), v))
         })
         .collect::<Result<_, _>>()?;
-    Ok(safetensors::serialize(views, Some(meta))?)
+    Ok(crate::tensor_file::serialize(views, meta)?)
 }
 
 /// Writes episodes to a safetensors file (see the module docs for the layout).
@@ -540,6 +540,13 @@ mod tests {
             reason: crate::reflex::StopReason::JointVelocityViolation,
         }));
         let bytes = episodes_to_bytes(&cfg, &[a.clone(), b.clone()]).unwrap();
+        // The same episodes, the same bytes (the metadata map is written in sorted order).
+        for _ in 0..4 {
+            assert_eq!(
+                episodes_to_bytes(&cfg, &[a.clone(), b.clone()]).unwrap(),
+                bytes
+            );
+        }
         let (cfg2, eps) = read_episodes(&bytes).unwrap();
         assert_eq!(cfg2, cfg);
         assert_eq!(eps, vec![a, b]);

@@ -21,6 +21,7 @@ pub mod scene;
 pub mod scripted;
 pub mod sensor;
 pub mod tasks;
+pub mod tensor_file;
 
 pub use env::{Env, EnvConfig, Privileged, Step, StepInfo, ACTION_DIM};
 pub use error::{

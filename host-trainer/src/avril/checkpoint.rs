@@ -94,7 +94,7 @@ pub fn to_bytes(model: &AvrilModel, cfg: &AvrilConfig) -> Result<Vec<u8>, Checkp
     info.insert("format".to_string(), FORMAT.to_string());
     info.insert("version".to_string(), VERSION.to_string());
     info.insert("config".to_string(), cfg.to_toml_string());
-    Ok(safetensors::serialize(views, Some(info))?)
+    Ok(sim_host::tensor_file::serialize(views, info)?)
 }
 
 /// Rebuilds a model and its configuration from checkpoint bytes.
