@@ -237,16 +237,20 @@ impl Sac {
         Ok(scalar(&loss))
     }
 
-    /// Every learnable and optimiser tensor, by name (for checkpoints).
-    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
-        let mut v = Vec::new();
-        let nets: [(&str, &[Var]); 4] = [
+    /// The learnable tensors by checkpoint prefix, in the order checkpoints list them.
+    fn nets(&self) -> [(&'static str, &[Var]); 4] {
+        [
             ("actor", &self.actor.net.params),
             ("critic", &self.critic.params),
             ("target", &self.target.params),
             ("log_alpha", std::slice::from_ref(&self.log_alpha)),
-        ];
-        for (name, ps) in nets {
+        ]
+    }
+
+    /// Every learnable and optimiser tensor, by name (for checkpoints).
+    pub fn named_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut v = Vec::new();
+        for (name, ps) in self.nets() {
             for (i, p) in ps.iter().enumerate() {
                 v.push((format!("{name}.{i}"), p.as_tensor().clone()));
             }
@@ -278,13 +282,7 @@ impl Sac {
     /// Restores everything [`Sac::named_tensors`] and [`Sac::meta`] wrote.
     pub fn restore(&mut self, arrays: &io::Arrays, meta: &HashMap<String, String>) -> Result<()> {
         let dev = self.dev.clone();
-        let nets: [(&str, &[Var]); 4] = [
-            ("actor", &self.actor.net.params),
-            ("critic", &self.critic.params),
-            ("target", &self.target.params),
-            ("log_alpha", std::slice::from_ref(&self.log_alpha)),
-        ];
-        for (name, ps) in nets {
+        for (name, ps) in self.nets() {
             for (i, p) in ps.iter().enumerate() {
                 p.set(&io::take(arrays, &format!("{name}.{i}"), p.dims(), &dev)?)?;
             }
