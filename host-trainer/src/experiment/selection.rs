@@ -74,6 +74,12 @@ pub struct SelectionSection {
     /// configured one (one fit serves them all).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_readings: Vec<RewardReading>,
+    /// Hidden layer widths tried by AVRIL Beta and AVRIL N(0, 1) in a second step, at the
+    /// first step's choice (the grid above is searched at the configured width): the width
+    /// step. Each must fit the device (`detector-core`'s layer capacity). Empty by default
+    /// (rule 7 of the README: 32 × 32 lost to 64 × 64 on both tasks).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub avril_hidden: Vec<Vec<usize>>,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -101,6 +107,7 @@ impl Default for SelectionSection {
             avril_contrast_noise_min: vec![0.1, 0.03],
             avril_contrast_motion_shuffle: Vec::new(),
             avril_readings: Vec::new(),
+            avril_hidden: Vec::new(),
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
@@ -143,6 +150,16 @@ impl SelectionSection {
                     e.name()
                 )));
             }
+        }
+        let max = detector_core::capacity::MAX_LAYER_WIDTH;
+        if self
+            .avril_hidden
+            .iter()
+            .any(|h| h.is_empty() || h.iter().any(|&w| w == 0 || w > max))
+        {
+            return Err(ConfigError::domain(format!(
+                "selection.avril_hidden: every entry needs at least one layer, each 1..={max} wide"
+            )));
         }
         if self.knn_k.contains(&0) || self.lstm_hidden.contains(&0) {
             return Err(ConfigError::domain(

@@ -29,6 +29,9 @@ pub struct Choice {
     /// AVRIL's reading of the reward posterior.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reading: Option<RewardReading>,
+    /// AVRIL's hidden layer widths (the selection's width step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub avril_hidden: Option<Vec<usize>>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -59,6 +62,9 @@ impl Choice {
                 }
                 if let Some(r) = self.reading {
                     c.avril.train.reading = r;
+                }
+                if let Some(h) = &self.avril_hidden {
+                    c.avril.train.hidden = h.clone();
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -132,6 +138,10 @@ impl Choice {
         }
         if let Some(r) = self.reading {
             parts.push(format!("reading={}", r.name()));
+        }
+        if let Some(h) = &self.avril_hidden {
+            let widths: Vec<String> = h.iter().map(usize::to_string).collect();
+            parts.push(format!("width={}", widths.join("×")));
         }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));

@@ -46,6 +46,10 @@ impl Unit {
     }
 }
 
+/// One task made ready: the episodes candidates are fitted on, the held-out ones with their
+/// edits, and every (method, candidate) of the task in grid order.
+type Prepared = (NormalEpisodes, Holdout, Vec<(Method, Choice)>);
+
 /// The AVRIL candidates of `jobs` grouped by everything but their reading, each group in grid
 /// order (only groups of two or more).
 fn avril_reading_groups(jobs: &[(Method, Choice)]) -> Vec<Vec<usize>> {
@@ -109,7 +113,7 @@ pub fn select_tasks(
     progress: bool,
 ) -> Result<Vec<(Vec<SelectionRecord>, f64)>, ExperimentError> {
     let h = cfg.selection.holdout_episodes;
-    let mut prepared = Vec::new();
+    let mut prepared: Vec<Prepared> = Vec::new();
     for t in tasks {
         if t.train.len() < h + 2 {
             return Err(ExperimentError::SelectionTooFew {
@@ -194,7 +198,6 @@ pub fn select_tasks(
             bar.inc(1);
             Ok((results, seconds))
         })?;
-    bar.finish_and_clear();
     let done: Vec<UnitResults> = done.into_iter().collect::<Result<_, _>>()?;
     let mut out = Vec::new();
     for (ti, (_, _, jobs)) in prepared.iter().enumerate() {
@@ -225,7 +228,81 @@ pub fn select_tasks(
         }
         out.push((records, seconds));
     }
+    width_step(cfg, tasks, &prepared, &mut out, checkpoint, &bar)?;
+    bar.finish_and_clear();
     Ok(out)
+}
+
+/// The width step: each AVRIL method's chosen candidate again at every other hidden width of
+/// `selection.avril_hidden`, judged by the same criterion and appended to its record, which
+/// then chooses again (a tie keeps the first step's choice). A second step rather than a grid
+/// axis: it costs one fit per width, not one per grid point. Checkpoint names continue each
+/// task's candidate numbering.
+fn width_step(
+    cfg: &PipelineConfig,
+    tasks: &[TaskEpisodes],
+    prepared: &[Prepared],
+    out: &mut [(Vec<SelectionRecord>, f64)],
+    checkpoint: Option<&Checkpoint>,
+    bar: &progress::ProgressBar,
+) -> Result<(), ExperimentError> {
+    // (task, record, candidate number in the task's list, choice)
+    let mut units: Vec<(usize, usize, usize, Choice)> = Vec::new();
+    for (ti, (records, _)) in out.iter().enumerate() {
+        let mut n = prepared[ti].2.len();
+        for (ri, r) in records.iter().enumerate() {
+            if !matches!(r.method, Method::AvrilBeta | Method::AvrilNormal) {
+                continue;
+            }
+            let Some(lead) = r.candidates.get(r.chosen).filter(|c| c.criterion.is_some()) else {
+                continue;
+            };
+            for h in &cfg.selection.avril_hidden {
+                if *h != cfg.avril.train.hidden {
+                    let choice = Choice {
+                        avril_hidden: Some(h.clone()),
+                        ..lead.choice.clone()
+                    };
+                    units.push((ti, ri, n, choice));
+                    n += 1;
+                }
+            }
+        }
+    }
+    bar.inc_length(units.len() as u64);
+    let done = crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, ri, n, c)| {
+        let (fit, hold, _) = &prepared[*ti];
+        let (task, val) = (tasks[*ti].task, tasks[*ti].val);
+        let name = format!("{}-{n}", task.name());
+        if let Some(earlier) = checkpoint
+            .map(|cp| cp.load(&name, &[*n]))
+            .transpose()?
+            .flatten()
+        {
+            bar.inc(1);
+            return Ok(earlier);
+        }
+        let t0 = std::time::Instant::now();
+        let method = out[*ti].0[*ri].method;
+        let results = vec![(*n, assess_candidate(cfg, task, method, c, fit, val, hold))];
+        let seconds = t0.elapsed().as_secs_f64();
+        if let Some(cp) = checkpoint {
+            cp.save(&name, &results, seconds)?;
+        }
+        bar.inc(1);
+        Ok::<_, ExperimentError>((results, seconds))
+    })?;
+    for ((ti, ri, _, _), unit) in units.iter().zip(done) {
+        let (results, seconds) = unit?;
+        let (records, task_seconds) = &mut out[*ti];
+        *task_seconds += seconds;
+        let record = &mut records[*ri];
+        record
+            .candidates
+            .extend(results.into_iter().map(|(_, r)| r));
+        record.chosen = best(&record.candidates);
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -325,6 +402,68 @@ mod tests {
         let other = Checkpoint::new(&dir, "another key".into(), true);
         assert!(select_tasks(&cfg, &methods, &tasks, Some(&other), false).is_err());
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_width_step_tries_the_chosen_candidate_at_each_other_width() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.selection.states = vec![StateKind::Observation];
+        cfg.selection.avril_beta_priors = vec![(5.0, 1.5)];
+        cfg.selection.avril_contrast_weights = vec![1.0, 10.0];
+        cfg.selection.avril_contrast_noise_min = Vec::new();
+        // The configured width is skipped; the other one is tried once.
+        cfg.selection.avril_hidden = vec![cfg.avril.train.hidden.clone(), vec![16, 16]];
+        cfg.avril.train.max_epochs = 2;
+        cfg.avril.train.contrast_weight = 1.0;
+        cfg.protocol.threads = 2;
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let methods = [Method::AvrilBeta, Method::Knn];
+        let rec = select_task(&cfg, Task::Door, &methods, &train, &val).unwrap();
+        let grid = candidates(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(grid.len(), 2);
+        let avril = &rec[0];
+        assert_eq!(avril.candidates.len(), 3, "the grid, then one width");
+        let (fit, hold) = train.split_at(train.len() - 4);
+        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
+        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        let first: Vec<f64> = avril.candidates[..2]
+            .iter()
+            .map(|c| c.criterion.unwrap())
+            .collect();
+        let lead = if first[1] > first[0] { 1 } else { 0 };
+        let wide = &avril.candidates[2];
+        assert_eq!(
+            wide.choice,
+            Choice {
+                avril_hidden: Some(vec![16, 16]),
+                ..grid[lead].clone()
+            }
+        );
+        assert!(wide.label.ends_with("width=16×16"), "{}", wide.label);
+        let alone = assess_candidate(
+            &cfg,
+            Task::Door,
+            Method::AvrilBeta,
+            &wide.choice,
+            &fit,
+            &val,
+            &hold,
+        );
+        assert_eq!(
+            wide.criterion.map(f64::to_bits),
+            alone.criterion.map(f64::to_bits)
+        );
+        assert_eq!(avril.chosen, best(&avril.candidates));
+        let applied = wide.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(applied.avril.train.hidden, vec![16, 16]);
+        // Only AVRIL has a width step.
+        assert_eq!(
+            rec[1].candidates.len(),
+            candidates(&cfg, Task::Door, Method::Knn).len()
+        );
     }
 
     #[test]
