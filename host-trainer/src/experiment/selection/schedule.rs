@@ -162,20 +162,7 @@ pub fn select_tasks(
         crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, unit)| {
             let (fit, hold, jobs) = &prepared[*ti];
             let (task, val) = (tasks[*ti].task, tasks[*ti].val);
-            let indices = unit.indices();
-            // Named by task and leading candidate, so a resumed run with fewer tasks or
-            // another thread count finds the same files.
-            let name = format!("{}-{}", task.name(), indices[0]);
-            if let Some(earlier) = checkpoint
-                .map(|c| c.load(&name, &indices))
-                .transpose()?
-                .flatten()
-            {
-                bar.inc(1);
-                return Ok(earlier);
-            }
-            let t0 = std::time::Instant::now();
-            let results = match unit {
+            checkpointed(checkpoint, task, &unit.indices(), &bar, || match unit {
                 Unit::One(i) => {
                     let (m, c) = &jobs[*i];
                     vec![(*i, assess_candidate(cfg, task, *m, c, fit, val, hold))]
@@ -190,13 +177,7 @@ pub fn select_tasks(
                     };
                     group.iter().copied().zip(rs).collect()
                 }
-            };
-            let seconds = t0.elapsed().as_secs_f64();
-            if let Some(c) = checkpoint {
-                c.save(&name, &results, seconds)?;
-            }
-            bar.inc(1);
-            Ok((results, seconds))
+            })
         })?;
     let done: Vec<UnitResults> = done.into_iter().collect::<Result<_, _>>()?;
     let mut out = Vec::new();
@@ -231,6 +212,33 @@ pub fn select_tasks(
     width_step(cfg, tasks, &prepared, &mut out, checkpoint, &bar)?;
     bar.finish_and_clear();
     Ok(out)
+}
+
+/// One unit of work, the candidates `indices` of `task`: reloaded from `checkpoint` when an
+/// earlier run finished it, else computed, timed and written there; the bar counts it either
+/// way. Named by task and leading candidate, so a resumed run with fewer tasks or another
+/// thread count finds the same files.
+fn checkpointed(
+    checkpoint: Option<&Checkpoint>,
+    task: Task,
+    indices: &[usize],
+    bar: &progress::ProgressBar,
+    compute: impl FnOnce() -> Vec<(usize, CandidateResult)>,
+) -> Result<UnitResults, ExperimentError> {
+    let name = format!("{}-{}", task.name(), indices[0]);
+    let earlier = checkpoint.map(|c| c.load(&name, indices)).transpose()?;
+    if let Some(earlier) = earlier.flatten() {
+        bar.inc(1);
+        return Ok(earlier);
+    }
+    let t0 = std::time::Instant::now();
+    let results = compute();
+    let seconds = t0.elapsed().as_secs_f64();
+    if let Some(c) = checkpoint {
+        c.save(&name, &results, seconds)?;
+    }
+    bar.inc(1);
+    Ok((results, seconds))
 }
 
 /// The width step: each AVRIL method's chosen candidate again at every other hidden width of
@@ -273,24 +281,10 @@ fn width_step(
     let done = crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, ri, n, c)| {
         let (fit, hold, _) = &prepared[*ti];
         let (task, val) = (tasks[*ti].task, tasks[*ti].val);
-        let name = format!("{}-{n}", task.name());
-        if let Some(earlier) = checkpoint
-            .map(|cp| cp.load(&name, &[*n]))
-            .transpose()?
-            .flatten()
-        {
-            bar.inc(1);
-            return Ok(earlier);
-        }
-        let t0 = std::time::Instant::now();
         let method = out[*ti].0[*ri].method;
-        let results = vec![(*n, assess_candidate(cfg, task, method, c, fit, val, hold))];
-        let seconds = t0.elapsed().as_secs_f64();
-        if let Some(cp) = checkpoint {
-            cp.save(&name, &results, seconds)?;
-        }
-        bar.inc(1);
-        Ok::<_, ExperimentError>((results, seconds))
+        checkpointed(checkpoint, task, &[*n], bar, || {
+            vec![(*n, assess_candidate(cfg, task, method, c, fit, val, hold))]
+        })
     })?;
     for ((ti, ri, _, _), unit) in units.iter().zip(done) {
         let (results, seconds) = unit?;
