@@ -32,33 +32,18 @@ pub fn summarise(
         for m in methods {
             let of: Vec<&SweepEntry> = mine.iter().copied().filter(|e| e.method == m).collect();
             let aucs: Vec<f64> = of.iter().filter_map(|e| e.auc_a).collect();
+            // Per operating point, the rounds' values (a round without one is left out).
+            let at = |far: f64, pick: fn(&SweepEntry, f64) -> Option<f64>| -> Vec<f64> {
+                of.iter().filter_map(|e| pick(e, far)).collect()
+            };
             let detected = EPISODE_FAR
                 .iter()
-                .map(|&far| {
-                    let v: Vec<f64> = of
-                        .iter()
-                        .filter_map(|e| {
-                            e.detected_at_episode_far
-                                .iter()
-                                .find(|d| d.0 == far)
-                                .map(|d| d.1)
-                        })
-                        .collect();
-                    (far, mean(&v))
-                })
+                .map(|&far| (far, mean(&at(far, detected_at))))
                 .collect();
             let failed = EPISODE_FAR
                 .iter()
                 .map(|&far| {
-                    let v: Vec<f64> = of
-                        .iter()
-                        .filter_map(|e| {
-                            e.failed_detected_at_episode_far
-                                .iter()
-                                .find(|d| d.0 == far)
-                                .and_then(|d| d.1)
-                        })
-                        .collect();
+                    let v = at(far, failed_detected_at);
                     (far, (!v.is_empty()).then(|| mean(&v)))
                 })
                 .collect();
@@ -79,6 +64,22 @@ pub fn summarise(
         }
     }
     rows
+}
+
+/// An entry's detection within the horizon at the per-episode false-alarm rate `far`.
+fn detected_at(e: &SweepEntry, far: f64) -> Option<f64> {
+    e.detected_at_episode_far
+        .iter()
+        .find(|d| d.0 == far)
+        .map(|d| d.1)
+}
+
+/// The same over the faulty episodes that failed the task (`None`: none failed).
+fn failed_detected_at(e: &SweepEntry, far: f64) -> Option<f64> {
+    e.failed_detected_at_episode_far
+        .iter()
+        .find(|d| d.0 == far)
+        .and_then(|d| d.1)
 }
 
 /// `sweep.csv`: one row per kind × value × task × method; empty AUC_a where no injection step
