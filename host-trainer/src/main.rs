@@ -44,6 +44,11 @@ enum Command {
     UpgradeBlob(cmd::upgrade::UpgradeArgs),
 }
 
+/// mimalloc instead of glibc's malloc: candle allocates a fresh buffer for every op's output,
+/// and glibc's consolidation of those 10–100 KiB blocks cost ~15 % of an AVRIL training step.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     let cli = Cli::parse();
     // candle's CPU matmuls use RAYON_NUM_THREADS threads, and without the variable they look the

@@ -6,11 +6,13 @@
 //! - [`model`]: the encoders, normalisation and export to `detector_core` ([`AvrilModel`]);
 //! - [`loss`]: the objective of Eqs. 2–5 ([`avril_loss`]);
 //! - [`train`]: mini-batch Adam with early stopping ([`train_avril`]);
+//! - [`fused`]: the dense layer's bias add and ELU as single ops (candle's bits, fewer nodes);
 //! - [`optim`]: AdamW as candle's computes it, in one pass per variable ([`optim::FusedAdamW`]);
 //! - [`checkpoint`]: save and load a model with its configuration (safetensors).
 
 pub mod checkpoint;
 pub mod config;
+pub mod fused;
 pub mod loss;
 pub mod model;
 pub mod optim;

@@ -18,6 +18,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{AvrilConfig, Prior, RewardReading};
+use super::fused;
 use crate::dataset::{N_DIRECTIONS, N_JOINTS};
 use crate::maths::softplus_t;
 use crate::method::StateKind;
@@ -68,11 +69,9 @@ impl Mlp {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let mut h = x.clone();
         for l in &self.layers {
-            h = h
-                .matmul(&l.weight.as_tensor().t()?)?
-                .broadcast_add(l.bias.as_tensor())?;
+            h = fused::add_bias(&h.matmul(&l.weight.as_tensor().t()?)?, l.bias.as_tensor())?;
             if l.activation == Activation::Elu {
-                h = h.elu(1.0)?;
+                h = fused::elu(&h)?;
             }
         }
         Ok(h)

@@ -189,31 +189,26 @@ impl Flat {
         device: &Device,
         noise: Option<(&mut ChaCha8Rng, NoiseScales)>,
     ) -> candle_core::Result<Batch> {
-        let rows = |src: &[f32], w: usize| -> Vec<f32> {
-            idx.iter()
-                .flat_map(|&i| &src[i * w..(i + 1) * w])
-                .copied()
-                .collect()
-        };
-        let rows_u = |src: &[u32], w: usize| -> Vec<u32> {
-            idx.iter()
-                .flat_map(|&i| &src[i * w..(i + 1) * w])
-                .copied()
-                .collect()
-        };
+        fn rows<T: Copy>(idx: &[usize], src: &[T], w: usize) -> Vec<T> {
+            let mut out = Vec::with_capacity(idx.len() * w);
+            for &i in idx {
+                out.extend_from_slice(&src[i * w..(i + 1) * w]);
+            }
+            out
+        }
         let n = idx.len();
         let d = self.dim;
-        let obs = rows(&self.obs, d);
+        let obs = rows(idx, &self.obs, d);
         let perturbed = match noise {
             Some((rng, scales)) => Some(self.perturbed(&obs, rng, scales, device)?),
             None => None,
         };
         Ok(Batch {
             obs: Tensor::from_vec(obs, (n, d), device)?,
-            next_obs: Tensor::from_vec(rows(&self.next_obs, d), (n, d), device)?,
-            actions: Tensor::from_vec(rows_u(&self.actions, N_JOINTS), (n, N_JOINTS), device)?,
+            next_obs: Tensor::from_vec(rows(idx, &self.next_obs, d), (n, d), device)?,
+            actions: Tensor::from_vec(rows(idx, &self.actions, N_JOINTS), (n, N_JOINTS), device)?,
             next_actions: Tensor::from_vec(
-                rows_u(&self.next_actions, N_JOINTS),
+                rows(idx, &self.next_actions, N_JOINTS),
                 (n, N_JOINTS),
                 device,
             )?,
@@ -312,22 +307,36 @@ fn check_set(set: &'static str, episodes: &[Episode]) -> Result<(), TrainError> 
     Ok(())
 }
 
-/// Mean loss over a fixed order of batches (no gradient step).
-fn evaluate(
-    model: &AvrilModel,
+/// The validation set as batches in a fixed order, built once: the same perturbations at every
+/// evaluation, so validation losses compare across epochs.
+fn validation_batches(
     data: &Flat,
     order: &[usize],
+    cfg: &AvrilConfig,
+    device: &Device,
+) -> candle_core::Result<Vec<Batch>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x7661_6c5f_6e6f_6973);
+    chunks(order, cfg.batch_size)
+        .map(|idx| {
+            let noise = (cfg.contrast_weight > 0.0).then_some((&mut rng, NoiseScales::of(cfg)));
+            data.batch(idx, device, noise)
+        })
+        .collect()
+}
+
+/// Mean loss over the validation batches (no gradient step).
+fn evaluate(
+    model: &AvrilModel,
+    batches: &[Batch],
     cfg: &AvrilConfig,
 ) -> Result<LossValues, TrainError> {
     let mut acc = LossValues::default();
     let mut n = 0usize;
-    // The same perturbations at every evaluation, so validation losses compare across epochs.
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x7661_6c5f_6e6f_6973);
-    for idx in chunks(order, cfg.batch_size) {
-        let noise = (cfg.contrast_weight > 0.0).then_some((&mut rng, NoiseScales::of(cfg)));
-        let terms = avril_loss(model, &data.batch(idx, model.device(), noise)?, cfg)?;
-        acc = acc.add_scaled(&terms.values, idx.len() as f64);
-        n += idx.len();
+    for batch in batches {
+        let rows = batch.obs.dim(0)?;
+        let terms = avril_loss(model, batch, cfg)?;
+        acc = acc.add_scaled(&terms.values, rows as f64);
+        n += rows;
     }
     Ok(LossValues::default().add_scaled(&acc, 1.0 / n.max(1) as f64))
 }
@@ -408,6 +417,7 @@ fn train_with<O: Step>(
     let mut order: Vec<usize> = (0..train_f.len()).collect();
     let mut noise_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x636f_6e74_7261_7374);
 
+    let val_batches = validation_batches(&val_f, &val_order, cfg, model.device())?;
     let mut opt = O::make(
         model.vars(),
         ParamsAdamW {
@@ -417,7 +427,7 @@ fn train_with<O: Step>(
         },
     )?;
     let mut history = LossHistory {
-        initial_val: evaluate(&model, &val_f, &val_order, cfg)?,
+        initial_val: evaluate(&model, &val_batches, cfg)?,
         ..LossHistory::default()
     };
     let mut best = (history.initial_val.total, 0usize, model.snapshot()?);
@@ -444,7 +454,7 @@ fn train_with<O: Step>(
         history
             .train
             .push(LossValues::default().add_scaled(&acc, 1.0 / n.max(1) as f64));
-        let v = evaluate(&model, &val_f, &val_order, cfg)?;
+        let v = evaluate(&model, &val_batches, cfg)?;
         if !v.total.is_finite() {
             return Err(TrainError::Diverged { epoch });
         }
