@@ -85,17 +85,18 @@ impl FusedAdamW {
             if g.len() != t.len() {
                 candle_core::bail!("gradient of {} values for {} weights", g.len(), t.len());
             }
-            for i in 0..t.len() {
+            // Zipped iterators, no indexing: the loop vectorises (SIMD sqrt and division are
+            // correctly rounded, so the bits are the scalar loop's).
+            let moments = s.m.iter_mut().zip(s.v.iter_mut());
+            for ((t, &g), (m, v)) in t.iter_mut().zip(&g).zip(moments) {
                 // next_m = m·β₁ + g·(1 − β₁); next_v = v·β₂ + g²·(1 − β₂)
-                let m = (s.m[i] * beta1 + 0.0) + (g[i] * one_m_beta1 + 0.0);
-                let v = (s.v[i] * beta2 + 0.0) + ((g[i] * g[i]) * one_m_beta2 + 0.0);
-                let m_hat = m * scale_m + 0.0;
-                let v_hat = v * scale_v + 0.0;
-                let next = t[i] * decay + 0.0;
+                *m = (*m * beta1 + 0.0) + (g * one_m_beta1 + 0.0);
+                *v = (*v * beta2 + 0.0) + ((g * g) * one_m_beta2 + 0.0);
+                let m_hat = *m * scale_m + 0.0;
+                let v_hat = *v * scale_v + 0.0;
+                let next = *t * decay + 0.0;
                 let adjusted = m_hat / (v_hat.sqrt() * 1.0 + eps);
-                t[i] = next - (adjusted * lr + 0.0);
-                s.m[i] = m;
-                s.v[i] = v;
+                *t = next - (adjusted * lr + 0.0);
             }
             let next = Tensor::from_vec(t, theta.shape(), theta.device())?;
             s.var.set(&next)?;
