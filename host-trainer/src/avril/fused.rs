@@ -29,6 +29,15 @@ fn f32_slice<'a>(op: &str, storage: &'a CpuStorage, layout: &Layout) -> Result<&
     Ok(&v[start..end])
 }
 
+/// The contiguous f32 slices of a two-input op's storages.
+fn f32_pair<'a>(
+    op: &str,
+    (s1, l1): (&'a CpuStorage, &Layout),
+    (s2, l2): (&'a CpuStorage, &Layout),
+) -> Result<(&'a [f32], &'a [f32])> {
+    Ok((f32_slice(op, s1, l1)?, f32_slice(op, s2, l2)?))
+}
+
 /// The bias add; its backward passes the gradient through to `x` and sums its rows for `bias`.
 struct BiasAdd;
 
@@ -44,10 +53,7 @@ impl CustomOp2 for BiasAdd {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (x, bias) = (
-            f32_slice(self.name(), s1, l1)?,
-            f32_slice(self.name(), s2, l2)?,
-        );
+        let (x, bias) = f32_pair(self.name(), (s1, l1), (s2, l2))?;
         let (rows, n) = l1.shape().dims2()?;
         if l2.shape().dims() != [n] || x.len() != rows * n {
             bail!("bias-add: x {:?} and bias {:?}", l1.shape(), l2.shape())
@@ -118,8 +124,7 @@ impl CustomOp1 for Elu {
     }
 
     fn bwd(&self, x: &Tensor, y: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        let grad = grad.contiguous()?;
-        Ok(Some(x.apply_op2_no_bwd(y, &EluGradFactor)?.mul(&grad)?))
+        Ok(Some(x.apply_op2_no_bwd(y, &EluGradFactor)?.mul(grad)?))
     }
 }
 
@@ -138,10 +143,7 @@ impl CustomOp2 for EluGradFactor {
         s2: &CpuStorage,
         l2: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (x, y) = (
-            f32_slice(self.name(), s1, l1)?,
-            f32_slice(self.name(), s2, l2)?,
-        );
+        let (x, y) = f32_pair(self.name(), (s1, l1), (s2, l2))?;
         if x.len() != y.len() {
             bail!("elu-grad: {:?} against {:?}", l1.shape(), l2.shape())
         }
