@@ -136,6 +136,11 @@ pub struct AvrilConfig {
     /// row's own motion): the reward learns which motions go with which states.
     #[serde(skip_serializing_if = "is_zero")]
     pub contrast_motion_shuffle: f64,
+    /// Share s ∈ (0, 1] of the input components each contrast row perturbs: ⌈s·d⌉ of its d,
+    /// drawn per row, the rest left at the expert's value (1, the default, perturbs all): the
+    /// reward learns to fall off a deviation in a few channels, not only a global one.
+    #[serde(skip_serializing_if = "is_one")]
+    pub contrast_dim_share: f64,
     /// What the per-step score reads of the posterior (not a training setting: the same fit
     /// serves every reading).
     #[serde(skip_serializing_if = "RewardReading::is_mean")]
@@ -178,6 +183,7 @@ impl Default for AvrilConfig {
             contrast_noise: 1.0,
             contrast_noise_min: None,
             contrast_motion_shuffle: 0.0,
+            contrast_dim_share: 1.0,
             reading: RewardReading::Mean,
             state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
@@ -197,6 +203,11 @@ impl Default for AvrilConfig {
 /// serialise as they did.
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
+}
+
+/// The same for knobs whose 1 means "as before".
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
 }
 
 impl AvrilConfig {
@@ -293,6 +304,12 @@ impl AvrilConfig {
             return Err(ConfigError::domain(format!(
                 "AVRIL config: contrast_motion_shuffle = {f} needs state = \"observation_delta\" \
                  (the observation alone has no motion to shuffle)"
+            )));
+        }
+        let s = self.contrast_dim_share;
+        if !(s > 0.0 && s <= 1.0) {
+            return Err(ConfigError::domain(format!(
+                "AVRIL config: contrast_dim_share must be in (0, 1], got {s}"
             )));
         }
         positive("learning_rate", self.learning_rate)?;

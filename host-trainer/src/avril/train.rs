@@ -247,6 +247,9 @@ impl Flat {
                 obs[i * d + half..(i + 1) * d].copy_from_slice(&source[j * d + half..(j + 1) * d]);
             }
         }
+        if scales.dim_share < 1.0 {
+            return Tensor::from_vec(sparse_perturbation(&obs, d, rng, scales), (n, d), device);
+        }
         let p: Vec<f32> = match scales.min {
             None => {
                 let normal = Normal::new(0.0f32, scales.max).map_err(candle_core::Error::wrap)?;
@@ -272,6 +275,33 @@ impl Flat {
     }
 }
 
+/// [`Flat::perturbed`]'s noise when only a share of each row's components is perturbed: per
+/// row of `obs` (`d` wide), its σ (as the dense noise draws it), then ⌈share·d⌉ distinct
+/// components, each moved by σ·N(0, 1); the others keep their value.
+fn sparse_perturbation(
+    obs: &[f32],
+    d: usize,
+    rng: &mut ChaCha8Rng,
+    scales: NoiseScales,
+) -> Vec<f32> {
+    let m = ((scales.dim_share * d as f64).ceil() as usize).clamp(1, d);
+    let mut p = obs.to_vec();
+    for row in p.chunks_mut(d) {
+        let sd = match scales.min {
+            None => scales.max,
+            Some(min) => {
+                let u: f32 = rng.random();
+                min * (scales.max / min).powf(u)
+            }
+        };
+        for j in rand::seq::index::sample(&mut *rng, d, m) {
+            let e: f32 = StandardNormal.sample(&mut *rng);
+            row[j] += sd * e;
+        }
+    }
+    p
+}
+
 /// The contrast perturbation's standard deviation: `max`, or log-uniform on [`min`, `max`].
 #[derive(Debug, Clone, Copy)]
 struct NoiseScales {
@@ -279,6 +309,8 @@ struct NoiseScales {
     min: Option<f32>,
     /// Share of rows whose motion comes from another row (`contrast_motion_shuffle`).
     motion_shuffle: f32,
+    /// Share of each row's components perturbed (`contrast_dim_share`; 1: all, dense noise).
+    dim_share: f64,
 }
 
 impl NoiseScales {
@@ -287,6 +319,7 @@ impl NoiseScales {
             max: cfg.contrast_noise as f32,
             min: cfg.contrast_noise_min.map(|m| m as f32),
             motion_shuffle: cfg.contrast_motion_shuffle as f32,
+            dim_share: cfg.contrast_dim_share,
         }
     }
 }
@@ -528,6 +561,14 @@ mod tests {
         (flat, obs)
     }
 
+    /// `flat`'s contrast rows for `obs` under `scales`, from a generator seeded with `seed`.
+    fn perturb(flat: &Flat, obs: &[f32], seed: u64, scales: NoiseScales) -> Vec<f32> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        flat.perturbed(obs, &mut rng, scales, &Device::Cpu)
+            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+            .unwrap()
+    }
+
     #[test]
     fn motion_shuffle_keeps_the_state_and_takes_another_rows_motion() {
         let (flat, obs) = markov_flat(16);
@@ -535,6 +576,7 @@ mod tests {
             max: 1e-6,
             min: None,
             motion_shuffle: 1.0,
+            dim_share: 1.0,
         };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let p = flat
@@ -560,14 +602,59 @@ mod tests {
             motion_shuffle: 0.0,
             ..scales
         };
-        let a = flat
-            .perturbed(&obs, &mut ChaCha8Rng::seed_from_u64(9), off, &Device::Cpu)
-            .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
-            .unwrap();
+        let a = perturb(&flat, &obs, 9, off);
         let normal = Normal::new(0.0f32, 1e-6).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let b: Vec<f32> = obs.iter().map(|&x| x + normal.sample(&mut rng)).collect();
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_dim_share_perturbs_that_many_components_of_each_row() {
+        let (flat, obs) = markov_flat(32);
+        let scales = NoiseScales {
+            max: 1.0,
+            min: Some(0.1),
+            motion_shuffle: 0.0,
+            dim_share: 0.3,
+        };
+        let p = perturb(&flat, &obs, 5, scales);
+        let mut hit = [0usize; 4];
+        for (row, orig) in p.chunks(4).zip(obs.chunks(4)) {
+            let moved: Vec<usize> = (0..4).filter(|&j| row[j] != orig[j]).collect();
+            // ⌈0.3 · 4⌉ = 2 components, the others exactly the expert's.
+            assert_eq!(moved.len(), 2, "{row:?} against {orig:?}");
+            for j in moved {
+                hit[j] += 1;
+            }
+        }
+        assert!(hit.iter().all(|&h| h > 0), "every component drawn: {hit:?}");
+        assert_eq!(p, perturb(&flat, &obs, 5, scales), "seeded");
+        // Share 1 is the dense noise: every component moves.
+        let dense = NoiseScales {
+            dim_share: 1.0,
+            ..scales
+        };
+        let a = perturb(&flat, &obs, 5, dense);
+        assert!(a.iter().zip(&obs).all(|(x, o)| x != o));
+    }
+
+    #[test]
+    fn a_dim_share_outside_0_to_1_is_refused() {
+        for share in [0.0, -0.5, 1.5, f64::NAN] {
+            let cfg = AvrilConfig {
+                contrast_dim_share: share,
+                ..AvrilConfig::default()
+            };
+            let e = cfg.validate().unwrap_err().to_string();
+            assert!(e.contains("contrast_dim_share"), "{share}: {e}");
+        }
+        let sel = crate::experiment::selection::SelectionSection {
+            avril_contrast_dim_share: vec![0.1, 0.0],
+            ..Default::default()
+        };
+        let e = sel.validate().unwrap_err().to_string();
+        assert!(e.contains("avril_contrast_dim_share"), "{e}");
     }
 
     #[test]

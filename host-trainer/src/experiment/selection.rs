@@ -80,6 +80,11 @@ pub struct SelectionSection {
     /// (rule 7 of the README: 32 × 32 lost to 64 × 64 on both tasks).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_hidden: Vec<Vec<usize>>,
+    /// Shares of perturbed components per contrast row (`contrast_dim_share`) tried by AVRIL
+    /// Beta and AVRIL N(0, 1) in the same second step, each alone at the first step's choice.
+    /// Empty by default (rule 8 of the README).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub avril_contrast_dim_share: Vec<f64>,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -108,6 +113,7 @@ impl Default for SelectionSection {
             avril_contrast_motion_shuffle: Vec::new(),
             avril_readings: Vec::new(),
             avril_hidden: Vec::new(),
+            avril_contrast_dim_share: Vec::new(),
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
@@ -166,14 +172,18 @@ impl SelectionSection {
                 "selection.knn_k and lstm_hidden must be ≥ 1",
             ));
         }
-        if self
-            .avril_contrast_motion_shuffle
-            .iter()
-            .any(|&f| !(f > 0.0 && f <= 1.0))
-        {
-            return Err(ConfigError::domain(
-                "selection.avril_contrast_motion_shuffle must be in (0, 1]",
-            ));
+        for (key, shares) in [
+            (
+                "avril_contrast_motion_shuffle",
+                &self.avril_contrast_motion_shuffle,
+            ),
+            ("avril_contrast_dim_share", &self.avril_contrast_dim_share),
+        ] {
+            if shares.iter().any(|&f| !(f > 0.0 && f <= 1.0)) {
+                return Err(ConfigError::domain(format!(
+                    "selection.{key} must be in (0, 1]"
+                )));
+            }
         }
         if self.ocsvm_nu.iter().any(|&n| !(n > 0.0 && n <= 1.0)) {
             return Err(ConfigError::domain("selection.ocsvm_nu must be in (0, 1]"));

@@ -32,6 +32,9 @@ pub struct Choice {
     /// AVRIL's hidden layer widths (the selection's width step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub avril_hidden: Option<Vec<usize>>,
+    /// AVRIL's share of perturbed components per contrast row (the selection's second step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contrast_dim_share: Option<f64>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -65,6 +68,9 @@ impl Choice {
                 }
                 if let Some(h) = &self.avril_hidden {
                     c.avril.train.hidden = h.clone();
+                }
+                if let Some(f) = self.contrast_dim_share {
+                    c.avril.train.contrast_dim_share = f;
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -142,6 +148,9 @@ impl Choice {
         if let Some(h) = &self.avril_hidden {
             let widths: Vec<String> = h.iter().map(usize::to_string).collect();
             parts.push(format!("width={}", widths.join("×")));
+        }
+        if let Some(f) = self.contrast_dim_share {
+            parts.push(format!("dim-share={f}"));
         }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));

@@ -209,7 +209,7 @@ pub fn select_tasks(
         }
         out.push((records, seconds));
     }
-    width_step(cfg, tasks, &prepared, &mut out, checkpoint, &bar)?;
+    second_step(cfg, tasks, &prepared, &mut out, checkpoint, &bar)?;
     bar.finish_and_clear();
     Ok(out)
 }
@@ -241,12 +241,13 @@ fn checkpointed(
     Ok((results, seconds))
 }
 
-/// The width step: each AVRIL method's chosen candidate again at every other hidden width of
-/// `selection.avril_hidden`, judged by the same criterion and appended to its record, which
-/// then chooses again (a tie keeps the first step's choice). A second step rather than a grid
-/// axis: it costs one fit per width, not one per grid point. Checkpoint names continue each
-/// task's candidate numbering.
-fn width_step(
+/// The second step: each AVRIL method's chosen candidate again with one setting changed, at
+/// every other hidden width of `selection.avril_hidden` (the width step), then at every other
+/// contrast share of `selection.avril_contrast_dim_share`; each judged by the same criterion
+/// and appended to its record, which then chooses again (a tie keeps the first step's choice).
+/// A second step rather than a grid axis: it costs one fit per value, not one per grid point.
+/// Checkpoint names continue each task's candidate numbering.
+fn second_step(
     cfg: &PipelineConfig,
     tasks: &[TaskEpisodes],
     prepared: &[Prepared],
@@ -265,15 +266,21 @@ fn width_step(
             let Some(lead) = r.candidates.get(r.chosen).filter(|c| c.criterion.is_some()) else {
                 continue;
             };
-            for h in &cfg.selection.avril_hidden {
-                if *h != cfg.avril.train.hidden {
-                    let choice = Choice {
-                        avril_hidden: Some(h.clone()),
-                        ..lead.choice.clone()
-                    };
-                    units.push((ti, ri, n, choice));
-                    n += 1;
-                }
+            let widths = (cfg.selection.avril_hidden.iter())
+                .filter(|h| **h != cfg.avril.train.hidden)
+                .map(|h| Choice {
+                    avril_hidden: Some(h.clone()),
+                    ..lead.choice.clone()
+                });
+            let shares = (cfg.selection.avril_contrast_dim_share.iter())
+                .filter(|f| **f != cfg.avril.train.contrast_dim_share)
+                .map(|&f| Choice {
+                    contrast_dim_share: Some(f),
+                    ..lead.choice.clone()
+                });
+            for choice in widths.chain(shares) {
+                units.push((ti, ri, n, choice));
+                n += 1;
             }
         }
     }
@@ -399,7 +406,7 @@ mod tests {
     }
 
     #[test]
-    fn the_width_step_tries_the_chosen_candidate_at_each_other_width() {
+    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_and_share() {
         let mut cfg = PipelineConfig::quick();
         cfg.selection.holdout_episodes = 4;
         cfg.selection.states = vec![StateKind::Observation];
@@ -408,6 +415,8 @@ mod tests {
         cfg.selection.avril_contrast_noise_min = Vec::new();
         // The configured width is skipped; the other one is tried once.
         cfg.selection.avril_hidden = vec![cfg.avril.train.hidden.clone(), vec![16, 16]];
+        // Likewise the configured contrast share (all components).
+        cfg.selection.avril_contrast_dim_share = vec![1.0, 0.5];
         cfg.avril.train.max_epochs = 2;
         cfg.avril.train.contrast_weight = 1.0;
         cfg.protocol.threads = 2;
@@ -419,7 +428,7 @@ mod tests {
         let grid = candidates(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(grid.len(), 2);
         let avril = &rec[0];
-        assert_eq!(avril.candidates.len(), 3, "the grid, then one width");
+        assert_eq!(avril.candidates.len(), 4, "the grid, one width, one share");
         let (fit, hold) = train.split_at(train.len() - 4);
         let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
         let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
@@ -453,7 +462,19 @@ mod tests {
         assert_eq!(avril.chosen, best(&avril.candidates));
         let applied = wide.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.hidden, vec![16, 16]);
-        // Only AVRIL has a width step.
+        let sparse = &avril.candidates[3];
+        assert_eq!(
+            sparse.choice,
+            Choice {
+                contrast_dim_share: Some(0.5),
+                ..grid[lead].clone()
+            }
+        );
+        assert!(sparse.label.ends_with("dim-share=0.5"), "{}", sparse.label);
+        let applied = sparse.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(applied.avril.train.contrast_dim_share, 0.5);
+        assert_eq!(applied.avril.train.hidden, cfg.avril.train.hidden);
+        // Only AVRIL has a second step.
         assert_eq!(
             rec[1].candidates.len(),
             candidates(&cfg, Task::Door, Method::Knn).len()
