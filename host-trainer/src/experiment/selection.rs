@@ -85,6 +85,11 @@ pub struct SelectionSection {
     /// Empty by default (rule 8 of the README).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_contrast_dim_share: Vec<f64>,
+    /// Smallest contrast scales σ_min tried by AVRIL Beta and AVRIL N(0, 1) in the same second
+    /// step, each alone at the first step's choice (finer than the grid's
+    /// `avril_contrast_noise_min`). Empty by default (rule 9 of the README).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub avril_contrast_noise_min_refine: Vec<f64>,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -114,6 +119,7 @@ impl Default for SelectionSection {
             avril_readings: Vec::new(),
             avril_hidden: Vec::new(),
             avril_contrast_dim_share: Vec::new(),
+            avril_contrast_noise_min_refine: Vec::new(),
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
@@ -193,6 +199,7 @@ impl SelectionSection {
             .iter()
             .chain(&self.avril_contrast_weights)
             .chain(&self.avril_contrast_noise_min)
+            .chain(&self.avril_contrast_noise_min_refine)
             .any(|&g| !(g.is_finite() && g > 0.0))
         {
             return Err(ConfigError::domain(

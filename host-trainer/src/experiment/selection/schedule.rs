@@ -243,7 +243,8 @@ fn checkpointed(
 
 /// The second step: each AVRIL method's chosen candidate again with one setting changed, at
 /// every other hidden width of `selection.avril_hidden` (the width step), then at every other
-/// contrast share of `selection.avril_contrast_dim_share`; each judged by the same criterion
+/// contrast share of `selection.avril_contrast_dim_share`, then at every other smallest
+/// contrast scale of `selection.avril_contrast_noise_min_refine`; each judged by the same criterion
 /// and appended to its record, which then chooses again (a tie keeps the first step's choice).
 /// A second step rather than a grid axis: it costs one fit per value, not one per grid point.
 /// Checkpoint names continue each task's candidate numbering.
@@ -278,7 +279,15 @@ fn second_step(
                     contrast_dim_share: Some(f),
                     ..lead.choice.clone()
                 });
-            for choice in widths.chain(shares) {
+            let floor =
+                (lead.choice.contrast_noise_min).unwrap_or(cfg.avril.train.contrast_noise_min);
+            let floors = (cfg.selection.avril_contrast_noise_min_refine.iter())
+                .filter(|&&m| floor != Some(m))
+                .map(|&m| Choice {
+                    contrast_noise_min: Some(Some(m)),
+                    ..lead.choice.clone()
+                });
+            for choice in widths.chain(shares).chain(floors) {
                 units.push((ti, ri, n, choice));
                 n += 1;
             }
@@ -406,7 +415,7 @@ mod tests {
     }
 
     #[test]
-    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_and_share() {
+    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_share_and_floor() {
         let mut cfg = PipelineConfig::quick();
         cfg.selection.holdout_episodes = 4;
         cfg.selection.states = vec![StateKind::Observation];
@@ -417,6 +426,9 @@ mod tests {
         cfg.selection.avril_hidden = vec![cfg.avril.train.hidden.clone(), vec![16, 16]];
         // Likewise the configured contrast share (all components).
         cfg.selection.avril_contrast_dim_share = vec![1.0, 0.5];
+        // And a contrast floor the candidate already has.
+        cfg.selection.avril_contrast_noise_min_refine = vec![0.05, 0.01];
+        cfg.avril.train.contrast_noise_min = Some(0.05);
         cfg.avril.train.max_epochs = 2;
         cfg.avril.train.contrast_weight = 1.0;
         cfg.protocol.threads = 2;
@@ -428,7 +440,11 @@ mod tests {
         let grid = candidates(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(grid.len(), 2);
         let avril = &rec[0];
-        assert_eq!(avril.candidates.len(), 4, "the grid, one width, one share");
+        assert_eq!(
+            avril.candidates.len(),
+            5,
+            "the grid, one width, one share, one floor"
+        );
         let (fit, hold) = train.split_at(train.len() - 4);
         let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
         let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
@@ -474,6 +490,16 @@ mod tests {
         let applied = sparse.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.contrast_dim_share, 0.5);
         assert_eq!(applied.avril.train.hidden, cfg.avril.train.hidden);
+        let fine = &avril.candidates[4];
+        assert_eq!(
+            fine.choice,
+            Choice {
+                contrast_noise_min: Some(Some(0.01)),
+                ..grid[lead].clone()
+            }
+        );
+        let applied = fine.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(applied.avril.train.contrast_noise_min, Some(0.01));
         // Only AVRIL has a second step.
         assert_eq!(
             rec[1].candidates.len(),
