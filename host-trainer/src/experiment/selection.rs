@@ -90,6 +90,14 @@ pub struct SelectionSection {
     /// `avril_contrast_noise_min`). Empty by default (rule 9 of the README).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_contrast_noise_min_refine: Vec<f64>,
+    /// How many of each AVRIL method's best candidates the second step refits at other seeds
+    /// (the seed-averaged choice; 0 switches it off). Rule 10 of the README: 2 (3 took the quick pipeline over 5 minutes).
+    #[serde(skip_serializing_if = "is_seed_refit_top")]
+    pub avril_seed_refit_top: usize,
+    /// How many more seeds each of them is fitted at; the choice is the best mean over its
+    /// 1 + this many fits (0 switches it off). Rule 10: 2.
+    #[serde(skip_serializing_if = "is_seed_refits")]
+    pub avril_seed_refits: usize,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -100,6 +108,20 @@ pub struct SelectionSection {
     pub lstm_hidden: Vec<usize>,
     /// The synthetic edits (and their severities) the criterion averages over.
     pub edits: Vec<Edit>,
+}
+
+/// The seed-averaged choice's defaults (rule 10). They are left out of a written configuration
+/// at these values, so the resume key of a run of the defaults is the one written before the
+/// step existed, and the units of the paper profile's selection stay valid.
+const SEED_REFIT_TOP: usize = 2;
+const SEED_REFITS: usize = 2;
+
+fn is_seed_refit_top(n: &usize) -> bool {
+    *n == SEED_REFIT_TOP
+}
+
+fn is_seed_refits(n: &usize) -> bool {
+    *n == SEED_REFITS
 }
 
 impl Default for SelectionSection {
@@ -120,6 +142,8 @@ impl Default for SelectionSection {
             avril_hidden: Vec::new(),
             avril_contrast_dim_share: Vec::new(),
             avril_contrast_noise_min_refine: Vec::new(),
+            avril_seed_refit_top: SEED_REFIT_TOP,
+            avril_seed_refits: SEED_REFITS,
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
@@ -246,10 +270,10 @@ pub fn configured(
         .map_or_else(|| cfg.clone(), |r| r.choice().apply(cfg, task, method))
 }
 
-/// Every record as CSV: `task,method,candidate,criterion,<edit>…,chosen`, one column per edit
-/// of `edits`.
+/// Every record as CSV: `task,method,candidate,criterion,seed_mean,<edit>…,chosen,error`, one
+/// column per edit of `edits`.
 pub fn selection_csv(records: &[SelectionRecord], edits: &[Edit]) -> String {
-    let header = ["task", "method", "candidate", "criterion"]
+    let header = ["task", "method", "candidate", "criterion", "seed_mean"]
         .map(String::from)
         .into_iter()
         .chain(edits.iter().map(|e| e.name()))
@@ -263,6 +287,7 @@ pub fn selection_csv(records: &[SelectionRecord], edits: &[Edit]) -> String {
                 method: r.method.key(),
                 candidate: Quoted(&c.label),
                 criterion: c.criterion.map(Shortest),
+                seed_mean: c.seed_mean.map(Shortest),
                 per_edit: edits
                     .iter()
                     .map(|&e| c.per_edit.iter().find(|p| p.0 == e).map(|p| Shortest(p.1)))
@@ -281,6 +306,8 @@ struct SelectionCsvRow<'a> {
     method: &'static str,
     candidate: Quoted<&'a str>,
     criterion: Option<Shortest>,
+    /// The mean over its seed refits (empty for a candidate not refitted).
+    seed_mean: Option<Shortest>,
     /// One column per edit.
     per_edit: Vec<Option<Shortest>>,
     chosen: bool,

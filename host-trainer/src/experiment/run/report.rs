@@ -20,13 +20,15 @@ pub fn selection_report(selection: &[SelectionRecord]) -> String {
             continue;
         };
         s.push_str(&format!(
-            "  {:<5} {:<13} {} ({} of {}, criterion {})\n",
+            "  {:<5} {:<13} {} ({} of {}, criterion {}{})\n",
             r.task,
             r.method.label(),
             c.label,
             r.chosen + 1,
             r.candidates.len(),
-            c.criterion.map_or("-".into(), |v| format!("{v:.3}"))
+            c.criterion.map_or("-".into(), |v| format!("{v:.3}")),
+            c.seed_mean
+                .map_or(String::new(), |v| format!(", {v:.3} over its seeds"))
         ));
     }
     s

@@ -108,6 +108,7 @@ mod tests {
             criterion: Some(criterion),
             per_edit: Vec::new(),
             error: None,
+            seed_mean: None,
         }
     }
 

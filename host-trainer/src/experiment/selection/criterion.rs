@@ -31,6 +31,10 @@ pub struct CandidateResult {
     pub per_edit: Vec<(Edit, f64)>,
     /// Why it could not be assessed.
     pub error: Option<String>,
+    /// The mean criterion of this fit and its seed refits, for the candidates the second step
+    /// refitted (it chooses among them by this).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed_mean: Option<f64>,
 }
 
 /// The held-out normal episodes with their edits, made once per task and read by every
@@ -113,6 +117,7 @@ fn candidate_result(
             label: choice.label(),
             per_edit,
             error: None,
+            seed_mean: None,
         },
         Err(e) => failed(choice, e.to_string()),
     }
@@ -127,12 +132,23 @@ fn failed(choice: &Choice, error: String) -> CandidateResult {
         criterion: None,
         per_edit: Vec::new(),
         error: Some(error),
+        seed_mean: None,
     }
 }
 
 /// The selection seed: the pipeline's, not a round's (every round uses the choice).
 fn selection_seed(c: &PipelineConfig) -> u64 {
     c.protocol.seed ^ 0x5345_4c45_4354
+}
+
+/// The seed a candidate is fitted with: the selection seed, or for its r-th seed refit the
+/// selection seed mixed with r (so refits differ from the fit and from each other).
+pub(super) fn fit_seed(c: &PipelineConfig, choice: &Choice) -> u64 {
+    let s = selection_seed(c);
+    match choice.seed_refit {
+        None => s,
+        Some(r) => s ^ u64::from(r).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    }
 }
 
 /// The criterion of one candidate: fit on `fit` (early stop on `val`), AUC_a of the held-out
@@ -147,7 +163,7 @@ pub fn assess_candidate(
     holdout: &Holdout,
 ) -> CandidateResult {
     let c = choice.apply(cfg, task, method);
-    let run = detection_method(&c, task, method, selection_seed(&c))
+    let run = detection_method(&c, task, method, fit_seed(&c, choice))
         .fit(fit, val)
         .map_err(ExperimentError::from)
         .and_then(|scorer| criterion(cfg, &*scorer, holdout));
@@ -167,7 +183,7 @@ pub(super) fn assess_readings(
 ) -> [CandidateResult; 2] {
     let c = choice.apply(cfg, task, Method::OcSvm);
     let section = OcSvmSection {
-        seed: selection_seed(&c),
+        seed: fit_seed(&c, choice),
         ..c.ocsvm.clone()
     };
     match section.fit_readings(fit) {
@@ -195,7 +211,7 @@ pub(super) fn assess_avril_readings(
     };
     let c = first.apply(cfg, task, method);
     let trained = train_avril(
-        &avril_config(&c, task, method, selection_seed(&c)),
+        &avril_config(&c, task, method, fit_seed(&c, first)),
         fit,
         val,
     );
@@ -241,9 +257,29 @@ mod tests {
             criterion: v,
             per_edit: Vec::new(),
             error: None,
+            seed_mean: None,
         };
         assert_eq!(best(&[r(Some(0.6)), r(Some(0.8)), r(Some(0.8))]), 1);
         assert_eq!(best(&[r(None), r(Some(0.5))]), 1);
         assert_eq!(best(&[r(None)]), 0);
+    }
+
+    #[test]
+    fn seed_refits_fit_at_seeds_of_their_own() {
+        let cfg = PipelineConfig::quick();
+        let at = |r| {
+            fit_seed(
+                &cfg,
+                &Choice {
+                    seed_refit: r,
+                    ..Choice::default()
+                },
+            )
+        };
+        assert_eq!(at(None), selection_seed(&cfg));
+        let seeds = [at(None), at(Some(1)), at(Some(2)), at(Some(3))];
+        for (i, a) in seeds.iter().enumerate() {
+            assert!(!seeds[..i].contains(a), "{seeds:?}");
+        }
     }
 }

@@ -35,6 +35,10 @@ pub struct Choice {
     /// AVRIL's share of perturbed components per contrast row (the selection's second step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contrast_dim_share: Option<f64>,
+    /// The r-th refit of a candidate at another seed (the second step's seed-averaged choice):
+    /// it changes the fit's seed only, never the configuration the rounds run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed_refit: Option<u32>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -151,6 +155,9 @@ impl Choice {
         }
         if let Some(f) = self.contrast_dim_share {
             parts.push(format!("dim-share={f}"));
+        }
+        if let Some(r) = self.seed_refit {
+            parts.push(format!("seed-refit={r}"));
         }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));

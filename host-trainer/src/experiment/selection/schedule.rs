@@ -209,7 +209,14 @@ pub fn select_tasks(
         }
         out.push((records, seconds));
     }
-    second_step(cfg, tasks, &prepared, &mut out, checkpoint, &bar)?;
+    let step = Step {
+        cfg,
+        tasks,
+        prepared: &prepared,
+        checkpoint,
+        bar: &bar,
+    };
+    second_step(&step, &mut out)?;
     bar.finish_and_clear();
     Ok(out)
 }
@@ -241,32 +248,54 @@ fn checkpointed(
     Ok((results, seconds))
 }
 
-/// The second step: each AVRIL method's chosen candidate again with one setting changed, at
-/// every other hidden width of `selection.avril_hidden` (the width step), then at every other
-/// contrast share of `selection.avril_contrast_dim_share`, then at every other smallest
-/// contrast scale of `selection.avril_contrast_noise_min_refine`; each judged by the same criterion
-/// and appended to its record, which then chooses again (a tie keeps the first step's choice).
-/// A second step rather than a grid axis: it costs one fit per value, not one per grid point.
+/// What the second step's fits read: the configuration, each task's episodes and prepared
+/// candidates, the checkpoint and the progress bar.
+#[derive(Clone, Copy)]
+struct Step<'a> {
+    cfg: &'a PipelineConfig,
+    tasks: &'a [TaskEpisodes<'a>],
+    prepared: &'a [Prepared],
+    checkpoint: Option<&'a Checkpoint>,
+    bar: &'a progress::ProgressBar,
+}
+
+/// One fit of the second step: a candidate of `record` (an index into its task's records)
+/// numbered `number` in its task's list, and the candidate it refits at another seed (`base`).
+struct Extra {
+    task: usize,
+    record: usize,
+    number: usize,
+    choice: Choice,
+    base: Option<usize>,
+}
+
+/// The second step, after the grid, for AVRIL Beta and AVRIL N(0, 1). First each method's
+/// chosen candidate again with one setting changed: at every other hidden width of
+/// `selection.avril_hidden` (the width step), at every other contrast share of
+/// `selection.avril_contrast_dim_share`, at every other smallest contrast scale of
+/// `selection.avril_contrast_noise_min_refine`; each judged by the same criterion and
+/// appended to the record, which chooses again (a tie keeps the grid's choice). One fit per
+/// value, not one per grid point. Then the seed-averaged choice: the
+/// `avril_seed_refit_top` best candidates are each fitted at `avril_seed_refits` more seeds,
+/// and the record chooses the one whose fits score best on average (a tie keeps the better
+/// single fit): an AVRIL fit's criterion moves with its seed by more than candidates differ.
 /// Checkpoint names continue each task's candidate numbering.
 fn second_step(
-    cfg: &PipelineConfig,
-    tasks: &[TaskEpisodes],
-    prepared: &[Prepared],
+    step: &Step,
     out: &mut [(Vec<SelectionRecord>, f64)],
-    checkpoint: Option<&Checkpoint>,
-    bar: &progress::ProgressBar,
 ) -> Result<(), ExperimentError> {
-    // (task, record, candidate number in the task's list, choice)
-    let mut units: Vec<(usize, usize, usize, Choice)> = Vec::new();
+    let (cfg, prepared) = (step.cfg, step.prepared);
+    let avril = |r: &SelectionRecord| matches!(r.method, Method::AvrilBeta | Method::AvrilNormal);
+    let mut next: Vec<usize> = prepared.iter().map(|p| p.2.len()).collect();
+    let mut units = Vec::new();
     for (ti, (records, _)) in out.iter().enumerate() {
-        let mut n = prepared[ti].2.len();
         for (ri, r) in records.iter().enumerate() {
-            if !matches!(r.method, Method::AvrilBeta | Method::AvrilNormal) {
-                continue;
-            }
             let Some(lead) = r.candidates.get(r.chosen).filter(|c| c.criterion.is_some()) else {
                 continue;
             };
+            if !avril(r) {
+                continue;
+            }
             let widths = (cfg.selection.avril_hidden.iter())
                 .filter(|h| **h != cfg.avril.train.hidden)
                 .map(|h| Choice {
@@ -288,31 +317,129 @@ fn second_step(
                     ..lead.choice.clone()
                 });
             for choice in widths.chain(shares).chain(floors) {
-                units.push((ti, ri, n, choice));
-                n += 1;
+                units.push(Extra {
+                    task: ti,
+                    record: ri,
+                    number: next[ti],
+                    choice,
+                    base: None,
+                });
+                next[ti] += 1;
             }
         }
     }
+    run_extra(step, out, &units)?;
+    for e in &units {
+        let record = &mut out[e.task].0[e.record];
+        record.chosen = best(&record.candidates);
+    }
+
+    let (top, seeds) = (
+        cfg.selection.avril_seed_refit_top,
+        cfg.selection.avril_seed_refits as u32,
+    );
+    let mut units = Vec::new();
+    for (ti, (records, _)) in out.iter().enumerate() {
+        for (ri, r) in records.iter().enumerate().filter(|(_, r)| avril(r)) {
+            for base in ranked(&r.candidates).into_iter().take(top) {
+                for s in 1..=seeds {
+                    units.push(Extra {
+                        task: ti,
+                        record: ri,
+                        number: next[ti],
+                        choice: Choice {
+                            seed_refit: Some(s),
+                            ..r.candidates[base].choice.clone()
+                        },
+                        base: Some(base),
+                    });
+                    next[ti] += 1;
+                }
+            }
+        }
+    }
+    let refits = run_extra(step, out, &units)?;
+    // Per record, each refitted candidate with where its refits landed, in rank order.
+    let mut groups: Vec<((usize, usize, usize), Vec<usize>)> = Vec::new();
+    for (e, &at) in units.iter().zip(&refits) {
+        let Some(base) = e.base else { continue };
+        let key = (e.task, e.record, base);
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, ats)) => ats.push(at),
+            None => groups.push((key, vec![at])),
+        }
+    }
+    let mut chosen: Vec<((usize, usize), usize, f64)> = Vec::new();
+    for ((ti, ri, base), ats) in groups {
+        let record = &mut out[ti].0[ri];
+        let fits: Option<Vec<f64>> = std::iter::once(base)
+            .chain(ats)
+            .map(|i| record.candidates[i].criterion)
+            .collect();
+        let Some(fits) = fits else { continue };
+        let mean = crate::stats::mean(&fits);
+        record.candidates[base].seed_mean = Some(mean);
+        match chosen.iter_mut().find(|(k, _, _)| *k == (ti, ri)) {
+            Some(c) if mean > c.2 => *c = ((ti, ri), base, mean),
+            Some(_) => {}
+            None => chosen.push(((ti, ri), base, mean)),
+        }
+    }
+    for ((ti, ri), base, _) in chosen {
+        out[ti].0[ri].chosen = base;
+    }
+    Ok(())
+}
+
+/// The candidates with a criterion that are not seed refits, best first (on ties the earlier).
+fn ranked(candidates: &[CandidateResult]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..candidates.len())
+        .filter(|&i| candidates[i].criterion.is_some() && candidates[i].choice.seed_refit.is_none())
+        .collect();
+    order.sort_by(|&a, &b| {
+        let (x, y) = (candidates[a].criterion, candidates[b].criterion);
+        y.partial_cmp(&x).unwrap_or(std::cmp::Ordering::Equal)
+    });
+    order
+}
+
+/// Fits `units` (checkpointed, on the worker pool), appends each result to its record and
+/// returns where each landed in its record's candidates.
+fn run_extra(
+    step: &Step,
+    out: &mut [(Vec<SelectionRecord>, f64)],
+    units: &[Extra],
+) -> Result<Vec<usize>, ExperimentError> {
+    let Step {
+        cfg,
+        tasks,
+        prepared,
+        checkpoint,
+        bar,
+    } = *step;
     bar.inc_length(units.len() as u64);
-    let done = crate::collect::map_in_order(cfg.protocol.threads, &units, |(ti, ri, n, c)| {
-        let (fit, hold, _) = &prepared[*ti];
-        let (task, val) = (tasks[*ti].task, tasks[*ti].val);
-        let method = out[*ti].0[*ri].method;
-        checkpointed(checkpoint, task, &[*n], bar, || {
-            vec![(*n, assess_candidate(cfg, task, method, c, fit, val, hold))]
+    let records: &[(Vec<SelectionRecord>, f64)] = out;
+    let done = crate::collect::map_in_order(cfg.protocol.threads, units, |e| {
+        let (fit, hold, _) = &prepared[e.task];
+        let (task, val) = (tasks[e.task].task, tasks[e.task].val);
+        let method = records[e.task].0[e.record].method;
+        checkpointed(checkpoint, task, &[e.number], bar, || {
+            let r = assess_candidate(cfg, task, method, &e.choice, fit, val, hold);
+            vec![(e.number, r)]
         })
     })?;
-    for ((ti, ri, _, _), unit) in units.iter().zip(done) {
+    let mut at = Vec::with_capacity(units.len());
+    for (e, unit) in units.iter().zip(done) {
         let (results, seconds) = unit?;
-        let (records, task_seconds) = &mut out[*ti];
+        let (records, task_seconds) = &mut out[e.task];
         *task_seconds += seconds;
-        let record = &mut records[*ri];
+        let record = &mut records[e.record];
+        at.push(record.candidates.len());
         record
             .candidates
             .extend(results.into_iter().map(|(_, r)| r));
-        record.chosen = best(&record.candidates);
     }
-    Ok(())
+    Ok(at)
 }
 
 #[cfg(test)]
@@ -320,6 +447,63 @@ mod tests {
     use super::*;
     use crate::experiment::selection::selection_csv;
     use crate::method::StateKind;
+
+    /// The quick profile with a small AVRIL Beta grid (the observation state, one prior, these
+    /// contrast weights, one scale), 4 held-out episodes, 2-epoch trainings and no seed refits.
+    fn small_avril_grid(contrast_weights: &[f64]) -> PipelineConfig {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.selection.states = vec![StateKind::Observation];
+        cfg.selection.avril_beta_priors = vec![(5.0, 1.5)];
+        cfg.selection.avril_contrast_weights = contrast_weights.to_vec();
+        cfg.selection.avril_contrast_noise_min = Vec::new();
+        cfg.selection.avril_seed_refits = 0;
+        cfg.avril.train.max_epochs = 2;
+        cfg.avril.train.contrast_weight = 1.0;
+        cfg
+    }
+
+    /// `got`, an AVRIL Beta candidate on Door, has the criterion its choice gets assessed alone
+    /// on (fit, validation, held-out), bit for bit.
+    fn assert_as_alone(
+        cfg: &PipelineConfig,
+        got: &CandidateResult,
+        (fit, val, hold): (&NormalEpisodes, &NormalEpisodes, &Holdout),
+    ) {
+        let alone = assess_candidate(
+            cfg,
+            Task::Door,
+            Method::AvrilBeta,
+            &got.choice,
+            fit,
+            val,
+            hold,
+        );
+        assert_eq!(
+            got.criterion.map(f64::to_bits),
+            alone.criterion.map(f64::to_bits),
+            "{}",
+            got.label
+        );
+    }
+
+    /// Synthetic normal training (10) and validation (3) episodes.
+    fn synthetic_sets() -> (NormalEpisodes, NormalEpisodes) {
+        let task = crate::synthetic::SyntheticTask::default();
+        let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
+        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        (train, val)
+    }
+
+    /// `train` split as the selection splits it: the episodes fitted on and the held-out ones.
+    fn fit_and_holdout(cfg: &PipelineConfig, train: &NormalEpisodes) -> (NormalEpisodes, Holdout) {
+        let (fit, hold) = train.split_at(train.len() - cfg.selection.holdout_episodes);
+        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
+        (
+            fit,
+            Holdout::new(cfg, NormalEpisodes::new(hold.to_vec()).unwrap()),
+        )
+    }
 
     #[test]
     fn selection_on_synthetic_normal_episodes_records_every_candidate() {
@@ -415,13 +599,55 @@ mod tests {
     }
 
     #[test]
+    fn the_seed_averaged_choice_refits_the_best_candidates_and_takes_the_best_mean() {
+        let mut cfg = small_avril_grid(&[1.0, 10.0, 30.0]);
+        cfg.selection.avril_seed_refit_top = 2;
+        cfg.selection.avril_seed_refits = 2;
+        cfg.protocol.threads = 2;
+        let (train, val) = synthetic_sets();
+        let rec = select_task(&cfg, Task::Door, &[Method::AvrilBeta], &train, &val).unwrap();
+        let grid = candidates(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(grid.len(), 3);
+        let c = &rec[0].candidates;
+        assert_eq!(
+            c.len(),
+            3 + 2 * 2,
+            "the grid, then two refits of the best two"
+        );
+        let top = ranked(&c[..3]);
+        let (fit, hold) = fit_and_holdout(&cfg, &train);
+        for (k, &base) in top[..2].iter().enumerate() {
+            let mut fits = vec![c[base].criterion.unwrap()];
+            for s in 1..=2u32 {
+                let refit = &c[3 + 2 * k + (s as usize - 1)];
+                let choice = Choice {
+                    seed_refit: Some(s),
+                    ..grid[base].clone()
+                };
+                assert_eq!(refit.choice, choice);
+                assert!(refit.label.ends_with(&format!("seed-refit={s}")));
+                assert_as_alone(&cfg, refit, (&fit, &val, &hold));
+                fits.push(refit.criterion.unwrap());
+            }
+            assert_eq!(c[base].seed_mean, Some(crate::stats::mean(&fits)));
+        }
+        assert_eq!(c[top[2]].seed_mean, None, "the third is not refitted");
+        let means: Vec<f64> = top[..2].iter().map(|&b| c[b].seed_mean.unwrap()).collect();
+        let expect = if means[1] > means[0] { top[1] } else { top[0] };
+        assert_eq!(rec[0].chosen, expect);
+        // A refit changes the fit's seed only: the rounds run the base candidate's settings.
+        let applied = c[3].choice.apply(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(
+            applied,
+            grid[top[0]].apply(&cfg, Task::Door, Method::AvrilBeta)
+        );
+        let csv = selection_csv(&rec, &cfg.selection.edits);
+        assert!(csv.lines().next().unwrap().contains(",seed_mean,"));
+    }
+
+    #[test]
     fn the_second_step_tries_the_chosen_candidate_at_each_other_width_share_and_floor() {
-        let mut cfg = PipelineConfig::quick();
-        cfg.selection.holdout_episodes = 4;
-        cfg.selection.states = vec![StateKind::Observation];
-        cfg.selection.avril_beta_priors = vec![(5.0, 1.5)];
-        cfg.selection.avril_contrast_weights = vec![1.0, 10.0];
-        cfg.selection.avril_contrast_noise_min = Vec::new();
+        let mut cfg = small_avril_grid(&[1.0, 10.0]);
         // The configured width is skipped; the other one is tried once.
         cfg.selection.avril_hidden = vec![cfg.avril.train.hidden.clone(), vec![16, 16]];
         // Likewise the configured contrast share (all components).
@@ -429,8 +655,6 @@ mod tests {
         // And a contrast floor the candidate already has.
         cfg.selection.avril_contrast_noise_min_refine = vec![0.05, 0.01];
         cfg.avril.train.contrast_noise_min = Some(0.05);
-        cfg.avril.train.max_epochs = 2;
-        cfg.avril.train.contrast_weight = 1.0;
         cfg.protocol.threads = 2;
         let task = crate::synthetic::SyntheticTask::default();
         let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
@@ -445,9 +669,7 @@ mod tests {
             5,
             "the grid, one width, one share, one floor"
         );
-        let (fit, hold) = train.split_at(train.len() - 4);
-        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
-        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        let (fit, hold) = fit_and_holdout(&cfg, &train);
         let first: Vec<f64> = avril.candidates[..2]
             .iter()
             .map(|c| c.criterion.unwrap())
@@ -462,19 +684,7 @@ mod tests {
             }
         );
         assert!(wide.label.ends_with("width=16×16"), "{}", wide.label);
-        let alone = assess_candidate(
-            &cfg,
-            Task::Door,
-            Method::AvrilBeta,
-            &wide.choice,
-            &fit,
-            &val,
-            &hold,
-        );
-        assert_eq!(
-            wide.criterion.map(f64::to_bits),
-            alone.criterion.map(f64::to_bits)
-        );
+        assert_as_alone(&cfg, wide, (&fit, &val, &hold));
         assert_eq!(avril.chosen, best(&avril.candidates));
         let applied = wide.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.hidden, vec![16, 16]);
@@ -510,26 +720,15 @@ mod tests {
     #[test]
     fn avril_readings_share_one_training_and_give_each_candidates_own_result() {
         use crate::avril::RewardReading;
-        let mut cfg = PipelineConfig::quick();
-        cfg.selection.holdout_episodes = 4;
-        cfg.selection.states = vec![StateKind::Observation];
-        cfg.selection.avril_beta_priors = vec![(5.0, 1.5)];
-        cfg.selection.avril_contrast_weights = vec![1.0];
-        cfg.selection.avril_contrast_noise_min = Vec::new();
+        let mut cfg = small_avril_grid(&[1.0]);
         cfg.selection.avril_readings = vec![RewardReading::Mean, RewardReading::MeanMinusSd];
-        cfg.avril.train.max_epochs = 2;
-        cfg.avril.train.contrast_weight = 1.0;
         cfg.protocol.threads = 1;
-        let task = crate::synthetic::SyntheticTask::default();
-        let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
-        let val = NormalEpisodes::new(task.normal(3, 50)).unwrap();
+        let (train, val) = synthetic_sets();
         let rec = select_task(&cfg, Task::Door, &[Method::AvrilBeta], &train, &val).unwrap();
         let grid = candidates(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(grid.len(), 2);
         assert_eq!(grid[1].reading, Some(RewardReading::MeanMinusSd));
-        let (fit, hold) = train.split_at(train.len() - 4);
-        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
-        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        let (fit, hold) = fit_and_holdout(&cfg, &train);
         let mut values = Vec::new();
         for (got, choice) in rec[0].candidates.iter().zip(&grid) {
             let alone = assess_candidate(
@@ -567,9 +766,7 @@ mod tests {
             val: &val,
         });
         let both = select_tasks(&cfg, &methods, &tasks, None, false).unwrap();
-        let (fit, hold) = train.split_at(train.len() - 4);
-        let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
-        let hold = Holdout::new(&cfg, NormalEpisodes::new(hold.to_vec()).unwrap());
+        let (fit, hold) = fit_and_holdout(&cfg, &train);
         for ((records, _), t) in both.iter().zip(&tasks) {
             assert_eq!(records.len(), methods.len());
             for r in records {
