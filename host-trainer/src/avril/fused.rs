@@ -58,10 +58,13 @@ impl CustomOp2 for BiasAdd {
         if l2.shape().dims() != [n] || x.len() != rows * n {
             bail!("bias-add: x {:?} and bias {:?}", l1.shape(), l2.shape())
         }
-        let out = x
-            .chunks_exact(n.max(1))
-            .flat_map(|row| row.iter().zip(bias).map(|(a, b)| a + b))
-            .collect();
+        // In place on a copy: a `flat_map` collect cannot know its length and grows the vector.
+        let mut out = x.to_vec();
+        for row in out.chunks_exact_mut(n.max(1)) {
+            for (a, b) in row.iter_mut().zip(bias) {
+                *a += b;
+            }
+        }
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 
@@ -110,16 +113,20 @@ impl CustomOp1 for Elu {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = f32_slice(self.name(), storage, layout)?;
-        let out = x
-            .iter()
-            .map(|&v| {
-                if v.is_sign_positive() {
-                    v
-                } else {
-                    (v.exp() - 1.0) * 1.0
-                }
-            })
-            .collect();
+        // The signs of a hidden layer are a coin toss, so a per-element branch mispredicts half
+        // the time; list the negative entries without a branch, then exponentiate only those.
+        // Same `exp`, same operations: the bits do not change.
+        let mut negative = vec![0u32; x.len()];
+        let mut count = 0;
+        for (i, &v) in x.iter().enumerate() {
+            negative[count] = i as u32;
+            count += usize::from(v.is_sign_negative());
+        }
+        let mut out = x.to_vec();
+        for &i in &negative[..count] {
+            let v = &mut out[i as usize];
+            *v = (v.exp() - 1.0) * 1.0;
+        }
         Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
 
