@@ -141,6 +141,11 @@ pub struct AvrilConfig {
     /// reward learns to fall off a deviation in a few channels, not only a global one.
     #[serde(skip_serializing_if = "is_one")]
     pub contrast_dim_share: f64,
+    /// Decay d of a Polyak (exponential moving) average of the weights, updated after every
+    /// optimizer step (w̄ ← d·w̄ + (1 − d)·w); validation, early stopping and the returned model
+    /// use the average. 0, the default, trains and returns the raw weights.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub weight_average: f64,
     /// What the per-step score reads of the posterior (not a training setting: the same fit
     /// serves every reading).
     #[serde(skip_serializing_if = "RewardReading::is_mean")]
@@ -184,6 +189,7 @@ impl Default for AvrilConfig {
             contrast_noise_min: None,
             contrast_motion_shuffle: 0.0,
             contrast_dim_share: 1.0,
+            weight_average: 0.0,
             reading: RewardReading::Mean,
             state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
@@ -310,6 +316,12 @@ impl AvrilConfig {
         if !(s > 0.0 && s <= 1.0) {
             return Err(ConfigError::domain(format!(
                 "AVRIL config: contrast_dim_share must be in (0, 1], got {s}"
+            )));
+        }
+        let d = self.weight_average;
+        if !(0.0..1.0).contains(&d) {
+            return Err(ConfigError::domain(format!(
+                "AVRIL config: weight_average must be in [0, 1), got {d}"
             )));
         }
         positive("learning_rate", self.learning_rate)?;

@@ -8,8 +8,10 @@
 //! - [`train`]: mini-batch Adam with early stopping ([`train_avril`]);
 //! - [`fused`]: the dense layer's bias add and ELU as single ops (candle's bits, fewer nodes);
 //! - [`optim`]: AdamW as candle's computes it, in one pass per variable ([`optim::FusedAdamW`]);
+//! - [`average`]: a Polyak average of the weights ([`average::WeightAverage`]);
 //! - [`checkpoint`]: save and load a model with its configuration (safetensors).
 
+pub mod average;
 pub mod checkpoint;
 pub mod config;
 pub mod fused;

@@ -10,6 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use super::average::WeightAverage;
 use super::config::AvrilConfig;
 use super::loss::{avril_loss, Batch, LossValues};
 use super::model::{AvrilModel, Normaliser};
@@ -464,6 +465,9 @@ fn train_with<O: Step>(
         ..LossHistory::default()
     };
     let mut best = (history.initial_val.total, 0usize, model.snapshot()?);
+    let mut average = (cfg.weight_average > 0.0)
+        .then(|| WeightAverage::new(&model, cfg.weight_average))
+        .transpose()?;
     let mut since_best = 0usize;
     let mut stopped_early = false;
 
@@ -481,15 +485,30 @@ fn train_with<O: Step>(
                 return Err(TrainError::Diverged { epoch });
             }
             opt.backward_step(&terms.total)?;
+            if let Some(a) = &mut average {
+                a.update(&model)?;
+            }
             acc = acc.add_scaled(&terms.values, idx.len() as f64);
             n += idx.len();
         }
         history
             .train
             .push(LossValues::default().add_scaled(&acc, 1.0 / n.max(1) as f64));
+        // With a weight average, validation (and the best snapshot) reads the average; the
+        // next epoch trains on from the raw weights.
+        if let Some(a) = &mut average {
+            a.swap(&model)?;
+        }
         let v = evaluate(&model, &val_batches, cfg)?;
         if !v.total.is_finite() {
             return Err(TrainError::Diverged { epoch });
+        }
+        let improved = v.total < best.0 - cfg.min_delta;
+        if improved {
+            best = (v.total, epoch, model.snapshot()?);
+        }
+        if let Some(a) = &mut average {
+            a.swap(&model)?;
         }
         history.val.push(v);
         bar.set_message(format!(
@@ -498,8 +517,7 @@ fn train_with<O: Step>(
             best.0.min(v.total)
         ));
         bar.inc(1);
-        if v.total < best.0 - cfg.min_delta {
-            best = (v.total, epoch, model.snapshot()?);
+        if improved {
             since_best = 0;
         } else {
             since_best += 1;
@@ -724,6 +742,46 @@ mod tests {
             train_avril(&bad, &good, &good),
             Err(TrainError::Config(_))
         ));
+    }
+
+    #[test]
+    fn a_weight_average_validates_and_returns_the_averaged_weights() {
+        let eps: Vec<Episode> = (0..6).map(|s| episode(s, 20)).collect();
+        let (tr, va) = split_train_val(&eps, 2, 9);
+        let raw = train_avril(&quick_cfg(), &tr, &va).unwrap();
+        let cfg = AvrilConfig {
+            weight_average: 0.9,
+            ..quick_cfg()
+        };
+        let avg = train_avril(&cfg, &tr, &va).unwrap();
+        // The same raw trajectory (same seeds, same batches): the training losses agree, the
+        // validation losses (read at the average) and the returned weights do not.
+        assert_eq!(avg.history.train, raw.history.train);
+        assert_eq!(avg.history.initial_val, raw.history.initial_val);
+        assert_ne!(avg.history.val, raw.history.val);
+        assert_ne!(
+            avg.model.export_float_mlp().unwrap(),
+            raw.model.export_float_mlp().unwrap()
+        );
+        // The kept weights are the average at the best validation epoch.
+        let best = (avg.history.val.iter())
+            .map(|v| v.total)
+            .fold(avg.history.initial_val.total, f64::min);
+        let kept = match avg.best_epoch {
+            0 => avg.history.initial_val.total,
+            e => avg.history.val[e - 1].total,
+        };
+        assert_eq!(kept, best);
+        for d in [-0.1, 1.0, f64::NAN] {
+            let bad = AvrilConfig {
+                weight_average: d,
+                ..quick_cfg()
+            };
+            assert!(matches!(
+                train_avril(&bad, &tr, &va),
+                Err(TrainError::Config(_))
+            ));
+        }
     }
 
     #[test]

@@ -90,6 +90,10 @@ pub struct SelectionSection {
     /// `avril_contrast_noise_min`). Empty by default (rule 9 of the README).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_contrast_noise_min_refine: Vec<f64>,
+    /// Weight-average decays (`[avril.train] weight_average`) tried by AVRIL Beta and AVRIL
+    /// N(0, 1) in the same second step, each alone at the first step's choice (rule 11).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub avril_weight_average: Vec<f64>,
     /// How many of each AVRIL method's best candidates the second step refits at other seeds
     /// (the seed-averaged choice; 0 switches it off). Rule 10 of the README: 2 (3 took the quick pipeline over 5 minutes).
     #[serde(skip_serializing_if = "is_seed_refit_top")]
@@ -142,6 +146,7 @@ impl Default for SelectionSection {
             avril_hidden: Vec::new(),
             avril_contrast_dim_share: Vec::new(),
             avril_contrast_noise_min_refine: Vec::new(),
+            avril_weight_average: Vec::new(),
             avril_seed_refit_top: SEED_REFIT_TOP,
             avril_seed_refits: SEED_REFITS,
             knn_k: vec![1, 5, 20],
@@ -214,6 +219,11 @@ impl SelectionSection {
                     "selection.{key} must be in (0, 1]"
                 )));
             }
+        }
+        if (self.avril_weight_average.iter()).any(|&d| !(d > 0.0 && d < 1.0)) {
+            return Err(ConfigError::domain(
+                "selection.avril_weight_average must be in (0, 1)",
+            ));
         }
         if self.ocsvm_nu.iter().any(|&n| !(n > 0.0 && n <= 1.0)) {
             return Err(ConfigError::domain("selection.ocsvm_nu must be in (0, 1]"));

@@ -35,6 +35,9 @@ pub struct Choice {
     /// AVRIL's share of perturbed components per contrast row (the selection's second step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contrast_dim_share: Option<f64>,
+    /// AVRIL's weight-average decay (the selection's second step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weight_average: Option<f64>,
     /// The r-th refit of a candidate at another seed (the second step's seed-averaged choice):
     /// it changes the fit's seed only, never the configuration the rounds run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -75,6 +78,9 @@ impl Choice {
                 }
                 if let Some(f) = self.contrast_dim_share {
                     c.avril.train.contrast_dim_share = f;
+                }
+                if let Some(d) = self.weight_average {
+                    c.avril.train.weight_average = d;
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -155,6 +161,9 @@ impl Choice {
         }
         if let Some(f) = self.contrast_dim_share {
             parts.push(format!("dim-share={f}"));
+        }
+        if let Some(d) = self.weight_average {
+            parts.push(format!("weight-average={d}"));
         }
         if let Some(r) = self.seed_refit {
             parts.push(format!("seed-refit={r}"));

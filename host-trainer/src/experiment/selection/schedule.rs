@@ -273,7 +273,8 @@ struct Extra {
 /// chosen candidate again with one setting changed: at every other hidden width of
 /// `selection.avril_hidden` (the width step), at every other contrast share of
 /// `selection.avril_contrast_dim_share`, at every other smallest contrast scale of
-/// `selection.avril_contrast_noise_min_refine`; each judged by the same criterion and
+/// `selection.avril_contrast_noise_min_refine`, at every other weight-average decay of
+/// `selection.avril_weight_average`; each judged by the same criterion and
 /// appended to the record, which chooses again (a tie keeps the grid's choice). One fit per
 /// value, not one per grid point. Then the seed-averaged choice: the
 /// `avril_seed_refit_top` best candidates are each fitted at `avril_seed_refits` more seeds,
@@ -316,7 +317,13 @@ fn second_step(
                     contrast_noise_min: Some(Some(m)),
                     ..lead.choice.clone()
                 });
-            for choice in widths.chain(shares).chain(floors) {
+            let averages = (cfg.selection.avril_weight_average.iter())
+                .filter(|&&d| d != cfg.avril.train.weight_average)
+                .map(|&d| Choice {
+                    weight_average: Some(d),
+                    ..lead.choice.clone()
+                });
+            for choice in widths.chain(shares).chain(floors).chain(averages) {
                 units.push(Extra {
                     task: ti,
                     record: ri,
@@ -646,7 +653,7 @@ mod tests {
     }
 
     #[test]
-    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_share_and_floor() {
+    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_share_floor_and_average() {
         let mut cfg = small_avril_grid(&[1.0, 10.0]);
         // The configured width is skipped; the other one is tried once.
         cfg.selection.avril_hidden = vec![cfg.avril.train.hidden.clone(), vec![16, 16]];
@@ -655,6 +662,8 @@ mod tests {
         // And a contrast floor the candidate already has.
         cfg.selection.avril_contrast_noise_min_refine = vec![0.05, 0.01];
         cfg.avril.train.contrast_noise_min = Some(0.05);
+        // And a weight average beside the configured raw weights.
+        cfg.selection.avril_weight_average = vec![0.9];
         cfg.protocol.threads = 2;
         let task = crate::synthetic::SyntheticTask::default();
         let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
@@ -666,8 +675,8 @@ mod tests {
         let avril = &rec[0];
         assert_eq!(
             avril.candidates.len(),
-            5,
-            "the grid, one width, one share, one floor"
+            6,
+            "the grid, one width, one share, one floor, one average"
         );
         let (fit, hold) = fit_and_holdout(&cfg, &train);
         let first: Vec<f64> = avril.candidates[..2]
@@ -710,6 +719,22 @@ mod tests {
         );
         let applied = fine.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.contrast_noise_min, Some(0.01));
+        let averaged = &avril.candidates[5];
+        assert_eq!(
+            averaged.choice,
+            Choice {
+                weight_average: Some(0.9),
+                ..grid[lead].clone()
+            }
+        );
+        assert!(
+            averaged.label.ends_with("weight-average=0.9"),
+            "{}",
+            averaged.label
+        );
+        assert_as_alone(&cfg, averaged, (&fit, &val, &hold));
+        let applied = averaged.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(applied.avril.train.weight_average, 0.9);
         // Only AVRIL has a second step.
         assert_eq!(
             rec[1].candidates.len(),
