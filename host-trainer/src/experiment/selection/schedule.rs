@@ -336,8 +336,10 @@ fn second_step(
         }
     }
     run_extra(step, out, &units)?;
-    for e in &units {
-        let record = &mut out[e.task].0[e.record];
+    let mut touched: Vec<(usize, usize)> = units.iter().map(|e| (e.task, e.record)).collect();
+    touched.dedup();
+    for (ti, ri) in touched {
+        let record = &mut out[ti].0[ri];
         record.chosen = best(&record.candidates);
     }
 
