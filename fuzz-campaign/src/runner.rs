@@ -153,7 +153,7 @@ pub fn case_input(target: &dyn Target, seed: u64, case: u64) -> Vec<u8> {
 pub fn run_one(target: &dyn Target, input: &[u8]) -> Result<usize, (&'static str, String)> {
     match panic::catch_unwind(AssertUnwindSafe(|| target.check(input))) {
         Ok(Ok(outcome)) => Ok(outcome),
-        Ok(Err(msg)) => Err(("oracle", msg)),
+        Ok(Err(violation)) => Err(("oracle", violation.0)),
         Err(_) => Err(("panic", take_panic())),
     }
 }

@@ -4,7 +4,7 @@
 
 use detector_core::{DegradedReason, DetectorState, StepReport};
 use fuzz_campaign::runner::{self, RunOptions};
-use fuzz_campaign::targets::{check_report, StepInput};
+use fuzz_campaign::targets::{check_report, StepInput, Violation};
 use fuzz_campaign::{all_targets, About, Target};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -51,7 +51,7 @@ impl Target for Planted {
             out.push(rng.random_range(0..0x43));
         }
     }
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         if input.contains(&0x42) {
             panic!("planted bug");
         }

@@ -24,7 +24,7 @@ use rand::seq::IndexedRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{check_report, About, StepInput, Target};
+use super::{check_report, About, StepInput, Target, Violation};
 use crate::corpus::{candump_log, CANDUMP_EXTRA, SHIPPED_BLOBS};
 use crate::mutate::{byte_edits, word_edit};
 
@@ -200,7 +200,7 @@ impl Target for CandumpTarget {
         out.extend_from_slice(&bytes);
     }
 
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         let text = String::from_utf8_lossy(input);
         let mut asm = StepAssembler::new();
         let mut detector = Detector::new(self.encoder.clone());
@@ -208,7 +208,7 @@ impl Target for CandumpTarget {
         let (mut parsed, mut scored, mut pushed) = (0u64, 0u64, 0u64);
         let mut score = |step: detector_core::can::AssembledStep,
                          detector: &mut Detector<'_>|
-         -> Result<(), String> {
+         -> Result<(), Violation> {
             if step.episode_start {
                 detector.reset();
                 latched = false;
@@ -230,7 +230,7 @@ impl Target for CandumpTarget {
             };
             parsed += 1;
             if l.frame.data().len() > 8 || l.frame.is_remote_frame() {
-                return Err(format!("{line:?} parses to {:?}", l.frame));
+                return Err(Violation(format!("{line:?} parses to {:?}", l.frame)));
             }
             let mut again = String::new();
             write_line(&mut again, l.timestamp_us, l.interface, &l.frame)
@@ -238,9 +238,9 @@ impl Target for CandumpTarget {
             match parse_line(&again) {
                 Ok(m) if m == l => {}
                 other => {
-                    return Err(format!(
+                    return Err(Violation(format!(
                         "{line:?} parses to {l:?}; written back as {again:?} it parses to {other:?}"
-                    ))
+                    )))
                 }
             }
             pushed += 1;
@@ -248,10 +248,10 @@ impl Target for CandumpTarget {
                 score(step, &mut detector)?;
             }
             if asm.counters().accounted() != pushed {
-                return Err(format!(
+                return Err(Violation(format!(
                     "{pushed} frames replayed, {} accounted for",
                     asm.counters().accounted()
-                ));
+                )));
             }
         }
         if let Some(step) = asm.flush() {

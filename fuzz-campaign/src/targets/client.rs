@@ -19,7 +19,7 @@ use detector_core::can::RawFrame;
 use embedded_can::Frame;
 use rand_chacha::ChaCha8Rng;
 
-use super::{About, Target};
+use super::{About, Target, Violation};
 use crate::corpus::client_lines;
 use crate::mutate::mutated_line;
 
@@ -44,15 +44,19 @@ static ABOUT: About = About {
 };
 
 /// Checks that a parsed frame is sane and survives `format_send` → parse.
-pub fn send_round_trip(f: &RawFrame) -> Result<(), String> {
+pub fn send_round_trip(f: &RawFrame) -> Result<(), Violation> {
     if f.data().len() > 8 || f.is_remote_frame() {
-        return Err(format!("parsed a frame no `send` can carry: {f:?}"));
+        return Err(Violation(format!(
+            "parsed a frame no `send` can carry: {f:?}"
+        )));
     }
     let mut s = String::new();
     format_send(f, &mut s);
     match parse_client_message(&s) {
         Ok(ClientMessage::Send(g)) if g == *f => Ok(()),
-        other => Err(format!("format_send({f:?}) = {s:?} parses to {other:?}")),
+        other => Err(Violation(format!(
+            "format_send({f:?}) = {s:?} parses to {other:?}"
+        ))),
     }
 }
 
@@ -66,7 +70,7 @@ impl Target for ClientTarget {
         mutated_line(rng, &lines, MAX_LINE, out);
     }
 
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         let line = String::from_utf8_lossy(input);
         match parse_client_message(&line) {
             Err(e) => {
@@ -75,7 +79,7 @@ impl Target for ClientTarget {
             }
             Ok(ClientMessage::Open(bus)) => {
                 if bus.is_empty() || bus.bytes().any(|b| b.is_ascii_whitespace()) {
-                    return Err(format!("{line:?} opens bus {bus:?}"));
+                    return Err(Violation(format!("{line:?} opens bus {bus:?}")));
                 }
                 Ok(1)
             }
@@ -84,7 +88,7 @@ impl Target for ClientTarget {
             Ok(ClientMessage::Echo) => Ok(4),
             Ok(ClientMessage::Unsupported(cmd)) => {
                 if cmd.is_empty() {
-                    return Err(format!("{line:?} gives an empty command"));
+                    return Err(Violation(format!("{line:?} gives an empty command")));
                 }
                 Ok(5)
             }

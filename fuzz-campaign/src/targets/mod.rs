@@ -10,6 +10,24 @@ pub mod client;
 pub mod server;
 pub mod tokenizer;
 
+/// A broken property: what [`Target::check`] found wrong with the code under test on an
+/// input (a finding, not a refused input: refusing bad input is an outcome class).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Violation(pub String);
+
+impl From<String> for Violation {
+    fn from(message: String) -> Self {
+        Self(message)
+    }
+}
+
+impl From<&str> for Violation {
+    fn from(message: &str) -> Self {
+        Self(message.to_string())
+    }
+}
+
 /// What a target is: the data behind [`Target::name`], [`Target::describe`] and
 /// [`Target::outcomes`], one `static` per target beside its type.
 #[derive(Debug)]
@@ -42,7 +60,7 @@ pub trait Target: Sync {
     fn generate(&self, rng: &mut ChaCha8Rng, out: &mut Vec<u8>);
     /// Runs the code under test on `input`: `Ok(outcome class)` or the broken property. A
     /// panic inside is caught by the runner.
-    fn check(&self, input: &[u8]) -> Result<usize, String>;
+    fn check(&self, input: &[u8]) -> Result<usize, Violation>;
 }
 
 /// Every target, in campaign order.
@@ -91,8 +109,12 @@ pub fn check_report(
     input: StepInput,
     threshold: f32,
     latched_before: bool,
-) -> Result<(), String> {
-    let fail = |what: &str| Err(format!("{what}: input {input:?}, report {report:?}"));
+) -> Result<(), Violation> {
+    let fail = |what: &str| {
+        Err(Violation(format!(
+            "{what}: input {input:?}, report {report:?}"
+        )))
+    };
     if report.reward.is_some_and(|r| !r.is_finite()) {
         return fail("reported reward is not finite");
     }

@@ -15,7 +15,7 @@ use can_link::socketcand::protocol::{format_frame, parse_server_message, ServerM
 use embedded_can::Frame;
 use rand_chacha::ChaCha8Rng;
 
-use super::{About, Target};
+use super::{About, Target, Violation};
 use crate::corpus::server_lines;
 use crate::mutate::mutated_line;
 
@@ -49,7 +49,7 @@ impl Target for ServerTarget {
         mutated_line(rng, &lines, MAX_LINE, out);
     }
 
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         let line = String::from_utf8_lossy(input);
         match parse_server_message(&line) {
             Err(e) => {
@@ -63,7 +63,7 @@ impl Target for ServerTarget {
                 timestamp_us,
             }) => {
                 if frame.data().len() > 8 || frame.is_remote_frame() {
-                    return Err(format!("{line:?} parses to {frame:?}"));
+                    return Err(Violation(format!("{line:?} parses to {frame:?}")));
                 }
                 let mut s = String::new();
                 format_frame(&frame, timestamp_us, &mut s);
@@ -72,9 +72,9 @@ impl Target for ServerTarget {
                         frame: f,
                         timestamp_us: t,
                     }) if f == frame && t == timestamp_us => Ok(3),
-                    other => Err(format!(
+                    other => Err(Violation(format!(
                         "{line:?}: format_frame gives {s:?}, which parses to {other:?}"
-                    )),
+                    ))),
                 }
             }
             Ok(ServerMessage::Echo) => Ok(4),

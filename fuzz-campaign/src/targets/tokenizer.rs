@@ -22,7 +22,7 @@ use rand::seq::IndexedRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{About, Reader, Target};
+use super::{About, Reader, Target, Violation};
 use crate::corpus::{client_lines, server_lines};
 use crate::mutate::{byte_edits, insert_at_random, text_edit};
 
@@ -51,7 +51,9 @@ static ABOUT: About = About {
 };
 
 /// Runs the tokenizer over `chunks`: the tokens, and (discarded, examined).
-fn tokenize<'a>(chunks: impl Iterator<Item = &'a [u8]>) -> Result<(Vec<String>, u64, u64), String> {
+fn tokenize<'a>(
+    chunks: impl Iterator<Item = &'a [u8]>,
+) -> Result<(Vec<String>, u64, u64), Violation> {
     let mut t = Tokenizer::new();
     let mut tokens = Vec::new();
     for c in chunks {
@@ -60,10 +62,10 @@ fn tokenize<'a>(chunks: impl Iterator<Item = &'a [u8]>) -> Result<(Vec<String>, 
             tokens.push(tok);
         }
         if t.buffered() >= MAX_TOKEN {
-            return Err(format!(
+            return Err(Violation(format!(
                 "the tokenizer holds {} bytes after draining",
                 t.buffered()
-            ));
+            )));
         }
     }
     Ok((tokens, t.discarded(), t.examined()))
@@ -135,7 +137,7 @@ impl Target for TokenizerTarget {
         }
     }
 
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         let mut r = Reader::new(input);
         let mut chunks = Vec::new();
         while let Some(n) = r.u16() {
@@ -146,33 +148,33 @@ impl Target for TokenizerTarget {
         let (tokens, discarded, examined) = tokenize(chunks.iter().copied())?;
         let (tokens1, discarded1, examined1) = tokenize(std::iter::once(&whole[..]))?;
         if tokens != tokens1 {
-            return Err(format!(
+            return Err(Violation(format!(
                 "the tokens depend on the chunking: {tokens:?} vs in one read {tokens1:?}"
-            ));
+            )));
         }
         if (discarded, examined) != (discarded1, examined1) {
-            return Err(format!(
+            return Err(Violation(format!(
                 "discarded/examined depend on the chunking: {discarded}/{examined} vs {discarded1}/{examined1}"
-            ));
+            )));
         }
         if examined != whole.len() as u64 {
-            return Err(format!(
+            return Err(Violation(format!(
                 "{examined} bytes examined of {} pushed",
                 whole.len()
-            ));
+            )));
         }
         let mut parsed = false;
         for t in &tokens {
             let b = t.as_bytes();
             if b.len() < 2 || b[0] != b'<' || b[b.len() - 1] != b'>' {
-                return Err(format!("token {t:?} is not < … >"));
+                return Err(Violation(format!("token {t:?} is not < … >")));
             }
             let inner = &b[1..b.len() - 1];
             if inner.iter().any(|c| *c == b'<' || *c == b'>') {
-                return Err(format!("token {t:?} holds a delimiter inside"));
+                return Err(Violation(format!("token {t:?} holds a delimiter inside")));
             }
             if b.len() > MAX_TOKEN {
-                return Err(format!("token of {} bytes > MAX_TOKEN", b.len()));
+                return Err(Violation(format!("token of {} bytes > MAX_TOKEN", b.len())));
             }
             parsed |= parse_client_message(t).is_ok();
             parsed |= parse_server_message(t).is_ok();

@@ -36,7 +36,7 @@ use detector_core::{Detector, RewardEncoder};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{check_report, About, Reader, StepInput, Target};
+use super::{check_report, About, Reader, StepInput, Target, Violation};
 use crate::corpus::SHIPPED_BLOBS;
 use mutations::junk;
 
@@ -94,7 +94,7 @@ fn score(
     detector: &mut Detector<'_>,
     latched: &mut bool,
     step: &AssembledStep,
-) -> Result<(), String> {
+) -> Result<(), Violation> {
     if step.episode_start {
         detector.reset();
         *latched = false;
@@ -142,7 +142,7 @@ impl Target for AssemblerTarget {
         }
     }
 
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         let mut r = Reader::new(input);
         let resync_after_late = r.u8().unwrap_or(AssemblerConfig::DEFAULT.resync_after_late);
         let mut asm = StepAssembler::with_config(AssemblerConfig { resync_after_late });
@@ -161,24 +161,26 @@ impl Target for AssemblerTarget {
                           non_finite_pushed: bool,
                           resyncs: (u32, u32),
                           detectors: &mut [(Detector<'_>, bool); 2]|
-         -> Result<(), String> {
+         -> Result<(), Violation> {
             handed_out += 1;
             if step.missing & !slot::ALL != 0 {
-                return Err(format!(
+                return Err(Violation(format!(
                     "missing mask {:#x} beyond the six slots",
                     step.missing
-                ));
+                )));
             }
             match (&step.observation, step.missing) {
                 (Some(_), m) if m != 0 => {
-                    return Err(format!("an observation with frames missing ({m:#x})"))
+                    return Err(Violation(format!(
+                        "an observation with frames missing ({m:#x})"
+                    )))
                 }
                 (Some(o), _) => {
                     complete += 1;
                     if !non_finite_pushed && o.iter().any(|v| !v.is_finite()) {
-                        return Err(format!(
+                        return Err(Violation(format!(
                             "a non-finite observation assembled from bus frames: {o:?}"
-                        ));
+                        )));
                     }
                 }
                 (None, _) => {}
@@ -189,10 +191,10 @@ impl Target for AssemblerTarget {
             let (resyncs_before, resyncs_after) = resyncs;
             if let Some(prev) = last_counter {
                 if (step.counter.wrapping_sub(prev) as i8) <= 0 && resyncs_after == last_resyncs {
-                    return Err(format!(
+                    return Err(Violation(format!(
                         "step {} handed out after step {prev}, no resync between",
                         step.counter
-                    ));
+                    )));
                 }
             }
             last_counter = Some(step.counter);
@@ -224,10 +226,10 @@ impl Target for AssemblerTarget {
             }
             let accounted = asm.counters().accounted();
             if accounted != pushed {
-                return Err(format!(
+                return Err(Violation(format!(
                     "{pushed} frames pushed, {accounted} accounted for: {:?}",
                     asm.counters()
-                ));
+                )));
             }
         }
         if let Some(step) = asm.flush() {
@@ -235,20 +237,20 @@ impl Target for AssemblerTarget {
             handle(step, non_finite_pushed, resyncs, &mut detectors)?;
         }
         if asm.flush().is_some() || asm.has_open_step() {
-            return Err("a second flush handed out a step".into());
+            return Err(Violation::from("a second flush handed out a step"));
         }
         let c = asm.counters();
         let counted = u64::from(c.steps_complete) + u64::from(c.steps_degraded);
         if counted != handed_out {
-            return Err(format!(
+            return Err(Violation(format!(
                 "{handed_out} steps handed out, counters say {counted}: {c:?}"
-            ));
+            )));
         }
         if u64::from(c.steps_complete) != complete {
-            return Err(format!(
+            return Err(Violation(format!(
                 "{complete} complete steps handed out, counters say {}",
                 c.steps_complete
-            ));
+            )));
         }
         Ok(match (handed_out, complete) {
             (0, _) => 0,

@@ -28,7 +28,7 @@ use detector_core::{DegradedReason, Detector, RewardEncoder, OBS_DIM};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{check_report, f32s, About, Reader, StepInput, Target};
+use super::{check_report, f32s, About, Reader, StepInput, Target, Violation};
 use crate::corpus::{realistic_observation, seed_blobs, SeedBlob};
 use crate::mutate::{any_f32, special_f32};
 
@@ -202,7 +202,7 @@ impl Target for BlobTarget {
         }
     }
 
-    fn check(&self, input: &[u8]) -> Result<usize, String> {
+    fn check(&self, input: &[u8]) -> Result<usize, Violation> {
         let mut r = Reader::new(input);
         let len = r.u32().unwrap_or(0) as usize;
         let blob_bytes = r.take(len.min(r.remaining())).unwrap_or(&[]);
@@ -222,8 +222,12 @@ impl Target for BlobTarget {
             .map_err(|e| format!("a parsed blob does not re-emit: {e}"))?;
         match ModelBlob::parse(&buf[..n]) {
             Ok(again) if again == blob => {}
-            Ok(_) => return Err("a re-emitted blob parses to a different model".into()),
-            Err(e) => return Err(format!("a re-emitted blob is refused: {e}")),
+            Ok(_) => {
+                return Err(Violation::from(
+                    "a re-emitted blob parses to a different model",
+                ))
+            }
+            Err(e) => return Err(Violation(format!("a re-emitted blob is refused: {e}"))),
         }
         let encoder = RewardEncoder::new(blob);
         let input_dim = encoder.input_dim();
@@ -271,7 +275,9 @@ impl Target for BlobTarget {
                     let after = detector.threshold();
                     if !after.is_finite() || (!t.is_finite() && after.to_bits() != before.to_bits())
                     {
-                        return Err(format!("set_threshold({t}) left threshold {after}"));
+                        return Err(Violation(format!(
+                            "set_threshold({t}) left threshold {after}"
+                        )));
                     }
                 }
                 op => {
@@ -292,15 +298,17 @@ impl Target for BlobTarget {
                                     && !values.get(index).is_some_and(|v| v.is_finite()) => {}
                             Ok(_) if values.len() == input_dim && finite => {
                                 if (numeric == Numeric::F32) != acc.is_none() {
-                                    return Err("infer_accumulators disagrees with infer".into());
+                                    return Err(Violation::from(
+                                        "infer_accumulators disagrees with infer",
+                                    ));
                                 }
                             }
                             other => {
-                                return Err(format!(
+                                return Err(Violation(format!(
                                     "infer on {} values (model takes {input_dim}, finite: \
                                      {finite}) gave {other:?}",
                                     values.len()
-                                ))
+                                )))
                             }
                         }
                     } else {
