@@ -1,7 +1,8 @@
 //! A pipeline killed mid-run resumes to the results an uninterrupted run gives: the real
 //! binary is started, killed (SIGKILL) as soon as its first round is on disk, and continued
 //! with `--resume`; AUC_a, the alarm studies and the selection equal the uninterrupted run's.
-//! A run staged as `--select-only`, then `--resume`, equals it as well.
+//! A run staged as `--select-only`, then `--resume`, equals it as well, and a slice of the
+//! protocol reloads that selection.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -35,6 +36,16 @@ fn pipeline(cfg: &Path, run: &Path, data: &Path) -> Command {
     c
 }
 
+/// Runs `c` and fails the test with its stderr unless it succeeds.
+fn succeed(c: &mut Command) {
+    let st = c.output().unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+}
+
 fn results(run: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run.join("results.json")).unwrap();
     serde_json::from_str(&text).unwrap()
@@ -47,12 +58,7 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     std::fs::write(&cfg, CONFIG).unwrap();
     let data = root.join("data");
     let whole = root.join("whole");
-    let st = pipeline(&cfg, &whole, &data).output().unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeed(&mut pipeline(&cfg, &whole, &data));
 
     let cut = root.join("cut");
     let mut child = pipeline(&cfg, &cut, &data)
@@ -82,15 +88,7 @@ fn a_killed_pipeline_resumes_to_identical_results() {
 
     let kept: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&first).unwrap()).unwrap();
-    let st = pipeline(&cfg, &cut, &data)
-        .arg("--resume")
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeed(pipeline(&cfg, &cut, &data).arg("--resume"));
     // Round 0 was reloaded, not recomputed: its wall times are the killed run's.
     let resumed = results(&cut);
     let round0: Vec<&serde_json::Value> = resumed["timings"]
@@ -130,32 +128,45 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     // Selecting first (`--select-only`: normal episodes only, no round, no fault scored) and
     // evaluating later with `--resume` gives the uninterrupted run's results too.
     let staged = root.join("staged");
-    let st = pipeline(&cfg, &staged, &data)
-        .arg("--select-only")
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeed(pipeline(&cfg, &staged, &data).arg("--select-only"));
     assert!(staged.join("selection.csv").exists());
     assert!(staged.join("rounds/selection.json").exists());
     assert!(!staged.join("rounds/round00.json").exists());
     assert!(!staged.join("results.json").exists());
     assert!(!staged.join("auc_a.csv").exists());
-    let st = pipeline(&cfg, &staged, &data)
-        .arg("--resume")
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    succeed(pipeline(&cfg, &staged, &data).arg("--resume"));
     let c = results(&staged);
     for key in ["auc", "episode_alarm", "selection", "blob_thresholds"] {
         assert_eq!(a[key], c[key], "{key} differs after select-only + resume");
     }
+
+    // A slice of the protocol (round 1 alone) reloads that selection instead of selecting
+    // again, and its round equals the whole run's round 1.
+    let slice = root.join("slice");
+    std::fs::create_dir_all(slice.join("rounds")).unwrap();
+    std::fs::copy(
+        staged.join("rounds/selection.json"),
+        slice.join("rounds/selection.json"),
+    )
+    .unwrap();
+    succeed(pipeline(&cfg, &slice, &data).args([
+        "--first-round",
+        "1",
+        "--rounds",
+        "1",
+        "--resume",
+    ]));
+    assert!(
+        !slice.join("rounds/selection").exists(),
+        "the slice selected again"
+    );
+    let d = results(&slice);
+    assert_eq!(a["selection"], d["selection"]);
+    let round1: Vec<&serde_json::Value> = (a["auc"].as_array().unwrap().iter())
+        .filter(|e| e["round"] == 1)
+        .collect();
+    let sliced: Vec<&serde_json::Value> = d["auc"].as_array().unwrap().iter().collect();
+    assert!(!round1.is_empty());
+    assert_eq!(round1, sliced);
     std::fs::remove_dir_all(&root).unwrap();
 }

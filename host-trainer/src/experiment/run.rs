@@ -50,7 +50,7 @@ pub use data::{load_normal, load_task, prepare_task};
 pub use fits::{Fits, RoundFits};
 pub use merge::merge_runs;
 pub use report::{report, selection_report, write_outcome};
-use resume::{load_record, resume_key, RoundRecord, SelectionFile};
+use resume::{load_record, resume_key, selection_key, RoundRecord, SelectionFile};
 
 /// How the episodes of a task were obtained.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -188,7 +188,7 @@ fn selection_stage(
     progress: bool,
     resume: bool,
 ) -> Result<Vec<SelectionRecord>, ExperimentError> {
-    let key = resume_key(cfg);
+    let key = selection_key(cfg);
     create_dir(&run_dir.join("rounds"))?;
     let sel_path = run_dir.join("rounds").join("selection.json");
     let earlier = if resume {

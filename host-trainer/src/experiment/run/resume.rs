@@ -41,6 +41,19 @@ pub(super) fn resume_key(cfg: &PipelineConfig) -> String {
     c.to_toml_string()
 }
 
+/// The configuration as a reloaded selection must find it: [`resume_key`] with the slice of
+/// rounds (`first_round`, `rounds`) put back to the profile's. The selection reads round 0's
+/// split whatever the slice, so every slice of one protocol shares one selection: copy
+/// `rounds/selection.json` (or `rounds/selection/`) into a slice's folder and `--resume` reloads
+/// it. A run of the profile's own rounds has the key it had before slices shared it.
+pub(super) fn selection_key(cfg: &PipelineConfig) -> String {
+    let whole = PipelineConfig::profile(cfg.profile).protocol;
+    let mut c = cfg.clone();
+    c.protocol.first_round = whole.first_round;
+    c.protocol.rounds = whole.rounds;
+    resume_key(&c)
+}
+
 /// A record file of an earlier, interrupted run of the same configuration, if there is one.
 pub(super) fn load_record<T: serde::de::DeserializeOwned>(
     path: &Path,
