@@ -360,13 +360,22 @@ fn a_client_that_stops_reading_is_evicted() {
             && matches!(stalled.stream.read(&mut buf), Ok(0))
     });
     assert!(eof, "the evicted socket is closed");
-    // The healthy client is still served.
+    // The healthy client is still served. It read nothing while the eviction was awaited, so
+    // its bounded queue may still be full of the flood, and a full queue drops what comes (by
+    // design): the marker is offered again until one gets through.
     let marker = RawFrame::standard(0x7FF, &[1]).unwrap();
-    port.send(&marker).unwrap();
-    let found = eventually(
-        Duration::from_secs(5),
-        || matches!(healthy.recv(Duration::from_millis(10)), Ok(Some(r)) if r.frame == marker),
-    );
+    let found = eventually(Duration::from_secs(5), || {
+        port.send(&marker).unwrap();
+        let until = Instant::now() + Duration::from_millis(20);
+        while Instant::now() < until {
+            match healthy.recv(Duration::from_millis(5)) {
+                Ok(Some(r)) if r.frame == marker => return true,
+                Ok(_) => {}
+                Err(_) => return false,
+            }
+        }
+        false
+    });
     assert!(found, "the healthy client still gets frames");
 }
 
