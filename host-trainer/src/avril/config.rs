@@ -61,6 +61,9 @@ pub enum RewardReading {
     Mean,
     /// The mean minus one posterior standard deviation: a reward both high and certain.
     MeanMinusSd,
+    /// ln α − ln β, the logit of the Beta mean: Eq. 6's window then averages log-odds, unbounded
+    /// like a log-density ratio, instead of rewards bounded in (0, 1). Beta posteriors only.
+    LogOdds,
 }
 
 impl RewardReading {
@@ -78,11 +81,17 @@ impl RewardReading {
         }
     }
 
+    /// Whether a posterior of `prior`'s family has this reading (the log-odds needs a Beta).
+    pub fn applies_to(&self, prior: &Prior) -> bool {
+        *self != RewardReading::LogOdds || matches!(prior, Prior::Beta { .. })
+    }
+
     /// The name used in configs and labels.
     pub fn name(&self) -> &'static str {
         match self {
             RewardReading::Mean => "mean",
             RewardReading::MeanMinusSd => "mean_minus_sd",
+            RewardReading::LogOdds => "log_odds",
         }
     }
 }
@@ -284,6 +293,13 @@ impl AvrilConfig {
                 }
                 positive("prior.sd", sd)?;
             }
+        }
+        if !self.reading.applies_to(&self.prior) {
+            return Err(ConfigError::domain(format!(
+                "AVRIL config: reading = \"{}\" needs a Beta prior (a Normal posterior has no \
+                 log-odds)",
+                self.reading.name()
+            )));
         }
         non_negative("gamma", self.gamma)?;
         non_negative("lambda", self.lambda)?;

@@ -186,6 +186,12 @@ impl PosteriorParams {
         match reading {
             RewardReading::Mean => self.mean(),
             RewardReading::MeanMinusSd => self.mean()? - self.sd()?,
+            RewardReading::LogOdds => match self.head {
+                OutputHead::Beta => self.first.log()? - self.second.log()?,
+                OutputHead::Normal => {
+                    candle_core::bail!("the log-odds reading needs a Beta posterior")
+                }
+            },
         }
     }
 }
@@ -479,6 +485,17 @@ mod tests {
         for i in 0..2 {
             assert!((lower[i] - (mean[i] - sd[i])).abs() < 1e-12);
         }
+        // The log-odds is the logit of the mean: ln(5 / 1.5), and 0 for Beta(2, 2).
+        let odds: Vec<f64> = beta
+            .read(RewardReading::LogOdds)
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert!((odds[0] - (5.0f64 / 1.5).ln()).abs() < 1e-12, "{odds:?}");
+        assert!(odds[1].abs() < 1e-12, "{odds:?}");
+        for i in 0..2 {
+            assert!((odds[i] - (mean[i] / (1.0 - mean[i])).ln()).abs() < 1e-12);
+        }
         let normal = PosteriorParams {
             first: t(&[0.3]),
             second: t(&[(0.2f64).ln()]),
@@ -490,6 +507,8 @@ mod tests {
             .to_vec1()
             .unwrap();
         assert!((lower[0] - 0.1).abs() < 1e-12, "{lower:?}");
+        // A Normal posterior has no log-odds: refused, not read as something else.
+        assert!(normal.read(RewardReading::LogOdds).is_err());
     }
 
     #[test]

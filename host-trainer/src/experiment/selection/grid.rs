@@ -246,7 +246,10 @@ pub fn candidates(cfg: &PipelineConfig, task: Task, method: Method) -> Vec<Choic
                     for k in first_then(a.train.contrast_weight, &g.avril_contrast_weights) {
                         for m in &scales {
                             for &f in &shuffles {
-                                for r in first_then(a.train.reading, &g.avril_readings) {
+                                for r in first_then(a.train.reading, &g.avril_readings)
+                                    .into_iter()
+                                    .filter(|r| r.applies_to(&p))
+                                {
                                     out.push(Choice {
                                         state: Some(s),
                                         prior: (method == Method::AvrilBeta).then_some(p),
@@ -393,6 +396,39 @@ mod tests {
                 assert!(c.label().ends_with("motion-shuffle=0.5"), "{}", c.label());
             }
         }
+    }
+
+    #[test]
+    fn log_odds_candidates_are_beta_prior_only_and_every_one_validates() {
+        use crate::avril::RewardReading;
+        let mut cfg = PipelineConfig::quick();
+        let before = |m| candidates(&cfg, Task::Lift, m).len();
+        let (beta, normal) = (before(Method::AvrilBeta), before(Method::AvrilNormal));
+        cfg.selection.avril_readings = vec![RewardReading::Mean, RewardReading::LogOdds];
+        let after = candidates(&cfg, Task::Lift, Method::AvrilBeta);
+        assert_eq!(after.len(), 2 * beta);
+        // AVRIL N(0, 1)'s posterior has no log-odds: its grid is unchanged.
+        assert_eq!(
+            candidates(&cfg, Task::Lift, Method::AvrilNormal).len(),
+            normal
+        );
+        for c in &after {
+            let applied = c.apply(&cfg, Task::Lift, Method::AvrilBeta);
+            let a = avril_config(&applied, Task::Lift, Method::AvrilBeta, 0);
+            a.validate().unwrap();
+            if c.reading == Some(RewardReading::LogOdds) {
+                assert_eq!(a.reading, RewardReading::LogOdds);
+                assert!(c.label().ends_with("reading=log_odds"), "{}", c.label());
+            }
+        }
+        // Configured on a Normal prior by hand, it is refused by name.
+        let mut normal = avril_config(&cfg, Task::Lift, Method::AvrilNormal, 0);
+        normal.reading = RewardReading::LogOdds;
+        let err = normal.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("log_odds") && err.contains("Beta prior"),
+            "{err}"
+        );
     }
 
     /// The settings a method reads, as text (to compare configurations per method).
