@@ -155,6 +155,12 @@ pub struct AvrilConfig {
     /// use the average. 0, the default, trains and returns the raw weights.
     #[serde(skip_serializing_if = "is_zero")]
     pub weight_average: f64,
+    /// k of the locally scaled contrast: each row's σ is multiplied by its distance to its k-th
+    /// nearest training row over the median of that distance, clamped to
+    /// [`LOCAL_SCALE_RANGE`], so the reward falls off at the data's local spacing (tight where
+    /// episodes crowd, wide where they spread). 0, the default, scales every row alike.
+    #[serde(skip_serializing_if = "is_zero_usize")]
+    pub contrast_local_k: usize,
     /// What the per-step score reads of the posterior (not a training setting: the same fit
     /// serves every reading).
     #[serde(skip_serializing_if = "RewardReading::is_mean")]
@@ -199,6 +205,7 @@ impl Default for AvrilConfig {
             contrast_motion_shuffle: 0.0,
             contrast_dim_share: 1.0,
             weight_average: 0.0,
+            contrast_local_k: 0,
             reading: RewardReading::Mean,
             state: crate::method::StateKind::Observation,
             hidden: vec![64, 64],
@@ -219,6 +226,14 @@ impl Default for AvrilConfig {
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
+
+fn is_zero_usize(x: &usize) -> bool {
+    *x == 0
+}
+
+/// The clamp of the locally scaled contrast's factor (`contrast_local_k`): no row's σ shrinks
+/// or grows by more than 10× (rule 14 of the README, fixed before its run).
+pub const LOCAL_SCALE_RANGE: (f32, f32) = (0.1, 10.0);
 
 /// The same for knobs whose 1 means "as before".
 fn is_one(x: &f64) -> bool {

@@ -9,12 +9,14 @@
 //! - [`fused`]: the dense layer's bias add and ELU as single ops (candle's bits, fewer nodes);
 //! - [`optim`]: AdamW as candle's computes it, in one pass per variable ([`optim::FusedAdamW`]);
 //! - [`average`]: a Polyak average of the weights ([`average::WeightAverage`]);
+//! - [`local_scale`]: the locally scaled contrast's per-row factors ([`local_scale::LocalScale`]);
 //! - [`checkpoint`]: save and load a model with its configuration (safetensors).
 
 pub mod average;
 pub mod checkpoint;
 pub mod config;
 pub mod fused;
+pub mod local_scale;
 pub mod loss;
 pub mod model;
 pub mod optim;

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use super::average::WeightAverage;
 use super::config::AvrilConfig;
+use super::local_scale::LocalScale;
 use super::loss::{avril_loss, Batch, LossValues};
 use super::model::{AvrilModel, Normaliser};
 use super::optim::FusedAdamW;
@@ -54,6 +55,9 @@ pub enum TrainError {
         /// 1-based epoch.
         epoch: usize,
     },
+    /// The locally scaled contrast's neighbour index could not be built or queried.
+    #[error("the locally scaled contrast: {0}")]
+    LocalScale(Box<crate::method::MethodError>),
     /// A tensor operation failed.
     #[error("candle: {0}")]
     Candle(#[from] candle_core::Error),
@@ -152,6 +156,8 @@ struct Flat {
     next_obs: Vec<f32>,
     actions: Vec<u32>,
     next_actions: Vec<u32>,
+    /// Each transition's contrast-σ factor (`contrast_local_k`; `None`: 1 for all).
+    local: Option<Vec<f32>>,
 }
 
 impl Flat {
@@ -162,6 +168,7 @@ impl Flat {
             next_obs: Vec::new(),
             actions: Vec::new(),
             next_actions: Vec::new(),
+            local: None,
         };
         for ep in episodes {
             let states: Vec<Vec<f32>> = kind.states(ep).iter().map(|s| norm.apply(s)).collect();
@@ -201,7 +208,11 @@ impl Flat {
         let d = self.dim;
         let obs = rows(idx, &self.obs, d);
         let perturbed = match noise {
-            Some((rng, scales)) => Some(self.perturbed(&obs, rng, scales, device)?),
+            Some((rng, scales)) => {
+                let local: Option<Vec<f32>> =
+                    (self.local.as_ref()).map(|l| idx.iter().map(|&i| l[i]).collect());
+                Some(self.perturbed(&obs, local.as_deref(), rng, scales, device)?)
+            }
             None => None,
         };
         Ok(Batch {
@@ -219,10 +230,12 @@ impl Flat {
 
     /// The contrast term's off-support states: each row of `obs` (a batch, `dim` wide),
     /// first with its motion swapped for another row's (share `scales.motion_shuffle`, Markov
-    /// state only), then perturbed by N(0, σ²) per component.
+    /// state only), then perturbed by N(0, σ²) per component, σ times the row's `local` factor
+    /// when there is one.
     fn perturbed(
         &self,
         obs: &[f32],
+        local: Option<&[f32]>,
         rng: &mut ChaCha8Rng,
         scales: NoiseScales,
         device: &Device,
@@ -248,10 +261,27 @@ impl Flat {
                 obs[i * d + half..(i + 1) * d].copy_from_slice(&source[j * d + half..(j + 1) * d]);
             }
         }
+        // Factor 1 leaves σ's bits as they are (x · 1 = x), so no factor is the unscaled noise.
+        let factor = |row: usize| local.map_or(1.0, |l| l[row]);
         if scales.dim_share < 1.0 {
-            return Tensor::from_vec(sparse_perturbation(&obs, d, rng, scales), (n, d), device);
+            return Tensor::from_vec(
+                sparse_perturbation(&obs, d, rng, scales, &factor),
+                (n, d),
+                device,
+            );
         }
         let p: Vec<f32> = match scales.min {
+            None if local.is_some() => {
+                let mut p = Vec::with_capacity(obs.len());
+                for (r, row) in obs.chunks(d).enumerate() {
+                    let sd = scales.max * factor(r);
+                    p.extend(row.iter().map(|&x| {
+                        let e: f32 = StandardNormal.sample(&mut *rng);
+                        x + sd * e
+                    }));
+                }
+                p
+            }
             None => {
                 let normal = Normal::new(0.0f32, scales.max).map_err(candle_core::Error::wrap)?;
                 obs.iter().map(|&x| x + normal.sample(&mut *rng)).collect()
@@ -261,9 +291,9 @@ impl Flat {
                 // one scale, so every scale pushes the reward down around the expert's states.
                 let ratio = scales.max / min;
                 let mut p = Vec::with_capacity(obs.len());
-                for row in obs.chunks(d) {
+                for (r, row) in obs.chunks(d).enumerate() {
                     let u: f32 = rng.random();
-                    let sd = min * ratio.powf(u);
+                    let sd = min * ratio.powf(u) * factor(r);
                     p.extend(row.iter().map(|&x| {
                         let e: f32 = StandardNormal.sample(&mut *rng);
                         x + sd * e
@@ -277,24 +307,25 @@ impl Flat {
 }
 
 /// [`Flat::perturbed`]'s noise when only a share of each row's components is perturbed: per
-/// row of `obs` (`d` wide), its σ (as the dense noise draws it), then ⌈share·d⌉ distinct
-/// components, each moved by σ·N(0, 1); the others keep their value.
+/// row of `obs` (`d` wide), its σ (as the dense noise draws it, times the row's `factor`),
+/// then ⌈share·d⌉ distinct components, each moved by σ·N(0, 1); the others keep their value.
 fn sparse_perturbation(
     obs: &[f32],
     d: usize,
     rng: &mut ChaCha8Rng,
     scales: NoiseScales,
+    factor: &dyn Fn(usize) -> f32,
 ) -> Vec<f32> {
     let m = ((scales.dim_share * d as f64).ceil() as usize).clamp(1, d);
     let mut p = obs.to_vec();
-    for row in p.chunks_mut(d) {
+    for (r, row) in p.chunks_mut(d).enumerate() {
         let sd = match scales.min {
             None => scales.max,
             Some(min) => {
                 let u: f32 = rng.random();
                 min * (scales.max / min).powf(u)
             }
-        };
+        } * factor(r);
         for j in rand::seq::index::sample(&mut *rng, d, m) {
             let e: f32 = StandardNormal.sample(&mut *rng);
             row[j] += sd * e;
@@ -439,10 +470,17 @@ fn train_with<O: Step>(
     }
     let norm = Normaliser::fit(train.iter().flat_map(|e| cfg.state.states(e)));
     let model = AvrilModel::new(cfg, norm.clone())?;
-    let (train_f, val_f) = (
+    let (mut train_f, mut val_f) = (
         Flat::new(train, cfg.state, &norm),
         Flat::new(val, cfg.state, &norm),
     );
+    if cfg.contrast_local_k > 0 && cfg.contrast_weight > 0.0 {
+        let boxed = |e| TrainError::LocalScale(Box::new(e));
+        let (scale, factors) =
+            LocalScale::fit(&train_f.obs, train_f.dim, cfg.contrast_local_k).map_err(boxed)?;
+        val_f.local = Some(scale.factors(&val_f.obs, val_f.dim).map_err(boxed)?);
+        train_f.local = Some(factors);
+    }
 
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5348_5546_464c_4553);
     // One fixed shuffle of the validation set, so its batches' variances are comparable.
@@ -575,6 +613,7 @@ mod tests {
             next_obs: obs.clone(),
             actions: Vec::new(),
             next_actions: Vec::new(),
+            local: None,
         };
         (flat, obs)
     }
@@ -582,9 +621,38 @@ mod tests {
     /// `flat`'s contrast rows for `obs` under `scales`, from a generator seeded with `seed`.
     fn perturb(flat: &Flat, obs: &[f32], seed: u64, scales: NoiseScales) -> Vec<f32> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        flat.perturbed(obs, &mut rng, scales, &Device::Cpu)
+        flat.perturbed(obs, None, &mut rng, scales, &Device::Cpu)
             .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
             .unwrap()
+    }
+
+    #[test]
+    fn local_factors_scale_each_rows_noise_and_factor_one_is_the_unscaled_noise() {
+        let (flat, obs) = markov_flat(8);
+        let run = |local: Option<&[f32]>, min: Option<f32>, dim_share: f64| {
+            let scales = NoiseScales {
+                max: 0.5,
+                min,
+                motion_shuffle: 0.0,
+                dim_share,
+            };
+            let mut rng = ChaCha8Rng::seed_from_u64(11);
+            flat.perturbed(&obs, local, &mut rng, scales, &Device::Cpu)
+                .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
+                .unwrap()
+        };
+        let ones = [1.0f32; 8];
+        let twos = [2.0f32; 8];
+        for (min, share) in [(None, 1.0), (Some(0.05), 1.0), (Some(0.05), 0.5)] {
+            let plain = run(None, min, share);
+            assert_eq!(run(Some(&ones), min, share), plain, "{min:?} {share}");
+            let doubled = run(Some(&twos), min, share);
+            for ((p, d), x) in plain.iter().zip(&doubled).zip(&obs) {
+                let (a, b) = (p - x, d - x);
+                assert!((b - 2.0 * a).abs() <= 1e-4 * (1.0 + a.abs()), "{a} {b}");
+            }
+            assert_ne!(doubled, plain);
+        }
     }
 
     #[test]
@@ -598,7 +666,7 @@ mod tests {
         };
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let p = flat
-            .perturbed(&obs, &mut rng, scales, &Device::Cpu)
+            .perturbed(&obs, None, &mut rng, scales, &Device::Cpu)
             .and_then(|t| t.flatten_all()?.to_vec1::<f32>())
             .unwrap();
         for (i, row) in p.chunks(4).enumerate() {
@@ -782,6 +850,38 @@ mod tests {
                 Err(TrainError::Config(_))
             ));
         }
+    }
+
+    #[test]
+    fn a_locally_scaled_contrast_trains_another_model_and_too_large_a_k_is_refused() {
+        let eps: Vec<Episode> = (0..6).map(|s| episode(s, 20)).collect();
+        let (tr, va) = split_train_val(&eps, 2, 9);
+        let contrast = AvrilConfig {
+            contrast_weight: 1.0,
+            ..quick_cfg()
+        };
+        let plain = train_avril(&contrast, &tr, &va).unwrap();
+        let cfg = AvrilConfig {
+            contrast_local_k: 3,
+            ..contrast.clone()
+        };
+        let local = train_avril(&cfg, &tr, &va).unwrap();
+        // Same batches, other contrast rows: the contrast term and the weights differ.
+        assert_ne!(local.history.initial_val, plain.history.initial_val);
+        assert_ne!(
+            local.model.export_float_mlp().unwrap(),
+            plain.model.export_float_mlp().unwrap()
+        );
+        // Reproducible, like every training.
+        let again = train_avril(&cfg, &tr, &va).unwrap();
+        assert_eq!(again.history.val, local.history.val);
+        // More neighbours than training transitions: a named error, not a panic.
+        let huge = AvrilConfig {
+            contrast_local_k: 10_000,
+            ..contrast
+        };
+        let err = train_avril(&huge, &tr, &va).unwrap_err();
+        assert!(matches!(err, TrainError::LocalScale(_)), "{err}");
     }
 
     #[test]

@@ -94,8 +94,15 @@ pub struct SelectionSection {
     /// N(0, 1) in the same second step, each alone at the first step's choice (rule 11).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_weight_average: Vec<f64>,
-    /// How many of each AVRIL method's best candidates the second step refits at other seeds
-    /// (the seed-averaged choice; 0 switches it off). Rule 10 of the README: 2 (3 took the quick pipeline over 5 minutes).
+    /// k values of the locally scaled contrast (`[avril.train] contrast_local_k`) tried by
+    /// AVRIL Beta and AVRIL N(0, 1) in the same second step, each alone at the first step's
+    /// choice (rule 14).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub avril_contrast_local_k: Vec<usize>,
+    /// How many of each AVRIL method's best grid candidates the second step refits at other
+    /// seeds, with any second-step candidate among that many best of all (the seed-averaged
+    /// choice; 0 switches it off). Rule 10 of the README: 2 (3 took the quick pipeline over 5
+    /// minutes).
     #[serde(skip_serializing_if = "is_seed_refit_top")]
     pub avril_seed_refit_top: usize,
     /// How many more seeds each of them is fitted at; the choice is the best mean over its
@@ -147,6 +154,7 @@ impl Default for SelectionSection {
             avril_contrast_dim_share: Vec::new(),
             avril_contrast_noise_min_refine: Vec::new(),
             avril_weight_average: Vec::new(),
+            avril_contrast_local_k: Vec::new(),
             avril_seed_refit_top: SEED_REFIT_TOP,
             avril_seed_refits: SEED_REFITS,
             knn_k: vec![1, 5, 20],
@@ -219,6 +227,11 @@ impl SelectionSection {
                     "selection.{key} must be in (0, 1]"
                 )));
             }
+        }
+        if self.avril_contrast_local_k.contains(&0) {
+            return Err(ConfigError::domain(
+                "selection.avril_contrast_local_k must be ≥ 1 (0 is the unscaled contrast)",
+            ));
         }
         if (self.avril_weight_average.iter()).any(|&d| !(d > 0.0 && d < 1.0)) {
             return Err(ConfigError::domain(

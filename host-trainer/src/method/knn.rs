@@ -66,9 +66,15 @@ impl KthNeighbour {
 
     /// Euclidean distance from `x` to its k-th nearest reference point.
     pub fn kth_distance(&self, x: &[f64]) -> Result<f64, MethodError> {
+        self.nth_distance(x, self.k)
+    }
+
+    /// Euclidean distance from `x` to its n-th nearest reference point (1-based, n ≤ the
+    /// number of points, else the farthest).
+    pub fn nth_distance(&self, x: &[f64], n: usize) -> Result<f64, MethodError> {
         let near = self
             .tree
-            .nearest(x, self.k, &squared_euclidean)
+            .nearest(x, n, &squared_euclidean)
             .map_err(MethodError::KnnQuery)?;
         near.last()
             .map(|(d2, _)| d2.sqrt())

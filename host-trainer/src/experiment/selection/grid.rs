@@ -38,6 +38,9 @@ pub struct Choice {
     /// AVRIL's weight-average decay (the selection's second step).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub weight_average: Option<f64>,
+    /// AVRIL's locally scaled contrast k (the selection's second step).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contrast_local_k: Option<usize>,
     /// The r-th refit of a candidate at another seed (the second step's seed-averaged choice):
     /// it changes the fit's seed only, never the configuration the rounds run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -81,6 +84,9 @@ impl Choice {
                 }
                 if let Some(d) = self.weight_average {
                     c.avril.train.weight_average = d;
+                }
+                if let Some(k) = self.contrast_local_k {
+                    c.avril.train.contrast_local_k = k;
                 }
                 if let Some(p) = self.prior {
                     match (method, task) {
@@ -164,6 +170,9 @@ impl Choice {
         }
         if let Some(d) = self.weight_average {
             parts.push(format!("weight-average={d}"));
+        }
+        if let Some(k) = self.contrast_local_k {
+            parts.push(format!("local-k={k}"));
         }
         if let Some(r) = self.seed_refit {
             parts.push(format!("seed-refit={r}"));

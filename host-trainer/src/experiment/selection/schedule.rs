@@ -274,10 +274,12 @@ struct Extra {
 /// `selection.avril_hidden` (the width step), at every other contrast share of
 /// `selection.avril_contrast_dim_share`, at every other smallest contrast scale of
 /// `selection.avril_contrast_noise_min_refine`, at every other weight-average decay of
-/// `selection.avril_weight_average`; each judged by the same criterion and
+/// `selection.avril_weight_average`, at every other locally scaled contrast k of
+/// `selection.avril_contrast_local_k`; each judged by the same criterion and
 /// appended to the record, which chooses again (a tie keeps the grid's choice). One fit per
-/// value, not one per grid point. Then the seed-averaged choice: the
-/// `avril_seed_refit_top` best candidates are each fitted at `avril_seed_refits` more seeds,
+/// value, not one per grid point. Then the seed-averaged choice: the grid's
+/// `avril_seed_refit_top` best candidates, and each second-step candidate that ranks among that
+/// many best of all ([`refit_bases`]), are each fitted at `avril_seed_refits` more seeds,
 /// and the record chooses the one whose fits score best on average (a tie keeps the better
 /// single fit): an AVRIL fit's criterion moves with its seed by more than candidates differ.
 /// Checkpoint names continue each task's candidate numbering.
@@ -288,6 +290,10 @@ fn second_step(
     let (cfg, prepared) = (step.cfg, step.prepared);
     let avril = |r: &SelectionRecord| matches!(r.method, Method::AvrilBeta | Method::AvrilNormal);
     let mut next: Vec<usize> = prepared.iter().map(|p| p.2.len()).collect();
+    // Each record's grid size: candidates past it are the second step's.
+    let grid_len: Vec<Vec<usize>> = (out.iter())
+        .map(|(records, _)| records.iter().map(|r| r.candidates.len()).collect())
+        .collect();
     let mut units = Vec::new();
     for (ti, (records, _)) in out.iter().enumerate() {
         for (ri, r) in records.iter().enumerate() {
@@ -323,7 +329,16 @@ fn second_step(
                     weight_average: Some(d),
                     ..lead.choice.clone()
                 });
-            for choice in widths.chain(shares).chain(floors).chain(averages) {
+            let locals = (cfg.selection.avril_contrast_local_k.iter())
+                .filter(|&&k| k != cfg.avril.train.contrast_local_k)
+                .map(|&k| Choice {
+                    contrast_local_k: Some(k),
+                    ..lead.choice.clone()
+                });
+            for choice in (widths.chain(shares).chain(floors))
+                .chain(averages)
+                .chain(locals)
+            {
                 units.push(Extra {
                     task: ti,
                     record: ri,
@@ -350,7 +365,7 @@ fn second_step(
     let mut units = Vec::new();
     for (ti, (records, _)) in out.iter().enumerate() {
         for (ri, r) in records.iter().enumerate().filter(|(_, r)| avril(r)) {
-            for base in ranked(&r.candidates).into_iter().take(top) {
+            for base in refit_bases(&r.candidates, grid_len[ti][ri], top) {
                 for s in 1..=seeds {
                     units.push(Extra {
                         task: ti,
@@ -398,6 +413,22 @@ fn second_step(
         out[ti].0[ri].chosen = base;
     }
     Ok(())
+}
+
+/// The candidates the seed-averaged choice refits, in rank order: the `top` best of the grid
+/// (the first `grid_len` candidates), and each second-step candidate that ranks among the `top`
+/// best of all. An extra thus competes for a refit without pushing a grid candidate out of
+/// them; with no extras these are the `top` best.
+fn refit_bases(candidates: &[CandidateResult], grid_len: usize, top: usize) -> Vec<usize> {
+    let all = ranked(candidates);
+    let grid_top: Vec<usize> = (all.iter().copied())
+        .filter(|&i| i < grid_len)
+        .take(top)
+        .collect();
+    (all.iter().enumerate())
+        .filter(|&(rank, &i)| grid_top.contains(&i) || (i >= grid_len && rank < top))
+        .map(|(_, &i)| i)
+        .collect()
 }
 
 /// The candidates with a criterion that are not seed refits, best first (on ties the earlier).
@@ -608,6 +639,30 @@ mod tests {
     }
 
     #[test]
+    fn a_second_step_candidate_in_the_top_adds_a_refit_and_displaces_no_grid_candidate() {
+        let with = |criterion: Option<f64>| CandidateResult {
+            choice: Choice::default(),
+            label: String::new(),
+            criterion,
+            per_edit: Vec::new(),
+            error: None,
+            seed_mean: None,
+        };
+        // Four grid candidates, then two extras: 0.97 ranks second of all, 0.90 last.
+        let c: Vec<CandidateResult> = [0.98, 0.95, 0.96, f64::NAN, 0.97, 0.90]
+            .iter()
+            .map(|&v| with((!v.is_nan()).then_some(v)))
+            .collect();
+        // The grid's best two (0 and 2) keep their refits, the extra 4 gets its own.
+        assert_eq!(refit_bases(&c, 4, 2), vec![0, 4, 2]);
+        // Without extras the bases are the best `top`, as `ranked` gives them.
+        assert_eq!(refit_bases(&c[..4], 4, 2), ranked(&c[..4])[..2].to_vec());
+        assert_eq!(refit_bases(&c, 4, 0), Vec::<usize>::new());
+        // An extra below the top gets none.
+        assert_eq!(refit_bases(&c, 5, 2), vec![0, 4]);
+    }
+
+    #[test]
     fn the_seed_averaged_choice_refits_the_best_candidates_and_takes_the_best_mean() {
         let mut cfg = small_avril_grid(&[1.0, 10.0, 30.0]);
         cfg.selection.avril_seed_refit_top = 2;
@@ -655,7 +710,7 @@ mod tests {
     }
 
     #[test]
-    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_share_floor_and_average() {
+    fn the_second_step_tries_the_chosen_candidate_at_each_other_width_share_floor_average_and_k() {
         let mut cfg = small_avril_grid(&[1.0, 10.0]);
         // The configured width is skipped; the other one is tried once.
         cfg.selection.avril_hidden = vec![cfg.avril.train.hidden.clone(), vec![16, 16]];
@@ -666,6 +721,8 @@ mod tests {
         cfg.avril.train.contrast_noise_min = Some(0.05);
         // And a weight average beside the configured raw weights.
         cfg.selection.avril_weight_average = vec![0.9];
+        // And a locally scaled contrast.
+        cfg.selection.avril_contrast_local_k = vec![3];
         cfg.protocol.threads = 2;
         let task = crate::synthetic::SyntheticTask::default();
         let train = NormalEpisodes::new(task.normal(10, 0)).unwrap();
@@ -677,8 +734,8 @@ mod tests {
         let avril = &rec[0];
         assert_eq!(
             avril.candidates.len(),
-            6,
-            "the grid, one width, one share, one floor, one average"
+            7,
+            "the grid, one width, one share, one floor, one average, one k"
         );
         let (fit, hold) = fit_and_holdout(&cfg, &train);
         let first: Vec<f64> = avril.candidates[..2]
@@ -737,6 +794,18 @@ mod tests {
         assert_as_alone(&cfg, averaged, (&fit, &val, &hold));
         let applied = averaged.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.weight_average, 0.9);
+        let local = &avril.candidates[6];
+        assert_eq!(
+            local.choice,
+            Choice {
+                contrast_local_k: Some(3),
+                ..grid[lead].clone()
+            }
+        );
+        assert!(local.label.ends_with("local-k=3"), "{}", local.label);
+        assert_as_alone(&cfg, local, (&fit, &val, &hold));
+        let applied = local.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
+        assert_eq!(applied.avril.train.contrast_local_k, 3);
         // Only AVRIL has a second step.
         assert_eq!(
             rec[1].candidates.len(),
