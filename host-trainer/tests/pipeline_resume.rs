@@ -46,6 +46,33 @@ fn succeed(c: &mut Command) {
     );
 }
 
+/// Starts the pipeline of `c` and SIGKILLs it as soon as `ready` finds something on disk
+/// (what it found is returned); fails if `what` never appears or the run ends first.
+fn kill_when<T>(c: &mut Command, what: &str, mut ready: impl FnMut() -> Option<T>) -> T {
+    let mut child = c
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let found = loop {
+        if let Some(x) = ready() {
+            break x;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(300),
+            "{what} never appeared"
+        );
+        if let Ok(Some(s)) = child.try_wait() {
+            panic!("the run ended ({s}) before it could be killed");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    found
+}
+
 fn results(run: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run.join("results.json")).unwrap();
     serde_json::from_str(&text).unwrap()
@@ -61,25 +88,10 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     succeed(&mut pipeline(&cfg, &whole, &data));
 
     let cut = root.join("cut");
-    let mut child = pipeline(&cfg, &cut, &data)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
     let first = cut.join("rounds/round00.json");
-    let t0 = Instant::now();
-    while !first.exists() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(300),
-            "round 0 never finished"
-        );
-        if let Ok(Some(s)) = child.try_wait() {
-            panic!("the run ended ({s}) before it could be killed");
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_when(&mut pipeline(&cfg, &cut, &data), "round 0", || {
+        first.exists().then_some(())
+    });
     assert!(
         !cut.join("results.json").exists(),
         "killed too late: the run had finished"
@@ -124,6 +136,47 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     assert!(!st.status.success());
     let err = String::from_utf8_lossy(&st.stderr);
     assert!(err.contains("another configuration"), "{err}");
+
+    // A round cut part-way resumes from the jobs it finished (`rounds/jobs/`): the run is
+    // killed as soon as one job of round 1 is on disk.
+    let mid = root.join("mid");
+    let job_dir = mid.join("rounds/jobs");
+    let saved = kill_when(&mut pipeline(&cfg, &mid, &data), "a job of round 1", || {
+        std::fs::read_dir(&job_dir).ok().and_then(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .find(|n| n.starts_with("round01_") && n.ends_with(".json"))
+        })
+    });
+    assert!(
+        !mid.join("rounds/round01.json").exists(),
+        "killed too late: round 1 had finished"
+    );
+    let job: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(job_dir.join(&saved)).unwrap()).unwrap();
+    succeed(pipeline(&cfg, &mid, &data).arg("--resume"));
+    let m = results(&mid);
+    for key in [
+        "auc",
+        "alarm",
+        "episode_alarm",
+        "selection",
+        "blob_thresholds",
+    ] {
+        assert_eq!(a[key], m[key], "{key} differs after resuming a cut round");
+    }
+    // The saved job was reloaded, not refitted: its wall time is the killed run's.
+    let method = saved
+        .trim_start_matches("round01_door_")
+        .trim_end_matches(".json");
+    let timing = (m["timings"].as_array().unwrap().iter())
+        .find(|t| t["round"] == 1 && t["method"] == method)
+        .unwrap_or_else(|| panic!("no round-1 timing of {method}"));
+    assert_eq!(timing["train_seconds"], job["train_seconds"]);
+    assert!(
+        !job_dir.exists(),
+        "a finished run leaves no job files behind"
+    );
 
     // Selecting first (`--select-only`: normal episodes only, no round, no fault scored) and
     // evaluating later with `--resume` gives the uninterrupted run's results too.

@@ -16,6 +16,7 @@
 //! <run>/selection.csv                                 every candidate's criterion, the choices
 //! <run>/rounds/round<r>.json, selection.json          what `--resume` reloads
 //! <run>/rounds/selection/<task>-<n>.json              each finished selection unit (resuming)
+//! <run>/rounds/jobs/round<r>_<task>_<method>.json     a running round's finished jobs (resuming)
 //! <run>/episode_alarm.csv                             per-episode operating points (1 %, 5 %)
 //! <run>/summary.txt                                   the printed table
 //! <run>/fig5_auc_boxplot.{svg,png}, fig6_prior_ablation.{svg,png}, fig3_reward_trace.{svg,png}
@@ -41,6 +42,7 @@ use crate::method::NormalEpisodes;
 
 mod data;
 mod fits;
+mod jobs;
 mod merge;
 mod report;
 mod resume;
@@ -48,6 +50,7 @@ mod resume;
 pub(crate) use data::{collect_config, mismatch};
 pub use data::{load_normal, load_task, prepare_task};
 pub use fits::{Fits, RoundFits};
+pub use jobs::JobCheckpoint;
 pub use merge::merge_runs;
 pub use report::{report, selection_report, write_outcome};
 use resume::{load_record, resume_key, selection_key, RoundRecord, SelectionFile};
@@ -248,6 +251,7 @@ pub fn run_experiment_resuming(
     }
     let selection = selection_stage(cfg, data, run_dir, progress, resume)?;
     let fits = Fits::new(cfg, data, &cfg.protocol.methods, &selection);
+    let job_files = JobCheckpoint::new(run_dir, key.clone(), resume);
     let jobs = &fits.jobs;
     let config_of = |t: usize, m: Method| fits.config_of(cfg, t, m);
     let len = (cfg.protocol.rounds * jobs.len()) as u64;
@@ -283,7 +287,10 @@ pub fn run_experiment_resuming(
             thresholds.len(),
             traces.len(),
         );
-        let (splits, results) = fits.round(cfg, data, round, round == first, &|| bar.inc(1))?;
+        let (splits, results) =
+            fits.round(cfg, data, round, round == first, Some(&job_files), &|| {
+                bar.inc(1)
+            })?;
         let mut per_task: Vec<Vec<(Method, MethodScores)>> = vec![Vec::new(); data.len()];
         for (&(t, m), (scores, art)) in jobs.iter().zip(results) {
             let r = assess(config_of(t, m), &data[t], round, m, &scores)?;
@@ -360,6 +367,7 @@ pub fn run_experiment_resuming(
             traces: traces[at.5..].to_vec(),
         };
         write(&record_path, serde_json::to_string(&record)?)?;
+        job_files.clear(round);
         let partial = tables::summarise(&auc, &[]);
         let beta: Vec<String> = partial
             .iter()

@@ -316,7 +316,7 @@ pub fn run_sweep(
     let bar = progress::bar(len, "sweep", "trainings", req.progress);
     let mut entries = Vec::new();
     for &round in &rounds {
-        let (_, results) = fits.round(&cfg, &data, round, false, &|| bar.inc(1))?;
+        let (_, results) = fits.round(&cfg, &data, round, false, None, &|| bar.inc(1))?;
         for (&(t, m), (scores, _)) in fits.jobs.iter().zip(&results) {
             entries.extend(point_entries(
                 fits.config_of(&cfg, t, m),

@@ -10,6 +10,8 @@ use crate::experiment::evaluate::{
 };
 use crate::experiment::selection::{self, SelectionRecord};
 
+use super::JobCheckpoint;
+
 /// The (task, method) trainings of a run, each with its selected configuration (the
 /// selection's choice applied to the shared protocol): what the pipeline fits every round, and
 /// what a severity sweep refits from a finished run's records.
@@ -55,13 +57,17 @@ impl Fits {
     }
 
     /// Round `round`: every job fitted on the round's normal split and scored on every episode
-    /// of its task (`protocol.threads` workers); `done` is called after each job.
+    /// of its task (`protocol.threads` workers); `done` is called after each job. With `jobs`,
+    /// each finished job's scores are saved there and a job an earlier run finished is
+    /// reloaded instead of fitted (not the jobs that keep artefacts: their detector files
+    /// need the fit).
     pub fn round(
         &self,
         cfg: &PipelineConfig,
         data: &[TaskData],
         round: usize,
         keep_artifacts: bool,
+        jobs: Option<&JobCheckpoint>,
         done: &(dyn Fn() + Sync),
     ) -> Result<RoundFits, ExperimentError> {
         let splits: Vec<Split> = data
@@ -73,6 +79,14 @@ impl Fits {
                 self.jobs
                     .par_iter()
                     .map(|&(t, m)| {
+                        let task = data[t].task.name();
+                        // Only AVRIL Beta keeps artefacts; its scores alone would not rebuild them.
+                        let file = jobs.filter(|_| !(keep_artifacts && m == Method::AvrilBeta));
+                        let saved = file.map(|f| f.load(round, task, m)).transpose()?;
+                        if let Some(scores) = saved.flatten() {
+                            done();
+                            return Ok((scores, None));
+                        }
                         let r = run_method(
                             self.config_of(cfg, t, m),
                             &data[t],
@@ -81,6 +95,9 @@ impl Fits {
                             round,
                             keep_artifacts,
                         )?;
+                        if let Some(f) = file {
+                            f.save(round, task, m, &r.0)?;
+                        }
                         done();
                         Ok::<_, ExperimentError>(r)
                     })
