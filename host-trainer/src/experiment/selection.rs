@@ -109,6 +109,11 @@ pub struct SelectionSection {
     /// 1 + this many fits (0 switches it off). Rule 10: 2.
     #[serde(skip_serializing_if = "is_seed_refits")]
     pub avril_seed_refits: usize,
+    /// Also measure each refitted candidate's seed ensemble: the criterion of the mean score of
+    /// its 1 + `avril_seed_refits` fits (refitted again, the same models), as a row of its own
+    /// that is never chosen. Off by default (it costs those fits once more).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub avril_seed_ensemble: bool,
     /// k tried by the k-NN distance.
     pub knn_k: Vec<usize>,
     /// ν tried by every One-class SVM.
@@ -157,6 +162,7 @@ impl Default for SelectionSection {
             avril_contrast_local_k: Vec::new(),
             avril_seed_refit_top: SEED_REFIT_TOP,
             avril_seed_refits: SEED_REFITS,
+            avril_seed_ensemble: false,
             knn_k: vec![1, 5, 20],
             ocsvm_nu: vec![0.01, 0.1, 0.5],
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],

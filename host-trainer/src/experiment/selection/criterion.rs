@@ -152,7 +152,8 @@ pub(super) fn fit_seed(c: &PipelineConfig, choice: &Choice) -> u64 {
 }
 
 /// The criterion of one candidate: fit on `fit` (early stop on `val`), AUC_a of the held-out
-/// episodes against their edits.
+/// episodes against their edits. A seed ensemble of n is fitted at the candidate's seed and at
+/// its first n − 1 refits' seeds, and scored by the mean of the n scores.
 pub fn assess_candidate(
     cfg: &PipelineConfig,
     task: Task,
@@ -163,11 +164,54 @@ pub fn assess_candidate(
     holdout: &Holdout,
 ) -> CandidateResult {
     let c = choice.apply(cfg, task, method);
-    let run = detection_method(&c, task, method, fit_seed(&c, choice))
-        .fit(fit, val)
-        .map_err(ExperimentError::from)
-        .and_then(|scorer| criterion(cfg, &*scorer, holdout));
+    let members: Vec<Choice> = match choice.seed_ensemble {
+        None => vec![choice.clone()],
+        Some(n) => (0..n)
+            .map(|r| Choice {
+                seed_ensemble: None,
+                seed_refit: (r > 0).then_some(r),
+                ..choice.clone()
+            })
+            .collect(),
+    };
+    let fitted: Result<Vec<Box<dyn Scorer>>, ExperimentError> = (members.iter())
+        .map(|m| {
+            detection_method(&c, task, method, fit_seed(&c, m))
+                .fit(fit, val)
+                .map_err(ExperimentError::from)
+        })
+        .collect();
+    let run = fitted.and_then(|mut scorers| match scorers.len() {
+        1 => criterion(cfg, &*scorers.remove(0), holdout),
+        _ => criterion(cfg, &MeanScorer(scorers), holdout),
+    });
     candidate_result(choice, run)
+}
+
+/// The step-by-step mean of several fitted scorers' scores (a seed ensemble).
+struct MeanScorer(Vec<Box<dyn Scorer>>);
+
+impl Scorer for MeanScorer {
+    fn score(&self, episode: &Episode) -> Result<Vec<f64>, MethodError> {
+        self.score_prefix(episode, usize::MAX)
+    }
+
+    fn score_prefix(&self, episode: &Episode, steps: usize) -> Result<Vec<f64>, MethodError> {
+        let mut sum: Option<Vec<f64>> = None;
+        for s in &self.0 {
+            let v = s.score_prefix(episode, steps)?;
+            sum = Some(match sum {
+                None => v,
+                Some(acc) => acc.iter().zip(&v).map(|(a, b)| a + b).collect(),
+            });
+        }
+        let n = self.0.len() as f64;
+        Ok(sum.unwrap_or_default().into_iter().map(|x| x / n).collect())
+    }
+
+    fn note(&self) -> String {
+        format!("mean of {} fits", self.0.len())
+    }
 }
 
 /// The criteria of a signed poly OC-SVM candidate and of the |f| reading's candidate with the

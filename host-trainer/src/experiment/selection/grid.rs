@@ -45,6 +45,10 @@ pub struct Choice {
     /// it changes the fit's seed only, never the configuration the rounds run.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed_refit: Option<u32>,
+    /// The mean score of this many fits at the candidate's seed and its refits' seeds (a
+    /// measurement of the second step, never chosen: no device runs an ensemble).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed_ensemble: Option<u32>,
     /// k-NN k.
     pub k: Option<usize>,
     /// OC-SVM ν.
@@ -176,6 +180,9 @@ impl Choice {
         }
         if let Some(r) = self.seed_refit {
             parts.push(format!("seed-refit={r}"));
+        }
+        if let Some(n) = self.seed_ensemble {
+            parts.push(format!("seed-ensemble={n}"));
         }
         if let Some(k) = self.k {
             parts.push(format!("k={k}"));

@@ -393,6 +393,21 @@ fn second_step(
             None => groups.push((key, vec![at])),
         }
     }
+    // The seed ensembles (a measurement only): appended after the choice below, never chosen.
+    let mut ensembles = Vec::new();
+    for &((ti, ri, base), _) in groups.iter().filter(|_| cfg.selection.avril_seed_ensemble) {
+        ensembles.push(Extra {
+            task: ti,
+            record: ri,
+            number: next[ti],
+            choice: Choice {
+                seed_ensemble: Some(seeds + 1),
+                ..out[ti].0[ri].candidates[base].choice.clone()
+            },
+            base: Some(base),
+        });
+        next[ti] += 1;
+    }
     let mut chosen: Vec<((usize, usize), usize, f64)> = Vec::new();
     for ((ti, ri, base), ats) in groups {
         let record = &mut out[ti].0[ri];
@@ -412,6 +427,7 @@ fn second_step(
     for ((ti, ri), base, _) in chosen {
         out[ti].0[ri].chosen = base;
     }
+    run_extra(step, out, &ensembles)?;
     Ok(())
 }
 
@@ -434,7 +450,12 @@ fn refit_bases(candidates: &[CandidateResult], grid_len: usize, top: usize) -> V
 /// The candidates with a criterion that are not seed refits, best first (on ties the earlier).
 fn ranked(candidates: &[CandidateResult]) -> Vec<usize> {
     let mut order: Vec<usize> = (0..candidates.len())
-        .filter(|&i| candidates[i].criterion.is_some() && candidates[i].choice.seed_refit.is_none())
+        .filter(|&i| {
+            let c = &candidates[i];
+            c.criterion.is_some()
+                && c.choice.seed_refit.is_none()
+                && c.choice.seed_ensemble.is_none()
+        })
         .collect();
     order.sort_by(|&a, &b| {
         let (x, y) = (candidates[a].criterion, candidates[b].criterion);
@@ -660,6 +681,47 @@ mod tests {
         assert_eq!(refit_bases(&c, 4, 0), Vec::<usize>::new());
         // An extra below the top gets none.
         assert_eq!(refit_bases(&c, 5, 2), vec![0, 4]);
+    }
+
+    #[test]
+    fn a_seed_ensemble_is_measured_per_refitted_candidate_and_never_chosen() {
+        let mut cfg = small_avril_grid(&[1.0, 10.0, 30.0]);
+        cfg.selection.avril_seed_refit_top = 2;
+        cfg.selection.avril_seed_refits = 2;
+        cfg.selection.avril_seed_ensemble = true;
+        cfg.protocol.threads = 2;
+        let (train, val) = synthetic_sets();
+        let rec = select_task(&cfg, Task::Door, &[Method::AvrilBeta], &train, &val).unwrap();
+        let c = &rec[0].candidates;
+        assert_eq!(
+            c.len(),
+            3 + 2 * 2 + 2,
+            "the grid, the refits, two ensembles"
+        );
+        let top = ranked(&c[..3]);
+        let (fit, hold) = fit_and_holdout(&cfg, &train);
+        for (k, e) in c[7..].iter().enumerate() {
+            let base = &c[top[k]];
+            assert_eq!(
+                e.choice,
+                Choice {
+                    seed_ensemble: Some(3),
+                    ..base.choice.clone()
+                }
+            );
+            assert!(e.label.ends_with("seed-ensemble=3"), "{}", e.label);
+            assert_as_alone(&cfg, e, (&fit, &val, &hold));
+        }
+        // The choice is the seed-averaged one, as without the ensembles.
+        assert!(rec[0].chosen < 3);
+        assert_eq!(c[rec[0].chosen].choice.seed_ensemble, None);
+        // An ensemble of one is its candidate's own fit.
+        let one = Choice {
+            seed_ensemble: Some(1),
+            ..c[top[0]].choice.clone()
+        };
+        let alone = assess_candidate(&cfg, Task::Door, Method::AvrilBeta, &one, &fit, &val, &hold);
+        assert_eq!(alone.per_edit, c[top[0]].per_edit);
     }
 
     #[test]
