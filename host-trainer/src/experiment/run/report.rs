@@ -20,7 +20,7 @@ pub fn selection_report(selection: &[SelectionRecord]) -> String {
             continue;
         };
         s.push_str(&format!(
-            "  {:<5} {:<13} {} ({} of {}, criterion {}{})\n",
+            "  {:<5} {:<13} {} ({} of {}, criterion {}{}{})\n",
             r.task,
             r.method.label(),
             c.label,
@@ -28,10 +28,67 @@ pub fn selection_report(selection: &[SelectionRecord]) -> String {
             r.candidates.len(),
             c.criterion.map_or("-".into(), |v| format!("{v:.3}")),
             c.seed_mean
-                .map_or(String::new(), |v| format!(", {v:.3} over its seeds"))
+                .map_or(String::new(), |v| format!(", {v:.3} over its seeds")),
+            saturation(r).map_or(String::new(), |n| format!(
+                "; saturated: {n} candidates within {SATURATION_BAND} of it"
+            ))
         ));
     }
     s
+}
+
+/// How close to the chosen candidate's criterion another candidate counts as level with it
+/// once the criterion is at its ceiling.
+const SATURATION_BAND: f64 = 0.0005;
+
+/// Where the criterion can no longer tell candidates apart: the chosen candidate scores at
+/// least 0.999 and other candidates (not seed refits or ensembles) lie within
+/// [`SATURATION_BAND`] of it; their number, itself included. The tie rule and the seeds then
+/// decide, which the printed choice says.
+fn saturation(r: &SelectionRecord) -> Option<usize> {
+    let best = r.candidates.get(r.chosen)?.criterion?;
+    let level = (r.candidates.iter())
+        .filter(|c| c.choice.seed_refit.is_none() && c.choice.seed_ensemble.is_none())
+        .filter_map(|c| c.criterion)
+        .filter(|v| (best - v).abs() <= SATURATION_BAND)
+        .count();
+    (best >= 0.999 && level >= 2).then_some(level)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::selection::{CandidateResult, Choice};
+    use crate::method::Method;
+
+    fn record(values: &[f64], chosen: usize) -> SelectionRecord {
+        SelectionRecord {
+            task: "door".into(),
+            method: Method::Knn,
+            candidates: (values.iter())
+                .map(|&v| CandidateResult {
+                    choice: Choice::default(),
+                    label: "k".into(),
+                    criterion: Some(v),
+                    per_edit: Vec::new(),
+                    error: None,
+                    seed_mean: None,
+                })
+                .collect(),
+            chosen,
+        }
+    }
+
+    #[test]
+    fn a_saturated_criterion_is_said_and_a_separating_one_is_not() {
+        let flat = record(&[0.9999, 0.9996, 0.9990, 0.97], 0);
+        assert_eq!(saturation(&flat), Some(2));
+        assert!(selection_report(&[flat]).contains("saturated: 2 candidates within 0.0005"));
+        // A clear best, or a best below the ceiling, is not saturation.
+        assert_eq!(saturation(&record(&[0.9999, 0.9990], 0)), None);
+        assert_eq!(saturation(&record(&[0.98, 0.98], 0)), None);
+        assert!(!selection_report(&[record(&[0.98, 0.98], 0)]).contains("saturated"));
+    }
 }
 
 /// The printed report: the summary table, the goals and the timings.
