@@ -55,42 +55,6 @@ fn saturation(r: &SelectionRecord) -> Option<usize> {
     (best >= 0.999 && level >= 2).then_some(level)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::experiment::selection::{CandidateResult, Choice};
-    use crate::method::Method;
-
-    fn record(values: &[f64], chosen: usize) -> SelectionRecord {
-        SelectionRecord {
-            task: "door".into(),
-            method: Method::Knn,
-            candidates: (values.iter())
-                .map(|&v| CandidateResult {
-                    choice: Choice::default(),
-                    label: "k".into(),
-                    criterion: Some(v),
-                    per_edit: Vec::new(),
-                    error: None,
-                    seed_mean: None,
-                })
-                .collect(),
-            chosen,
-        }
-    }
-
-    #[test]
-    fn a_saturated_criterion_is_said_and_a_separating_one_is_not() {
-        let flat = record(&[0.9999, 0.9996, 0.9990, 0.97], 0);
-        assert_eq!(saturation(&flat), Some(2));
-        assert!(selection_report(&[flat]).contains("saturated: 2 candidates within 0.0005"));
-        // A clear best, or a best below the ceiling, is not saturation.
-        assert_eq!(saturation(&record(&[0.9999, 0.9990], 0)), None);
-        assert_eq!(saturation(&record(&[0.98, 0.98], 0)), None);
-        assert!(!selection_report(&[record(&[0.98, 0.98], 0)]).contains("saturated"));
-    }
-}
-
 /// The printed report: the summary table, the goals and the timings.
 pub fn report(o: &Outcome) -> String {
     let mut s = tables::summary_table(&o.summary, o.config.alarm.horizon);
@@ -142,4 +106,40 @@ pub fn write_outcome(o: &Outcome, run_dir: &Path) -> Result<String, ExperimentEr
     let text = report(o);
     write(&run_dir.join("summary.txt"), &text)?;
     Ok(text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::selection::{CandidateResult, Choice};
+    use crate::method::Method;
+
+    fn record(values: &[f64], chosen: usize) -> SelectionRecord {
+        SelectionRecord {
+            task: "door".into(),
+            method: Method::Knn,
+            candidates: (values.iter())
+                .map(|&v| CandidateResult {
+                    choice: Choice::default(),
+                    label: "k".into(),
+                    criterion: Some(v),
+                    per_edit: Vec::new(),
+                    error: None,
+                    seed_mean: None,
+                })
+                .collect(),
+            chosen,
+        }
+    }
+
+    #[test]
+    fn a_saturated_criterion_is_said_and_a_separating_one_is_not() {
+        let flat = record(&[0.9999, 0.9996, 0.9990, 0.97], 0);
+        assert_eq!(saturation(&flat), Some(2));
+        assert!(selection_report(&[flat]).contains("saturated: 2 candidates within 0.0005"));
+        // A clear best, or a best below the ceiling, is not saturation.
+        assert_eq!(saturation(&record(&[0.9999, 0.9990], 0)), None);
+        assert_eq!(saturation(&record(&[0.98, 0.98], 0)), None);
+        assert!(!selection_report(&[record(&[0.98, 0.98], 0)]).contains("saturated"));
+    }
 }
