@@ -191,11 +191,9 @@ impl CheckSettings {
     }
 }
 
-/// Success of the scripted controller on one task without faults.
-#[derive(Clone, Debug, Serialize)]
-pub struct TaskRow {
-    /// Task name.
-    pub task: String,
+/// What a set of episodes did: how many succeeded, how far they got, whether they stopped.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Outcome {
     /// Episodes run.
     pub episodes: usize,
     /// Successful episodes.
@@ -208,6 +206,35 @@ pub struct TaskRow {
     pub protective_stops: usize,
     /// Highest peak joint speed of these episodes relative to the joint's velocity limit.
     pub max_speed_ratio: f64,
+}
+
+impl Outcome {
+    /// The outcome of the episodes `results` holds (zero rates when there are none).
+    pub fn of<'a>(results: impl IntoIterator<Item = &'a JobResult>) -> Self {
+        let mut o = Outcome::default();
+        let mut progress = 0.0f64;
+        for r in results {
+            o.episodes += 1;
+            o.successes += r.success as usize;
+            progress += r.progress as f64;
+            o.protective_stops += r.stopped as usize;
+            o.max_speed_ratio = o.max_speed_ratio.max(r.peak_speed_ratio as f64);
+        }
+        let d = o.episodes.max(1) as f64;
+        o.success_rate = o.successes as f64 / d;
+        o.mean_progress = progress / d;
+        o
+    }
+}
+
+/// Success of the scripted controller on one task without faults.
+#[derive(Clone, Debug, Serialize)]
+pub struct TaskRow {
+    /// Task name.
+    pub task: String,
+    /// What its fault-free episodes did.
+    #[serde(flatten)]
+    pub outcome: Outcome,
 }
 
 /// Success with a single-joint fault.
@@ -219,18 +246,9 @@ pub struct FaultRow {
     pub kind: FaultKind,
     /// Faulty joint, 1-indexed Panda joint number (sensor faults: the joint the IMU node is on).
     pub joint: usize,
-    /// Episodes run.
-    pub episodes: usize,
-    /// Successful episodes.
-    pub successes: usize,
-    /// successes / episodes.
-    pub success_rate: f64,
-    /// Mean final progress.
-    pub mean_progress: f64,
-    /// Episodes that ended in a protective stop (realistic preset; 0 otherwise).
-    pub protective_stops: usize,
-    /// Highest peak joint speed of these episodes relative to the joint's velocity limit.
-    pub max_speed_ratio: f64,
+    /// What its episodes did.
+    #[serde(flatten)]
+    pub outcome: Outcome,
 }
 
 /// Success under one fault kind, over all its single-joint cells: which faults break the task.
@@ -242,21 +260,12 @@ pub struct KindRow {
     pub kind: FaultKind,
     /// Parameters used ("g=0.5", a range when drawn per episode, "-" when the kind has none).
     pub params: String,
-    /// Episodes run (joints × fault episodes).
-    pub episodes: usize,
-    /// Successful episodes.
-    pub successes: usize,
-    /// successes / episodes.
-    pub success_rate: f64,
     /// Success of the fault-free episodes on the same seeds (None if they were not all run),
     /// so `fault-free − success_rate` is what the fault costs.
     pub fault_free_success_rate: Option<f64>,
-    /// Mean final progress.
-    pub mean_progress: f64,
-    /// Episodes that ended in a protective stop (realistic preset; 0 otherwise).
-    pub protective_stops: usize,
-    /// Highest peak joint speed of these episodes relative to the joint's velocity limit.
-    pub max_speed_ratio: f64,
+    /// What its episodes (joints × fault episodes) did.
+    #[serde(flatten)]
+    pub outcome: Outcome,
 }
 
 /// The SAC policies a check runs beside the scripted controller, one per task that has a
@@ -483,85 +492,44 @@ fn controller_rows(
     tasks: &[Task],
 ) -> ControllerRows {
     let mut rows = ControllerRows::default();
-    let summarize = |sel: &dyn Fn(&Job) -> bool| {
-        let (mut n, mut ok, mut prog) = (0usize, 0usize, 0.0f64);
-        for (j, r) in jobs.iter().zip(res) {
-            if sel(j) {
-                n += 1;
-                ok += r.success as usize;
-                prog += r.progress as f64;
-            }
-        }
-        let d = n.max(1) as f64;
-        (n, ok, ok as f64 / d, prog / d)
-    };
-    // (protective stops, highest speed ratio) of the selected episodes
-    let speeds = |sel: &dyn Fn(&Job) -> bool| {
-        let (mut stops, mut ratio) = (0usize, 0.0f64);
-        for (j, r) in jobs.iter().zip(res) {
-            if sel(j) {
-                stops += r.stopped as usize;
-                ratio = ratio.max(r.peak_speed_ratio as f64);
-            }
-        }
-        (stops, ratio)
+    let outcome = |sel: &dyn Fn(&Job) -> bool| {
+        Outcome::of(jobs.iter().zip(res).filter(|(j, _)| sel(j)).map(|(_, r)| r))
     };
     for &task in tasks {
-        let normal = |j: &Job| j.task == task && j.fault.is_none();
-        let (n, ok, rate, prog) = summarize(&normal);
-        let (protective_stops, max_speed_ratio) = speeds(&normal);
         rows.tasks.push(TaskRow {
             task: task.name().into(),
-            episodes: n,
-            successes: ok,
-            success_rate: rate,
-            mean_progress: prog,
-            protective_stops,
-            max_speed_ratio,
+            outcome: outcome(&|j: &Job| j.task == task && j.fault.is_none()),
         });
         let fault_free_same_seeds = (s.episodes >= s.fault_episodes).then(|| {
             let end = s.seed0 + s.fault_episodes as u64;
-            summarize(&|j: &Job| j.task == task && j.fault.is_none() && j.seed < end).2
+            outcome(&|j: &Job| j.task == task && j.fault.is_none() && j.seed < end).success_rate
         });
         for &kind in &s.kinds {
-            let of_kind =
-                |j: &Job| j.task == task && j.fault.as_ref().is_some_and(|f| f.kind == kind);
-            let (n, ok, rate, prog) = summarize(&of_kind);
-            let (protective_stops, max_speed_ratio) = speeds(&of_kind);
-            if n > 0 {
+            let of_kind = outcome(&|j: &Job| {
+                j.task == task && j.fault.as_ref().is_some_and(|f| f.kind == kind)
+            });
+            if of_kind.episodes > 0 {
                 rows.kinds.push(KindRow {
                     task: task.name().into(),
                     kind,
                     params: s.params.describe(kind),
-                    episodes: n,
-                    successes: ok,
-                    success_rate: rate,
                     fault_free_success_rate: fault_free_same_seeds,
-                    mean_progress: prog,
-                    protective_stops,
-                    max_speed_ratio,
+                    outcome: of_kind,
                 });
             }
             for jn in 0..N_JOINTS {
-                let cell = |j: &Job| {
+                let cell = outcome(&|j: &Job| {
                     j.task == task
                         && j.fault
                             .as_ref()
                             .is_some_and(|f| f.kind == kind && f.joints == [jn])
-                };
-                let (n, ok, rate, prog) = summarize(&cell);
-                let (protective_stops, max_speed_ratio) = speeds(&cell);
-                if n > 0 {
+                });
+                if cell.episodes > 0 {
                     rows.faults.push(FaultRow {
                         task: task.name().into(),
                         kind,
                         joint: jn + 1,
-                        episodes: n,
-                        successes: ok,
-                        success_rate: rate,
-                        mean_progress: prog,
-                        protective_stops,
-                        max_speed_ratio,
+                        outcome: cell,
                     });
                 }
             }
@@ -596,6 +564,34 @@ mod tests {
         let one = run_jobs(&jobs, 1, &make, &|| {}).unwrap();
         let two = run_jobs(&jobs, 2, &make, &|| {}).unwrap();
         assert_eq!(key(&one), key(&two));
+    }
+
+    #[test]
+    fn outcome_by_hand() {
+        let r = |success, progress, stopped, peak_speed_ratio| JobResult {
+            success,
+            progress,
+            ret: 0.0,
+            stopped,
+            peak_speed_ratio,
+        };
+        let o = Outcome::of(&[
+            r(true, 1.0, false, 0.5),
+            r(false, 0.5, true, 1.25),
+            r(true, 0.0, false, 0.75),
+            r(false, 0.5, false, 0.0),
+        ]);
+        assert_eq!((o.episodes, o.successes, o.protective_stops), (4, 2, 1));
+        assert_eq!(
+            (o.success_rate, o.mean_progress, o.max_speed_ratio),
+            (0.5, 0.5, 1.25)
+        );
+        // No episodes: zero rates, not NaN.
+        let none = Outcome::of(&[]);
+        assert_eq!(
+            (none.episodes, none.success_rate, none.mean_progress),
+            (0, 0.0, 0.0)
+        );
     }
 
     #[test]
@@ -676,7 +672,10 @@ mod tests {
         assert_eq!(rows.rows.tasks.len(), 2);
         assert_eq!(rows.rows.kinds.len(), with.scripted.kinds.len());
         for (a, b) in rows.rows.kinds.iter().zip(&with.scripted.kinds) {
-            assert_eq!((&a.task, a.kind, a.episodes), (&b.task, b.kind, b.episodes));
+            assert_eq!(
+                (&a.task, a.kind, a.outcome.episodes),
+                (&b.task, b.kind, b.outcome.episodes)
+            );
         }
         let v = serde_json::to_value(&with).unwrap();
         assert!(

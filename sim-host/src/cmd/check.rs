@@ -163,10 +163,10 @@ fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
             println!(
                 "  {:5} {:4}/{:4} success ({:5.1}%), mean final progress {:.3}",
                 t.task,
-                t.successes,
-                t.episodes,
-                100.0 * t.success_rate,
-                t.mean_progress
+                t.outcome.successes,
+                t.outcome.episodes,
+                100.0 * t.outcome.success_rate,
+                t.outcome.mean_progress
             );
         }
     }
@@ -177,7 +177,11 @@ fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
             for t in &rows.tasks {
                 println!(
                     "  {:5} {:20} {:4}/{:4}  {:.2}",
-                    t.task, "fault-free", t.protective_stops, t.episodes, t.max_speed_ratio
+                    t.task,
+                    "fault-free",
+                    t.outcome.protective_stops,
+                    t.outcome.episodes,
+                    t.outcome.max_speed_ratio
                 );
             }
             for k in &rows.kinds {
@@ -185,9 +189,9 @@ fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
                     "  {:5} {:20} {:4}/{:4}  {:.2}",
                     k.task,
                     k.kind.name(),
-                    k.protective_stops,
-                    k.episodes,
-                    k.max_speed_ratio
+                    k.outcome.protective_stops,
+                    k.outcome.episodes,
+                    k.outcome.max_speed_ratio
                 );
             }
         }
@@ -212,9 +216,9 @@ fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
                 "  {:5} {:20} {:>8}  {:>9}  {:>6}  {:>9}   {}",
                 k.task,
                 k.kind.name(),
-                percent(Some(k.success_rate)),
+                percent(Some(k.outcome.success_rate)),
                 percent(k.fault_free_success_rate),
-                percent(sk.map(|x| x.success_rate)),
+                percent(sk.map(|x| x.outcome.success_rate)),
                 percent(sk.and_then(|x| x.fault_free_success_rate)),
                 k.params
             );
@@ -226,7 +230,7 @@ fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
                 "  {:5} {:20} {:6.1}%  {:>9}   {}",
                 k.task,
                 k.kind.name(),
-                100.0 * k.success_rate,
+                100.0 * k.outcome.success_rate,
                 percent(k.fault_free_success_rate),
                 k.params
             );
@@ -242,7 +246,7 @@ fn print_report(report: &CheckReport, start_step: &ValueRange<usize>) {
                         .iter()
                         .find(|f| f.task == k.task && f.kind == k.kind && f.joint == jn)
                         .map_or("     -".into(), |f| {
-                            format!("{:5.0}%", 100.0 * f.success_rate)
+                            format!("{:5.0}%", 100.0 * f.outcome.success_rate)
                         })
                 })
                 .collect();
