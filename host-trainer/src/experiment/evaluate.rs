@@ -242,7 +242,7 @@ pub fn run_method(
         note: scorer.note(),
     };
     let artifacts = match scorer.avril() {
-        Some(out) if keep_artifacts && method == Method::AvrilBeta => {
+        Some(out) if builds_artifacts(method, keep_artifacts) => {
             let acfg = avril_config(cfg, data.task, method, seed);
             let built = avril_artifacts(cfg, data, &train, &val, out, &acfg, round);
             Some(built.map_err(|error| ExperimentError::Artifacts {
@@ -254,6 +254,12 @@ pub fn run_method(
         _ => None,
     };
     Ok((scores, artifacts))
+}
+
+/// Whether `method`'s fit, in a round that keeps artefacts, also builds the detector files
+/// (blobs, checkpoint, loss curve): AVRIL Beta's alone, the method that ships.
+pub fn builds_artifacts(method: Method, keep_artifacts: bool) -> bool {
+    keep_artifacts && method == Method::AvrilBeta
 }
 
 /// Which faulty episodes an entry covers: a number of faulty joints, or all.

@@ -6,7 +6,7 @@ use rayon::prelude::*;
 use crate::experiment::config::PipelineConfig;
 use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{
-    run_method, split, AvrilArtifacts, Method, MethodScores, Split, TaskData,
+    builds_artifacts, run_method, split, AvrilArtifacts, Method, MethodScores, Split, TaskData,
 };
 use crate::experiment::selection::{self, SelectionRecord};
 
@@ -80,8 +80,8 @@ impl Fits {
                     .par_iter()
                     .map(|&(t, m)| {
                         let task = data[t].task.name();
-                        // Only AVRIL Beta keeps artefacts; its scores alone would not rebuild them.
-                        let file = jobs.filter(|_| !(keep_artifacts && m == Method::AvrilBeta));
+                        // Saved scores alone would not rebuild a job's detector files.
+                        let file = jobs.filter(|_| !builds_artifacts(m, keep_artifacts));
                         let saved = file.map(|f| f.load(round, task, m)).transpose()?;
                         if let Some(scores) = saved.flatten() {
                             done();

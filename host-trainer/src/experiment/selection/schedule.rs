@@ -805,68 +805,65 @@ mod tests {
             .map(|c| c.criterion.unwrap())
             .collect();
         let lead = if first[1] > first[0] { 1 } else { 0 };
-        let wide = &avril.candidates[2];
-        assert_eq!(
-            wide.choice,
+        // Each extra is the lead grid candidate with one setting changed, and says so.
+        let extra = |i: usize, choice: Choice, label: Option<&str>| {
+            let c = &avril.candidates[i];
+            assert_eq!(c.choice, choice);
+            if let Some(l) = label {
+                assert!(c.label.ends_with(l), "{}", c.label);
+            }
+            (c, c.choice.apply(&cfg, Task::Door, Method::AvrilBeta))
+        };
+        let from_lead = || grid[lead].clone();
+        let (wide, applied) = extra(
+            2,
             Choice {
                 avril_hidden: Some(vec![16, 16]),
-                ..grid[lead].clone()
-            }
+                ..from_lead()
+            },
+            Some("width=16×16"),
         );
-        assert!(wide.label.ends_with("width=16×16"), "{}", wide.label);
         assert_as_alone(&cfg, wide, (&fit, &val, &hold));
         assert_eq!(avril.chosen, best(&avril.candidates));
-        let applied = wide.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.hidden, vec![16, 16]);
-        let sparse = &avril.candidates[3];
-        assert_eq!(
-            sparse.choice,
+        let (_, applied) = extra(
+            3,
             Choice {
                 contrast_dim_share: Some(0.5),
-                ..grid[lead].clone()
-            }
+                ..from_lead()
+            },
+            Some("dim-share=0.5"),
         );
-        assert!(sparse.label.ends_with("dim-share=0.5"), "{}", sparse.label);
-        let applied = sparse.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.contrast_dim_share, 0.5);
         assert_eq!(applied.avril.train.hidden, cfg.avril.train.hidden);
-        let fine = &avril.candidates[4];
-        assert_eq!(
-            fine.choice,
+        let (_, applied) = extra(
+            4,
             Choice {
                 contrast_noise_min: Some(Some(0.01)),
-                ..grid[lead].clone()
-            }
+                ..from_lead()
+            },
+            None,
         );
-        let applied = fine.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.contrast_noise_min, Some(0.01));
-        let averaged = &avril.candidates[5];
-        assert_eq!(
-            averaged.choice,
+        let (averaged, applied) = extra(
+            5,
             Choice {
                 weight_average: Some(0.9),
-                ..grid[lead].clone()
-            }
-        );
-        assert!(
-            averaged.label.ends_with("weight-average=0.9"),
-            "{}",
-            averaged.label
+                ..from_lead()
+            },
+            Some("weight-average=0.9"),
         );
         assert_as_alone(&cfg, averaged, (&fit, &val, &hold));
-        let applied = averaged.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.weight_average, 0.9);
-        let local = &avril.candidates[6];
-        assert_eq!(
-            local.choice,
+        let (local, applied) = extra(
+            6,
             Choice {
                 contrast_local_k: Some(3),
-                ..grid[lead].clone()
-            }
+                ..from_lead()
+            },
+            Some("local-k=3"),
         );
-        assert!(local.label.ends_with("local-k=3"), "{}", local.label);
         assert_as_alone(&cfg, local, (&fit, &val, &hold));
-        let applied = local.choice.apply(&cfg, Task::Door, Method::AvrilBeta);
         assert_eq!(applied.avril.train.contrast_local_k, 3);
         // Only AVRIL has a second step.
         assert_eq!(
