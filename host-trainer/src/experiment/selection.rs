@@ -49,6 +49,7 @@ use crate::avril::RewardReading;
 use crate::csv_text::{self, Quoted, Shortest};
 use crate::error::ConfigError;
 use crate::method::StateKind;
+use crate::stats;
 
 /// The selection stage's configuration: on/off, the held-out size and the grids.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -124,6 +125,15 @@ pub struct SelectionSection {
     pub lstm_hidden: Vec<usize>,
     /// The synthetic edits (and their severities) the criterion averages over.
     pub edits: Vec<Edit>,
+    /// Weight w of the operating-point term: the criterion is (1 − w)·mean edit AUC_a +
+    /// w·mean edit detection within `alarm.horizon` steps at the threshold calibrated on the
+    /// validation normals for `operating_point_far` per episode. 0 (the default) is the edit
+    /// AUC_a alone, and nothing of the term is computed (rule 17 of the README).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub operating_point_weight: f64,
+    /// The per-episode false-alarm rate that term's threshold is calibrated for.
+    #[serde(skip_serializing_if = "is_operating_point_far")]
+    pub operating_point_far: f64,
 }
 
 /// The seed-averaged choice's defaults (rule 10). They are left out of a written configuration
@@ -138,6 +148,18 @@ fn is_seed_refit_top(n: &usize) -> bool {
 
 fn is_seed_refits(n: &usize) -> bool {
     *n == SEED_REFITS
+}
+
+/// The operating-point term's default rate (the issue's 1 %), left out of a written
+/// configuration like the term's weight at 0, so resume keys written before it stay valid.
+const OPERATING_POINT_FAR: f64 = 0.01;
+
+fn is_zero(w: &f64) -> bool {
+    *w == 0.0
+}
+
+fn is_operating_point_far(far: &f64) -> bool {
+    *far == OPERATING_POINT_FAR
 }
 
 impl Default for SelectionSection {
@@ -168,6 +190,8 @@ impl Default for SelectionSection {
             ocsvm_rbf_gamma_factor: vec![0.1, 1.0, 10.0],
             lstm_hidden: vec![32, 64],
             edits: Edit::DEFAULT.to_vec(),
+            operating_point_weight: 0.0,
+            operating_point_far: OPERATING_POINT_FAR,
         }
     }
 }
@@ -205,6 +229,16 @@ impl SelectionSection {
                     e.name()
                 )));
             }
+        }
+        if !(0.0..=1.0).contains(&self.operating_point_weight) {
+            return Err(ConfigError::domain(
+                "selection.operating_point_weight must be in [0, 1]",
+            ));
+        }
+        if !(self.operating_point_far > 0.0 && self.operating_point_far < 1.0) {
+            return Err(ConfigError::domain(
+                "selection.operating_point_far must be in (0, 1)",
+            ));
         }
         let max = detector_core::capacity::MAX_LAYER_WIDTH;
         if self
@@ -300,13 +334,27 @@ pub fn configured(
 }
 
 /// Every record as CSV: `task,method,candidate,criterion,seed_mean,<edit>…,chosen,error`, one
-/// column per edit of `edits`.
+/// column per edit of `edits`; when any candidate measured the operating-point term, its
+/// parts follow the edits: `edit_auc`, `edit_detection` (the means) and `detection_<edit>…`.
 pub fn selection_csv(records: &[SelectionRecord], edits: &[Edit]) -> String {
+    let with_detection = (records.iter()).any(|r| {
+        r.candidates
+            .iter()
+            .any(|c| !c.per_edit_detection.is_empty())
+    });
+    let detection_header = (edits.iter())
+        .map(|e| format!("detection_{}", e.name()))
+        .chain(["edit_auc".into(), "edit_detection".into()]);
     let header = ["task", "method", "candidate", "criterion", "seed_mean"]
         .map(String::from)
         .into_iter()
         .chain(edits.iter().map(|e| e.name()))
+        .chain(detection_header.filter(|_| with_detection))
         .chain(["chosen", "error"].map(String::from));
+    let part = |v: &[(Edit, f64)], e: Edit| v.iter().find(|p| p.0 == e).map(|p| Shortest(p.1));
+    let mean = |v: &[(Edit, f64)]| {
+        (!v.is_empty()).then(|| Shortest(stats::mean(&v.iter().map(|p| p.1).collect::<Vec<_>>())))
+    };
     let rows = records.iter().flat_map(|r| {
         r.candidates
             .iter()
@@ -317,10 +365,13 @@ pub fn selection_csv(records: &[SelectionRecord], edits: &[Edit]) -> String {
                 candidate: Quoted(&c.label),
                 criterion: c.criterion.map(Shortest),
                 seed_mean: c.seed_mean.map(Shortest),
-                per_edit: edits
-                    .iter()
-                    .map(|&e| c.per_edit.iter().find(|p| p.0 == e).map(|p| Shortest(p.1)))
-                    .collect(),
+                per_edit: edits.iter().map(|&e| part(&c.per_edit, e)).collect(),
+                detection: match with_detection {
+                    false => Vec::new(),
+                    true => (edits.iter().map(|&e| part(&c.per_edit_detection, e)))
+                        .chain([mean(&c.per_edit), mean(&c.per_edit_detection)])
+                        .collect(),
+                },
                 chosen: i == r.chosen,
                 error: Quoted(c.error.as_deref().unwrap_or("").replace('"', "'")),
             })
@@ -339,6 +390,8 @@ struct SelectionCsvRow<'a> {
     seed_mean: Option<Shortest>,
     /// One column per edit.
     per_edit: Vec<Option<Shortest>>,
+    /// The operating-point term's columns (none when it is off).
+    detection: Vec<Option<Shortest>>,
     chosen: bool,
     error: Quoted<String>,
 }

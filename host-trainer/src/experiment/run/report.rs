@@ -124,6 +124,7 @@ mod tests {
                     label: "k".into(),
                     criterion: Some(v),
                     per_edit: Vec::new(),
+                    per_edit_detection: Vec::new(),
                     error: None,
                     seed_mean: None,
                 })

@@ -107,6 +107,7 @@ mod tests {
             label: label.into(),
             criterion: Some(criterion),
             per_edit: Vec::new(),
+            per_edit_detection: Vec::new(),
             error: None,
             seed_mean: None,
         }

@@ -1,17 +1,26 @@
 //! The normal-only criterion: the held-out normal episodes with their edits ([`Holdout`]),
 //! AUC_a of held-out against edited windows under one fitted candidate, each candidate's
 //! result, and the best of a grid.
+//!
+//! With `[selection] operating_point_weight` w > 0 the criterion also asks what a deployed
+//! monitor needs (rule 17 of the README): the threshold is calibrated on the validation normal
+//! episodes for a per-episode false-alarm rate (`operating_point_far`, the pipeline's own
+//! [`ThresholdPolicy`]), and the share of edited held-out episodes that alarm within
+//! `alarm.horizon` steps of t₀ is the edit's detection; the value is (1 − w)·mean edit AUC_a
+//! + w·mean edit detection. At w = 0 nothing of it is computed and the value is the AUC_a mean.
 
 use serde::{Deserialize, Serialize};
 use sim_host::Task;
 
 use super::edit::Edit;
 use super::grid::Choice;
+use crate::alarm::{detection_rate, detections};
 use crate::avril::train_avril;
 use crate::dataset::Episode;
 use crate::experiment::config::PipelineConfig;
 use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{avril_config, detection_method, Method};
+use crate::export::threshold::ThresholdPolicy;
 use crate::method::avril::AvrilReading;
 use crate::method::ocsvm::OcSvmSection;
 use crate::method::{MethodError, NormalEpisodes, Scorer};
@@ -29,6 +38,10 @@ pub struct CandidateResult {
     pub criterion: Option<f64>,
     /// AUC_a per edit.
     pub per_edit: Vec<(Edit, f64)>,
+    /// Share of the edited episodes detected within the horizon at the calibrated threshold,
+    /// per edit (empty unless `selection.operating_point_weight` > 0).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub per_edit_detection: Vec<(Edit, f64)>,
     /// Why it could not be assessed.
     pub error: Option<String>,
     /// The mean criterion of this fit and its seed refits, for the candidates the second step
@@ -44,11 +57,15 @@ pub struct Holdout {
     /// Per edit of `selection.edits`, in that order: every held-out episode edited from every
     /// t₀ ∈ 1..=T (the next episode, cyclically, the donor), with its t₀.
     edited: Vec<Vec<(u32, Episode)>>,
+    /// The validation normal episodes the operating-point term calibrates its threshold on
+    /// (`None` when the term is off).
+    calibration: Option<NormalEpisodes>,
 }
 
 impl Holdout {
-    /// `episodes` and their edits under `cfg`'s edits and latest injection step.
-    pub fn new(cfg: &PipelineConfig, episodes: NormalEpisodes) -> Self {
+    /// `episodes` and their edits under `cfg`'s edits and latest injection step; `val`, the
+    /// validation normals, is kept for the operating-point term when it is on.
+    pub fn new(cfg: &PipelineConfig, episodes: NormalEpisodes, val: &NormalEpisodes) -> Self {
         let t_max = cfg.protocol.latest_injection;
         let edited = cfg
             .selection
@@ -65,57 +82,102 @@ impl Holdout {
                 out
             })
             .collect();
-        Self { episodes, edited }
+        let calibration = (cfg.selection.operating_point_weight > 0.0).then(|| val.clone());
+        Self {
+            episodes,
+            edited,
+            calibration,
+        }
     }
 }
 
-/// AUC_a of the held-out episodes against each of their edits under a fitted scorer.
+/// One candidate's measurements: AUC_a per edit and, when the operating-point term is on,
+/// the detection per edit.
+struct Measured {
+    per_edit: Vec<(Edit, f64)>,
+    per_edit_detection: Vec<(Edit, f64)>,
+}
+
+/// AUC_a of the held-out episodes against each of their edits under a fitted scorer, and
+/// with the operating-point term on, each edit's detection at the calibrated threshold.
 ///
 /// AUC_a reads the windows at t ∈ 1..=T only: steps up to T + window − 1 of a normal
 /// episode, t₀ .. t₀ + window − 1 of one edited from t₀. So only those prefixes are scored
-/// (`Scorer::score_prefix`, value for value the full scores' first steps).
+/// (`Scorer::score_prefix`, value for value the full scores' first steps); the detection
+/// reads the windows ending up to t₀ + horizon − 1, and the calibration whole episodes.
 fn criterion(
     cfg: &PipelineConfig,
     scorer: &dyn Scorer,
     holdout: &Holdout,
-) -> Result<Vec<(Edit, f64)>, ExperimentError> {
+) -> Result<Measured, ExperimentError> {
     let t_max = cfg.protocol.latest_injection;
     let window = cfg.protocol.window;
+    let horizon = cfg.alarm.horizon;
     let normal: Vec<Vec<f64>> = holdout
         .episodes
         .iter()
         .map(|e| scorer.score_prefix(e, t_max as usize + window))
         .collect::<Result<_, _>>()?;
+    let threshold = match &holdout.calibration {
+        None => None,
+        Some(val) => {
+            let scores: Vec<Vec<f64>> = val
+                .iter()
+                .map(|e| scorer.score(e))
+                .collect::<Result<_, _>>()?;
+            let far = cfg.selection.operating_point_far;
+            Some(ThresholdPolicy::EpisodeMinimum.calibrate(&scores, window, far)?)
+        }
+    };
+    let prefix = match threshold {
+        None => window,
+        Some(_) => window.max(horizon),
+    };
     let mut per_edit = Vec::new();
+    let mut per_edit_detection = Vec::new();
     for (&edit, episodes) in cfg.selection.edits.iter().zip(&holdout.edited) {
         let edited: Vec<FaultyScores> = episodes
             .iter()
             .map(|(t0, e)| {
                 Ok(FaultyScores {
                     injection_step: *t0,
-                    scores: scorer.score_prefix(e, *t0 as usize + window)?,
+                    scores: scorer.score_prefix(e, *t0 as usize + prefix)?,
                 })
             })
             .collect::<Result<_, MethodError>>()?;
         let a = auc_a(&normal, &edited, 1..=t_max, window)?;
         per_edit.push((edit, a.mean));
+        if let Some(theta) = threshold {
+            let found = detections(&edited, theta, window);
+            per_edit_detection.push((edit, detection_rate(&found, horizon).unwrap_or(0.0)));
+        }
     }
-    Ok(per_edit)
+    Ok(Measured {
+        per_edit,
+        per_edit_detection,
+    })
 }
 
 /// The record of one candidate from its criterion (or why it has none).
 fn candidate_result(
+    cfg: &PipelineConfig,
     choice: &Choice,
-    run: Result<Vec<(Edit, f64)>, ExperimentError>,
+    run: Result<Measured, ExperimentError>,
 ) -> CandidateResult {
+    let mean = |v: &[(Edit, f64)]| stats::mean(&v.iter().map(|p| p.1).collect::<Vec<_>>());
     match run {
-        Ok(per_edit) => CandidateResult {
-            criterion: Some(stats::mean(
-                &per_edit.iter().map(|p| p.1).collect::<Vec<_>>(),
-            )),
+        Ok(m) => CandidateResult {
+            criterion: Some(match m.per_edit_detection.is_empty() {
+                true => mean(&m.per_edit),
+                false => {
+                    let w = cfg.selection.operating_point_weight;
+                    (1.0 - w) * mean(&m.per_edit) + w * mean(&m.per_edit_detection)
+                }
+            }),
             choice: choice.clone(),
             label: choice.label(),
-            per_edit,
+            per_edit: m.per_edit,
+            per_edit_detection: m.per_edit_detection,
             error: None,
             seed_mean: None,
         },
@@ -131,6 +193,7 @@ fn failed(choice: &Choice, error: String) -> CandidateResult {
         label: choice.label(),
         criterion: None,
         per_edit: Vec::new(),
+        per_edit_detection: Vec::new(),
         error: Some(error),
         seed_mean: None,
     }
@@ -185,7 +248,7 @@ pub fn assess_candidate(
         1 => criterion(cfg, &*scorers.remove(0), holdout),
         _ => criterion(cfg, &MeanScorer(scorers), holdout),
     });
-    candidate_result(choice, run)
+    candidate_result(cfg, choice, run)
 }
 
 /// The step-by-step mean of several fitted scorers' scores (a seed ensemble).
@@ -232,7 +295,7 @@ pub(super) fn assess_readings(
     };
     match section.fit_readings(fit) {
         Ok([signed, absolute]) => {
-            [signed, absolute].map(|s| candidate_result(choice, criterion(cfg, &s, holdout)))
+            [signed, absolute].map(|s| candidate_result(cfg, choice, criterion(cfg, &s, holdout)))
         }
         Err(e) => [failed(choice, e.to_string()), failed(choice, e.to_string())],
     }
@@ -268,7 +331,7 @@ pub(super) fn assess_avril_readings(
                     model: &out.model,
                     reading,
                 };
-                candidate_result(choice, criterion(cfg, &scorer, holdout))
+                candidate_result(cfg, choice, criterion(cfg, &scorer, holdout))
             }
             Err(e) => failed(choice, e.to_string()),
         })
@@ -300,6 +363,7 @@ mod tests {
             label: String::new(),
             criterion: v,
             per_edit: Vec::new(),
+            per_edit_detection: Vec::new(),
             error: None,
             seed_mean: None,
         };

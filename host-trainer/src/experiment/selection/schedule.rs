@@ -123,7 +123,7 @@ pub fn select_tasks(
         }
         let (fit, hold) = t.train.split_at(t.train.len() - h);
         let fit = NormalEpisodes::new(fit.to_vec())?;
-        let hold = Holdout::new(cfg, NormalEpisodes::new(hold.to_vec())?);
+        let hold = Holdout::new(cfg, NormalEpisodes::new(hold.to_vec())?, t.val);
         let jobs: Vec<(Method, Choice)> = methods
             .iter()
             .flat_map(|&m| candidates(cfg, t.task, m).into_iter().map(move |c| (m, c)))
@@ -506,7 +506,7 @@ fn run_extra(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::selection::selection_csv;
+    use crate::experiment::selection::{selection_csv, Edit};
     use crate::method::StateKind;
 
     /// The quick profile with a small AVRIL Beta grid (the observation state, one prior, these
@@ -562,7 +562,11 @@ mod tests {
         let fit = NormalEpisodes::new(fit.to_vec()).unwrap();
         (
             fit,
-            Holdout::new(cfg, NormalEpisodes::new(hold.to_vec()).unwrap()),
+            Holdout::new(
+                cfg,
+                NormalEpisodes::new(hold.to_vec()).unwrap(),
+                &NormalEpisodes::default(),
+            ),
         )
     }
 
@@ -666,6 +670,7 @@ mod tests {
             label: String::new(),
             criterion,
             per_edit: Vec::new(),
+            per_edit_detection: Vec::new(),
             error: None,
             seed_mean: None,
         };
@@ -940,5 +945,47 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_operating_point_term_blends_detection_into_the_criterion_and_keeps_the_auc() {
+        let mut cfg = PipelineConfig::quick();
+        cfg.selection.holdout_episodes = 4;
+        cfg.protocol.threads = 1;
+        let (train, val) = synthetic_sets();
+        let methods = [Method::Knn, Method::Mahalanobis];
+        let off = select_task(&cfg, Task::Door, &methods, &train, &val).unwrap();
+        cfg.selection.operating_point_weight = 0.5;
+        let on = select_task(&cfg, Task::Door, &methods, &train, &val).unwrap();
+        let mut detected = Vec::new();
+        for (a, b) in off.iter().zip(&on) {
+            for (x, y) in a.candidates.iter().zip(&b.candidates) {
+                // The AUC part is untouched, bit for bit; the term is measured per edit.
+                assert_eq!(x.per_edit, y.per_edit, "{}", x.label);
+                assert!(x.per_edit_detection.is_empty());
+                assert_eq!(y.per_edit_detection.len(), cfg.selection.edits.len());
+                let mean = |v: &[(Edit, f64)]| v.iter().map(|p| p.1).sum::<f64>() / v.len() as f64;
+                let d = mean(&y.per_edit_detection);
+                assert!((0.0..=1.0).contains(&d), "{d}");
+                let want = 0.5 * mean(&y.per_edit) + 0.5 * d;
+                assert!((y.criterion.unwrap() - want).abs() < 1e-12, "{y:?}");
+                detected.push(d);
+            }
+        }
+        // The synthetic edits are not all missed at a 1 % threshold: the term says something.
+        assert!(detected.iter().any(|&d| d > 0.0), "{detected:?}");
+        // The CSV gains the term's columns only when it was measured.
+        let edits = &cfg.selection.edits;
+        let header =
+            |r: &[SelectionRecord]| selection_csv(r, edits).lines().next().unwrap().to_string();
+        assert!(!header(&off).contains("edit_detection"));
+        let h = header(&on);
+        assert!(
+            h.contains("detection_mix_0.2") && h.ends_with("edit_auc,edit_detection,chosen,error"),
+            "{h}"
+        );
+        // A written configuration at the defaults does not name the term (resume keys hold).
+        let text = toml::to_string(&PipelineConfig::quick().selection).unwrap();
+        assert!(!text.contains("operating_point"), "{text}");
     }
 }
