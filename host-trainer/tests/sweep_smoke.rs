@@ -137,7 +137,11 @@ fn a_sweep_over_a_tiny_run_writes_its_table_and_figures() {
                     .as_array()
                     .unwrap()
                     .iter()
-                    .find(|e| e["method"] == r["method"] && e["target_episode_far"] == d[0])
+                    .find(|e| {
+                        e["method"] == r["method"]
+                            && e["target_episode_far"] == d[0]
+                            && e["shape"] == "constant"
+                    })
                     .expect("the run's operating point");
                 assert_eq!(d[1], run_e[run_key], "{} {key}", r["method"]);
             }

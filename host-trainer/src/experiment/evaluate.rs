@@ -43,7 +43,10 @@ mod alarm_study;
 mod artifacts;
 
 use alarm_study::{alarms, episode_operating_points};
-pub use alarm_study::{detect, per_step_thresholds, AlarmEntry, EpisodeAlarmEntry, EPISODE_FAR};
+pub use alarm_study::{
+    detect, per_step_thresholds, phase_thresholds, AlarmEntry, EpisodeAlarmEntry, PhaseThresholds,
+    ThresholdShape, EPISODE_FAR,
+};
 use artifacts::avril_artifacts;
 pub use artifacts::{AvrilArtifacts, RewardTrace};
 

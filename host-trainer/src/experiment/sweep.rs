@@ -36,7 +36,7 @@ use sim_host::{FaultKind, Task};
 
 use super::config::PipelineConfig;
 use super::error::ExperimentError;
-use super::evaluate::{assess, Method, MethodScores, TaskData};
+use super::evaluate::{assess, Method, MethodScores, TaskData, ThresholdShape};
 use super::run::{collect_config, create_dir, load_normal, mismatch, write, Fits, Outcome};
 use super::tables::Stats;
 use crate::collect::{collect_faulty, to_episode_set, CollectConfig};
@@ -392,11 +392,13 @@ fn point_entries(
             detected_at_episode_far: r
                 .episode_alarm
                 .iter()
+                .filter(|e| e.shape == ThresholdShape::Constant)
                 .map(|e| (e.target_episode_far, e.detected_within_horizon))
                 .collect(),
             failed_detected_at_episode_far: r
                 .episode_alarm
                 .iter()
+                .filter(|e| e.shape == ThresholdShape::Constant)
                 .map(|e| (e.target_episode_far, e.failed_detected_within_horizon))
                 .collect(),
         });

@@ -7,7 +7,9 @@ use std::fmt::Write as _;
 use serde::{Deserialize, Serialize};
 use sim_host::{FaultKind, Task};
 
-use super::evaluate::{AlarmEntry, AucEntry, EpisodeAlarmEntry, Method, EPISODE_FAR};
+use super::evaluate::{
+    AlarmEntry, AucEntry, EpisodeAlarmEntry, Method, ThresholdShape, EPISODE_FAR,
+};
 use crate::stats;
 
 mod csv_files;
@@ -146,11 +148,47 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
         .collect();
     let mut s = String::new();
     let mean = stats::mean::<f64>;
-    for far in EPISODE_FAR {
+    let points = ThresholdShape::ALL
+        .into_iter()
+        .flat_map(|shape| EPISODE_FAR.map(|far| (shape, far)));
+    let rounds = |shape: ThresholdShape| {
+        let mut r: Vec<usize> = (entries.iter().filter(|e| e.shape == shape))
+            .map(|e| e.round)
+            .collect();
+        r.sort_unstable();
+        r.dedup();
+        r
+    };
+    let all_rounds = rounds(ThresholdShape::Constant);
+    for (shape, far) in points {
+        let measured = rounds(shape);
+        if measured.is_empty() {
+            continue;
+        }
+        // A run resumed across the analysis's arrival holds it for some rounds only; a mean
+        // over those would read as one over all.
+        if shape != ThresholdShape::Constant && measured != all_rounds {
+            if far != EPISODE_FAR[0] {
+                continue;
+            }
+            let _ = writeln!(
+                s,
+                "\n{} per-episode thresholds measured in {} of {} rounds (rounds written \
+                 before it existed lack it): not tabulated",
+                shape.name(),
+                measured.len(),
+                all_rounds.len()
+            );
+            continue;
+        }
+        let how = match shape {
+            ThresholdShape::Constant => "",
+            ThresholdShape::Phase => ", thresholds per phase (an analysis: no blob holds them)",
+        };
         let _ = writeln!(
             s,
             "\ndetected within {horizon} steps at a per-episode false-alarm rate of {:.0} % \
-             (realised on held-out normal episodes) median delay, mean over rounds",
+             (realised on held-out normal episodes) median delay, mean over rounds{how}",
             far * 100.0
         );
         let _ = write!(s, "{:<6} {:<18}", "task", "fault");
@@ -173,6 +211,7 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
                             e.task == t
                                 && e.fault == f
                                 && e.method == m
+                                && e.shape == shape
                                 && e.target_episode_far == far
                         })
                         .collect();
@@ -348,5 +387,44 @@ mod tests {
         assert!((s.std - (5.0f64 / 3.0).sqrt()).abs() < 1e-12);
         assert_eq!(Stats::of(&[0.7]).unwrap().std, 0.0);
         assert!(Stats::of(&[]).is_none());
+    }
+
+    #[test]
+    fn phase_points_are_tabulated_only_when_every_round_has_them() {
+        let entry = |round, shape, far| EpisodeAlarmEntry {
+            shape,
+            round,
+            task: "door".into(),
+            method: Method::Knn,
+            fault: FaultKind::StuckAtZero,
+            target_episode_far: far,
+            threshold: 0.0,
+            realised_episode_far: 0.0,
+            detected_within_horizon: 0.5,
+            early_alarm: 0.0,
+            median_delay: Some(1.0),
+            n: 4,
+            failed_n: 0,
+            failed_detected_within_horizon: None,
+        };
+        let mut entries: Vec<EpisodeAlarmEntry> = (0..2)
+            .flat_map(|r| EPISODE_FAR.map(|far| entry(r, ThresholdShape::Constant, far)))
+            .collect();
+        entries.extend(EPISODE_FAR.map(|far| entry(1, ThresholdShape::Phase, far)));
+        let partial = episode_alarm_table(&entries, 3);
+        assert_eq!(
+            partial.matches("detected within 3 steps").count(),
+            2,
+            "{partial}"
+        );
+        assert_eq!(
+            partial.matches("measured in 1 of 2 rounds").count(),
+            1,
+            "{partial}"
+        );
+        entries.extend(EPISODE_FAR.map(|far| entry(0, ThresholdShape::Phase, far)));
+        let full = episode_alarm_table(&entries, 3);
+        assert_eq!(full.matches("thresholds per phase").count(), 2, "{full}");
+        assert!(!full.contains("not tabulated"), "{full}");
     }
 }

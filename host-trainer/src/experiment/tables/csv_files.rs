@@ -187,9 +187,11 @@ struct EpisodeAlarmCsvRow<'a> {
     median_delay: Option<Plain<f64>>,
     failed_n: usize,
     failed_detected_within_horizon: Option<Plain<f64>>,
+    shape: &'static str,
 }
 
-/// Every round's per-episode operating points as CSV.
+/// Every round's per-episode operating points as CSV (`shape`: `constant`, the blob's one θ,
+/// or `phase`, θ per window-end step; `threshold` is then θ_z).
 pub fn episode_alarm_csv(entries: &[EpisodeAlarmEntry]) -> String {
     let header = [
         "round",
@@ -205,6 +207,7 @@ pub fn episode_alarm_csv(entries: &[EpisodeAlarmEntry]) -> String {
         "median_delay",
         "failed_n",
         "failed_detected_within_horizon",
+        "shape",
     ];
     let rows = entries.iter().map(|e| EpisodeAlarmCsvRow {
         round: e.round,
@@ -220,6 +223,7 @@ pub fn episode_alarm_csv(entries: &[EpisodeAlarmEntry]) -> String {
         median_delay: e.median_delay.map(Plain),
         failed_n: e.failed_n,
         failed_detected_within_horizon: e.failed_detected_within_horizon.map(Plain),
+        shape: e.shape.name(),
     });
     csv_text::to_string(header, rows)
 }
