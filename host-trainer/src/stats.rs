@@ -40,6 +40,18 @@ macro_rules! real {
 real!(f64);
 real!(f32);
 
+/// The median of `v`, sorting it in place (`total_cmp`); the mean of the middle two for an
+/// even count, `None` for an empty slice.
+pub fn median(v: &mut [f64]) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    match v.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(v[m]),
+        _ => Some((v[m - 1] + v[m]) / 2.0),
+    }
+}
+
 /// Σx / n; the divisor is at least 1, so an empty slice has mean 0 (as Σ of nothing).
 pub fn mean<T: Real>(v: &[T]) -> T {
     v.iter().copied().sum::<T>() / T::count(v.len().max(1))
@@ -149,6 +161,14 @@ impl ColumnMoments {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn median_by_hand() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), Some(2.5));
+        assert_eq!(median(&mut [-0.0, 0.0]), Some(0.0));
+        assert_eq!(median(&mut []), None);
+    }
 
     #[test]
     fn divisors_are_the_names() {

@@ -40,12 +40,7 @@ impl Stats {
         }
         let n = v.len();
         let mut s = v.to_vec();
-        s.sort_by(f64::total_cmp);
-        let median = if n % 2 == 1 {
-            s[n / 2]
-        } else {
-            0.5 * (s[n / 2 - 1] + s[n / 2])
-        };
+        let median = stats::median(&mut s)?;
         Some(Stats {
             n,
             mean: stats::mean(v),

@@ -12,6 +12,7 @@ use crate::alarm::{calibrate_threshold, Detection};
 use crate::experiment::config::PipelineConfig;
 use crate::export::ThresholdPolicy;
 use crate::metrics::{window_scores, MetricError};
+use crate::stats;
 
 /// The alarm study of one round × task × method × fault kind × joint group.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -168,15 +169,7 @@ pub(super) fn episode_operating_points(
                 .filter_map(|d| d.delay)
                 .collect();
             let mut delays: Vec<f64> = detected.iter().map(|&d| d as f64).collect();
-            delays.sort_by(f64::total_cmp);
-            let median = (!delays.is_empty()).then(|| {
-                let m = delays.len() / 2;
-                if delays.len() % 2 == 1 {
-                    delays[m]
-                } else {
-                    (delays[m - 1] + delays[m]) / 2.0
-                }
-            });
+            let median = stats::median(&mut delays);
             out.push(EpisodeAlarmEntry {
                 shape,
                 round,
@@ -236,17 +229,6 @@ impl PhaseThresholds {
     }
 }
 
-/// The median of `v` (sorted in place; `v` not empty).
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let m = v.len() / 2;
-    if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        (v[m - 1] + v[m]) / 2.0
-    }
-}
-
 /// [`PhaseThresholds`] from the validation normal episodes' per-step scores.
 pub fn phase_thresholds(
     val: &[Vec<f64>],
@@ -261,14 +243,15 @@ pub fn phase_thresholds(
     let stats: Vec<(f64, f64)> = (0..n)
         .map(|i| {
             let (lo, hi) = (i.saturating_sub(PHASE_HALF_WIDTH), i + PHASE_HALF_WIDTH);
-            // Never empty: the longest episode has a window at i.
+            // Never empty: the longest episode has a window at i (the 0 is never read).
             let mut at: Vec<f64> = (online.iter())
                 .flat_map(|w| w.iter().take(hi + 1).skip(lo))
                 .copied()
                 .collect();
-            let m = median(&mut at);
+            let m = stats::median(&mut at).unwrap_or(0.0);
             let mut dev: Vec<f64> = at.iter().map(|v| (v - m).abs()).collect();
-            (m, (1.4826 * median(&mut dev)).max(1e-12))
+            let mad = stats::median(&mut dev).unwrap_or(0.0);
+            (m, (1.4826 * mad).max(1e-12))
         })
         .collect();
     let minima: Vec<f64> = online
