@@ -31,7 +31,9 @@
 //!   and the per-column moments the standardisers fit;
 //! - [`pendulum`]: Gymnasium Pendulum-v1 dynamics, the known problem SAC is checked on;
 //! - [`synthetic`]: simulator-free episodes (a phase-driven maneuver with drifting faults) for
-//!   tests and smoke runs.
+//!   tests and smoke runs;
+//! - [`visibility`]: how much a fault changes the detector's view within the horizon, against
+//!   the same episode replayed without it (an analysis of the benchmark, never a choice).
 
 pub mod alarm;
 pub mod avril;
@@ -51,3 +53,4 @@ pub mod pendulum;
 pub mod sac;
 pub mod stats;
 pub mod synthetic;
+pub mod visibility;

@@ -42,6 +42,10 @@ enum Command {
     /// Re-lay detector blobs of format 3 as this build's format 4, in place (deterministic;
     /// the encoder computes the same bits from either).
     UpgradeBlob(cmd::upgrade::UpgradeArgs),
+    /// How much each fault of a collection changes what the detector sees within the 3-step
+    /// horizon, against the same episode replayed without it; with a pipeline run, each
+    /// method's detection rate by that visibility.
+    Visibility(cmd::visibility::VisibilityArgs),
 }
 
 /// mimalloc instead of glibc's malloc: candle allocates a fresh buffer for every op's output,
@@ -70,6 +74,7 @@ fn main() {
         Command::Export(a) => cmd::export::run(a),
         Command::QuantReport(a) => cmd::export::run_quant_report(a),
         Command::UpgradeBlob(a) => cmd::upgrade::run(a),
+        Command::Visibility(a) => cmd::visibility::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -7,6 +7,7 @@ pub mod record;
 pub mod sac;
 pub mod sweep;
 pub mod upgrade;
+pub mod visibility;
 
 use host_trainer::error::ArgError;
 /// A count that must be at least 1 (rounds, episodes, threads): sim-host's parser.

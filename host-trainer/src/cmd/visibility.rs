@@ -1,0 +1,367 @@
+//! `host-trainer visibility`: how much each fault of a collection changes what the detector
+//! sees within the paper's 3-step horizon, against the same episode without it
+//! ([`host_trainer::visibility`]), and, given a pipeline run on that collection, each method's
+//! detection rate by how visible the fault was.
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use host_trainer::collect::{default_threads, set_path};
+use host_trainer::csv_text::{self, Shortest};
+use host_trainer::dataset::read_episodes;
+use host_trainer::visibility::detection::{by_bucket, read_outcomes, BucketRate, N_BUCKETS};
+use host_trainer::visibility::{
+    bucket_label, normal_scales, replay_set, summarise, EpisodeVisibility, KindSummary,
+    BUCKET_EDGES, LAGS,
+};
+use serde::Serialize;
+use sim_host::{FaultKind, Task};
+
+/// Arguments of `visibility`.
+#[derive(Args)]
+pub struct VisibilityArgs {
+    /// Collection folder (`<task>_<set>.safetensors`, what `collect` and `pipeline` write).
+    #[arg(long)]
+    data: PathBuf,
+    /// Task(s) (default: both).
+    #[arg(long, value_enum, num_args = 1..)]
+    task: Vec<Task>,
+    /// Fault kind(s) (default: every kind with a set in the folder).
+    #[arg(long, value_parser = sim_host::cli::FaultKindParser, num_args = 1..)]
+    fault: Vec<FaultKind>,
+    /// Folder of the shipped policies (the controller the sets name).
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// A pipeline run folder on the same collection: adds each method's detection rate by
+    /// visibility (its `episode_alarm.csv` and `windows/`; the final measurement).
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// Per-episode false-alarm rate whose constant threshold the detections use.
+    #[arg(long, default_value_t = 0.01, value_parser = super::rate)]
+    rate: f64,
+    /// Output folder.
+    #[arg(long, default_value = "runs/visibility")]
+    out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_parser = super::at_least_one)]
+    threads: Option<usize>,
+    /// Print the summary as one JSON line on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Serialize)]
+struct VisibilityCsvRow<'a> {
+    task: &'a str,
+    fault: &'a str,
+    seed: u64,
+    joints: &'a str,
+    injection_step: usize,
+    reproduced: bool,
+    success: bool,
+    v_h: Shortest,
+    v1: Shortest,
+    v2: Shortest,
+    v3: Shortest,
+    v4: Shortest,
+    v5: Shortest,
+    dim1: usize,
+    dim2: usize,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    data: String,
+    run: Option<String>,
+    rate: f64,
+    summaries: &'a [KindSummary],
+    detection: &'a [BucketRate],
+}
+
+/// Runs `visibility`.
+pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
+    let tasks = if a.task.is_empty() {
+        Task::ALL.to_vec()
+    } else {
+        a.task.clone()
+    };
+    let threads = a.threads.unwrap_or_else(default_threads);
+    let mut rows: Vec<EpisodeVisibility> = Vec::new();
+    for task in tasks {
+        let normal_path = set_path(&a.data, task, None);
+        let normal = read_episodes(&normal_path)
+            .with_context(|| format!("the normal set {}", normal_path.display()))?;
+        let scales = normal_scales(&normal.episodes());
+        anyhow::ensure!(
+            !normal.records.is_empty(),
+            "{}: no episode",
+            normal_path.display()
+        );
+        let kinds: Vec<FaultKind> = if a.fault.is_empty() {
+            FaultKind::ALL
+                .into_iter()
+                .filter(|k| set_path(&a.data, task, Some(*k)).exists())
+                .collect()
+        } else {
+            a.fault.clone()
+        };
+        for kind in kinds {
+            let path = set_path(&a.data, task, Some(kind));
+            let set = read_episodes(&path).with_context(|| format!("{}", path.display()))?;
+            let pb = progress::bar(
+                set.records.len() as u64,
+                format!("{} {}", task.name(), kind.name()),
+                "episodes",
+                !a.json,
+            );
+            let tick = || pb.inc(1);
+            let got = replay_set(task, &set, &scales, &a.models, threads, &tick)
+                .with_context(|| format!("replaying {}", path.display()))?;
+            pb.finish_and_clear();
+            rows.extend(got);
+        }
+    }
+    let summaries = summarise(&rows);
+    let detection = match &a.run {
+        None => Vec::new(),
+        Some(run) => {
+            let (window, horizon) = run_window(run)?;
+            let outcomes = read_outcomes(run, a.rate, window, horizon)?;
+            by_bucket(&rows, &outcomes)
+        }
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("{}", a.out.display()))?;
+    let write = |name: &str, text: String| -> anyhow::Result<()> {
+        let p = a.out.join(name);
+        std::fs::write(&p, text).with_context(|| format!("{}", p.display()))
+    };
+    write("visibility.csv", visibility_csv(&rows))?;
+    if !detection.is_empty() {
+        let header = ["task", "fault", "method", "bucket", "episodes", "detected"];
+        write(
+            "visibility_detection.csv",
+            csv_text::to_string(header, &detection),
+        )?;
+        for (name, svg) in figures(&detection) {
+            write(&name, svg)?;
+        }
+    }
+    let text = summary_text(&summaries, &detection, a.rate);
+    write("summary.txt", text.clone())?;
+    if a.json {
+        let report = Report {
+            data: a.data.display().to_string(),
+            run: a.run.as_ref().map(|r| r.display().to_string()),
+            rate: a.rate,
+            summaries: &summaries,
+            detection: &detection,
+        };
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print!("{text}");
+        println!("written to {}", a.out.display());
+    }
+    Ok(())
+}
+
+/// The run's window and alarm horizon (`[protocol] window`, `[alarm] horizon`; 3 and 3 when
+/// the config leaves them out).
+fn run_window(run: &std::path::Path) -> anyhow::Result<(usize, usize)> {
+    let path = run.join("config.toml");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("{}", path.display()))?;
+    let v: toml::Value = toml::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let get = |table: &str, key: &str| {
+        v.get(table)
+            .and_then(|t| t.get(key))
+            .and_then(toml::Value::as_integer)
+            .and_then(|n| usize::try_from(n).ok())
+            .unwrap_or(3)
+    };
+    Ok((get("protocol", "window"), get("alarm", "horizon")))
+}
+
+fn visibility_csv(rows: &[EpisodeVisibility]) -> String {
+    let header = [
+        "task",
+        "fault",
+        "seed",
+        "joints",
+        "injection_step",
+        "reproduced",
+        "success",
+        "v_h",
+        "v1",
+        "v2",
+        "v3",
+        "v4",
+        "v5",
+        "dim1",
+        "dim2",
+    ];
+    let out: Vec<VisibilityCsvRow> = rows
+        .iter()
+        .map(|r| VisibilityCsvRow {
+            task: r.task,
+            fault: r.fault,
+            seed: r.seed,
+            joints: &r.joints,
+            injection_step: r.injection_step,
+            reproduced: r.reproduced,
+            success: r.success,
+            v_h: Shortest(r.horizon()),
+            v1: Shortest(r.lags[0]),
+            v2: Shortest(r.lags[1]),
+            v3: Shortest(r.lags[2]),
+            v4: Shortest(r.lags[3]),
+            v5: Shortest(r.lags[4]),
+            dim1: r.dims[0],
+            dim2: r.dims[1],
+        })
+        .collect();
+    csv_text::to_string(header, out)
+}
+
+fn fmt_q(q: Option<f64>) -> String {
+    q.map_or_else(|| "-".into(), |v| format!("{v:.3}"))
+}
+
+fn summary_text(summaries: &[KindSummary], detection: &[BucketRate], rate: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "Fault visibility: v_k = max_i |x_fault[t0+k]_i - x_none[t0+k]_i| / s_i (s_i: the normal \
+         set's spread), v_h = max(v1, v2), what a 3-step horizon can see ({LAGS} lags kept)."
+    );
+    let _ = writeln!(
+        s,
+        "{:<6} {:<20} {:>4} {:>6}  {:>23}  {:>23}  {:>23}  share of v_h below {:?}",
+        "task",
+        "fault",
+        "n",
+        "repro",
+        "v1 q10/q50/q90",
+        "v2 q10/q50/q90",
+        "v3 q10/q50/q90",
+        BUCKET_EDGES
+    );
+    for k in summaries {
+        let q = |i: usize| {
+            format!(
+                "{}/{}/{}",
+                fmt_q(k.quantiles[i][0]),
+                fmt_q(k.quantiles[i][1]),
+                fmt_q(k.quantiles[i][2])
+            )
+        };
+        let shares: Vec<String> = k.share_below.iter().map(|v| format!("{v:.2}")).collect();
+        let _ = writeln!(
+            s,
+            "{:<6} {:<20} {:>4} {:>6}  {:>23}  {:>23}  {:>23}  {}",
+            k.task,
+            k.fault,
+            k.n,
+            k.reproduced,
+            q(0),
+            q(1),
+            q(2),
+            shares.join(" ")
+        );
+    }
+    if !detection.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nDetected within the horizon at the run's constant {rate} per-episode threshold, \
+             by v_h bucket (episodes in the bucket; rate over rounds):"
+        );
+        let mut keys: Vec<(&str, &str, &str)> = detection
+            .iter()
+            .map(|d| (d.task.as_str(), d.fault.as_str(), d.method.as_str()))
+            .collect();
+        keys.dedup();
+        let header: Vec<String> = (0..N_BUCKETS).map(bucket_label).collect();
+        let _ = writeln!(
+            s,
+            "{:<6} {:<20} {:<18} {}",
+            "task",
+            "fault",
+            "method",
+            header
+                .iter()
+                .map(|h| format!("{h:>16}"))
+                .collect::<String>()
+        );
+        for (task, fault, method) in keys {
+            let cells: String = header
+                .iter()
+                .map(|h| {
+                    detection
+                        .iter()
+                        .find(|d| {
+                            d.task == task
+                                && d.fault == fault
+                                && d.method == method
+                                && d.bucket == *h
+                        })
+                        .map_or_else(
+                            || format!("{:>16}", "-"),
+                            |d| format!("{:>16}", format!("{:.2} ({})", d.detected, d.episodes)),
+                        )
+                })
+                .collect();
+            let _ = writeln!(s, "{task:<6} {fault:<20} {method:<18} {cells}");
+        }
+    }
+    s
+}
+
+/// One SVG per task × kind: each method's detection rate against the v_h bucket.
+fn figures(detection: &[BucketRate]) -> Vec<(String, String)> {
+    let mut pairs: Vec<(&str, &str)> = detection
+        .iter()
+        .map(|d| (d.task.as_str(), d.fault.as_str()))
+        .collect();
+    pairs.dedup();
+    pairs
+        .into_iter()
+        .map(|(task, fault)| {
+            let mut methods: Vec<&str> = detection
+                .iter()
+                .filter(|d| d.task == task && d.fault == fault)
+                .map(|d| d.method.as_str())
+                .collect();
+            methods.dedup();
+            let values: Vec<Vec<f64>> = methods
+                .iter()
+                .map(|m| {
+                    (0..N_BUCKETS)
+                        .map(|b| {
+                            let label = bucket_label(b);
+                            detection
+                                .iter()
+                                .find(|d| {
+                                    d.task == task
+                                        && d.fault == fault
+                                        && d.method == *m
+                                        && d.bucket == label
+                                })
+                                .map_or(f64::NAN, |d| d.detected)
+                        })
+                        .collect()
+                })
+                .collect();
+            let series: Vec<plotting::Series> = methods
+                .iter()
+                .zip(&values)
+                .map(|(name, values)| plotting::Series { name, values })
+                .collect();
+            let svg = plotting::line_plot_svg(
+                &format!("{task} {fault}: detected within 3 steps by visibility"),
+                "v_h bucket: 0 = [0, 0.1), 1 = [0.1, 0.25), 2 = [0.25, 0.5), 3 = [0.5, 1), 4 = [1, inf)",
+                "share detected",
+                &series,
+            );
+            (format!("visibility_{task}_{fault}.svg"), svg)
+        })
+        .collect()
+}
