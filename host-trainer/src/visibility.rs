@@ -11,7 +11,10 @@
 //!
 //! Visibility at lag k: `v_k = maxᵢ |x_fault[t₀ + k]ᵢ − x_none[t₀ + k]ᵢ| / sᵢ`, with sᵢ the
 //! standard deviation of dimension i over every step of the task's **normal** set; `v_h =
-//! max(v₁, v₂)` is what the horizon shows. An analysis of the benchmark: nothing here feeds
+//! max(v₁, v₂)` is what the horizon shows. The same is measured on the acceleration state
+//! (o_t, o_t − o_{t−1}, its second difference: what the selected methods read), each of its 57
+//! values scaled by its own normal spread: a frozen sensor frame barely moves o_t but zeroes
+//! its differences. An analysis of the benchmark: nothing here feeds
 //! selection, thresholds or what ships. [`detection`] joins it with a pipeline run's detections
 //! (the final measurement).
 
@@ -25,8 +28,9 @@ use sim_host::dataset::EpisodeRecord;
 use sim_host::{Env, Task};
 
 use crate::collect::{make_controller, run_one, thread_pool, ControllerKind};
-use crate::dataset::{Episode, EpisodeSet, OBS_DIM};
+use crate::dataset::{Episode, EpisodeSet};
 use crate::error::{CollectError, ControllerError};
+use crate::method::StateKind;
 use crate::stats::ColumnMoments;
 
 /// Lags after injection reported (v₁ … v₅).
@@ -71,19 +75,85 @@ pub struct EpisodeVisibility {
     pub reproduced: bool,
     /// Whether the recorded episode ended in task success.
     pub success: bool,
-    /// v₁ … v₅ (NaN past the episode's end).
+    /// v₁ … v₅ on the observation o_t (NaN past the episode's end).
     pub lags: [f64; LAGS],
     /// The dimension that attains each v_k (0-based).
     pub dims: [usize; LAGS],
+    /// v₁ … v₅ on the acceleration state.
+    pub state_lags: [f64; LAGS],
+    /// The state dimension that attains each (0-based; 19 + i is o_t − o_{t−1}'s i).
+    pub state_dims: [usize; LAGS],
+}
+
+/// Which view a visibility is measured on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Measure {
+    /// The 19-value observation o_t.
+    Observation,
+    /// The acceleration state (o_t and its first and second differences).
+    State,
+}
+
+impl Measure {
+    /// Both, in report order.
+    pub const ALL: [Measure; 2] = [Measure::Observation, Measure::State];
+
+    /// The name in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Measure::Observation => "observation",
+            Measure::State => "state",
+        }
+    }
+
+    /// The detector input it measures.
+    pub fn state_kind(self) -> StateKind {
+        match self {
+            Measure::Observation => StateKind::Observation,
+            Measure::State => StateKind::ObservationDelta2,
+        }
+    }
+}
+
+/// The normal set's per-dimension spread of both views.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scales {
+    /// Of o_t (19 values).
+    pub observation: Vec<f64>,
+    /// Of the acceleration state (57 values).
+    pub state: Vec<f64>,
+}
+
+impl Scales {
+    /// The spreads of `normal`'s episodes, every step.
+    pub fn of(normal: &[Episode]) -> Self {
+        Self {
+            observation: normal_scales(normal, Measure::Observation.state_kind()),
+            state: normal_scales(normal, Measure::State.state_kind()),
+        }
+    }
+}
+
+fn horizon_of(lags: &[f64; LAGS]) -> f64 {
+    lags[..HORIZON_LAGS]
+        .iter()
+        .copied()
+        .fold(0.0, |m, v| if v > m || v.is_nan() { v } else { m })
 }
 
 impl EpisodeVisibility {
-    /// v_h = max(v₁, v₂): what the 3-step horizon can see.
+    /// v_h = max(v₁, v₂) on o_t: what the 3-step horizon can see.
     pub fn horizon(&self) -> f64 {
-        self.lags[..HORIZON_LAGS]
-            .iter()
-            .copied()
-            .fold(0.0, |m, v| if v > m || v.is_nan() { v } else { m })
+        horizon_of(&self.lags)
+    }
+
+    /// v_h on the measure's view.
+    pub fn horizon_on(&self, m: Measure) -> f64 {
+        match m {
+            Measure::Observation => horizon_of(&self.lags),
+            Measure::State => horizon_of(&self.state_lags),
+        }
     }
 }
 
@@ -104,10 +174,10 @@ pub fn bucket_label(b: usize) -> String {
     }
 }
 
-/// Population standard deviation of each observation dimension over every step of the
-/// normal episodes' detector view.
-pub fn normal_scales(normal: &[Episode]) -> Vec<f64> {
-    let m = ColumnMoments::from_rows(normal.iter().flat_map(|e| e.exo.iter()));
+/// Population standard deviation of each dimension of `kind`'s state over every step of the
+/// normal episodes.
+pub fn normal_scales(normal: &[Episode], kind: StateKind) -> Vec<f64> {
+    let m = ColumnMoments::from_rows(normal.iter().flat_map(|e| kind.states(e)));
     m.population_variances()
         .into_iter()
         .map(f64::sqrt)
@@ -117,9 +187,9 @@ pub fn normal_scales(normal: &[Episode]) -> Vec<f64> {
 /// v_k and its dimension for k = 1 … [`LAGS`]: the largest scaled difference between the two
 /// views at step t₀ + k. A dimension of zero spread counts as infinitely visible when it
 /// differs and not at all when it does not.
-pub fn lag_visibility(
-    fault: &[[f32; OBS_DIM]],
-    none: &[[f32; OBS_DIM]],
+pub fn lag_visibility<R: AsRef<[f32]>>(
+    fault: &[R],
+    none: &[R],
     t0: usize,
     scales: &[f64],
 ) -> ([f64; LAGS], [usize; LAGS]) {
@@ -130,7 +200,7 @@ pub fn lag_visibility(
             break;
         };
         let mut best = (0.0, 0);
-        for (i, ((x, y), s)) in a.iter().zip(b).zip(scales).enumerate() {
+        for (i, ((x, y), s)) in a.as_ref().iter().zip(b.as_ref()).zip(scales).enumerate() {
             let d = (f64::from(*x) - f64::from(*y)).abs();
             let scaled = if *s > 0.0 {
                 d / s
@@ -162,7 +232,7 @@ pub fn set_controller(set: &EpisodeSet) -> Result<ControllerKind, VisibilityErro
 pub fn replay_set(
     task: Task,
     faulty: &EpisodeSet,
-    scales: &[f64],
+    scales: &Scales,
     models_dir: &Path,
     threads: usize,
     tick: &(dyn Fn() + Sync),
@@ -200,14 +270,21 @@ pub fn visibility_of(
     rec: &EpisodeRecord,
     again: &EpisodeRecord,
     none: &EpisodeRecord,
-    scales: &[f64],
+    scales: &Scales,
 ) -> EpisodeVisibility {
     let recorded = Episode::from_record(rec);
     let replayed = Episode::from_record(again);
     let counterfactual = Episode::from_record(none);
     let fault = rec.fault.as_ref();
     let t0 = fault.map_or(0, |f| f.start_step);
-    let (lags, dims) = lag_visibility(&recorded.exo, &counterfactual.exo, t0, scales);
+    let (lags, dims) = lag_visibility(&recorded.exo, &counterfactual.exo, t0, &scales.observation);
+    let kind = Measure::State.state_kind();
+    let (state_lags, state_dims) = lag_visibility(
+        &kind.states(&recorded),
+        &kind.states(&counterfactual),
+        t0,
+        &scales.state,
+    );
     EpisodeVisibility {
         task: task.name(),
         fault: fault.map_or("normal", |f| f.kind.name()),
@@ -224,6 +301,8 @@ pub fn visibility_of(
         success: recorded.success,
         lags,
         dims,
+        state_lags,
+        state_dims,
     }
 }
 
@@ -260,6 +339,25 @@ pub struct KindSummary {
     pub quantiles: [[Option<f64>; 3]; 3],
     /// Share of episodes with v_h below each of [`BUCKET_EDGES`].
     pub share_below: [f64; BUCKET_EDGES.len()],
+    /// The same on the acceleration state.
+    pub state_share_below: [f64; BUCKET_EDGES.len()],
+    /// Episodes that end in task failure.
+    pub failed: usize,
+    /// Of those, the ones with v_h < 1 (no observed value moved by one normal spread).
+    pub failed_below_one: usize,
+    /// The same on the acceleration state.
+    pub state_failed_below_one: usize,
+}
+
+fn share_below(of: &[&EpisodeVisibility], m: Measure) -> [f64; BUCKET_EDGES.len()] {
+    BUCKET_EDGES
+        .map(|e| of.iter().filter(|r| r.horizon_on(m) < e).count() as f64 / of.len().max(1) as f64)
+}
+
+fn failed_below_one(of: &[&EpisodeVisibility], m: Measure) -> usize {
+    of.iter()
+        .filter(|r| !r.success && r.horizon_on(m) < 1.0)
+        .count()
 }
 
 /// Summaries per task × kind, in first-seen order.
@@ -288,9 +386,11 @@ pub fn summarise(rows: &[EpisodeVisibility]) -> Vec<KindSummary> {
                 n,
                 reproduced: of.iter().filter(|r| r.reproduced).count(),
                 quantiles: [q(0), q(1), q(2)],
-                share_below: BUCKET_EDGES.map(|e| {
-                    of.iter().filter(|r| r.horizon() < e).count() as f64 / n.max(1) as f64
-                }),
+                share_below: share_below(&of, Measure::Observation),
+                state_share_below: share_below(&of, Measure::State),
+                failed: of.iter().filter(|r| !r.success).count(),
+                failed_below_one: failed_below_one(&of, Measure::Observation),
+                state_failed_below_one: failed_below_one(&of, Measure::State),
             }
         })
         .collect()
@@ -300,6 +400,7 @@ pub fn summarise(rows: &[EpisodeVisibility]) -> Vec<KindSummary> {
 mod tests {
     use super::*;
     use crate::collect::{collect_faulty, to_episode_set, CollectConfig};
+    use crate::dataset::OBS_DIM;
     use sim_host::FaultKind;
 
     #[test]
@@ -315,7 +416,10 @@ mod tests {
             &cfg,
             &collect_faulty(&cfg, FaultKind::StuckAtConstant).unwrap(),
         );
-        let scales = vec![1.0; OBS_DIM];
+        let scales = Scales {
+            observation: vec![1.0; OBS_DIM],
+            state: vec![1.0; 3 * OBS_DIM],
+        };
         let rows = replay_set(Task::Door, &set, &scales, Path::new("models"), 2, &|| {}).unwrap();
         assert_eq!(rows.len(), 3);
         for (r, rec) in rows.iter().zip(&set.records) {
@@ -324,6 +428,10 @@ mod tests {
             assert_eq!(r.fault, "stuck_at_constant");
             // A random constant torque on 1-3 joints moves the arm within two steps.
             assert!(r.horizon() > 0.0, "seed {}: {:?}", r.seed, r.lags);
+            // o[t0 + 1] differs, so its first difference does too: the state sees at least as
+            // much at unit scales (it holds o_t itself).
+            assert!(r.state_lags[0] >= r.lags[0]);
+            assert!(r.horizon_on(Measure::State).is_finite());
         }
         // A record whose replay differs is flagged, not hidden.
         let mut tampered = set.records[0].clone();
@@ -404,12 +512,22 @@ mod tests {
             success: false,
             lags: [0.2, 0.7, 9.0, 9.0, 9.0],
             dims: [0; LAGS],
+            state_lags: [3.0, 0.1, 0.0, 0.0, 0.0],
+            state_dims: [0; LAGS],
         };
+        assert_eq!(e.horizon_on(Measure::State), 3.0);
         assert_eq!(e.horizon(), 0.7);
         e.lags[1] = f64::NAN;
         assert!(e.horizon().is_nan());
-        let s = summarise(&[e]);
+        let s = summarise(std::slice::from_ref(&e));
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].share_below, [0.0, 0.0, 0.0, 0.0]);
+        assert_eq!((s[0].failed, s[0].failed_below_one), (1, 0));
+        // A NaN horizon counts as below nothing; v_h = 0.5 is below 1 only (edges are open).
+        e.lags = [0.05, 0.5, 0.0, 0.0, 0.0];
+        let s2 = summarise(&[e]);
+        assert_eq!(s2[0].share_below, [0.0, 0.0, 0.0, 1.0]);
+        assert_eq!((s2[0].failed, s2[0].failed_below_one), (1, 1));
+        assert_eq!(s2[0].state_failed_below_one, 0);
     }
 }

@@ -12,7 +12,7 @@ use host_trainer::csv_text::{self, Shortest};
 use host_trainer::dataset::read_episodes;
 use host_trainer::visibility::detection::{by_bucket, read_outcomes, BucketRate, N_BUCKETS};
 use host_trainer::visibility::{
-    bucket_label, normal_scales, replay_set, summarise, EpisodeVisibility, KindSummary,
+    bucket_label, replay_set, summarise, EpisodeVisibility, KindSummary, Measure, Scales,
     BUCKET_EDGES, LAGS,
 };
 use serde::Serialize;
@@ -68,6 +68,12 @@ struct VisibilityCsvRow<'a> {
     v5: Shortest,
     dim1: usize,
     dim2: usize,
+    state_v_h: Shortest,
+    state_v1: Shortest,
+    state_v2: Shortest,
+    state_v3: Shortest,
+    state_dim1: usize,
+    state_dim2: usize,
 }
 
 #[derive(Serialize)]
@@ -92,7 +98,7 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
         let normal_path = set_path(&a.data, task, None);
         let normal = read_episodes(&normal_path)
             .with_context(|| format!("the normal set {}", normal_path.display()))?;
-        let scales = normal_scales(&normal.episodes());
+        let scales = Scales::of(&normal.episodes());
         anyhow::ensure!(
             !normal.records.is_empty(),
             "{}: no episode",
@@ -128,7 +134,10 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
         Some(run) => {
             let (window, horizon) = run_window(run)?;
             let outcomes = read_outcomes(run, a.rate, window, horizon)?;
-            by_bucket(&rows, &outcomes)
+            Measure::ALL
+                .into_iter()
+                .flat_map(|m| by_bucket(&rows, &outcomes, m))
+                .collect()
         }
     };
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}", a.out.display()))?;
@@ -138,7 +147,9 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
     };
     write("visibility.csv", visibility_csv(&rows))?;
     if !detection.is_empty() {
-        let header = ["task", "fault", "method", "bucket", "episodes", "detected"];
+        let header = [
+            "measure", "task", "fault", "method", "bucket", "episodes", "detected",
+        ];
         write(
             "visibility_detection.csv",
             csv_text::to_string(header, &detection),
@@ -198,6 +209,12 @@ fn visibility_csv(rows: &[EpisodeVisibility]) -> String {
         "v5",
         "dim1",
         "dim2",
+        "state_v_h",
+        "state_v1",
+        "state_v2",
+        "state_v3",
+        "state_dim1",
+        "state_dim2",
     ];
     let out: Vec<VisibilityCsvRow> = rows
         .iter()
@@ -217,6 +234,12 @@ fn visibility_csv(rows: &[EpisodeVisibility]) -> String {
             v5: Shortest(r.lags[4]),
             dim1: r.dims[0],
             dim2: r.dims[1],
+            state_v_h: Shortest(r.horizon_on(Measure::State)),
+            state_v1: Shortest(r.state_lags[0]),
+            state_v2: Shortest(r.state_lags[1]),
+            state_v3: Shortest(r.state_lags[2]),
+            state_dim1: r.state_dims[0],
+            state_dim2: r.state_dims[1],
         })
         .collect();
     csv_text::to_string(header, out)
@@ -226,25 +249,67 @@ fn fmt_q(q: Option<f64>) -> String {
     q.map_or_else(|| "-".into(), |v| format!("{v:.3}"))
 }
 
+/// The detection cell of one measure × task × kind × method × bucket.
+fn cell<'a>(
+    detection: &'a [BucketRate],
+    key: (&str, &str, &str, &str),
+    bucket: &str,
+) -> Option<&'a BucketRate> {
+    detection.iter().find(|d| {
+        (
+            d.measure,
+            d.task.as_str(),
+            d.fault.as_str(),
+            d.method.as_str(),
+        ) == key
+            && d.bucket == bucket
+    })
+}
+
+/// The distinct (measure, task, kind, method) keys of `detection`, in its order.
+fn detection_keys(detection: &[BucketRate]) -> Vec<(&str, &str, &str, &str)> {
+    let mut keys: Vec<(&str, &str, &str, &str)> = detection
+        .iter()
+        .map(|d| {
+            (
+                d.measure,
+                d.task.as_str(),
+                d.fault.as_str(),
+                d.method.as_str(),
+            )
+        })
+        .collect();
+    keys.dedup();
+    keys
+}
+
 fn summary_text(summaries: &[KindSummary], detection: &[BucketRate], rate: f64) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
         "Fault visibility: v_k = max_i |x_fault[t0+k]_i - x_none[t0+k]_i| / s_i (s_i: the normal \
-         set's spread), v_h = max(v1, v2), what a 3-step horizon can see ({LAGS} lags kept)."
+         set's spread), v_h = max(v1, v2), what a 3-step horizon can see ({LAGS} lags kept); on \
+         the observation o_t, and (state) on (o_t, its first and second differences)."
     );
     let _ = writeln!(
         s,
-        "{:<6} {:<20} {:>4} {:>6}  {:>23}  {:>23}  {:>23}  share of v_h below {:?}",
+        "{:<6} {:<20} {:>4} {:>6} {:>24}  {:>23}  {:>23}  {:>23}  share of v_h below {:?}: o_t | state",
         "task",
         "fault",
         "n",
         "repro",
+        "failed (v<1: o_t, state)",
         "v1 q10/q50/q90",
         "v2 q10/q50/q90",
         "v3 q10/q50/q90",
         BUCKET_EDGES
     );
+    let join = |v: &[f64]| {
+        v.iter()
+            .map(|v| format!("{v:.2}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     for k in summaries {
         let q = |i: usize| {
             format!(
@@ -254,97 +319,80 @@ fn summary_text(summaries: &[KindSummary], detection: &[BucketRate], rate: f64) 
                 fmt_q(k.quantiles[i][2])
             )
         };
-        let shares: Vec<String> = k.share_below.iter().map(|v| format!("{v:.2}")).collect();
         let _ = writeln!(
             s,
-            "{:<6} {:<20} {:>4} {:>6}  {:>23}  {:>23}  {:>23}  {}",
+            "{:<6} {:<20} {:>4} {:>6} {:>24}  {:>23}  {:>23}  {:>23}  {} | {}",
             k.task,
             k.fault,
             k.n,
             k.reproduced,
+            format!(
+                "{} ({}, {})",
+                k.failed, k.failed_below_one, k.state_failed_below_one
+            ),
             q(0),
             q(1),
             q(2),
-            shares.join(" ")
+            join(&k.share_below),
+            join(&k.state_share_below)
         );
     }
-    if !detection.is_empty() {
-        let _ = writeln!(
-            s,
-            "\nDetected within the horizon at the run's constant {rate} per-episode threshold, \
-             by v_h bucket (episodes in the bucket; rate over rounds):"
-        );
-        let mut keys: Vec<(&str, &str, &str)> = detection
-            .iter()
-            .map(|d| (d.task.as_str(), d.fault.as_str(), d.method.as_str()))
-            .collect();
-        keys.dedup();
-        let header: Vec<String> = (0..N_BUCKETS).map(bucket_label).collect();
-        let _ = writeln!(
-            s,
-            "{:<6} {:<20} {:<18} {}",
-            "task",
-            "fault",
-            "method",
-            header
-                .iter()
-                .map(|h| format!("{h:>16}"))
-                .collect::<String>()
-        );
-        for (task, fault, method) in keys {
-            let cells: String = header
-                .iter()
-                .map(|h| {
-                    detection
-                        .iter()
-                        .find(|d| {
-                            d.task == task
-                                && d.fault == fault
-                                && d.method == method
-                                && d.bucket == *h
-                        })
-                        .map_or_else(
-                            || format!("{:>16}", "-"),
-                            |d| format!("{:>16}", format!("{:.2} ({})", d.detected, d.episodes)),
-                        )
-                })
-                .collect();
-            let _ = writeln!(s, "{task:<6} {fault:<20} {method:<18} {cells}");
+    let header: Vec<String> = (0..N_BUCKETS).map(bucket_label).collect();
+    let mut last_measure = "";
+    for key in detection_keys(detection) {
+        let (measure, task, fault, method) = key;
+        if measure != last_measure {
+            last_measure = measure;
+            let _ = writeln!(
+                s,
+                "\nDetected within the horizon at the run's constant {rate} per-episode threshold, \
+                 by the bucket of v_h on the {measure} (episodes in the bucket; rate over rounds):"
+            );
+            let _ = writeln!(
+                s,
+                "{:<6} {:<20} {:<18} {}",
+                "task",
+                "fault",
+                "method",
+                header
+                    .iter()
+                    .map(|h| format!("{h:>16}"))
+                    .collect::<String>()
+            );
         }
+        let cells: String = header
+            .iter()
+            .map(|h| {
+                cell(detection, key, h).map_or_else(
+                    || format!("{:>16}", "-"),
+                    |d| format!("{:>16}", format!("{:.2} ({})", d.detected, d.episodes)),
+                )
+            })
+            .collect();
+        let _ = writeln!(s, "{task:<6} {fault:<20} {method:<18} {cells}");
     }
     s
 }
 
-/// One SVG per task × kind: each method's detection rate against the v_h bucket.
+/// One SVG per measure × task × kind: each method's detection rate against the v_h bucket.
 fn figures(detection: &[BucketRate]) -> Vec<(String, String)> {
-    let mut pairs: Vec<(&str, &str)> = detection
-        .iter()
-        .map(|d| (d.task.as_str(), d.fault.as_str()))
-        .collect();
-    pairs.dedup();
-    pairs
+    let keys = detection_keys(detection);
+    let mut panels: Vec<(&str, &str, &str)> = keys.iter().map(|k| (k.0, k.1, k.2)).collect();
+    panels.dedup();
+    panels
         .into_iter()
-        .map(|(task, fault)| {
-            let mut methods: Vec<&str> = detection
+        .map(|(measure, task, fault)| {
+            let methods: Vec<&str> = keys
                 .iter()
-                .filter(|d| d.task == task && d.fault == fault)
-                .map(|d| d.method.as_str())
+                .filter(|k| (k.0, k.1, k.2) == (measure, task, fault))
+                .map(|k| k.3)
                 .collect();
-            methods.dedup();
             let values: Vec<Vec<f64>> = methods
                 .iter()
                 .map(|m| {
                     (0..N_BUCKETS)
                         .map(|b| {
-                            let label = bucket_label(b);
-                            detection
-                                .iter()
-                                .find(|d| {
-                                    d.task == task
-                                        && d.fault == fault
-                                        && d.method == *m
-                                        && d.bucket == label
-                                })
+                            cell(detection, (measure, task, fault, m), &bucket_label(b))
                                 .map_or(f64::NAN, |d| d.detected)
                         })
                         .collect()
@@ -356,12 +404,12 @@ fn figures(detection: &[BucketRate]) -> Vec<(String, String)> {
                 .map(|(name, values)| plotting::Series { name, values })
                 .collect();
             let svg = plotting::line_plot_svg(
-                &format!("{task} {fault}: detected within 3 steps by visibility"),
+                &format!("{task} {fault}: detected within 3 steps by visibility on the {measure}"),
                 "v_h bucket: 0 = [0, 0.1), 1 = [0.1, 0.25), 2 = [0.25, 0.5), 3 = [0.5, 1), 4 = [1, inf)",
                 "share detected",
                 &series,
             );
-            (format!("visibility_{task}_{fault}.svg"), svg)
+            (format!("visibility_{measure}_{task}_{fault}.svg"), svg)
         })
         .collect()
 }

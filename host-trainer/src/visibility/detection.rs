@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::{bucket, bucket_label, EpisodeVisibility, BUCKET_EDGES};
+use super::{bucket, bucket_label, EpisodeVisibility, Measure, BUCKET_EDGES};
 
 /// Why a run folder's detections could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -148,6 +148,8 @@ pub fn read_outcomes(
 /// Detection rate of one method on one task × kind within one v_h bucket, over rounds.
 #[derive(Debug, Clone, Serialize)]
 pub struct BucketRate {
+    /// The view v_h is measured on.
+    pub measure: &'static str,
     /// Task.
     pub task: String,
     /// Fault kind.
@@ -170,12 +172,16 @@ struct Tally {
     trials: usize,
 }
 
-/// Detection rates by visibility bucket, joined on (task, kind, seed); episodes without a
-/// visibility row are left out.
-pub fn by_bucket(vis: &[EpisodeVisibility], outcomes: &[Outcome]) -> Vec<BucketRate> {
+/// Detection rates by the bucket of v_h on `measure`'s view, joined on (task, kind, seed);
+/// episodes without a visibility row are left out.
+pub fn by_bucket(
+    vis: &[EpisodeVisibility],
+    outcomes: &[Outcome],
+    measure: Measure,
+) -> Vec<BucketRate> {
     let index: HashMap<(&str, &str, u64), usize> = vis
         .iter()
-        .map(|v| ((v.task, v.fault, v.seed), bucket(v.horizon())))
+        .map(|v| ((v.task, v.fault, v.seed), bucket(v.horizon_on(measure))))
         .collect();
     let mut acc: BTreeMap<(String, String, String, usize), Tally> = BTreeMap::new();
     for o in outcomes {
@@ -193,6 +199,7 @@ pub fn by_bucket(vis: &[EpisodeVisibility], outcomes: &[Outcome]) -> Vec<BucketR
     }
     acc.into_iter()
         .map(|((task, fault, method, b), t)| BucketRate {
+            measure: measure.name(),
             task,
             fault,
             method,
@@ -226,6 +233,8 @@ mod tests {
             success: false,
             lags: [v1, v2, 5.0, 5.0, 5.0],
             dims: [0; super::super::LAGS],
+            state_lags: [v1 * 10.0, v2 * 10.0, 5.0, 5.0, 5.0],
+            state_dims: [0; super::super::LAGS],
         }
     }
 
@@ -265,12 +274,28 @@ mod tests {
             read_outcomes(&dir, 0.02, 3, 3),
             Err(DetectionError::NoThreshold(..))
         ));
-        let rates = by_bucket(&[vis(1, 0.05, 0.02), vis(2, 0.3, 2.0)], &o);
-        let r: Vec<(&str, usize, f64)> = rates
-            .iter()
-            .map(|r| (r.bucket.as_str(), r.episodes, r.detected))
-            .collect();
-        assert_eq!(r, vec![("[0, 0.1)", 1, 0.0), ("[1, inf)", 1, 1.0)]);
+        let v = [vis(1, 0.05, 0.02), vis(2, 0.3, 2.0)];
+        let cells = |m| {
+            by_bucket(&v, &o, m)
+                .iter()
+                .map(|r| (r.measure, r.bucket.clone(), r.episodes, r.detected))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            cells(Measure::Observation),
+            vec![
+                ("observation", "[0, 0.1)".to_string(), 1, 0.0),
+                ("observation", "[1, inf)".to_string(), 1, 1.0)
+            ]
+        );
+        // On the state (10x here) seed 1 moves to [0.5, 1).
+        assert_eq!(
+            cells(Measure::State),
+            vec![
+                ("state", "[0.5, 1)".to_string(), 1, 0.0),
+                ("state", "[1, inf)".to_string(), 1, 1.0)
+            ]
+        );
         std::fs::remove_dir_all(&dir).ok();
         assert!(matches!(
             read_outcomes(&dir, 0.01, 3, 3),
