@@ -80,6 +80,7 @@ struct VisibilityCsvRow<'a> {
 struct Report<'a> {
     data: String,
     run: Option<String>,
+    models: String,
     rate: f64,
     summaries: &'a [KindSummary],
     detection: &'a [BucketRate],
@@ -160,15 +161,19 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
     }
     let text = summary_text(&summaries, &detection, a.rate);
     write("summary.txt", text.clone())?;
+    // The inputs beside the results, so the folder says what it measured.
+    let report = Report {
+        data: a.data.display().to_string(),
+        run: a.run.as_ref().map(|r| r.display().to_string()),
+        models: a.models.display().to_string(),
+        rate: a.rate,
+        summaries: &summaries,
+        detection: &detection,
+    };
+    let json = serde_json::to_string(&report)?;
+    write("report.json", json.clone())?;
     if a.json {
-        let report = Report {
-            data: a.data.display().to_string(),
-            run: a.run.as_ref().map(|r| r.display().to_string()),
-            rate: a.rate,
-            summaries: &summaries,
-            detection: &detection,
-        };
-        println!("{}", serde_json::to_string(&report)?);
+        println!("{json}");
     } else {
         print!("{text}");
         println!("written to {}", a.out.display());
