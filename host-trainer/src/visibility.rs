@@ -354,6 +354,38 @@ fn share_below(of: &[&EpisodeVisibility], m: Measure) -> [f64; BUCKET_EDGES.len(
         .map(|e| of.iter().filter(|r| r.horizon_on(m) < e).count() as f64 / of.len().max(1) as f64)
 }
 
+/// The visibility levels a reach curve is drawn at: 10^(−2 + i/10), i = 0 … 30 (0.01 … 10).
+pub fn reach_grid() -> Vec<f64> {
+    (0..=30)
+        .map(|i| 10f64.powf(-2.0 + f64::from(i) / 10.0))
+        .collect()
+}
+
+/// The reach curve of a task × kind: at each level x of `grid`, the share of its episodes that
+/// end in task failure whose v_h on `m`'s view is at least x: the most a detector needing a
+/// change of x normal spreads could catch within the horizon. `None` without a failing episode.
+pub fn reach(
+    rows: &[EpisodeVisibility],
+    task: &str,
+    fault: &str,
+    m: Measure,
+    grid: &[f64],
+) -> Option<Vec<f64>> {
+    let v: Vec<f64> = rows
+        .iter()
+        .filter(|r| r.task == task && r.fault == fault && !r.success)
+        .map(|r| r.horizon_on(m))
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    Some(
+        grid.iter()
+            .map(|x| v.iter().filter(|h| **h >= *x).count() as f64 / v.len() as f64)
+            .collect(),
+    )
+}
+
 fn failed_below_one(of: &[&EpisodeVisibility], m: Measure) -> usize {
     of.iter()
         .filter(|r| !r.success && r.horizon_on(m) < 1.0)
@@ -482,6 +514,41 @@ mod tests {
         fault[1][5] = 1.5;
         let (v, d) = lag_visibility(&fault, &none, 0, &scales);
         assert_eq!((v[0], d[0]), (f64::INFINITY, 5));
+    }
+
+    #[test]
+    fn reach_counts_failing_episodes_at_or_above_each_level() {
+        let grid = reach_grid();
+        assert_eq!(grid.len(), 31);
+        assert!((grid[0] - 0.01).abs() < 1e-12 && (grid[20] - 1.0).abs() < 1e-12);
+        let row = |v: f64, success: bool| EpisodeVisibility {
+            task: "lift",
+            fault: "joint_friction",
+            seed: 0,
+            joints: "1".into(),
+            injection_step: 1,
+            reproduced: true,
+            success,
+            lags: [0.0; LAGS],
+            dims: [0; LAGS],
+            state_lags: [v, 0.0, 0.0, 0.0, 0.0],
+            state_dims: [0; LAGS],
+        };
+        // The successful episode does not count; of the failing ones, 0.5 and 2.0.
+        let rows = [row(0.5, false), row(2.0, false), row(9.0, true)];
+        let r = reach(
+            &rows,
+            "lift",
+            "joint_friction",
+            Measure::State,
+            &[0.1, 0.5, 1.0, 5.0],
+        )
+        .unwrap();
+        assert_eq!(r, vec![1.0, 1.0, 0.5, 0.0]);
+        assert_eq!(
+            reach(&rows, "door", "joint_friction", Measure::State, &grid),
+            None
+        );
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! into the other:
 //! - [`font`]: the TrueType font plotters needs before it can draw any text;
 //! - [`error`]: why a font or a drawing call failed;
-//! - [`lines`]: an SVG line chart of named series against their index.
+//! - [`lines`]: a line chart of named series against their index, as SVG text or a PNG file.
 //!
 //! ```
 //! use plotting::{line_plot_svg, Series};
@@ -18,4 +18,4 @@ pub mod lines;
 
 pub use error::{DrawError, FontError, PngAreaError, SvgAreaError};
 pub use font::{load_font, DEFAULT_FONTS};
-pub use lines::{line_plot_svg, Series, DATA_STROKE};
+pub use lines::{line_plot_png, line_plot_svg, Series, DATA_STROKE};

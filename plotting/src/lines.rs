@@ -3,15 +3,23 @@
 
 use plotters::prelude::*;
 
-use crate::error::SvgAreaError;
+use plotters::drawing::DrawingAreaErrorKind;
 
-const COLOURS: [RGBColor; 6] = [
+use crate::error::PngAreaError;
+
+// The first six as they always were (every chart of up to six lines keeps its colours), then
+// the rest of matplotlib's tab10, so the fault library's nine kinds stay apart.
+const COLOURS: [RGBColor; 10] = [
     RGBColor(0x1f, 0x77, 0xb4),
     RGBColor(0xd6, 0x27, 0x28),
     RGBColor(0x2c, 0xa0, 0x2c),
     RGBColor(0xff, 0x7f, 0x0e),
     RGBColor(0x94, 0x67, 0xbd),
     RGBColor(0x8c, 0x56, 0x4b),
+    RGBColor(0xe3, 0x77, 0xc2),
+    RGBColor(0x7f, 0x7f, 0x7f),
+    RGBColor(0xbc, 0xbd, 0x22),
+    RGBColor(0x17, 0xbe, 0xcf),
 ];
 
 /// One named line; point i is drawn at x = i (e.g. the epoch or the control step).
@@ -53,14 +61,16 @@ fn finite_runs(values: &[f64]) -> Vec<Vec<(f64, f64)>> {
     runs
 }
 
-fn draw(
-    svg: &mut String,
+/// The chart's size in pixels (SVG user units).
+const SIZE: (u32, u32) = (640, 400);
+
+fn draw<DB: DrawingBackend>(
+    root: DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     x_label: &str,
     y_label: &str,
     series: &[Series<'_>],
-) -> Result<(), SvgAreaError> {
-    let root = SVGBackend::with_string(svg, (640, 400)).into_drawing_area();
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
     let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0);
     let (lo, hi) = y_range(series);
@@ -99,7 +109,14 @@ fn draw(
 pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series<'_>]) -> String {
     let _ = crate::load_font(None);
     let mut svg = String::new();
-    if let Err(err) = draw(&mut svg, title, x_label, y_label, series) {
+    let drawn = draw(
+        SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(),
+        title,
+        x_label,
+        y_label,
+        series,
+    );
+    if let Err(err) = drawn {
         // Keep a valid document that says why the plot is missing.
         svg = format!(
             "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"640\" height=\"40\">\
@@ -108,6 +125,25 @@ pub fn line_plot_svg(title: &str, x_label: &str, y_label: &str, series: &[Series
         );
     }
     svg
+}
+
+/// The same chart as [`line_plot_svg`], written as a PNG file at `path`, for readers that do
+/// not open SVG.
+pub fn line_plot_png(
+    path: &std::path::Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+) -> Result<(), PngAreaError> {
+    let _ = crate::load_font(None);
+    draw(
+        BitMapBackend::new(path, SIZE).into_drawing_area(),
+        title,
+        x_label,
+        y_label,
+        series,
+    )
 }
 
 /// How a data line's stroke reads in the SVG (tests count the lines drawn by it).

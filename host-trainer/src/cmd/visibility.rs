@@ -12,8 +12,8 @@ use host_trainer::csv_text::{self, Shortest};
 use host_trainer::dataset::read_episodes;
 use host_trainer::visibility::detection::{by_bucket, read_outcomes, BucketRate, N_BUCKETS};
 use host_trainer::visibility::{
-    bucket_label, replay_set, summarise, EpisodeVisibility, KindSummary, Measure, Scales,
-    BUCKET_EDGES, LAGS,
+    bucket_label, reach, reach_grid, replay_set, summarise, EpisodeVisibility, KindSummary,
+    Measure, Scales, BUCKET_EDGES, LAGS,
 };
 use serde::Serialize;
 use sim_host::{FaultKind, Task};
@@ -147,6 +147,7 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
         std::fs::write(&p, text).with_context(|| format!("{}", p.display()))
     };
     write("visibility.csv", visibility_csv(&rows))?;
+    reach_figures(&rows, &a.out)?;
     if !detection.is_empty() {
         let header = [
             "measure", "task", "fault", "method", "bucket", "episodes", "detected",
@@ -377,6 +378,43 @@ fn summary_text(summaries: &[KindSummary], detection: &[BucketRate], rate: f64) 
         let _ = writeln!(s, "{task:<6} {fault:<20} {method:<18} {cells}");
     }
     s
+}
+
+/// One figure per task (SVG and PNG): for each kind, the share of its failing faults whose
+/// acceleration state moves by at least x normal spreads within the horizon, x on a log grid.
+fn reach_figures(rows: &[EpisodeVisibility], out: &std::path::Path) -> anyhow::Result<()> {
+    let grid = reach_grid();
+    let mut pairs: Vec<(&str, &str)> = Vec::new();
+    for r in rows {
+        if !pairs.contains(&(r.task, r.fault)) {
+            pairs.push((r.task, r.fault));
+        }
+    }
+    let mut tasks: Vec<&str> = pairs.iter().map(|p| p.0).collect();
+    tasks.dedup();
+    for task in tasks {
+        let curves: Vec<(&str, Vec<f64>)> = pairs
+            .iter()
+            .filter(|p| p.0 == task)
+            .filter_map(|&(_, fault)| {
+                reach(rows, task, fault, Measure::State, &grid).map(|c| (fault, c))
+            })
+            .collect();
+        let series: Vec<plotting::Series> = curves
+            .iter()
+            .map(|(name, values)| plotting::Series { name, values })
+            .collect();
+        let title = format!("{task}: failing faults visible within 3 steps");
+        let x_label = "i: at least 10^(-2 + i/10) normal spreads (i = 20: one spread)";
+        let y_label = "share of failing faults";
+        let svg = out.join(format!("visibility_reach_{task}.svg"));
+        let svg_text = plotting::line_plot_svg(&title, x_label, y_label, &series);
+        std::fs::write(&svg, svg_text).with_context(|| format!("{}", svg.display()))?;
+        let png = svg.with_extension("png");
+        plotting::line_plot_png(&png, &title, x_label, y_label, &series)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", png.display()))?;
+    }
+    Ok(())
 }
 
 /// One SVG per measure × task × kind: each method's detection rate against the v_h bucket.
