@@ -75,16 +75,27 @@ pub struct Outcome {
     pub detected: bool,
 }
 
-/// Constant thresholds at `rate` per (round, task, method).
+/// Constant thresholds at `rate` per (round, task, method): from `episode_alarm.csv`, or, in a
+/// run whose rounds are still going (the file is written at the end), from each finished
+/// round's record `rounds/round<r>.json`.
 pub fn read_thresholds(
     run: &Path,
     rate: f64,
 ) -> Result<HashMap<(usize, String, String), f64>, DetectionError> {
+    if !run.is_dir() {
+        return Err(file_err(run, "no such run folder"));
+    }
     let path = run.join("episode_alarm.csv");
-    let mut rd = csv::Reader::from_path(&path).map_err(|e| file_err(&path, e))?;
+    let rows = if path.exists() {
+        let mut rd = csv::Reader::from_path(&path).map_err(|e| file_err(&path, e))?;
+        rd.deserialize::<ThresholdRow>()
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| file_err(&path, e))?
+    } else {
+        round_records(&run.join("rounds"))?
+    };
     let mut out = HashMap::new();
-    for row in rd.deserialize::<ThresholdRow>() {
-        let row = row.map_err(|e| file_err(&path, e))?;
+    for row in rows {
         let constant = row.shape.as_deref().is_none_or(|s| s == "constant");
         if constant && (row.target_episode_far - rate).abs() < 1e-12 {
             out.insert((row.round, row.task, row.method), row.threshold);
@@ -92,6 +103,29 @@ pub fn read_thresholds(
     }
     if out.is_empty() {
         return Err(DetectionError::NoThreshold(path, rate));
+    }
+    Ok(out)
+}
+
+/// The `episode_alarm` entries of every `round<r>.json` in `dir` (none if it does not exist).
+fn round_records(dir: &Path) -> Result<Vec<ThresholdRow>, DetectionError> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(Vec::new());
+    };
+    let mut out = Vec::new();
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with("round") && name.ends_with(".json")) {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| file_err(&path, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| file_err(&path, e))?;
+        let list = v.get("episode_alarm").cloned().unwrap_or_default();
+        let rows: Vec<ThresholdRow> =
+            serde_json::from_value(list).map_err(|e| file_err(&path, e))?;
+        out.extend(rows);
     }
     Ok(out)
 }
@@ -219,6 +253,7 @@ mod tests {
 
     fn write(dir: &Path, name: &str, text: &str) {
         std::fs::create_dir_all(dir.join("windows")).unwrap();
+        std::fs::create_dir_all(dir.join("rounds")).unwrap();
         std::fs::write(dir.join(name), text).unwrap();
     }
 
@@ -296,10 +331,30 @@ mod tests {
                 ("state", "[1, inf)".to_string(), 1, 1.0)
             ]
         );
-        std::fs::remove_dir_all(&dir).ok();
+        // A run still in its rounds: the thresholds come from the round records.
+        std::fs::remove_file(dir.join("episode_alarm.csv")).unwrap();
+        assert!(matches!(
+            read_outcomes(&dir, 0.01, 3, 3),
+            Err(DetectionError::NoThreshold(..))
+        ));
+        write(
+            &dir,
+            "rounds/round00.json",
+            r#"{"round": 0, "episode_alarm": [
+                {"shape": "constant", "round": 0, "task": "door", "method": "knn",
+                 "fault": "stuck_at_zero", "target_episode_far": 0.01, "threshold": 0.5},
+                {"shape": "phase", "round": 0, "task": "door", "method": "knn",
+                 "fault": "stuck_at_zero", "target_episode_far": 0.01, "threshold": 9.0}]}"#,
+        );
+        write(&dir, "rounds/selection.json", "{}");
+        assert_eq!(read_outcomes(&dir, 0.01, 3, 3).unwrap(), o);
+        write(&dir, "rounds/round01.json", "not json");
         assert!(matches!(
             read_outcomes(&dir, 0.01, 3, 3),
             Err(DetectionError::File { .. })
         ));
+        std::fs::remove_dir_all(&dir).ok();
+        let err = read_outcomes(&dir, 0.01, 3, 3).unwrap_err().to_string();
+        assert!(err.contains("no such run folder"), "{err}");
     }
 }
