@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::{bucket, bucket_label, EpisodeVisibility, Measure, BUCKET_EDGES};
+use crate::method::Method;
 
 /// Why a run folder's detections could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -125,7 +126,16 @@ fn round_records(dir: &Path) -> Result<Vec<ThresholdRow>, DetectionError> {
         let list = v.get("episode_alarm").cloned().unwrap_or_default();
         let rows: Vec<ThresholdRow> =
             serde_json::from_value(list).map_err(|e| file_err(&path, e))?;
-        out.extend(rows);
+        // The records name a method by its serde name (`oc_svm_abs`), the window files by its
+        // file key (`ocsvm_abs`).
+        out.extend(rows.into_iter().map(|mut r| {
+            if let Ok(m) =
+                serde_json::from_value::<Method>(serde_json::Value::String(r.method.clone()))
+            {
+                r.method = m.key().to_string();
+            }
+            r
+        }));
     }
     Ok(out)
 }
@@ -344,10 +354,21 @@ mod tests {
                 {"shape": "constant", "round": 0, "task": "door", "method": "knn",
                  "fault": "stuck_at_zero", "target_episode_far": 0.01, "threshold": 0.5},
                 {"shape": "phase", "round": 0, "task": "door", "method": "knn",
-                 "fault": "stuck_at_zero", "target_episode_far": 0.01, "threshold": 9.0}]}"#,
+                 "fault": "stuck_at_zero", "target_episode_far": 0.01, "threshold": 9.0},
+                {"shape": "constant", "round": 0, "task": "door", "method": "oc_svm_abs",
+                 "fault": "stuck_at_zero", "target_episode_far": 0.01, "threshold": 0.5}]}"#,
         );
         write(&dir, "rounds/selection.json", "{}");
-        assert_eq!(read_outcomes(&dir, 0.01, 3, 3).unwrap(), o);
+        let mut windows = std::fs::read_to_string(dir.join("windows/round00_door.csv")).unwrap();
+        windows.push_str("0,door,ocsvm_abs,stuck_at_zero,1,1,3,2,0.1\n");
+        write(&dir, "windows/round00_door.csv", &windows);
+        let from_records = read_outcomes(&dir, 0.01, 3, 3).unwrap();
+        assert_eq!(&from_records[..2], &o[..]);
+        // The record's serde name meets the window file's key.
+        assert_eq!(
+            (from_records[2].method.as_str(), from_records[2].detected),
+            ("ocsvm_abs", true)
+        );
         write(&dir, "rounds/round01.json", "not json");
         assert!(matches!(
             read_outcomes(&dir, 0.01, 3, 3),
