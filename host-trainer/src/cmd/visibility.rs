@@ -80,6 +80,8 @@ struct VisibilityCsvRow<'a> {
 struct Report<'a> {
     data: String,
     run: Option<String>,
+    /// The run's rounds whose detections were joined.
+    rounds: Vec<usize>,
     models: String,
     rate: f64,
     summaries: &'a [KindSummary],
@@ -130,15 +132,19 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
         }
     }
     let summaries = summarise(&rows);
-    let detection = match &a.run {
-        None => Vec::new(),
+    let (detection, rounds) = match &a.run {
+        None => (Vec::new(), Vec::new()),
         Some(run) => {
             let (window, horizon) = run_window(run)?;
             let outcomes = read_outcomes(run, a.rate, window, horizon)?;
-            Measure::ALL
+            let mut rounds: Vec<usize> = outcomes.iter().map(|o| o.round).collect();
+            rounds.sort_unstable();
+            rounds.dedup();
+            let detection = Measure::ALL
                 .into_iter()
                 .flat_map(|m| by_bucket(&rows, &outcomes, m))
-                .collect()
+                .collect();
+            (detection, rounds)
         }
     };
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}", a.out.display()))?;
@@ -166,6 +172,7 @@ pub fn run(a: VisibilityArgs) -> anyhow::Result<()> {
     let report = Report {
         data: a.data.display().to_string(),
         run: a.run.as_ref().map(|r| r.display().to_string()),
+        rounds,
         models: a.models.display().to_string(),
         rate: a.rate,
         summaries: &summaries,
