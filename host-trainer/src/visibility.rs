@@ -143,12 +143,7 @@ fn horizon_of(lags: &[f64; LAGS]) -> f64 {
 }
 
 impl EpisodeVisibility {
-    /// v_h = max(v₁, v₂) on o_t: what the 3-step horizon can see.
-    pub fn horizon(&self) -> f64 {
-        horizon_of(&self.lags)
-    }
-
-    /// v_h on the measure's view.
+    /// v_h = max(v₁, v₂) on the measure's view: what the 3-step horizon can see.
     pub fn horizon_on(&self, m: Measure) -> f64 {
         match m {
             Measure::Observation => horizon_of(&self.lags),
@@ -459,7 +454,12 @@ mod tests {
             assert_eq!(r.seed, rec.seed);
             assert_eq!(r.fault, "stuck_at_constant");
             // A random constant torque on 1-3 joints moves the arm within two steps.
-            assert!(r.horizon() > 0.0, "seed {}: {:?}", r.seed, r.lags);
+            assert!(
+                r.horizon_on(Measure::Observation) > 0.0,
+                "seed {}: {:?}",
+                r.seed,
+                r.lags
+            );
             // o[t0 + 1] differs, so its first difference does too: the state sees at least as
             // much at unit scales (it holds o_t itself).
             assert!(r.state_lags[0] >= r.lags[0]);
@@ -583,9 +583,9 @@ mod tests {
             state_dims: [0; LAGS],
         };
         assert_eq!(e.horizon_on(Measure::State), 3.0);
-        assert_eq!(e.horizon(), 0.7);
+        assert_eq!(e.horizon_on(Measure::Observation), 0.7);
         e.lags[1] = f64::NAN;
-        assert!(e.horizon().is_nan());
+        assert!(e.horizon_on(Measure::Observation).is_nan());
         let s = summarise(std::slice::from_ref(&e));
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].share_below, [0.0, 0.0, 0.0, 0.0]);

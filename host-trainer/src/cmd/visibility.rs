@@ -239,7 +239,7 @@ fn visibility_csv(rows: &[EpisodeVisibility]) -> String {
             injection_step: r.injection_step,
             reproduced: r.reproduced,
             success: r.success,
-            v_h: Shortest(r.horizon()),
+            v_h: Shortest(r.horizon_on(Measure::Observation)),
             v1: Shortest(r.lags[0]),
             v2: Shortest(r.lags[1]),
             v3: Shortest(r.lags[2]),
