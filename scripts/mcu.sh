@@ -23,8 +23,8 @@
 # Provisions the targets (rustup) and QEMU (apt-get, as root) when missing; where that is
 # impossible it prints `SKIPPED: <reason>` and exits 0. Host binaries: $MCU_HOST_BIN/{sim-host,
 # firmware-sim} if set, else `cargo build --workspace --all-targets` (scripts/test.sh's own build,
-# so a no-op there) into ${CARGO_TARGET_DIR:-target}/debug. Method: README, "The monitor on a
-# Cortex-M4F (QEMU)", and firmware-m4f/report.py.
+# so a no-op there) into ${CARGO_TARGET_DIR:-target}/debug. Method: docs/mcu.md and
+# firmware-m4f/report.py.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root_dir=$PWD

@@ -9,7 +9,7 @@
 //! clock is the log's own timestamps (ms since the first line), with `Monitor::tick` called
 //! before every frame, as a device receiving those frames at their recorded times would.
 //!
-//! Then it measures, on the emulated core (see scripts/mcu.sh and the README for the method):
+//! Then it measures, on the emulated core (see scripts/mcu.sh and docs/mcu.md for the method):
 //! SysTick ticks over a loop of known length (calibration), over N calls of
 //! `RewardEncoder::infer`, and over the monitor's own calls per log; and the stack peak, by
 //! painting the stack at start and scanning it at the end. Lines starting with `#` are these

@@ -37,7 +37,7 @@ HORIZON = 3
 
 # A fresh seed (the pipeline's episodes use others) on which the shipped detector stays quiet on
 # the normal episode; it alarms on 1 of 40 such normal episodes, clean or realistic (README,
-# issue-10 section).
+# "What ships").
 SEED = "20000"
 FAULT = ("--fault", "stuck_at_constant", "--joints", "4", "--start-step", str(INJECTION_STEP))
 

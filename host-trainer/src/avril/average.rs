@@ -3,7 +3,7 @@
 //! started at the initial weights.
 //!
 //! Why: a fit's selection criterion moves with its seed by more than candidates differ
-//! (rule 10 of the README), and the last steps of a noisy Adam run land anywhere in a basin;
+//! (rule 10 in docs/detection.md), and the last steps of a noisy Adam run land anywhere in a basin;
 //! their average is a flatter, less seed-dependent reward. Training itself continues from the
 //! raw weights; [`WeightAverage::swap`] puts the average in for validation and back out.
 

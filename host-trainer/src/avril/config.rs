@@ -232,7 +232,7 @@ fn is_zero_usize(x: &usize) -> bool {
 }
 
 /// The clamp of the locally scaled contrast's factor (`contrast_local_k`): no row's σ shrinks
-/// or grows by more than 10× (rule 14 of the README, fixed before its run).
+/// or grows by more than 10× (rule 14 in docs/detection.md, fixed before its run).
 pub const LOCAL_SCALE_RANGE: (f32, f32) = (0.1, 10.0);
 
 /// The same for knobs whose 1 means "as before".

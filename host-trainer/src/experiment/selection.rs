@@ -78,17 +78,17 @@ pub struct SelectionSection {
     /// Hidden layer widths tried by AVRIL Beta and AVRIL N(0, 1) in a second step, at the
     /// first step's choice (the grid above is searched at the configured width): the width
     /// step. Each must fit the device (`detector-core`'s layer capacity). Empty by default
-    /// (rule 7 of the README: 32 × 32 lost to 64 × 64 on both tasks).
+    /// (rule 7 in docs/detection.md: 32 × 32 lost to 64 × 64 on both tasks).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_hidden: Vec<Vec<usize>>,
     /// Shares of perturbed components per contrast row (`contrast_dim_share`) tried by AVRIL
     /// Beta and AVRIL N(0, 1) in the same second step, each alone at the first step's choice.
-    /// Empty by default (rule 8 of the README).
+    /// Empty by default (rule 8 in docs/detection.md).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_contrast_dim_share: Vec<f64>,
     /// Smallest contrast scales σ_min tried by AVRIL Beta and AVRIL N(0, 1) in the same second
     /// step, each alone at the first step's choice (finer than the grid's
-    /// `avril_contrast_noise_min`). Empty by default (rule 9 of the README).
+    /// `avril_contrast_noise_min`). Empty by default (rule 9 in docs/detection.md).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub avril_contrast_noise_min_refine: Vec<f64>,
     /// Weight-average decays (`[avril.train] weight_average`) tried by AVRIL Beta and AVRIL
@@ -102,7 +102,7 @@ pub struct SelectionSection {
     pub avril_contrast_local_k: Vec<usize>,
     /// How many of each AVRIL method's best grid candidates the second step refits at other
     /// seeds, with any second-step candidate among that many best of all (the seed-averaged
-    /// choice; 0 switches it off). Rule 10 of the README: 2 (3 took the quick pipeline over 5
+    /// choice; 0 switches it off). Rule 10 in docs/detection.md: 2 (3 took the quick pipeline over 5
     /// minutes).
     #[serde(skip_serializing_if = "is_seed_refit_top")]
     pub avril_seed_refit_top: usize,
@@ -128,7 +128,7 @@ pub struct SelectionSection {
     /// Weight w of the operating-point term: the criterion is (1 − w)·mean edit AUC_a +
     /// w·mean edit detection within `alarm.horizon` steps at the threshold calibrated on the
     /// validation normals for `operating_point_far` per episode. 0 (the default) is the edit
-    /// AUC_a alone, and nothing of the term is computed (rule 17 of the README).
+    /// AUC_a alone, and nothing of the term is computed (rule 17 in docs/detection.md).
     #[serde(skip_serializing_if = "is_zero")]
     pub operating_point_weight: f64,
     /// The per-episode false-alarm rate that term's threshold is calibrated for.

@@ -3,7 +3,7 @@
 //! result, and the best of a grid.
 //!
 //! With `[selection] operating_point_weight` w > 0 the criterion also asks what a deployed
-//! monitor needs (rule 17 of the README): the threshold is calibrated on the validation normal
+//! monitor needs (rule 17 in docs/detection.md): the threshold is calibrated on the validation normal
 //! episodes for a per-episode false-alarm rate (`operating_point_far`, the pipeline's own
 //! [`ThresholdPolicy`]), and the share of edited held-out episodes that alarm within
 //! `alarm.horizon` steps of t₀ is the edit's detection; the value is (1 − w)·mean edit AUC_a
