@@ -59,34 +59,26 @@ fn assert_usage_error(args: &[&str], flag: &str) {
 #[test]
 fn threshold_must_be_finite() {
     let f = Files::new("threshold");
-    for bad in ["NaN", "nan", "inf", "-inf", "infinity", "1e39", "x"] {
-        assert_usage_error(
-            &[
-                "offline",
-                "--blob",
-                &f.blob,
-                "--log",
-                &f.log,
-                "--threshold",
-                bad,
-            ],
+    let offline = |threshold| {
+        [
+            "offline",
+            "--blob",
+            f.blob.as_str(),
+            "--log",
+            f.log.as_str(),
             "--threshold",
-        );
+            threshold,
+        ]
+    };
+    for bad in ["NaN", "nan", "inf", "-inf", "infinity", "1e39", "x"] {
+        assert_usage_error(&offline(bad), "--threshold");
         assert_usage_error(
             &["run", "--blob", &f.blob, "--threshold", bad],
             "--threshold",
         );
     }
     // A finite one is used.
-    let out = firmware_sim(&[
-        "offline",
-        "--blob",
-        &f.blob,
-        "--log",
-        &f.log,
-        "--threshold",
-        "-0.25",
-    ]);
+    let out = firmware_sim(&offline("-0.25"));
     assert!(out.status.success(), "{out:?}");
     assert_eq!(String::from_utf8_lossy(&out.stdout).lines().count(), 6);
 }

@@ -676,33 +676,15 @@ mod tests {
         );
         assert_eq!(a, vec![0.0, 0.0, 0.0, cmd(0), cmd(1)]);
         // friction: − c·q̇ − F·tanh(q̇/0.1), opposing the motion
-        let a = applied(
+        let friction = |viscous, coulomb| {
             with(
                 FaultKind::JointFriction,
-                FaultParams::Friction {
-                    viscous: 5.0,
-                    coulomb: 0.0,
-                },
+                FaultParams::Friction { viscous, coulomb },
                 0,
-            ),
-            1,
-            1,
-            2.0,
-        );
-        assert_eq!(a, vec![0.0]);
-        let a = applied(
-            with(
-                FaultKind::JointFriction,
-                FaultParams::Friction {
-                    viscous: 1.0,
-                    coulomb: 2.0,
-                },
-                0,
-            ),
-            1,
-            1,
-            -1.0,
-        );
+            )
+        };
+        assert_eq!(applied(friction(5.0, 0.0), 1, 1, 2.0), vec![0.0]);
+        let a = applied(friction(1.0, 2.0), 1, 1, -1.0);
         let want = 10.0 - (-1.0 + 2.0 * (-10.0f64).tanh()) as f32;
         assert_eq!(a, vec![want]);
         // sensor faults leave the torques alone

@@ -437,41 +437,45 @@ mod tests {
                 (InputKind::ObservationDelta, 38)
             );
             assert_eq!(blob.mac_count(), 38 * 64 + 64 * 64 + 64 * 2);
-            // A 38-input model that says it reads the observation alone…
-            let wrong = delta.clone().with_input_kind(InputKind::Observation);
-            let err = ModelBlob::parse(&craft(&wrong)).unwrap_err();
-            assert_eq!(
-                err,
-                LoadError::DimensionMismatch {
-                    what: "input dimension (input kind observation)",
-                    layer: None,
-                    expected: 19,
-                    found: 38
-                }
-            );
-            assert!(matches!(wrong.to_bytes(), Err(EmitError::Invalid(e)) if e == err));
-            // A 19-input one that says it reads the second difference as well…
-            let wrong = model(numeric).with_input_kind(InputKind::ObservationDelta2);
-            assert_eq!(
-                ModelBlob::parse(&craft(&wrong)),
-                Err(LoadError::DimensionMismatch {
-                    what: "input dimension (input kind observation+delta2)",
-                    layer: None,
-                    expected: 57,
-                    found: 19
-                })
-            );
-            // … and a 19-input one that says it reads the difference too.
-            let wrong = model(numeric).with_input_kind(InputKind::ObservationDelta);
-            assert_eq!(
-                ModelBlob::parse(&craft(&wrong)),
-                Err(LoadError::DimensionMismatch {
-                    what: "input dimension (input kind observation+delta)",
-                    layer: None,
-                    expected: 38,
-                    found: 19
-                })
-            );
+            // A 38-input model that says it reads the observation alone, and 19-input ones that
+            // say they read the second difference or the difference too.
+            let cases = [
+                (
+                    &delta,
+                    InputKind::Observation,
+                    "input dimension (input kind observation)",
+                    19,
+                    38,
+                ),
+                (
+                    &model(numeric),
+                    InputKind::ObservationDelta2,
+                    "input dimension (input kind observation+delta2)",
+                    57,
+                    19,
+                ),
+                (
+                    &model(numeric),
+                    InputKind::ObservationDelta,
+                    "input dimension (input kind observation+delta)",
+                    38,
+                    19,
+                ),
+            ];
+            for (base, kind, what, expected, found) in cases {
+                let wrong = base.clone().with_input_kind(kind);
+                let err = ModelBlob::parse(&craft(&wrong)).unwrap_err();
+                assert_eq!(
+                    err,
+                    LoadError::DimensionMismatch {
+                        what,
+                        layer: None,
+                        expected,
+                        found
+                    }
+                );
+                assert!(matches!(wrong.to_bytes(), Err(EmitError::Invalid(e)) if e == err));
+            }
         }
     }
 
