@@ -18,4 +18,4 @@ pub mod lines;
 
 pub use error::{DrawError, FontError, PngAreaError, SvgAreaError};
 pub use font::{load_font, DEFAULT_FONTS};
-pub use lines::{line_plot_png, line_plot_svg, Series, DATA_STROKE};
+pub use lines::{line_plot_png, line_plot_svg, Series, DATA_STROKE, PALETTE};

@@ -7,9 +7,9 @@ use plotters::drawing::DrawingAreaErrorKind;
 
 use crate::error::PngAreaError;
 
-// The first six as they always were (every chart of up to six lines keeps its colours), then
-// the rest of matplotlib's tab10, so the fault library's nine kinds stay apart.
-const COLOURS: [RGBColor; 10] = [
+/// The line colours, matplotlib's tab10 with the first six in the order they always had (every
+/// chart of up to six lines keeps its colours), so up to ten lines stay apart.
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(0x1f, 0x77, 0xb4),
     RGBColor(0xd6, 0x27, 0x28),
     RGBColor(0x2c, 0xa0, 0x2c),
@@ -86,7 +86,7 @@ fn draw<DB: DrawingBackend>(
         .y_desc(y_label)
         .draw()?;
     for (k, s) in series.iter().enumerate() {
-        let colour = COLOURS[k % COLOURS.len()];
+        let colour = PALETTE[k % PALETTE.len()];
         for (r, run) in finite_runs(s.values).into_iter().enumerate() {
             let drawn = chart.draw_series(LineSeries::new(run, colour.stroke_width(2)))?;
             if r == 0 {

@@ -440,12 +440,20 @@ pub struct SeverityPanel {
     pub curves: Vec<(Method, Vec<(f64, f64)>)>,
 }
 
-/// A colour per method (plotters' 99-colour palette, in `Method::ALL` order), so a method keeps
-/// its colour across figures.
+/// A colour per method from the shared tab10 palette, so a method keeps its colour across
+/// figures: the proposed method red, its nearest rival (the k-NN distance) blue.
 fn method_colour(m: Method) -> RGBColor {
-    let i = Method::ALL.iter().position(|&x| x == m).unwrap_or(0);
-    let (r, g, b) = Palette99::pick(i).rgb();
-    RGBColor(r, g, b)
+    plotting::PALETTE[match m {
+        Method::Knn => 0,
+        Method::AvrilBeta => 1,
+        Method::Mahalanobis => 2,
+        Method::AvrilNormal => 3,
+        Method::LstmAe => 5,
+        Method::AvrilBetaPaper => 6,
+        Method::OcSvm => 7,
+        Method::OcSvmAbs => 8,
+        Method::OcSvmRbf => 9,
+    }]
 }
 
 fn severity<DB: DrawingBackend>(
@@ -486,14 +494,20 @@ fn severity<DB: DrawingBackend>(
             [(lo - pad, 0.5f32), (hi + pad, 0.5f32)],
             BLACK.mix(0.3),
         ))?;
-        for (m, pts) in &p.curves {
+        // AVRIL Beta last and wider, so no baseline's line hides it.
+        let mut curves: Vec<&(Method, Vec<(f64, f64)>)> = p.curves.iter().collect();
+        curves.sort_by_key(|c| c.0 == Method::AvrilBeta);
+        for (m, pts) in curves {
             let colour = method_colour(*m);
+            let width = if *m == Method::AvrilBeta { 3 } else { 2 };
             let xy: Vec<(f64, f32)> = pts.iter().map(|&(x, a)| (x, a as f32)).collect();
-            let series =
-                chart.draw_series(LineSeries::new(xy.iter().copied(), colour.stroke_width(2)))?;
+            let series = chart.draw_series(LineSeries::new(
+                xy.iter().copied(),
+                colour.stroke_width(width),
+            ))?;
             if i == 0 {
                 series.label(m.label()).legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(2))
+                    PathElement::new([(x, y), (x + 16, y)], colour.stroke_width(width))
                 });
             }
             chart.draw_series(xy.iter().map(|&c| Circle::new(c, 3, colour.filled())))?;
