@@ -27,6 +27,9 @@ enum Command {
     Pipeline(cmd::pipeline::PipelineArgs),
     /// Join pipeline runs that are slices of one protocol into one run folder.
     Merge(cmd::pipeline::MergeArgs),
+    /// What a pipeline run folder holds so far, finished or running: the selection, the
+    /// finished rounds and the tables over them (reads only).
+    Status(cmd::status::StatusArgs),
     /// Severity sweeps over a finished pipeline run: AUC_a against a fault parameter (g, b, d,
     /// c), one line per method, the run's methods refitted on its normal episodes.
     Sweep(cmd::sweep::SweepArgs),
@@ -68,6 +71,7 @@ fn main() {
         Command::Collect(a) => cmd::collect::run(a),
         Command::Pipeline(a) => cmd::pipeline::run(a),
         Command::Merge(a) => cmd::pipeline::merge(a),
+        Command::Status(a) => cmd::status::run(a),
         Command::Sweep(a) => cmd::sweep::run(a),
         Command::Ablation(a) => cmd::ablation::run(a),
         Command::Record(a) => cmd::record::run(a),

@@ -73,6 +73,21 @@ fn kill_when<T>(c: &mut Command, what: &str, mut ready: impl FnMut() -> Option<T
     found
 }
 
+/// `host-trainer status --json` of a run folder, as a user watching a run reads it.
+fn status(run: &Path) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
+        .args(["status", "--json", "--run-dir"])
+        .arg(run)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn results(run: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(run.join("results.json")).unwrap();
     serde_json::from_str(&text).unwrap()
@@ -97,6 +112,11 @@ fn a_killed_pipeline_resumes_to_identical_results() {
         "killed too late: the run had finished"
     );
     assert!(!cut.join("rounds/round02.json").exists());
+    // `status` reads the killed run as it stands: the selection and round 0, not finished.
+    let st = status(&cut);
+    assert_eq!(st["rounds"][0], 0);
+    assert_eq!(st["finished"], false);
+    assert_eq!(st["selection"], results(&whole)["selection"]);
 
     let kept: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&first).unwrap()).unwrap();
@@ -112,6 +132,11 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     let kept0: Vec<&serde_json::Value> = kept["timings"].as_array().unwrap().iter().collect();
     assert_eq!(round0, kept0);
     let (a, b) = (results(&whole), results(&cut));
+    // Over a finished run's rounds, `status` gives the run's own summary.
+    let w = status(&whole);
+    assert_eq!(w["rounds"], serde_json::json!([0, 1, 2]));
+    assert_eq!(w["finished"], true);
+    assert_eq!(w["summary"], a["summary"]);
     for key in [
         "auc",
         "alarm",
@@ -187,6 +212,9 @@ fn a_killed_pipeline_resumes_to_identical_results() {
     assert!(!staged.join("rounds/round00.json").exists());
     assert!(!staged.join("results.json").exists());
     assert!(!staged.join("auc_a.csv").exists());
+    let st = status(&staged);
+    assert_eq!(st["rounds"], serde_json::json!([]));
+    assert_eq!(st["selection"], a["selection"]);
     succeed(pipeline(&cfg, &staged, &data).arg("--resume"));
     let c = results(&staged);
     for key in ["auc", "episode_alarm", "selection", "blob_thresholds"] {

@@ -5,6 +5,7 @@ pub mod export;
 pub mod pipeline;
 pub mod record;
 pub mod sac;
+pub mod status;
 pub mod sweep;
 pub mod upgrade;
 pub mod visibility;

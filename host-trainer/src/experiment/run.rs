@@ -19,6 +19,7 @@
 //! <run>/rounds/jobs/round<r>_<task>_<method>.json     a running round's finished jobs (resuming)
 //! <run>/episode_alarm.csv                             per-episode operating points (1 %, 5 %)
 //! <run>/summary.txt                                   the printed table
+//!                                                     (`host-trainer status`: the same over the finished rounds, while it runs)
 //! <run>/fig5_auc_boxplot.{svg,png}, fig6_prior_ablation.{svg,png}, fig3_reward_trace.{svg,png}
 //! <run>/sweep.csv, sweep_<kind>.{svg,png}, sweep_data/   `host-trainer sweep` ([`super::sweep`])
 //! ```
@@ -46,6 +47,7 @@ mod jobs;
 mod merge;
 mod report;
 mod resume;
+mod status;
 
 pub(crate) use data::{collect_config, mismatch};
 pub use data::{load_normal, load_task, prepare_task};
@@ -54,6 +56,7 @@ pub use jobs::JobCheckpoint;
 pub use merge::merge_runs;
 pub use report::{report, selection_report, write_outcome};
 use resume::{load_record, resume_key, selection_key, RoundRecord, SelectionFile};
+pub use status::{run_status, status_markdown, status_report, RunStatus};
 
 /// How the episodes of a task were obtained.
 #[derive(Debug, Clone, Serialize, Deserialize)]
