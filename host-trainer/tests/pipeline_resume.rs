@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+mod common;
+
 const CONFIG: &str = include_str!("data/tiny-pipeline.toml");
 
 fn tmp(name: &str) -> PathBuf {
@@ -75,17 +77,9 @@ fn kill_when<T>(c: &mut Command, what: &str, mut ready: impl FnMut() -> Option<T
 
 /// `host-trainer status --json` of a run folder, as a user watching a run reads it.
 fn status(run: &Path) -> serde_json::Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
-        .args(["status", "--json", "--run-dir"])
-        .arg(run)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
+    let args = ["status", "--json", "--run-dir"].map(std::ffi::OsStr::new);
+    let text = common::host_trainer(&[&args[..], &[run.as_os_str()]].concat());
+    serde_json::from_str(&text).unwrap()
 }
 
 fn results(run: &Path) -> serde_json::Value {

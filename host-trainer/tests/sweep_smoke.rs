@@ -5,7 +5,9 @@
 //! which holds only if the sweep refits exactly the pipeline's methods.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+
+mod common;
+use common::host_trainer as run;
 
 /// The resume test's tiny run, one round, on partial torque loss alone.
 fn run_config() -> String {
@@ -47,20 +49,6 @@ fn tmp(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn run(args: &[&std::ffi::OsStr]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_host-trainer"))
-        .args(args)
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
 }
 
 fn sweep(root: &Path, run_dir: &Path, text: &str, name: &str) -> serde_json::Value {
