@@ -99,13 +99,13 @@ pub fn status_report(s: &RunStatus) -> String {
     let _ = writeln!(
         out,
         "selection: {}",
-        if s.selection.is_empty() {
-            format!(
+        match (s.config.selection.enabled, s.selection.is_empty()) {
+            (false, _) => "off (every method as configured)".to_string(),
+            (true, true) => format!(
                 "running or not started, {} units finished",
                 s.selection_units
-            )
-        } else {
-            format!("finished, {} choices", s.selection.len())
+            ),
+            (true, false) => format!("finished, {} choices", s.selection.len()),
         }
     );
     let _ = writeln!(
