@@ -134,6 +134,62 @@ pub fn summarise(auc: &[AucEntry], alarm: &[AlarmEntry]) -> Vec<SummaryRow> {
         .collect()
 }
 
+/// The summary row of task × fault × method over all faulty joints.
+pub fn all_joints<'a>(
+    rows: &'a [SummaryRow],
+    task: &str,
+    fault: FaultKind,
+    method: Method,
+) -> Option<&'a SummaryRow> {
+    rows.iter()
+        .find(|r| r.task == task && r.fault == fault && r.method == method && r.joints == "all")
+}
+
+/// One operating point of task × fault × method, mean over the rounds that measured it: the
+/// share detected within the horizon, the realised per-episode false-alarm rate, and the mean
+/// of the rounds' median delays (`None` where no round detected any fault).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatingPoint {
+    /// Detected within the horizon.
+    pub detected: f64,
+    /// Realised on held-out normal episodes.
+    pub realised_far: f64,
+    /// Steps.
+    pub median_delay: Option<f64>,
+}
+
+impl OperatingPoint {
+    /// The mean over `entries` of task × fault × method at `shape` and target `far`; `None`
+    /// where no round measured it.
+    pub fn of(
+        entries: &[EpisodeAlarmEntry],
+        (task, fault, method): (&str, FaultKind, Method),
+        shape: ThresholdShape,
+        far: f64,
+    ) -> Option<Self> {
+        let sel: Vec<&EpisodeAlarmEntry> = entries
+            .iter()
+            .filter(|e| {
+                e.task == task
+                    && e.fault == fault
+                    && e.method == method
+                    && e.shape == shape
+                    && e.target_episode_far == far
+            })
+            .collect();
+        if sel.is_empty() {
+            return None;
+        }
+        let mean = |v: Vec<f64>| stats::mean(&v);
+        let delays: Vec<f64> = sel.iter().filter_map(|e| e.median_delay).collect();
+        Some(OperatingPoint {
+            detected: mean(sel.iter().map(|e| e.detected_within_horizon).collect()),
+            realised_far: mean(sel.iter().map(|e| e.realised_episode_far).collect()),
+            median_delay: (!delays.is_empty()).then(|| mean(delays)),
+        })
+    }
+}
+
 /// The deployable operating points, mean over rounds: per task × fault, one column per method,
 /// "detected within the horizon (realised per-episode false-alarm rate) median delay".
 pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> String {
@@ -142,7 +198,6 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
         .filter(|m| entries.iter().any(|e| e.method == *m))
         .collect();
     let mut s = String::new();
-    let mean = stats::mean::<f64>;
     let points = ThresholdShape::ALL
         .into_iter()
         .flat_map(|shape| EPISODE_FAR.map(|far| (shape, far)));
@@ -200,37 +255,14 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
             for &f in &kinds {
                 let _ = write!(s, "{t:<6} {:<18}", f.name());
                 for &m in &methods {
-                    let sel: Vec<&EpisodeAlarmEntry> = entries
-                        .iter()
-                        .filter(|e| {
-                            e.task == t
-                                && e.fault == f
-                                && e.method == m
-                                && e.shape == shape
-                                && e.target_episode_far == far
-                        })
-                        .collect();
-                    if sel.is_empty() {
+                    let Some(p) = OperatingPoint::of(entries, (t, f, m), shape, far) else {
                         let _ = write!(s, " {:>19}", "-");
                         continue;
-                    }
-                    let d = mean(
-                        &sel.iter()
-                            .map(|e| e.detected_within_horizon)
-                            .collect::<Vec<_>>(),
-                    );
-                    let r = mean(
-                        &sel.iter()
-                            .map(|e| e.realised_episode_far)
-                            .collect::<Vec<_>>(),
-                    );
-                    let delays: Vec<f64> = sel.iter().filter_map(|e| e.median_delay).collect();
-                    let md = if delays.is_empty() {
-                        "-".to_string()
-                    } else {
-                        format!("{:.1}", mean(&delays))
                     };
-                    let _ = write!(s, " {d:>6.3} ({r:.3}) {md:>4}");
+                    let md = p
+                        .median_delay
+                        .map_or("-".to_string(), |d| format!("{d:.1}"));
+                    let _ = write!(s, " {:>6.3} ({:.3}) {md:>4}", p.detected, p.realised_far);
                 }
                 s.push('\n');
             }
@@ -242,10 +274,7 @@ pub fn episode_alarm_table(entries: &[EpisodeAlarmEntry], horizon: usize) -> Str
 /// The printed summary: AUC_a (mean ± std over rounds, all faulty joints) per task × fault,
 /// one column per method, then the detection rate within the horizon.
 pub fn summary_table(rows: &[SummaryRow], horizon: usize) -> String {
-    let get = |t: &str, f: FaultKind, m: Method| {
-        rows.iter()
-            .find(|r| r.task == t && r.fault == f && r.method == m && r.joints == "all")
-    };
+    let get = |t: &str, f: FaultKind, m: Method| all_joints(rows, t, f, m);
     let methods: Vec<Method> = Method::ALL
         .into_iter()
         .filter(|m| rows.iter().any(|r| r.method == *m))
@@ -322,11 +351,7 @@ pub struct Goal {
 /// pipeline's AVRIL and for the paper's loss; the best baseline is named), and beats the
 /// N(0,1) prior on both tasks.
 pub fn goals(rows: &[SummaryRow]) -> Vec<Goal> {
-    let mean = |t: &str, f: FaultKind, m: Method| {
-        rows.iter()
-            .find(|r| r.task == t && r.fault == f && r.method == m && r.joints == "all")
-            .map(|r| r.auc_a.mean)
-    };
+    let mean = |t: &str, f: FaultKind, m: Method| all_joints(rows, t, f, m).map(|r| r.auc_a.mean);
     let mut out = Vec::new();
     let kinds = kinds_in(rows.iter().map(|r| r.fault));
     for t in Task::ALL.map(Task::name) {

@@ -9,13 +9,13 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use sim_host::FaultKind;
 
-use super::resume::{RoundRecord, SelectionFile};
+use super::resume::{load_record, RoundRecord, SelectionFile};
 use super::selection_report;
 use crate::experiment::config::PipelineConfig;
 use crate::experiment::error::ExperimentError;
 use crate::experiment::evaluate::{EpisodeAlarmEntry, ThresholdShape, EPISODE_FAR};
 use crate::experiment::selection::SelectionRecord;
-use crate::experiment::tables::{self, Stats, SummaryRow};
+use crate::experiment::tables::{self, OperatingPoint, Stats, SummaryRow};
 use crate::method::Method;
 
 /// A run folder's state.
@@ -49,26 +49,21 @@ pub fn run_status(run_dir: &Path) -> Result<RunStatus, ExperimentError> {
     let key = super::resume_key(&config);
     let rounds_dir = run_dir.join("rounds");
     let selection_units = count_json(&rounds_dir.join("selection"))?;
-    let selection = match read_json::<SelectionFile>(&rounds_dir.join("selection.json"))? {
-        Some(f) if f.config == super::selection_key(&config) => f.records,
-        Some(_) => {
-            return Err(ExperimentError::ResumeOtherConfig {
-                path: rounds_dir.join("selection.json"),
-            })
-        }
-        None => Vec::new(),
-    };
+    let selection_key = super::selection_key(&config);
+    let selection = load_record(
+        &rounds_dir.join("selection.json"),
+        &selection_key,
+        |f: &SelectionFile| &f.config,
+    )?
+    .map_or_else(Vec::new, |f| f.records);
     let (mut auc, mut alarm, mut episode_alarm, mut rounds) =
         (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     let planned = config.protocol.first_round..config.protocol.first_round + config.protocol.rounds;
     for r in planned {
         let path = rounds_dir.join(format!("round{r:02}.json"));
-        let Some(rec) = read_json::<RoundRecord>(&path)? else {
+        let Some(rec) = load_record(&path, &key, |r: &RoundRecord| &r.config)? else {
             continue;
         };
-        if rec.config != key {
-            return Err(ExperimentError::ResumeOtherConfig { path });
-        }
         auc.extend(rec.auc);
         alarm.extend(rec.alarm);
         episode_alarm.extend(rec.episode_alarm);
@@ -153,9 +148,7 @@ pub fn status_markdown(s: &RunStatus) -> String {
         c
     };
     let auc = |t: &str, f: FaultKind, m: Method| -> Option<Stats> {
-        (s.summary.iter())
-            .find(|r| r.task == t && r.fault == f && r.method == m && r.joints == "all")
-            .map(|r| r.auc_a)
+        tables::all_joints(&s.summary, t, f, m).map(|r| r.auc_a)
     };
     let names: Vec<String> = methods
         .iter()
@@ -191,25 +184,15 @@ pub fn status_markdown(s: &RunStatus) -> String {
     for (t, f) in &combos {
         let cells: Vec<String> = (methods.iter())
             .map(|&m| {
-                let sel: Vec<&EpisodeAlarmEntry> = (s.episode_alarm.iter())
-                    .filter(|e| {
-                        e.task == *t
-                            && e.fault == *f
-                            && e.method == m
-                            && e.shape == ThresholdShape::Constant
-                            && e.target_episode_far == far
-                    })
-                    .collect();
-                if sel.is_empty() {
-                    return "–".into();
-                }
-                let mean = |v: Vec<f64>| crate::stats::mean(&v);
-                let det = mean(sel.iter().map(|e| e.detected_within_horizon).collect());
-                let rate = mean(sel.iter().map(|e| e.realised_episode_far).collect());
-                let delays: Vec<f64> = sel.iter().filter_map(|e| e.median_delay).collect();
-                match delays.is_empty() {
-                    true => format!("{det:.2} ({rate:.3}), –"),
-                    false => format!("{det:.2} ({rate:.3}), {:.1}", mean(delays)),
+                let point = (t.as_str(), *f, m);
+                match OperatingPoint::of(&s.episode_alarm, point, ThresholdShape::Constant, far) {
+                    None => "–".into(),
+                    Some(p) => format!(
+                        "{:.2} ({:.3}), {}",
+                        p.detected,
+                        p.realised_far,
+                        p.median_delay.map_or("–".into(), |d| format!("{d:.1}"))
+                    ),
                 }
             })
             .collect();
@@ -241,21 +224,6 @@ fn span(rounds: &[usize]) -> String {
             format!(": {}", list.join(", "))
         }
         _ => String::new(),
-    }
-}
-
-/// `Some(record)` for a readable file, `None` where there is none, an error naming the file for
-/// anything else (a record being written is replaced atomically, so it is never half there).
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Option<T>, ExperimentError> {
-    match std::fs::read_to_string(path) {
-        Ok(text) => serde_json::from_str(&text).map(Some).map_err(|error| {
-            ExperimentError::ResumeUnreadable {
-                path: path.to_path_buf(),
-                error,
-            }
-        }),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(ExperimentError::io(path, e)),
     }
 }
 
